@@ -1,0 +1,58 @@
+//! # eddy-core: the onboard planner
+//!
+//! `#![no_std]`, no allocator, no `unsafe`, no panics on any input. Everything a USV
+//! autopilot needs to turn one [`Observation`] into one [`Action`]:
+//!
+//! 1. [`observation`]: the 26 floats the vessel sees (velocity, goal, 11 sonar points),
+//!    robot frame.
+//! 2. [`iqn`]: the authors' IQN network and [`IqnPlanner`]: 32 quantile fractions from a
+//!    fixed set or a seeded generator, a fixed or adaptive risk level phi (CVaR), Q = mean
+//!    of the quantiles, first maximum wins.
+//! 3. [`dqn`]: the DQN network and [`DqnPlanner`].
+//! 4. [`classic`]: Artificial Potential Field ([`ApfPlanner`]) and Bug ([`BugPlanner`]).
+//! 5. [`planner`]: the [`Planner`] trait all four implement, and [`Decision`].
+//! 6. [`weights`]: the weight file (postcard, checked header, CRC-32), decoded into
+//!    caller-owned storage without allocation.
+//!
+//! Behaviour follows the authors' published code (`SPEC.md` section 5); golden tests pin it.
+//!
+//! ```
+//! use eddy_core::{IqnPlanner, IqnWeights, Observation, Planner, Risk, TauSource};
+//! // Real weights come from `weights::decode_into`; zeros keep the example short.
+//! static WEIGHTS: IqnWeights = IqnWeights::zeroed();
+//! let mut planner = IqnPlanner::new(&WEIGHTS, Risk::Adaptive, TauSource::Paper).unwrap();
+//! let decision = planner.decide(&Observation::ZERO);
+//! assert!(decision.action.index() < 9);
+//! ```
+//!
+//! ## Defined answers to bad input
+//! An observation holding a NaN or an infinity makes every planner return
+//! [`Action::SAFE`] (decelerate, keep heading) with [`Decision::fallback`] set to
+//! [`Fallback::NonFiniteObservation`]. If finite but absurd input overflows the arithmetic,
+//! the answer is the same with [`Fallback::NonFiniteOutput`]. A decision never carries a NaN.
+#![no_std]
+#![forbid(unsafe_code)]
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing))]
+
+pub mod action;
+pub mod classic;
+pub mod crc32;
+pub mod dense;
+pub mod dqn;
+pub mod iqn;
+pub mod observation;
+pub mod planner;
+pub mod rng;
+pub mod weights;
+
+pub use action::{Action, N_ACTIONS};
+pub use classic::{ApfPlanner, BugPlanner};
+pub use dqn::{DqnPlanner, DqnWeights};
+pub use iqn::{
+    ConfigError, GRID_TAUS, IqnPlanner, IqnWeights, K, N_COS, N_FEAT, N_HIDDEN, PAPER_TAUS, Risk, TauSource,
+    adaptive_phi,
+};
+pub use observation::{N_BEAMS, N_OBS, Observation};
+pub use planner::{Decision, Fallback, Planner};
+pub use rng::Xoshiro128pp;
+pub use weights::{Architecture, DecodeError, NetworkWeights, decode_into, encode_into};

@@ -1,0 +1,53 @@
+//! The one interface the simulator and the firmware loop drive every planner through.
+
+use crate::action::{Action, N_ACTIONS};
+use crate::observation::Observation;
+
+/// Why a planner returned [`Action::SAFE`] instead of its own choice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Fallback {
+    /// The observation held a NaN or an infinity.
+    NonFiniteObservation,
+    /// The computation overflowed (a NaN or infinity appeared in the planner's values).
+    NonFiniteOutput,
+}
+
+/// What a planner decided.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Decision {
+    /// The action to take; always one of the 9.
+    pub action: Action,
+    /// The action values, for the learned planners (IQN: mean of the quantiles; DQN: Q).
+    /// Always finite when present.
+    pub q_values: Option<[f32; N_ACTIONS]>,
+    /// The risk level the IQN planner used, in (0, 1].
+    pub phi: Option<f32>,
+    /// Set when the planner held [`Action::SAFE`] because of bad input or output.
+    pub fallback: Option<Fallback>,
+}
+
+impl Decision {
+    /// A decision with only an action (APF, Bug).
+    pub const fn action_only(action: Action) -> Decision {
+        Decision { action, q_values: None, phi: None, fallback: None }
+    }
+
+    /// The safe action with the reason.
+    pub const fn fallback(reason: Fallback) -> Decision {
+        Decision { action: Action::SAFE, q_values: None, phi: None, fallback: Some(reason) }
+    }
+}
+
+/// A planner maps an observation to an action. Implementations never panic, never allocate,
+/// and do bounded work (no loop depends on the data beyond the fixed sizes).
+pub trait Planner {
+    /// One decision.
+    fn decide(&mut self, obs: &Observation) -> Decision;
+}
+
+impl<P: Planner + ?Sized> Planner for &mut P {
+    fn decide(&mut self, obs: &Observation) -> Decision {
+        (**self).decide(obs)
+    }
+}
