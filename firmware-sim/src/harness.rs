@@ -1,0 +1,165 @@
+//! The simulated firmware loop: one planner against the world, tick by tick.
+//!
+//! One tick = one action: world truth -> sensors (velocity, goal, sonar, as the world's
+//! f64 observation) -> [`eddy_core::Observation`] (f32, what the autopilot board gets) ->
+//! `planner.decide` -> actuator command ([`ActionIndex`]) -> world. Every decision's compute
+//! time is measured on the host's monotonic clock against a budget.
+//!
+//! **Architecture invariant**: the planner receives nothing but the observation; the world
+//! (flow field, obstacles, vessel state) stays on this side.
+
+use std::time::{Duration, Instant};
+
+use eddy_core::{Observation as CoreObservation, Planner};
+
+use crate::action::ActionIndex;
+use crate::world::{MAX_EPISODE_STEPS, Outcome, World};
+
+/// Settings of the loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoopConfig {
+    /// Compute budget per decision; a decision taking longer is an overrun.
+    pub budget: Duration,
+    /// Actions before the episode counts as a timeout (the paper: 1000).
+    pub max_actions: u32,
+    /// Keep the vessel's position after every sub-step (for pictures).
+    pub record_trajectory: bool,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        // 20 ms: the firmware's budget per adaptive-IQN decision on a 168 MHz Cortex-M4.
+        LoopConfig { budget: Duration::from_millis(20), max_actions: MAX_EPISODE_STEPS, record_trajectory: false }
+    }
+}
+
+/// Decision times of one or more episodes.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Timing {
+    /// Nanoseconds per decision, in decision order.
+    pub samples_ns: Vec<u64>,
+    /// Decisions over budget.
+    pub overruns: u64,
+}
+
+/// Summary statistics of decision times.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TimingSummary {
+    /// Decisions measured.
+    pub decisions: u64,
+    /// Mean, nanoseconds.
+    pub mean_ns: f64,
+    /// Median, nanoseconds.
+    pub median_ns: u64,
+    /// 99th percentile (nearest rank), nanoseconds.
+    pub p99_ns: u64,
+    /// Maximum, nanoseconds.
+    pub max_ns: u64,
+    /// Decisions over budget.
+    pub overruns: u64,
+}
+
+impl Timing {
+    /// Appends another episode's times.
+    pub fn extend(&mut self, other: &Timing) {
+        self.samples_ns.extend_from_slice(&other.samples_ns);
+        self.overruns += other.overruns;
+    }
+
+    /// Mean, median, p99, max and overruns.
+    pub fn summary(&self) -> TimingSummary {
+        let mut sorted = self.samples_ns.clone();
+        sorted.sort_unstable();
+        let n = sorted.len();
+        let rank = |q: f64| -> u64 {
+            if n == 0 {
+                return 0;
+            }
+            let index = ((q * n as f64).ceil() as usize).clamp(1, n) - 1;
+            sorted.get(index).copied().unwrap_or(0)
+        };
+        TimingSummary {
+            decisions: n as u64,
+            mean_ns: if n == 0 { 0.0 } else { sorted.iter().map(|&v| v as f64).sum::<f64>() / n as f64 },
+            median_ns: rank(0.5),
+            p99_ns: rank(0.99),
+            max_ns: sorted.last().copied().unwrap_or(0),
+            overruns: self.overruns,
+        }
+    }
+}
+
+/// What one episode did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeRecord {
+    /// How it ended (`Timeout` at `max_actions`).
+    pub outcome: Outcome,
+    /// Actions taken.
+    pub steps: u32,
+    /// Simulated time: actions x N x dt (the paper: 0.5 s per action).
+    pub time: f64,
+    /// Sum over actions of |a|/0.4 + |w|/(pi/6).
+    pub energy: f64,
+    /// Undiscounted return.
+    pub total_reward: f64,
+    /// Action indices in order.
+    pub actions: Vec<u8>,
+    /// Decisions for which the planner held its safe action (bad input or output).
+    pub fallbacks: u32,
+    /// Decision times.
+    pub timing: Timing,
+    /// Positions after every sub-step, starting at the start (empty unless recorded).
+    pub trajectory: Vec<[f64; 2]>,
+}
+
+/// Runs one episode from `world`'s reset state to its end.
+pub fn run_episode(world: &mut World, planner: &mut dyn Planner, config: &LoopConfig) -> EpisodeRecord {
+    let mut observation = world.reset();
+    let seconds_per_action = world.robot().dt * f64::from(world.robot().n_substeps);
+    let mut record = EpisodeRecord {
+        outcome: Outcome::Timeout,
+        steps: 0,
+        time: 0.0,
+        energy: 0.0,
+        total_reward: 0.0,
+        actions: Vec::with_capacity(256),
+        fallbacks: 0,
+        timing: Timing { samples_ns: Vec::with_capacity(256), overruns: 0 },
+        trajectory: Vec::new(),
+    };
+    if config.record_trajectory {
+        record.trajectory.push(world.position());
+    }
+    while record.steps < config.max_actions {
+        // Sensors -> the board's f32 observation. Nothing else crosses.
+        let sensed = CoreObservation::from_f64(&observation);
+        let started = Instant::now();
+        let decision = planner.decide(&sensed);
+        let elapsed = started.elapsed();
+        let nanos = u64::try_from(elapsed.as_nanos()).unwrap_or(u64::MAX);
+        record.timing.samples_ns.push(nanos);
+        if elapsed > config.budget {
+            record.timing.overruns += 1;
+        }
+        if decision.fallback.is_some() {
+            record.fallbacks += 1;
+        }
+        // eddy-core's actions are 0..9 by construction, so this conversion always succeeds.
+        let Ok(command) = ActionIndex::new(decision.action.index()) else { break };
+        let step = world.step(command);
+        record.steps += 1;
+        record.actions.push(decision.action.index() as u8);
+        record.energy += f64::from(decision.action.energy());
+        record.total_reward += step.reward;
+        if config.record_trajectory {
+            record.trajectory.extend_from_slice(world.last_action_trajectory());
+        }
+        observation = step.observation;
+        if let Some(outcome) = step.outcome {
+            record.outcome = outcome;
+            break;
+        }
+    }
+    record.time = f64::from(record.steps) * seconds_per_action;
+    record
+}

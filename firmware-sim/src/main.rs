@@ -1,0 +1,195 @@
+//! `eddy-sim`: the paper's test protocol, weight conversion and pictures, from the command line.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use eddy_core::Architecture;
+use eddy_sim::harness::LoopConfig;
+use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
+use eddy_sim::protocol::{evaluate, summarise, tables, to_json};
+use eddy_sim::scenario_file::load_scenarios;
+use eddy_sim::{GenerationParams, Mode, Scenario, TestCase, generate_episode, weights_io};
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the
+/// paper's test protocol.
+#[derive(Parser, Debug)]
+#[command(name = "eddy-sim", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run planners on the paper's protocol and print Tables II and III.
+    Eval(EvalArgs),
+    /// Weight file conversions.
+    Weights {
+        #[command(subcommand)]
+        command: WeightsCommand,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum WeightsCommand {
+    /// Convert a JSON state dict (`{name: {"shape", "data"}}`, as in ../shared/reference) to
+    /// eddy-core's `.eddy` format.
+    ImportJson {
+        /// Network architecture.
+        #[arg(long, value_enum)]
+        arch: ArchArg,
+        /// The JSON state dict.
+        #[arg(long)]
+        input: PathBuf,
+        /// Output `.eddy` file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ArchArg {
+    Iqn,
+    Dqn,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+enum CaseArg {
+    Tc1,
+    Tc2,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ModeArg {
+    /// The authors' semantics, quirks included (comparable with the paper).
+    Compat,
+    /// Physically correct sonar and collision.
+    Strict,
+}
+
+#[derive(Args, Debug)]
+struct EvalArgs {
+    /// A planner: apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED]. Repeat for several.
+    #[arg(long = "planner", required = true, value_name = "SPEC")]
+    planners: Vec<PlannerSpec>,
+    /// Test case(s) with generated scenarios: tc1 (4 cores, 6 obstacles), tc2 (8 cores, 10 obstacles).
+    #[arg(long = "case", value_enum, conflicts_with = "scenarios", required_unless_present = "scenarios")]
+    cases: Vec<CaseArg>,
+    /// Scenarios per test case.
+    #[arg(long, default_value_t = 500)]
+    episodes: usize,
+    /// Scenario generator seed (eddy-sim's generator; see README).
+    #[arg(long, default_value_t = 15)]
+    seed: u64,
+    /// A scenario file instead of generated scenarios (eval_config.json or {"scenarios": [...]}).
+    #[arg(long, value_name = "FILE")]
+    scenarios: Option<PathBuf>,
+    /// World semantics.
+    #[arg(long, value_enum, default_value = "compat")]
+    mode: ModeArg,
+    /// Write every episode and the summaries as JSON.
+    #[arg(long, value_name = "OUT")]
+    json: Option<PathBuf>,
+    /// Worker threads (results do not depend on it).
+    #[arg(long, default_value_t = default_threads())]
+    threads: usize,
+    /// Decision budget in milliseconds; slower decisions are counted as overruns.
+    #[arg(long, default_value_t = 20.0)]
+    budget_ms: f64,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn default_threads() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
+type Failure = Box<dyn std::error::Error>;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Eval(args) => eval(args),
+        Command::Weights { command: WeightsCommand::ImportJson { arch, input, out } } => import_json(arch, &input, &out),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("eddy-sim: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn import_json(arch: ArchArg, input: &Path, out: &Path) -> Result<(), Failure> {
+    let arch = match arch {
+        ArchArg::Iqn => Architecture::Iqn,
+        ArchArg::Dqn => Architecture::Dqn,
+    };
+    let bytes = weights_io::import_json(input, arch)?;
+    weights_io::write_atomic(out, &bytes)?;
+    eprintln!("wrote {} ({} bytes, {arch:?})", out.display(), bytes.len());
+    Ok(())
+}
+
+fn eval(args: EvalArgs) -> Result<(), Failure> {
+    let mode = match args.mode {
+        ModeArg::Compat => Mode::Compat,
+        ModeArg::Strict => Mode::Strict,
+    };
+    let planners: Vec<LoadedPlanner> = args.planners.iter().map(LoadedPlanner::load).collect::<Result<_, _>>()?;
+    let mut sets: Vec<(String, Vec<Scenario>)> = Vec::new();
+    if let Some(path) = &args.scenarios {
+        sets.push((path.display().to_string(), load_scenarios(path)?.scenarios));
+    } else {
+        for case in &args.cases {
+            let (name, tc) = match case {
+                CaseArg::Tc1 => ("Test Case 1 (4 cores, 6 obstacles)", TestCase::Tc1),
+                CaseArg::Tc2 => ("Test Case 2 (8 cores, 10 obstacles)", TestCase::Tc2),
+            };
+            let params = GenerationParams::paper_test(tc);
+            let scenarios = (0..args.episodes as u64).map(|i| generate_episode(&params, args.seed, i)).collect();
+            sets.push((format!("{name}, {} scenarios, seed {}", args.episodes, args.seed), scenarios));
+        }
+    }
+    let config = LoopConfig { budget: Duration::from_secs_f64(args.budget_ms / 1e3), ..LoopConfig::default() };
+    let mut all_json = Vec::new();
+    let mut stdout = std::io::stdout().lock();
+    for (title, scenarios) in &sets {
+        let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new((planners.len() * scenarios.len()) as u64) };
+        bar.set_style(
+            ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes, {per_sec}, eta {eta}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        bar.set_message(title.split(',').next().unwrap_or("eval").to_owned());
+        let results = evaluate(&planners, scenarios, mode, &config, args.threads, &|done| bar.set_position(done as u64))?;
+        bar.finish_and_clear();
+        let summaries = summarise(&planners, &results);
+        let mode_name = if mode == Mode::Compat { "compat" } else { "strict" };
+        writeln!(stdout, "{}", tables(&format!("{title}, {mode_name} mode"), &summaries))?;
+        all_json.push((title.clone(), to_json(&planners, &results, &summaries, (sets.len() > 1).then_some(title.as_str()))));
+    }
+    if let Some(path) = &args.json {
+        let value = if all_json.len() == 1 {
+            all_json.remove(0).1
+        } else {
+            let mut episodes = Vec::new();
+            let mut summary = Vec::new();
+            for (_, v) in all_json {
+                if let (Some(e), Some(s)) = (v["episodes"].as_array(), v["summary"].as_array()) {
+                    episodes.extend(e.iter().cloned());
+                    summary.extend(s.iter().cloned());
+                }
+            }
+            serde_json::json!({ "episodes": episodes, "summary": summary })
+        };
+        std::fs::write(path, serde_json::to_string(&value)?).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(())
+}

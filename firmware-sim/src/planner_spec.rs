@@ -1,0 +1,235 @@
+//! Planner specifications as the CLI takes them (`apf`, `ba`, `dqn:WEIGHTS`,
+//! `iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED]`), loaded once and
+//! instantiated per episode.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::sync::Arc;
+
+use eddy_core::{
+    ApfPlanner, BugPlanner, ConfigError, DqnPlanner, DqnWeights, IqnPlanner, IqnWeights, Planner, Risk, TauSource,
+    Xoshiro128pp,
+};
+
+use crate::weights_io::{self, WeightsError};
+
+/// Where an IQN planner's quantile fractions come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TauSpec {
+    /// The paper's fixed set `arange(0.05, 1, 0.03)` (the default).
+    Paper,
+    /// The midpoint grid (k + 0.5) / 32.
+    Grid,
+    /// Fresh draws at every decision. Episode `i` of a run draws from
+    /// `Xoshiro128pp::seed_from_u64(episode_seed(SEED, i))`, so results do not depend on the
+    /// thread count or on the order episodes run in.
+    Random(u64),
+}
+
+/// What kind of planner, with its parameters.
+#[derive(Clone, Debug, PartialEq)]
+pub enum PlannerKind {
+    /// Artificial Potential Field.
+    Apf,
+    /// Bug algorithm.
+    Bug,
+    /// Greedy DQN from a `.eddy` file.
+    Dqn {
+        /// Weight file.
+        weights: PathBuf,
+    },
+    /// IQN from a `.eddy` file.
+    Iqn {
+        /// Weight file.
+        weights: PathBuf,
+        /// `None` = adaptive, else the fixed phi.
+        phi: Option<f32>,
+        /// Fraction source.
+        taus: TauSpec,
+    },
+}
+
+/// A parsed planner specification; `text` is what the user wrote (tables and JSON use it).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlannerSpec {
+    /// The specification as written.
+    pub text: String,
+    /// The planner.
+    pub kind: PlannerKind,
+}
+
+/// A specification that cannot be parsed.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SpecError(pub String);
+
+impl fmt::Display for SpecError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for SpecError {}
+
+const SPEC_HELP: &str = "expected apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED]";
+
+impl FromStr for PlannerSpec {
+    type Err = SpecError;
+
+    fn from_str(text: &str) -> Result<Self, SpecError> {
+        let err = |why: String| SpecError(format!("planner `{text}`: {why}"));
+        let kind = match text {
+            "apf" => PlannerKind::Apf,
+            "ba" | "bug" => PlannerKind::Bug,
+            _ => match text.split_once(':') {
+                Some(("dqn", path)) if !path.is_empty() => PlannerKind::Dqn { weights: PathBuf::from(path) },
+                Some(("iqn", rest)) => {
+                    let mut parts = rest.split(',');
+                    let path = parts.next().filter(|p| !p.is_empty()).ok_or_else(|| err("missing weight file".into()))?;
+                    let (mut phi, mut taus) = (None, TauSpec::Paper);
+                    for option in parts {
+                        match option.split_once('=') {
+                            Some(("phi", "adaptive")) => phi = None,
+                            Some(("phi", value)) => {
+                                let v: f32 = value.parse().map_err(|_| err(format!("phi `{value}` is not a number")))?;
+                                if !(v > 0.0 && v <= 1.0) {
+                                    return Err(err(format!("phi {v} is outside (0, 1]")));
+                                }
+                                phi = Some(v);
+                            }
+                            Some(("taus", "paper")) => taus = TauSpec::Paper,
+                            Some(("taus", "grid")) => taus = TauSpec::Grid,
+                            Some(("taus", value)) => match value.strip_prefix("random:").map(str::parse::<u64>) {
+                                Some(Ok(seed)) => taus = TauSpec::Random(seed),
+                                _ => return Err(err(format!("taus `{value}`: expected paper, grid or random:SEED"))),
+                            },
+                            _ => return Err(err(format!("unknown option `{option}`; {SPEC_HELP}"))),
+                        }
+                    }
+                    PlannerKind::Iqn { weights: PathBuf::from(path), phi, taus }
+                }
+                _ => return Err(err(SPEC_HELP.into())),
+            },
+        };
+        Ok(PlannerSpec { text: text.to_owned(), kind })
+    }
+}
+
+/// The per-episode seed of `taus=random:SEED` (SplitMix64 finaliser of the pair).
+pub fn episode_seed(seed: u64, episode: u64) -> u64 {
+    let mut z = seed ^ episode.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// A specification with its weights loaded, shareable across threads.
+#[derive(Clone, Debug)]
+pub struct LoadedPlanner {
+    /// The specification.
+    pub spec: PlannerSpec,
+    iqn: Option<Arc<IqnWeights>>,
+    dqn: Option<Arc<DqnWeights>>,
+}
+
+impl LoadedPlanner {
+    /// Loads the weights the specification names.
+    pub fn load(spec: &PlannerSpec) -> Result<LoadedPlanner, WeightsError> {
+        let (mut iqn, mut dqn) = (None, None);
+        match &spec.kind {
+            PlannerKind::Iqn { weights, .. } => iqn = Some(Arc::from(weights_io::load_iqn(weights)?)),
+            PlannerKind::Dqn { weights } => dqn = Some(Arc::from(weights_io::load_dqn(weights)?)),
+            PlannerKind::Apf | PlannerKind::Bug => {}
+        }
+        Ok(LoadedPlanner { spec: spec.clone(), iqn, dqn })
+    }
+
+    /// An IQN planner with weights already in memory (tests, the trainer).
+    pub fn from_iqn(text: &str, weights: Arc<IqnWeights>, phi: Option<f32>, taus: TauSpec) -> LoadedPlanner {
+        let spec = PlannerSpec {
+            text: text.to_owned(),
+            kind: PlannerKind::Iqn { weights: PathBuf::from("(memory)"), phi, taus },
+        };
+        LoadedPlanner { spec, iqn: Some(weights), dqn: None }
+    }
+
+    /// A DQN planner with weights already in memory.
+    pub fn from_dqn(text: &str, weights: Arc<DqnWeights>) -> LoadedPlanner {
+        let spec = PlannerSpec { text: text.to_owned(), kind: PlannerKind::Dqn { weights: PathBuf::from("(memory)") } };
+        LoadedPlanner { spec, iqn: None, dqn: Some(weights) }
+    }
+
+    /// A classical planner (no weights).
+    pub fn classic(kind: PlannerKind) -> LoadedPlanner {
+        let text = if kind == PlannerKind::Apf { "apf" } else { "ba" };
+        LoadedPlanner { spec: PlannerSpec { text: text.to_owned(), kind }, iqn: None, dqn: None }
+    }
+
+    /// The IQN weights, for IQN planners.
+    pub fn iqn_weights(&self) -> Option<&IqnWeights> {
+        self.iqn.as_deref()
+    }
+
+    /// The weight file, if any.
+    pub fn weights_path(&self) -> Option<&Path> {
+        match &self.spec.kind {
+            PlannerKind::Iqn { weights, .. } | PlannerKind::Dqn { weights } => Some(weights),
+            _ => None,
+        }
+    }
+
+    /// A fresh planner for episode `episode` (only random taus depend on it). Fails only for
+    /// an in-memory IQN planner built with a phi outside (0, 1].
+    pub fn instantiate(&self, episode: u64) -> Result<Box<dyn Planner + '_>, ConfigError> {
+        Ok(match (&self.spec.kind, &self.dqn) {
+            (PlannerKind::Iqn { .. }, _) => Box::new(self.instantiate_iqn(episode)?),
+            (PlannerKind::Dqn { .. }, Some(weights)) => Box::new(DqnPlanner::new(weights)),
+            (PlannerKind::Apf, _) => Box::new(ApfPlanner::new()),
+            _ => Box::new(BugPlanner::new()),
+        })
+    }
+
+    /// The concrete IQN planner of episode `episode`; for a non-IQN specification, an IQN
+    /// over zero weights is never returned: the error is `PhiOutOfRange`.
+    pub fn instantiate_iqn(&self, episode: u64) -> Result<IqnPlanner<'_>, ConfigError> {
+        let (PlannerKind::Iqn { phi, taus, .. }, Some(weights)) = (&self.spec.kind, &self.iqn) else {
+            return Err(ConfigError::PhiOutOfRange);
+        };
+        let risk = phi.map_or(Risk::Adaptive, Risk::Fixed);
+        let source = match *taus {
+            TauSpec::Paper => TauSource::Paper,
+            TauSpec::Grid => TauSource::Grid,
+            TauSpec::Random(seed) => TauSource::Random(Xoshiro128pp::seed_from_u64(episode_seed(seed, episode))),
+        };
+        IqnPlanner::new(weights, risk, source)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_every_form() {
+        let p: PlannerSpec = "iqn:w.eddy,phi=0.25,taus=random:7".parse().unwrap();
+        assert_eq!(p.kind, PlannerKind::Iqn { weights: "w.eddy".into(), phi: Some(0.25), taus: TauSpec::Random(7) });
+        let p: PlannerSpec = "iqn:w.eddy".parse().unwrap();
+        assert_eq!(p.kind, PlannerKind::Iqn { weights: "w.eddy".into(), phi: None, taus: TauSpec::Paper });
+        let p: PlannerSpec = "iqn:w.eddy,taus=grid,phi=adaptive".parse().unwrap();
+        assert_eq!(p.kind, PlannerKind::Iqn { weights: "w.eddy".into(), phi: None, taus: TauSpec::Grid });
+        assert_eq!("dqn:d.eddy".parse::<PlannerSpec>().unwrap().kind, PlannerKind::Dqn { weights: "d.eddy".into() });
+        assert_eq!("apf".parse::<PlannerSpec>().unwrap().kind, PlannerKind::Apf);
+        assert_eq!("ba".parse::<PlannerSpec>().unwrap().kind, PlannerKind::Bug);
+        for bad in ["", "iqn:", "iqn:w,phi=0", "iqn:w,phi=1.5", "iqn:w,phi=x", "iqn:w,taus=random:x", "iqn:w,foo=1", "dqn:", "pid"] {
+            let e = bad.parse::<PlannerSpec>().unwrap_err();
+            assert!(e.0.contains(&format!("`{bad}`")), "{e}");
+        }
+    }
+
+    #[test]
+    fn episode_seeds_differ() {
+        assert_ne!(episode_seed(1, 0), episode_seed(1, 1));
+        assert_ne!(episode_seed(1, 0), episode_seed(2, 0));
+        assert_eq!(episode_seed(5, 9), episode_seed(5, 9));
+    }
+}

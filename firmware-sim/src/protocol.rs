@@ -1,0 +1,310 @@
+//! The paper's test protocol: every planner on the same scenarios, in parallel across
+//! episodes, and the paper's Table II (success, out of bounds, time, energy) and Table III
+//! (decision time) from the results.
+
+use std::fmt::Write as _;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use serde_json::{Value, json};
+
+use crate::harness::{EpisodeRecord, LoopConfig, Timing, TimingSummary, run_episode};
+use crate::planner_spec::LoadedPlanner;
+use crate::scenario::Scenario;
+use crate::world::{Mode, Outcome, World};
+
+/// One episode's result.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeResult {
+    /// Index into the planner list.
+    pub planner: usize,
+    /// Index into the scenario list (file order).
+    pub scenario: usize,
+    /// What happened.
+    pub record: EpisodeRecord,
+}
+
+/// An evaluation that could not run.
+#[derive(Debug)]
+pub enum EvalError {
+    /// A scenario the world refuses.
+    Scenario {
+        /// Its index.
+        index: usize,
+        /// Why.
+        reason: String,
+    },
+    /// A planner that cannot be instantiated.
+    Planner {
+        /// Its specification.
+        spec: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+impl std::fmt::Display for EvalError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            EvalError::Scenario { index, reason } => write!(f, "scenario {index}: {reason}"),
+            EvalError::Planner { spec, reason } => write!(f, "planner {spec}: {reason}"),
+        }
+    }
+}
+
+impl std::error::Error for EvalError {}
+
+/// Runs every planner on every scenario with `threads` worker threads. Results come back in
+/// (planner, scenario) order and do not depend on the thread count: each episode builds its
+/// own world and planner from (scenario, index) alone. `progress` is called after every
+/// episode with the number done.
+pub fn evaluate(
+    planners: &[LoadedPlanner],
+    scenarios: &[Scenario],
+    mode: Mode,
+    config: &LoopConfig,
+    threads: usize,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<Vec<EpisodeResult>, EvalError> {
+    for (index, scenario) in scenarios.iter().enumerate() {
+        World::from_scenario(scenario, mode).map_err(|e| EvalError::Scenario { index, reason: e.to_string() })?;
+    }
+    let jobs = planners.len() * scenarios.len();
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<EpisodeResult>>> = Mutex::new(vec![None; jobs]);
+    let failure: Mutex<Option<EvalError>> = Mutex::new(None);
+    std::thread::scope(|scope| {
+        for _ in 0..threads.max(1) {
+            scope.spawn(|| {
+                loop {
+                    let job = next.fetch_add(1, Ordering::Relaxed);
+                    if job >= jobs {
+                        break;
+                    }
+                    let (p, s) = (job / scenarios.len(), job % scenarios.len());
+                    match run_one(&planners[p], &scenarios[s], s, mode, config) {
+                        Ok(record) => {
+                            if let Ok(mut slots) = results.lock() {
+                                slots[job] = Some(EpisodeResult { planner: p, scenario: s, record });
+                            }
+                        }
+                        Err(e) => {
+                            if let Ok(mut slot) = failure.lock() {
+                                slot.get_or_insert(e);
+                            }
+                            next.store(jobs, Ordering::Relaxed);
+                        }
+                    }
+                    progress(done.fetch_add(1, Ordering::Relaxed) + 1);
+                }
+            });
+        }
+    });
+    if let Some(e) = failure.into_inner().ok().flatten() {
+        return Err(e);
+    }
+    Ok(results.into_inner().unwrap_or_default().into_iter().flatten().collect())
+}
+
+fn run_one(
+    planner: &LoadedPlanner,
+    scenario: &Scenario,
+    index: usize,
+    mode: Mode,
+    config: &LoopConfig,
+) -> Result<EpisodeRecord, EvalError> {
+    let mut world = World::from_scenario(scenario, mode).map_err(|e| EvalError::Scenario { index, reason: e.to_string() })?;
+    let mut instance = planner
+        .instantiate(index as u64)
+        .map_err(|e| EvalError::Planner { spec: planner.spec.text.clone(), reason: e.to_string() })?;
+    Ok(run_episode(&mut world, instance.as_mut(), config))
+}
+
+/// One row of Tables II and III.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Summary {
+    /// Planner specification.
+    pub planner: String,
+    /// Episodes.
+    pub episodes: usize,
+    /// Success (goal) rate.
+    pub success: f64,
+    /// Wilson 95 % interval of the success rate.
+    pub success_ci95: (f64, f64),
+    /// Out-of-bounds rate.
+    pub out_of_bounds: f64,
+    /// Collision rate.
+    pub collision: f64,
+    /// Timeout rate (1000 actions).
+    pub timeout: f64,
+    /// Mean simulated time of successful episodes, seconds (NaN if none).
+    pub time: f64,
+    /// Mean energy of successful episodes (NaN if none).
+    pub energy: f64,
+    /// Decision times over all episodes.
+    pub timing: TimingSummary,
+    /// Decisions that fell back to the safe action.
+    pub fallbacks: u64,
+}
+
+/// Wilson score interval at 95 % (z = 1.96) for `k` successes out of `n`.
+pub fn wilson95(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (z, n, p) = (1.96f64, n as f64, k as f64 / n as f64);
+    let denom = 1.0 + z * z / n;
+    let centre = (p + z * z / (2.0 * n)) / denom;
+    let half = z * ((p * (1.0 - p) + z * z / (4.0 * n)) / n).sqrt() / denom;
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+/// The summary row of each planner.
+pub fn summarise(planners: &[LoadedPlanner], results: &[EpisodeResult]) -> Vec<Summary> {
+    planners
+        .iter()
+        .enumerate()
+        .map(|(p, planner)| {
+            let mine: Vec<&EpisodeRecord> = results.iter().filter(|r| r.planner == p).map(|r| &r.record).collect();
+            let n = mine.len();
+            let count = |o: Outcome| mine.iter().filter(|r| r.outcome == o).count();
+            let wins: Vec<&&EpisodeRecord> = mine.iter().filter(|r| r.outcome == Outcome::Goal).collect();
+            let mean = |f: &dyn Fn(&EpisodeRecord) -> f64| {
+                if wins.is_empty() { f64::NAN } else { wins.iter().map(|r| f(r)).sum::<f64>() / wins.len() as f64 }
+            };
+            let mut timing = Timing::default();
+            for r in &mine {
+                timing.extend(&r.timing);
+            }
+            let rate = |k: usize| if n == 0 { 0.0 } else { k as f64 / n as f64 };
+            Summary {
+                planner: planner.spec.text.clone(),
+                episodes: n,
+                success: rate(wins.len()),
+                success_ci95: wilson95(wins.len(), n),
+                out_of_bounds: rate(count(Outcome::OutOfBounds)),
+                collision: rate(count(Outcome::Collision)),
+                timeout: rate(count(Outcome::Timeout)),
+                time: mean(&|r| r.time),
+                energy: mean(&|r| r.energy),
+                timing: timing.summary(),
+                fallbacks: mine.iter().map(|r| u64::from(r.fallbacks)).sum(),
+            }
+        })
+        .collect()
+}
+
+/// Table II (paper layout) and Table III as Markdown.
+pub fn tables(title: &str, summaries: &[Summary]) -> String {
+    let mut out = String::new();
+    let width = summaries.iter().map(|s| s.planner.len()).max().unwrap_or(7).max(7);
+    let _ = writeln!(out, "### Table II: {title}\n");
+    let _ = writeln!(out, "| {:width$} | episodes | success (95% CI) | out of bounds | time (s) | energy |", "planner");
+    let _ = writeln!(out, "|{}|---:|---|---:|---:|---:|", "-".repeat(width + 2));
+    for s in summaries {
+        let _ = writeln!(
+            out,
+            "| {:width$} | {} | {:.2} ({:.2}-{:.2}) | {:.2} | {:.2} | {:.2} |",
+            s.planner, s.episodes, s.success, s.success_ci95.0, s.success_ci95.1, s.out_of_bounds, s.time, s.energy
+        );
+    }
+    let _ = writeln!(out, "\n### Table III: decision time per action, {title}\n");
+    let _ = writeln!(out, "| {:width$} | decisions | mean (ms) | median (ms) | p99 (ms) | max (ms) | over budget |", "planner");
+    let _ = writeln!(out, "|{}|---:|---:|---:|---:|---:|---:|", "-".repeat(width + 2));
+    for s in summaries {
+        let t = &s.timing;
+        let ms = |ns: f64| ns / 1e6;
+        let _ = writeln!(
+            out,
+            "| {:width$} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {} |",
+            s.planner,
+            t.decisions,
+            ms(t.mean_ns),
+            ms(t.median_ns as f64),
+            ms(t.p99_ns as f64),
+            ms(t.max_ns as f64),
+            t.overruns
+        );
+    }
+    out
+}
+
+/// The outcome's name in the JSON output.
+pub fn outcome_name(outcome: Outcome) -> &'static str {
+    match outcome {
+        Outcome::Goal => "goal",
+        Outcome::Collision => "collision",
+        Outcome::OutOfBounds => "out_of_bounds",
+        Outcome::Timeout => "timeout",
+    }
+}
+
+fn finite_or_null(x: f64) -> Value {
+    if x.is_finite() { json!(x) } else { Value::Null }
+}
+
+/// The `--json` layout: `{"episodes": [...], "summary": [...]}`; `case` labels each entry
+/// when several test cases run in one invocation.
+pub fn to_json(planners: &[LoadedPlanner], results: &[EpisodeResult], summaries: &[Summary], case: Option<&str>) -> Value {
+    let episodes: Vec<Value> = results
+        .iter()
+        .map(|r| {
+            let mut e = json!({
+                "planner": planners.get(r.planner).map(|p| p.spec.text.as_str()).unwrap_or(""),
+                "scenario": r.scenario,
+                "outcome": outcome_name(r.record.outcome),
+                "steps": r.record.steps,
+                "time": r.record.time,
+                "energy": r.record.energy,
+                "return": r.record.total_reward,
+                "actions": r.record.actions,
+            });
+            if let (Some(case), Some(map)) = (case, e.as_object_mut()) {
+                map.insert("case".into(), json!(case));
+            }
+            e
+        })
+        .collect();
+    let summary: Vec<Value> = summaries
+        .iter()
+        .map(|s| {
+            let mut v = json!({
+                "planner": s.planner,
+                "episodes": s.episodes,
+                "success": s.success,
+                "success_ci95": [s.success_ci95.0, s.success_ci95.1],
+                "out_of_bounds": s.out_of_bounds,
+                "collision": s.collision,
+                "timeout": s.timeout,
+                "time": finite_or_null(s.time),
+                "energy": finite_or_null(s.energy),
+                "decision_ns": {
+                    "mean": s.timing.mean_ns, "median": s.timing.median_ns, "p99": s.timing.p99_ns,
+                    "max": s.timing.max_ns, "decisions": s.timing.decisions, "overruns": s.timing.overruns,
+                },
+                "fallbacks": s.fallbacks,
+            });
+            if let (Some(case), Some(map)) = (case, v.as_object_mut()) {
+                map.insert("case".into(), json!(case));
+            }
+            v
+        })
+        .collect();
+    json!({ "episodes": episodes, "summary": summary })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_interval() {
+        let (lo, hi) = wilson95(95, 100);
+        assert!((lo - 0.8882).abs() < 1e-3 && (hi - 0.9785).abs() < 1e-3, "{lo} {hi}");
+        assert_eq!(wilson95(0, 0), (0.0, 1.0));
+        let (lo, hi) = wilson95(0, 10);
+        assert_eq!(lo, 0.0);
+        assert!(hi > 0.2 && hi < 0.35);
+    }
+}

@@ -1,0 +1,142 @@
+//! Weight files for the planners: eddy-core's `.eddy` format, and the conversion of the
+//! authors' JSON state dicts (`../shared/reference/*/..._weights.json`) into it.
+
+use std::fmt;
+use std::path::Path;
+
+use eddy_core::weights::{DecodeError, NetworkWeights, decode_into, encode_into, inspect};
+use eddy_core::{Architecture, DqnWeights, IqnWeights};
+use serde_json::Value;
+
+/// A weight file that cannot be used.
+#[derive(Debug)]
+pub enum WeightsError {
+    /// The file cannot be read or written.
+    Io {
+        /// The file.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// eddy-core refused the bytes.
+    Decode {
+        /// The file.
+        path: String,
+        /// Why.
+        source: DecodeError,
+    },
+    /// The JSON state dict is not what the architecture needs.
+    StateDict {
+        /// The file.
+        path: String,
+        /// The tensor (state-dict key) at fault.
+        tensor: String,
+        /// What was expected.
+        expected: String,
+    },
+}
+
+impl fmt::Display for WeightsError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            WeightsError::Io { path, source } => write!(f, "{path}: {source}"),
+            WeightsError::Decode { path, source } => write!(f, "{path}: {source}"),
+            WeightsError::StateDict { path, tensor, expected } => write!(f, "{path}: tensor `{tensor}`: expected {expected}"),
+        }
+    }
+}
+
+impl std::error::Error for WeightsError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            WeightsError::Io { source, .. } => Some(source),
+            _ => None,
+        }
+    }
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, WeightsError> {
+    std::fs::read(path).map_err(|source| WeightsError::Io { path: path.display().to_string(), source })
+}
+
+/// The architecture stored in a `.eddy` file.
+pub fn file_architecture(path: &Path) -> Result<Option<Architecture>, WeightsError> {
+    let bytes = read(path)?;
+    inspect(&bytes)
+        .map(|info| info.architecture)
+        .map_err(|source| WeightsError::Decode { path: path.display().to_string(), source })
+}
+
+/// Decodes a `.eddy` file into boxed weights of architecture `W`.
+pub fn load_eddy<W: NetworkWeights>(path: &Path, zeroed: fn() -> W) -> Result<Box<W>, WeightsError> {
+    let bytes = read(path)?;
+    let mut weights = Box::new(zeroed());
+    decode_into(&bytes, weights.as_mut()).map_err(|source| WeightsError::Decode { path: path.display().to_string(), source })?;
+    Ok(weights)
+}
+
+/// IQN weights from a `.eddy` file.
+pub fn load_iqn(path: &Path) -> Result<Box<IqnWeights>, WeightsError> {
+    load_eddy(path, IqnWeights::zeroed)
+}
+
+/// DQN weights from a `.eddy` file.
+pub fn load_dqn(path: &Path) -> Result<Box<DqnWeights>, WeightsError> {
+    load_eddy(path, DqnWeights::zeroed)
+}
+
+/// The weights of architecture `W` from a JSON state dict
+/// `{name: {"shape": [...], "data": [flat row-major numbers]}}` (values read as f64, then
+/// rounded to f32: exact for the reference files, which hold f32 values widened to f64).
+pub fn from_state_dict_json<W: NetworkWeights>(text: &str, path: &str, zeroed: fn() -> W) -> Result<Box<W>, WeightsError> {
+    let bad = |tensor: &str, expected: String| WeightsError::StateDict { path: path.to_owned(), tensor: tensor.to_owned(), expected };
+    let json: Value = serde_json::from_str(text).map_err(|e| bad("(file)", format!("a JSON object ({e})")))?;
+    let mut weights = Box::new(zeroed());
+    for spec in W::TENSORS {
+        let tensor = json.get(spec.name).ok_or_else(|| bad(spec.name, "this key in the state dict".into()))?;
+        let want_shape: Vec<u64> = if spec.cols == 0 { vec![spec.rows.into()] } else { vec![spec.rows.into(), spec.cols.into()] };
+        let shape: Option<Vec<u64>> = tensor.get("shape").and_then(Value::as_array).map(|dims| dims.iter().filter_map(Value::as_u64).collect());
+        if shape.as_ref() != Some(&want_shape) {
+            return Err(bad(spec.name, format!("shape {want_shape:?}, found {shape:?}")));
+        }
+        let data = tensor.get("data").and_then(Value::as_array).ok_or_else(|| bad(spec.name, "a `data` array".into()))?;
+        let values: Option<Vec<f32>> = data.iter().map(|v| v.as_f64().map(|x| x as f32)).collect();
+        let values = values.ok_or_else(|| bad(spec.name, "numbers in `data`".into()))?;
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(bad(spec.name, format!("finite values (element {i} is not)")));
+        }
+        weights.set_tensor(spec.name, &values).map_err(|_| bad(spec.name, format!("{} values", spec.len())))?;
+    }
+    Ok(weights)
+}
+
+/// Reads a JSON state dict file of architecture `arch` and returns the `.eddy` bytes.
+pub fn import_json(path: &Path, arch: Architecture) -> Result<Vec<u8>, WeightsError> {
+    let text = std::fs::read_to_string(path).map_err(|source| WeightsError::Io { path: path.display().to_string(), source })?;
+    let name = path.display().to_string();
+    match arch {
+        Architecture::Dqn => Ok(encode(from_state_dict_json(&text, &name, DqnWeights::zeroed)?.as_ref())),
+        _ => Ok(encode(from_state_dict_json(&text, &name, IqnWeights::zeroed)?.as_ref())),
+    }
+}
+
+/// The `.eddy` bytes of some weights.
+pub fn encode<W: NetworkWeights>(weights: &W) -> Vec<u8> {
+    let mut buf = vec![0u8; W::ENCODED_LEN_MAX];
+    // ENCODED_LEN_MAX always suffices, so this cannot fail; an empty result would be refused
+    // by every decoder anyway.
+    let len = encode_into(weights, &mut buf).unwrap_or(0);
+    buf.truncate(len);
+    buf
+}
+
+/// Writes bytes to `path` atomically (temporary file, fsync, rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WeightsError> {
+    use std::io::Write;
+    let io = |source| WeightsError::Io { path: path.display().to_string(), source };
+    let tmp = path.with_extension("tmp");
+    let mut file = std::fs::File::create(&tmp).map_err(io)?;
+    file.write_all(bytes).map_err(io)?;
+    file.sync_all().map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(io)
+}
