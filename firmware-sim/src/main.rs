@@ -11,7 +11,7 @@ use eddy_sim::harness::LoopConfig;
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::protocol::{evaluate, summarise, tables, to_json};
 use eddy_sim::scenario_file::load_scenarios;
-use eddy_sim::{GenerationParams, Mode, Scenario, TestCase, generate_episode, weights_io};
+use eddy_sim::{GenerationParams, Mode, Scenario, TestCase, generate_episode, render, weights_io};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the
@@ -27,11 +27,42 @@ struct Cli {
 enum Command {
     /// Run planners on the paper's protocol and print Tables II and III.
     Eval(EvalArgs),
+    /// Draw one scenario with every planner's trajectory (the paper's Fig. 1), or with
+    /// --distribution STEP the 9 return distributions at one IQN decision (Fig. 5).
+    Render(RenderArgs),
     /// Weight file conversions.
     Weights {
         #[command(subcommand)]
         command: WeightsCommand,
     },
+}
+
+#[derive(Args, Debug)]
+struct RenderArgs {
+    /// Scenario file (eval_config.json or {"scenarios": [...]}).
+    #[arg(long, value_name = "FILE", required_unless_present = "case")]
+    scenarios: Option<PathBuf>,
+    /// Or a generated test-case scenario (with --seed).
+    #[arg(long, value_enum, conflicts_with = "scenarios")]
+    case: Option<CaseArg>,
+    /// Generator seed for --case.
+    #[arg(long, default_value_t = 15)]
+    seed: u64,
+    /// Scenario index in the file (or episode number for --case).
+    #[arg(long, default_value_t = 0)]
+    index: usize,
+    /// Planners to draw (SPEC as for eval). With --distribution, the first must be iqn:.
+    #[arg(long = "planner", required = true, value_name = "SPEC")]
+    planners: Vec<PlannerSpec>,
+    /// Output picture, .png or .svg.
+    #[arg(long, value_name = "FIG")]
+    out: PathBuf,
+    /// Draw the return distributions of the first planner's decision number STEP (0-based).
+    #[arg(long, value_name = "STEP")]
+    distribution: Option<u32>,
+    /// World semantics.
+    #[arg(long, value_enum, default_value = "compat")]
+    mode: ModeArg,
 }
 
 #[derive(Subcommand, Debug)]
@@ -115,6 +146,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Eval(args) => eval(args),
+        Command::Render(args) => render(args),
         Command::Weights { command: WeightsCommand::ImportJson { arch, input, out } } => import_json(arch, &input, &out),
     };
     match result {
@@ -137,21 +169,70 @@ fn import_json(arch: ArchArg, input: &Path, out: &Path) -> Result<(), Failure> {
     Ok(())
 }
 
-fn eval(args: EvalArgs) -> Result<(), Failure> {
-    let mode = match args.mode {
+fn mode_of(arg: ModeArg) -> Mode {
+    match arg {
         ModeArg::Compat => Mode::Compat,
         ModeArg::Strict => Mode::Strict,
+    }
+}
+
+fn test_case(case: CaseArg) -> (&'static str, TestCase) {
+    match case {
+        CaseArg::Tc1 => ("Test Case 1 (4 cores, 6 obstacles)", TestCase::Tc1),
+        CaseArg::Tc2 => ("Test Case 2 (8 cores, 10 obstacles)", TestCase::Tc2),
+    }
+}
+
+fn render(args: RenderArgs) -> Result<(), Failure> {
+    let mode = mode_of(args.mode);
+    let scenario = match (&args.scenarios, args.case) {
+        (Some(path), _) => {
+            let set = load_scenarios(path)?;
+            let count = set.scenarios.len();
+            set.scenarios
+                .into_iter()
+                .nth(args.index)
+                .ok_or_else(|| format!("{}: --index {} but the file has {count} scenarios", path.display(), args.index))?
+        }
+        (None, Some(case)) => generate_episode(&GenerationParams::paper_test(test_case(case).1), args.seed, args.index as u64),
+        (None, None) => return Err("give --scenarios FILE or --case tc1|tc2".into()),
     };
+    let planners: Vec<LoadedPlanner> = args.planners.iter().map(LoadedPlanner::load).collect::<Result<_, _>>()?;
+    if let Some(step) = args.distribution {
+        let first = planners.first().ok_or("no planner")?;
+        let picture = render::render_distribution(&scenario, first, mode, args.index as u64, step, &args.out)?;
+        eprintln!(
+            "wrote {}: decision {step}, phi {:.3}, action {} (greedy phi = 1 would take {})",
+            args.out.display(),
+            picture.phi,
+            picture.action,
+            picture.greedy_action
+        );
+    } else {
+        let records = render::render_scenario(&scenario, &planners, mode, args.index as u64, &args.out)?;
+        eprintln!("wrote {}", args.out.display());
+        for (planner, record) in planners.iter().zip(&records) {
+            eprintln!(
+                "  {}: {} after {} actions, energy {}",
+                planner.spec.text,
+                eddy_sim::protocol::outcome_name(record.outcome),
+                record.steps,
+                record.energy
+            );
+        }
+    }
+    Ok(())
+}
+
+fn eval(args: EvalArgs) -> Result<(), Failure> {
+    let mode = mode_of(args.mode);
     let planners: Vec<LoadedPlanner> = args.planners.iter().map(LoadedPlanner::load).collect::<Result<_, _>>()?;
     let mut sets: Vec<(String, Vec<Scenario>)> = Vec::new();
     if let Some(path) = &args.scenarios {
         sets.push((path.display().to_string(), load_scenarios(path)?.scenarios));
     } else {
         for case in &args.cases {
-            let (name, tc) = match case {
-                CaseArg::Tc1 => ("Test Case 1 (4 cores, 6 obstacles)", TestCase::Tc1),
-                CaseArg::Tc2 => ("Test Case 2 (8 cores, 10 obstacles)", TestCase::Tc2),
-            };
+            let (name, tc) = test_case(*case);
             let params = GenerationParams::paper_test(tc);
             let scenarios = (0..args.episodes as u64).map(|i| generate_episode(&params, args.seed, i)).collect();
             sets.push((format!("{name}, {} scenarios, seed {}", args.episodes, args.seed), scenarios));

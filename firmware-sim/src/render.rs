@@ -115,10 +115,10 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE)?;
-    let (area, bar) = root.split_horizontally(780);
+    let (area, bar) = root.split_horizontally(790);
     let (w, h) = (world.env().width, world.env().height);
     let mut chart = ChartBuilder::on(&area)
-        .caption("flow speed (m/s), obstacles and trajectories", ("sans-serif", 20))
+        .caption("vortex flow, obstacles (ring: collision distance) and trajectories", ("sans-serif", 20))
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(40)
@@ -169,6 +169,15 @@ where
             })
             .collect();
         chart.draw_series(std::iter::once(Polygon::new(poly, RGBColor(60, 60, 60).filled())))?;
+        // Where the vessel's centre collides: obstacle radius + robot radius.
+        let reach = obstacle.r + world.robot().r;
+        let ring: Vec<(f64, f64)> = (0..=48)
+            .map(|k| {
+                let a = k as f64 / 48.0 * std::f64::consts::TAU;
+                (obstacle.x + reach * a.cos(), obstacle.y + reach * a.sin())
+            })
+            .collect();
+        chart.draw_series(std::iter::once(PathElement::new(ring, RGBColor(60, 60, 60).mix(0.6).stroke_width(1))))?;
     }
     // Boundary of the map.
     chart.draw_series(std::iter::once(PathElement::new(
@@ -209,11 +218,17 @@ where
     let mut cb = ChartBuilder::on(&bar)
         .margin_top(45)
         .margin_bottom(45)
-        .margin_right(40)
+        .margin_right(10)
         .y_label_area_size(0)
-        .right_y_label_area_size(35)
+        .right_y_label_area_size(60)
         .build_cartesian_2d(0.0..1.0, 0.0..v_max)?;
-    cb.configure_mesh().disable_mesh().disable_x_axis().y_desc("m/s").draw()?;
+    cb.configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_desc("flow speed (m/s, clipped at 2)")
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 14))
+        .draw()?;
     cb.draw_series((0..100).map(|k| {
         let v = k as f64 / 100.0 * v_max;
         Rectangle::new([(0.0, v), (1.0, v + v_max / 100.0)], viridis(v / v_max).filled())
@@ -246,6 +261,8 @@ pub struct DistributionPicture {
     pub greedy_action: usize,
     /// Q values under the planner's phi.
     pub q: [f32; N_ACTIONS],
+    /// Q values at phi = 1 with the same taus.
+    pub greedy_q: [f32; N_ACTIONS],
 }
 
 /// Replays the IQN planner's episode to decision `step` and draws the 9 return
@@ -285,6 +302,7 @@ pub fn render_distribution(
         action: decision.action.index(),
         greedy_action: greedy_decision.action.index(),
         q: decision.q_values.unwrap_or([0.0; N_ACTIONS]),
+        greedy_q: greedy_decision.q_values.unwrap_or([0.0; N_ACTIONS]),
     };
     let greedy_quantiles = *greedy.quantiles();
     let args = (&picture, &quantiles, &taus, &greedy_quantiles);
@@ -315,8 +333,13 @@ where
         "decision {}: phi = {:.2} chooses {} (risk-aware); phi = 1 chooses {} (greedy)",
         picture.step, picture.phi, ACTION_NAMES[picture.action], ACTION_NAMES[picture.greedy_action]
     );
-    let (head, body) = root.split_vertically(40);
-    head.titled(&title, ("sans-serif", 20))?;
+    let (head, body) = root.split_vertically(62);
+    let (line1, line2) = head.split_vertically(34);
+    line1.titled(&title, ("sans-serif", 20))?;
+    line2.titled(
+        "quantile functions Z(a, t): black/red at t = tau * phi (risk-aware Q = their mean), blue at t = tau (greedy)",
+        ("sans-serif", 14),
+    )?;
     let panels = body.split_evenly((3, 3));
     let all = quantiles.iter().chain(greedy_quantiles.iter()).flatten().copied();
     let (lo, hi) = all.fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
@@ -328,16 +351,31 @@ where
             order.iter().map(|&j| (f64::from(quantiles[j][a]), f64::from(taus[j] * picture.phi))).collect();
         let greedy: Vec<(f64, f64)> = order.iter().map(|&j| (f64::from(greedy_quantiles[j][a]), f64::from(taus[j]))).collect();
         let chosen = a == picture.action;
+        let tag = match (chosen, a == picture.greedy_action) {
+            (true, true) => " [both]",
+            (true, false) => " [risk-aware]",
+            (false, true) => " [greedy]",
+            _ => "",
+        };
         let mut chart = ChartBuilder::on(panel)
             .caption(
-                format!("{}{}  Q = {:.1}", ACTION_NAMES[a], if chosen { " (chosen)" } else { "" }, picture.q[a]),
-                ("sans-serif", 15),
+                format!("{}{tag}: Q {:.1}, greedy {:.1}", ACTION_NAMES[a], picture.q[a], picture.greedy_q[a]),
+                ("sans-serif", 14),
             )
             .margin(6)
-            .x_label_area_size(22)
-            .y_label_area_size(30)
+            .x_label_area_size(30)
+            .y_label_area_size(34)
             .build_cartesian_2d(f64::from(lo - pad)..f64::from(hi + pad), 0.0..1.0)?;
-        chart.configure_mesh().x_labels(4).y_labels(3).label_style(("sans-serif", 11)).draw()?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_labels(5)
+            .y_labels(3)
+            .x_desc("return")
+            .y_desc("t")
+            .label_style(("sans-serif", 11))
+            .axis_desc_style(("sans-serif", 12))
+            .draw()?;
         chart.draw_series(LineSeries::new(greedy, BLUE.mix(0.5).stroke_width(2)))?;
         let colour = if chosen { RED } else { BLACK };
         chart.draw_series(LineSeries::new(scaled.clone(), colour.stroke_width(2)))?;
