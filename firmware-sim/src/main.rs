@@ -10,7 +10,7 @@ use eddy_core::Architecture;
 use eddy_sim::harness::LoopConfig;
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::protocol::{evaluate, summarise, tables, to_json};
-use eddy_sim::scenario_file::load_scenarios;
+use eddy_sim::scenario_file::{ScenarioSet, load_scenarios, write_scenario_list};
 use eddy_sim::{GenerationParams, Mode, Scenario, TestCase, generate_episode, render, weights_io};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -30,6 +30,21 @@ enum Command {
     /// Draw one scenario with every planner's trajectory (the paper's Fig. 1), or with
     /// --distribution STEP the 9 return distributions at one IQN decision (Fig. 5).
     Render(RenderArgs),
+    /// Write generated test-case scenarios to a scenario file ({"scenarios": [...]}).
+    Scenarios {
+        /// Test case.
+        #[arg(long, value_enum)]
+        case: CaseArg,
+        /// Number of scenarios.
+        #[arg(long, default_value_t = 500)]
+        episodes: usize,
+        /// Generator seed.
+        #[arg(long, default_value_t = 15)]
+        seed: u64,
+        /// Output file.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Weight file conversions.
     Weights {
         #[command(subcommand)]
@@ -147,6 +162,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Eval(args) => eval(args),
         Command::Render(args) => render(args),
+        Command::Scenarios { case, episodes, seed, out } => write_scenarios(case, episodes, seed, &out),
         Command::Weights { command: WeightsCommand::ImportJson { arch, input, out } } => import_json(arch, &input, &out),
     };
     match result {
@@ -183,6 +199,21 @@ fn test_case(case: CaseArg) -> (&'static str, TestCase) {
     }
 }
 
+fn generated(case: CaseArg, episodes: usize, seed: u64) -> Vec<Scenario> {
+    let params = GenerationParams::paper_test(test_case(case).1);
+    (0..episodes as u64).map(|i| generate_episode(&params, seed, i)).collect()
+}
+
+fn write_scenarios(case: CaseArg, episodes: usize, seed: u64, out: &Path) -> Result<(), Failure> {
+    let set = ScenarioSet {
+        description: Some(format!("{} scenarios of {}, eddy-sim generator seed {seed}", episodes, test_case(case).0)),
+        scenarios: generated(case, episodes, seed),
+    };
+    write_scenario_list(out, &set)?;
+    eprintln!("wrote {} ({episodes} scenarios)", out.display());
+    Ok(())
+}
+
 fn render(args: RenderArgs) -> Result<(), Failure> {
     let mode = mode_of(args.mode);
     let scenario = match (&args.scenarios, args.case) {
@@ -194,7 +225,7 @@ fn render(args: RenderArgs) -> Result<(), Failure> {
                 .nth(args.index)
                 .ok_or_else(|| format!("{}: --index {} but the file has {count} scenarios", path.display(), args.index))?
         }
-        (None, Some(case)) => generate_episode(&GenerationParams::paper_test(test_case(case).1), args.seed, args.index as u64),
+        (None, Some(case)) => generated(case, args.index + 1, args.seed).pop().ok_or("no scenario")?,
         (None, None) => return Err("give --scenarios FILE or --case tc1|tc2".into()),
     };
     let planners: Vec<LoadedPlanner> = args.planners.iter().map(LoadedPlanner::load).collect::<Result<_, _>>()?;
@@ -233,8 +264,8 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
     } else {
         for case in &args.cases {
             let (name, tc) = test_case(*case);
-            let params = GenerationParams::paper_test(tc);
-            let scenarios = (0..args.episodes as u64).map(|i| generate_episode(&params, args.seed, i)).collect();
+            let _ = tc;
+            let scenarios = generated(*case, args.episodes, args.seed);
             sets.push((format!("{name}, {} scenarios, seed {}", args.episodes, args.seed), scenarios));
         }
     }

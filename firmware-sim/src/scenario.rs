@@ -347,9 +347,9 @@ impl EnvConfig {
                     return false;
                 }
             } else {
-                if dis - 2.0 * r0 <= 0.0 {
-                    return false;
-                }
+                // As the authors' code: IEEE division, so cores less than 2 r0 apart give a
+                // negative speed and are accepted (a quirk kept for their scenario
+                // distribution), and exactly 2 r0 apart gives +inf and are refused.
                 let gamma_l = placed.gamma.max(core.gamma);
                 let gamma_s = placed.gamma.min(core.gamma);
                 let v_1 = gamma_l / (2.0 * PI * (dis - 2.0 * r0));

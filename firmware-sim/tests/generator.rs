@@ -38,7 +38,9 @@ fn check_rules(s: &Scenario) -> Result<(), String> {
                 }
             } else {
                 let (gl, gs) = (other.gamma.max(c.gamma), other.gamma.min(c.gamma));
-                if d <= 2.0 * R0 || gl / (2.0 * PI * (d - 2.0 * R0)) > 0.8 * gs / (2.0 * PI * R0) {
+                // The authors' rule literally: closer than 2 r0 the left side is negative,
+                // so such pairs are accepted (SPEC section 1).
+                if gl / (2.0 * PI * (d - 2.0 * R0)) > 0.8 * gs / (2.0 * PI * R0) {
                     return Err(format!("opposite-spin cores {i} and {j} too close ({d} m)"));
                 }
             }
