@@ -40,6 +40,7 @@ pub mod harness;
 pub mod planner_spec;
 pub mod protocol;
 pub mod render;
+pub mod replay;
 pub mod rng;
 pub mod scenario;
 pub mod scenario_file;

@@ -11,7 +11,7 @@ use eddy_sim::harness::LoopConfig;
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::protocol::{evaluate, summarise, tables, to_json};
 use eddy_sim::scenario_file::{ScenarioSet, load_scenarios, write_scenario_list};
-use eddy_sim::{GenerationParams, Mode, Scenario, TestCase, generate_episode, render, weights_io};
+use eddy_sim::{GenerationParams, Mode, Scenario, TestCase, generate_episode, render, replay, weights_io};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the
@@ -30,6 +30,9 @@ enum Command {
     /// Draw one scenario with every planner's trajectory (the paper's Fig. 1), or with
     /// --distribution STEP the 9 return distributions at one IQN decision (Fig. 5).
     Render(RenderArgs),
+    /// Time planners on the observations of real episodes (the same observations for all)
+    /// and print median, p99 and max nanoseconds per decision.
+    Bench(BenchArgs),
     /// Write generated test-case scenarios to a scenario file ({"scenarios": [...]}).
     Scenarios {
         /// Test case.
@@ -78,6 +81,23 @@ struct RenderArgs {
     /// World semantics.
     #[arg(long, value_enum, default_value = "compat")]
     mode: ModeArg,
+}
+
+#[derive(Args, Debug)]
+struct BenchArgs {
+    /// Planners to time (SPEC as for eval). The observations come from episodes driven by
+    /// the first one.
+    #[arg(long = "planner", required = true, value_name = "SPEC")]
+    planners: Vec<PlannerSpec>,
+    /// Scenario file whose episodes give the observations.
+    #[arg(long, value_name = "FILE")]
+    scenarios: PathBuf,
+    /// World semantics for the recorded episodes.
+    #[arg(long, value_enum, default_value = "compat")]
+    mode: ModeArg,
+    /// Write `{"planners": [{"planner", "decisions", "median_ns", "p99_ns", "max_ns"}, ...]}`.
+    #[arg(long, value_name = "OUT")]
+    json: Option<PathBuf>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -162,6 +182,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Eval(args) => eval(args),
         Command::Render(args) => render(args),
+        Command::Bench(args) => bench(args),
         Command::Scenarios { case, episodes, seed, out } => write_scenarios(case, episodes, seed, &out),
         Command::Weights { command: WeightsCommand::ImportJson { arch, input, out } } => import_json(arch, &input, &out),
     };
@@ -197,6 +218,37 @@ fn test_case(case: CaseArg) -> (&'static str, TestCase) {
         CaseArg::Tc1 => ("Test Case 1 (4 cores, 6 obstacles)", TestCase::Tc1),
         CaseArg::Tc2 => ("Test Case 2 (8 cores, 10 obstacles)", TestCase::Tc2),
     }
+}
+
+fn bench(args: BenchArgs) -> Result<(), Failure> {
+    let planners: Vec<LoadedPlanner> = args.planners.iter().map(LoadedPlanner::load).collect::<Result<_, _>>()?;
+    let scenarios = load_scenarios(&args.scenarios)?.scenarios;
+    let driver = planners.first().ok_or("no planner")?;
+    let observations = replay::record_observations(driver, &scenarios, mode_of(args.mode))?;
+    eprintln!(
+        "{} observations from {} episodes driven by {}",
+        observations.len(),
+        scenarios.len(),
+        driver.spec.text
+    );
+    let mut out = std::io::stdout().lock();
+    let width = planners.iter().map(|p| p.spec.text.len()).max().unwrap_or(7).max(7);
+    writeln!(out, "| {:width$} | decisions | median (ns) | p99 (ns) | max (ns) |", "planner")?;
+    writeln!(out, "|{}|---:|---:|---:|---:|", "-".repeat(width + 2))?;
+    let mut rows = Vec::new();
+    for planner in &planners {
+        let t = replay::time_planner(planner, &observations, 200)?;
+        writeln!(out, "| {:width$} | {} | {} | {} | {} |", planner.spec.text, t.decisions, t.median_ns, t.p99_ns, t.max_ns)?;
+        rows.push(serde_json::json!({
+            "planner": planner.spec.text, "decisions": t.decisions,
+            "median_ns": t.median_ns, "p99_ns": t.p99_ns, "max_ns": t.max_ns,
+        }));
+    }
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&serde_json::json!({ "planners": rows }))?)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(())
 }
 
 fn generated(case: CaseArg, episodes: usize, seed: u64) -> Vec<Scenario> {
