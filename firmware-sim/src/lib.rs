@@ -36,6 +36,7 @@
 //! ```
 
 pub mod action;
+pub mod fw_link;
 pub mod harness;
 pub mod planner_spec;
 pub mod protocol;

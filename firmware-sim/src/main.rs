@@ -11,7 +11,7 @@ use eddy_sim::harness::LoopConfig;
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::protocol::{evaluate, summarise, tables, to_json};
 use eddy_sim::scenario_file::{ScenarioSet, load_scenarios, write_scenario_list};
-use eddy_sim::{GenerationParams, Mode, Scenario, TestCase, generate_episode, render, replay, weights_io};
+use eddy_sim::{GenerationParams, Mode, Scenario, TestCase, fw_link, generate_episode, render, replay, weights_io};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the
@@ -139,9 +139,10 @@ enum ModeArg {
 
 #[derive(Args, Debug)]
 struct EvalArgs {
-    /// A planner: apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED]. Repeat for several.
-    #[arg(long = "planner", required = true, value_name = "SPEC")]
-    planners: Vec<PlannerSpec>,
+    /// A planner: apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED];
+    /// prefix fw: to run it inside the firmware on an emulated Cortex-M4 (QEMU). Repeat for several.
+    #[arg(long = "planner", required = true, value_name = "SPEC", value_parser = parse_entry)]
+    planners: Vec<Entry>,
     /// Test case(s) with generated scenarios: tc1 (4 cores, 6 obstacles), tc2 (8 cores, 10 obstacles).
     #[arg(long = "case", value_enum, conflicts_with = "scenarios", required_unless_present = "scenarios")]
     cases: Vec<CaseArg>,
@@ -171,6 +172,20 @@ struct EvalArgs {
     quiet: bool,
 }
 
+/// A planner on the command line: on the host, or inside the firmware (`fw:SPEC`).
+#[derive(Clone, Debug)]
+enum Entry {
+    Host(PlannerSpec),
+    Firmware { text: String, spec: PlannerSpec },
+}
+
+fn parse_entry(text: &str) -> Result<Entry, String> {
+    match fw_link::parse_fw_spec(text) {
+        Some(inner) => Ok(Entry::Firmware { text: text.to_owned(), spec: inner.map_err(|e| e.to_string())? }),
+        None => text.parse().map(Entry::Host).map_err(|e: eddy_sim::planner_spec::SpecError| e.to_string()),
+    }
+}
+
 fn default_threads() -> usize {
     std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
 }
@@ -184,7 +199,9 @@ fn main() -> ExitCode {
         Command::Render(args) => render(args),
         Command::Bench(args) => bench(args),
         Command::Scenarios { case, episodes, seed, out } => write_scenarios(case, episodes, seed, &out),
-        Command::Weights { command: WeightsCommand::ImportJson { arch, input, out } } => import_json(arch, &input, &out),
+        Command::Weights { command: WeightsCommand::ImportJson { arch, input, out } } => {
+            import_json(arch, &input, &out)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -225,12 +242,7 @@ fn bench(args: BenchArgs) -> Result<(), Failure> {
     let scenarios = load_scenarios(&args.scenarios)?.scenarios;
     let driver = planners.first().ok_or("no planner")?;
     let observations = replay::record_observations(driver, &scenarios, mode_of(args.mode))?;
-    eprintln!(
-        "{} observations from {} episodes driven by {}",
-        observations.len(),
-        scenarios.len(),
-        driver.spec.text
-    );
+    eprintln!("{} observations from {} episodes driven by {}", observations.len(), scenarios.len(), driver.spec.text);
     let mut out = std::io::stdout().lock();
     let width = planners.iter().map(|p| p.spec.text.len()).max().unwrap_or(7).max(7);
     writeln!(out, "| {:width$} | decisions | median (ns) | p99 (ns) | max (ns) |", "planner")?;
@@ -238,7 +250,11 @@ fn bench(args: BenchArgs) -> Result<(), Failure> {
     let mut rows = Vec::new();
     for planner in &planners {
         let t = replay::time_planner(planner, &observations, 200)?;
-        writeln!(out, "| {:width$} | {} | {} | {} | {} |", planner.spec.text, t.decisions, t.median_ns, t.p99_ns, t.max_ns)?;
+        writeln!(
+            out,
+            "| {:width$} | {} | {} | {} | {} |",
+            planner.spec.text, t.decisions, t.median_ns, t.p99_ns, t.max_ns
+        )?;
         rows.push(serde_json::json!({
             "planner": planner.spec.text, "decisions": t.decisions,
             "median_ns": t.median_ns, "p99_ns": t.p99_ns, "max_ns": t.max_ns,
@@ -272,10 +288,9 @@ fn render(args: RenderArgs) -> Result<(), Failure> {
         (Some(path), _) => {
             let set = load_scenarios(path)?;
             let count = set.scenarios.len();
-            set.scenarios
-                .into_iter()
-                .nth(args.index)
-                .ok_or_else(|| format!("{}: --index {} but the file has {count} scenarios", path.display(), args.index))?
+            set.scenarios.into_iter().nth(args.index).ok_or_else(|| {
+                format!("{}: --index {} but the file has {count} scenarios", path.display(), args.index)
+            })?
         }
         (None, Some(case)) => generated(case, args.index + 1, args.seed).pop().ok_or("no scenario")?,
         (None, None) => return Err("give --scenarios FILE or --case tc1|tc2".into()),
@@ -309,7 +324,22 @@ fn render(args: RenderArgs) -> Result<(), Failure> {
 
 fn eval(args: EvalArgs) -> Result<(), Failure> {
     let mode = mode_of(args.mode);
-    let planners: Vec<LoadedPlanner> = args.planners.iter().map(LoadedPlanner::load).collect::<Result<_, _>>()?;
+    let labels: Vec<String> = args
+        .planners
+        .iter()
+        .map(|e| match e {
+            Entry::Host(spec) => spec.text.clone(),
+            Entry::Firmware { text, .. } => text.clone(),
+        })
+        .collect();
+    // Host planners, with their position in the user's list.
+    let mut host: Vec<(usize, LoadedPlanner)> = Vec::new();
+    for (position, entry) in args.planners.iter().enumerate() {
+        if let Entry::Host(spec) = entry {
+            host.push((position, LoadedPlanner::load(spec)?));
+        }
+    }
+    let host_planners: Vec<LoadedPlanner> = host.iter().map(|(_, p)| p.clone()).collect();
     let mut sets: Vec<(String, Vec<Scenario>)> = Vec::new();
     if let Some(path) = &args.scenarios {
         sets.push((path.display().to_string(), load_scenarios(path)?.scenarios));
@@ -325,19 +355,50 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
     let mut all_json = Vec::new();
     let mut stdout = std::io::stdout().lock();
     for (title, scenarios) in &sets {
-        let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new((planners.len() * scenarios.len()) as u64) };
+        let bar = if args.quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::new((host_planners.len() * scenarios.len()) as u64)
+        };
         bar.set_style(
             ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes, {per_sec}, eta {eta}")
                 .unwrap_or_else(|_| ProgressStyle::default_bar())
                 .progress_chars("=> "),
         );
         bar.set_message(title.split(',').next().unwrap_or("eval").to_owned());
-        let results = evaluate(&planners, scenarios, mode, &config, args.threads, &|done| bar.set_position(done as u64))?;
+        let mut results =
+            evaluate(&host_planners, scenarios, mode, &config, args.threads, &|done| bar.set_position(done as u64))?;
         bar.finish_and_clear();
-        let summaries = summarise(&planners, &results);
+        for r in results.iter_mut() {
+            r.planner = host[r.planner].0;
+        }
+        let mut boards = vec![None; labels.len()];
+        for (position, entry) in args.planners.iter().enumerate() {
+            if let Entry::Firmware { text, spec } = entry {
+                if !args.quiet {
+                    eprintln!("{text}: running {} episodes inside QEMU ...", scenarios.len());
+                }
+                let fw = fw_link::evaluate_fw(
+                    spec,
+                    scenarios,
+                    mode,
+                    &config,
+                    args.threads,
+                    &fw_link::QemuOptions::default(),
+                )?;
+                results.extend(fw.results(position));
+                boards[position] = Some(fw.cost_json());
+            }
+        }
+        results.sort_by_key(|r| (r.planner, r.scenario));
+        let mut summaries = summarise(&labels, &results);
+        for (summary, board) in summaries.iter_mut().zip(boards) {
+            summary.board = board;
+        }
         let mode_name = if mode == Mode::Compat { "compat" } else { "strict" };
         writeln!(stdout, "{}", tables(&format!("{title}, {mode_name} mode"), &summaries))?;
-        all_json.push((title.clone(), to_json(&planners, &results, &summaries, (sets.len() > 1).then_some(title.as_str()))));
+        all_json
+            .push((title.clone(), to_json(&labels, &results, &summaries, (sets.len() > 1).then_some(title.as_str()))));
     }
     if let Some(path) = &args.json {
         let value = if all_json.len() == 1 {

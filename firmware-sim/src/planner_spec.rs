@@ -71,7 +71,8 @@ impl fmt::Display for SpecError {
 
 impl std::error::Error for SpecError {}
 
-const SPEC_HELP: &str = "expected apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED]";
+const SPEC_HELP: &str =
+    "expected apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED]";
 
 impl FromStr for PlannerSpec {
     type Err = SpecError;
@@ -85,13 +86,15 @@ impl FromStr for PlannerSpec {
                 Some(("dqn", path)) if !path.is_empty() => PlannerKind::Dqn { weights: PathBuf::from(path) },
                 Some(("iqn", rest)) => {
                     let mut parts = rest.split(',');
-                    let path = parts.next().filter(|p| !p.is_empty()).ok_or_else(|| err("missing weight file".into()))?;
+                    let path =
+                        parts.next().filter(|p| !p.is_empty()).ok_or_else(|| err("missing weight file".into()))?;
                     let (mut phi, mut taus) = (None, TauSpec::Paper);
                     for option in parts {
                         match option.split_once('=') {
                             Some(("phi", "adaptive")) => phi = None,
                             Some(("phi", value)) => {
-                                let v: f32 = value.parse().map_err(|_| err(format!("phi `{value}` is not a number")))?;
+                                let v: f32 =
+                                    value.parse().map_err(|_| err(format!("phi `{value}` is not a number")))?;
                                 if !(v > 0.0 && v <= 1.0) {
                                     return Err(err(format!("phi {v} is outside (0, 1]")));
                                 }
@@ -220,7 +223,17 @@ mod tests {
         assert_eq!("dqn:d.eddy".parse::<PlannerSpec>().unwrap().kind, PlannerKind::Dqn { weights: "d.eddy".into() });
         assert_eq!("apf".parse::<PlannerSpec>().unwrap().kind, PlannerKind::Apf);
         assert_eq!("ba".parse::<PlannerSpec>().unwrap().kind, PlannerKind::Bug);
-        for bad in ["", "iqn:", "iqn:w,phi=0", "iqn:w,phi=1.5", "iqn:w,phi=x", "iqn:w,taus=random:x", "iqn:w,foo=1", "dqn:", "pid"] {
+        for bad in [
+            "",
+            "iqn:",
+            "iqn:w,phi=0",
+            "iqn:w,phi=1.5",
+            "iqn:w,phi=x",
+            "iqn:w,taus=random:x",
+            "iqn:w,foo=1",
+            "dqn:",
+            "pid",
+        ] {
             let e = bad.parse::<PlannerSpec>().unwrap_err();
             assert!(e.0.contains(&format!("`{bad}`")), "{e}");
         }

@@ -114,7 +114,8 @@ fn run_one(
     mode: Mode,
     config: &LoopConfig,
 ) -> Result<EpisodeRecord, EvalError> {
-    let mut world = World::from_scenario(scenario, mode).map_err(|e| EvalError::Scenario { index, reason: e.to_string() })?;
+    let mut world =
+        World::from_scenario(scenario, mode).map_err(|e| EvalError::Scenario { index, reason: e.to_string() })?;
     let mut instance = planner
         .instantiate(index as u64)
         .map_err(|e| EvalError::Planner { spec: planner.spec.text.clone(), reason: e.to_string() })?;
@@ -146,6 +147,9 @@ pub struct Summary {
     pub timing: TimingSummary,
     /// Decisions that fell back to the safe action.
     pub fallbacks: u64,
+    /// For planners run inside the firmware (`fw:`): the board's cost figures
+    /// (`fw_link::FwEvaluation::cost_json`); `timing` is then the host's round trip.
+    pub board: Option<Value>,
 }
 
 /// Wilson score interval at 95 % (z = 1.96) for `k` successes out of `n`.
@@ -160,12 +164,12 @@ pub fn wilson95(k: usize, n: usize) -> (f64, f64) {
     ((centre - half).max(0.0), (centre + half).min(1.0))
 }
 
-/// The summary row of each planner.
-pub fn summarise(planners: &[LoadedPlanner], results: &[EpisodeResult]) -> Vec<Summary> {
-    planners
+/// The summary row of each planner; `labels[p]` names planner `p` of the results.
+pub fn summarise(labels: &[String], results: &[EpisodeResult]) -> Vec<Summary> {
+    labels
         .iter()
         .enumerate()
-        .map(|(p, planner)| {
+        .map(|(p, label)| {
             let mine: Vec<&EpisodeRecord> = results.iter().filter(|r| r.planner == p).map(|r| &r.record).collect();
             let n = mine.len();
             let count = |o: Outcome| mine.iter().filter(|r| r.outcome == o).count();
@@ -179,7 +183,7 @@ pub fn summarise(planners: &[LoadedPlanner], results: &[EpisodeResult]) -> Vec<S
             }
             let rate = |k: usize| if n == 0 { 0.0 } else { k as f64 / n as f64 };
             Summary {
-                planner: planner.spec.text.clone(),
+                planner: label.clone(),
                 episodes: n,
                 success: rate(wins.len()),
                 success_ci95: wilson95(wins.len(), n),
@@ -190,6 +194,7 @@ pub fn summarise(planners: &[LoadedPlanner], results: &[EpisodeResult]) -> Vec<S
                 energy: mean(&|r| r.energy),
                 timing: timing.summary(),
                 fallbacks: mine.iter().map(|r| u64::from(r.fallbacks)).sum(),
+                board: None,
             }
         })
         .collect()
@@ -210,7 +215,11 @@ pub fn tables(title: &str, summaries: &[Summary]) -> String {
         );
     }
     let _ = writeln!(out, "\n### Table III: decision time per action, {title}\n");
-    let _ = writeln!(out, "| {:width$} | decisions | mean (ms) | median (ms) | p99 (ms) | max (ms) | over budget |", "planner");
+    let _ = writeln!(
+        out,
+        "| {:width$} | decisions | mean (ms) | median (ms) | p99 (ms) | max (ms) | over budget |",
+        "planner"
+    );
     let _ = writeln!(out, "|{}|---:|---:|---:|---:|---:|---:|", "-".repeat(width + 2));
     for s in summaries {
         let t = &s.timing;
@@ -226,6 +235,37 @@ pub fn tables(title: &str, summaries: &[Summary]) -> String {
             ms(t.max_ns as f64),
             t.overruns
         );
+    }
+    let boards: Vec<(&Summary, &Value)> = summaries.iter().filter_map(|s| s.board.as_ref().map(|b| (s, b))).collect();
+    if !boards.is_empty() {
+        let _ = writeln!(
+            out,
+            "\n### Table III on the board: per decision inside the firmware (QEMU mps2-an386), {title}\n"
+        );
+        let _ = writeln!(
+            out,
+            "| {:width$} | decisions | unit | mean | max | ms at 168 MHz (mean / max) | margin to 3.36 M (mean / max) | over budget | stack (bytes) |",
+            "planner"
+        );
+        let _ = writeln!(out, "|{}|---:|---|---:|---:|---:|---:|---:|---:|", "-".repeat(width + 2));
+        for (s, b) in boards {
+            let f = |k: &str| b.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
+            let _ = writeln!(
+                out,
+                "| {:width$} | {} | {} | {:.0} | {:.0} | {:.2} / {:.2} | {:+.0} % / {:+.0} % | {} | {} |",
+                s.planner,
+                f("decisions"),
+                b.get("unit").and_then(Value::as_str).unwrap_or("?"),
+                f("mean"),
+                f("max"),
+                f("ms_at_168mhz_mean"),
+                f("ms_at_168mhz_max"),
+                100.0 * f("margin_mean"),
+                100.0 * f("margin_max"),
+                f("overruns"),
+                f("stack_high_water_bytes"),
+            );
+        }
     }
     out
 }
@@ -245,13 +285,13 @@ fn finite_or_null(x: f64) -> Value {
 }
 
 /// The `--json` layout: `{"episodes": [...], "summary": [...]}`; `case` labels each entry
-/// when several test cases run in one invocation.
-pub fn to_json(planners: &[LoadedPlanner], results: &[EpisodeResult], summaries: &[Summary], case: Option<&str>) -> Value {
+/// when several test cases run in one invocation; `labels[p]` names planner `p`.
+pub fn to_json(labels: &[String], results: &[EpisodeResult], summaries: &[Summary], case: Option<&str>) -> Value {
     let episodes: Vec<Value> = results
         .iter()
         .map(|r| {
             let mut e = json!({
-                "planner": planners.get(r.planner).map(|p| p.spec.text.as_str()).unwrap_or(""),
+                "planner": labels.get(r.planner).map(String::as_str).unwrap_or(""),
                 "scenario": r.scenario,
                 "outcome": outcome_name(r.record.outcome),
                 "steps": r.record.steps,
@@ -285,6 +325,9 @@ pub fn to_json(planners: &[LoadedPlanner], results: &[EpisodeResult], summaries:
                 },
                 "fallbacks": s.fallbacks,
             });
+            if let (Some(board), Some(map)) = (&s.board, v.as_object_mut()) {
+                map.insert("board".into(), board.clone());
+            }
             if let (Some(case), Some(map)) = (case, v.as_object_mut()) {
                 map.insert("case".into(), json!(case));
             }

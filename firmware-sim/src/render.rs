@@ -200,7 +200,8 @@ where
     for (k, (planner, record)) in planners.iter().zip(records).enumerate() {
         let colour = PLANNER_COLOURS[k % PLANNER_COLOURS.len()];
         let pts: Vec<(f64, f64)> = record.trajectory.iter().map(|p| (p[0], p[1])).collect();
-        let label = format!("{} ({}, {} actions)", short_label(&planner.spec.text), outcome_name(record.outcome), record.steps);
+        let label =
+            format!("{} ({}, {} actions)", short_label(&planner.spec.text), outcome_name(record.outcome), record.steps);
         chart
             .draw_series(std::iter::once(PathElement::new(pts, colour.stroke_width(3))))?
             .label(label)
@@ -294,7 +295,8 @@ pub fn render_distribution(
     let quantiles = *iqn.quantiles();
     let taus = *iqn.taus();
     let weights = planner.iqn_weights().ok_or_else(|| RenderError("no IQN weights".into()))?;
-    let mut greedy = IqnPlanner::new(weights, eddy_core::Risk::Fixed(1.0), eddy_core::TauSource::Custom(taus)).map_err(err)?;
+    let mut greedy =
+        IqnPlanner::new(weights, eddy_core::Risk::Fixed(1.0), eddy_core::TauSource::Custom(taus)).map_err(err)?;
     let greedy_decision = greedy.decide(&obs);
     let picture = DistributionPicture {
         step,
@@ -315,9 +317,8 @@ pub fn render_distribution(
     Ok(picture)
 }
 
-const ACTION_NAMES: [&str; N_ACTIONS] = [
-    "a-0.4 w-", "a-0.4 w0", "a-0.4 w+", "a0 w-", "a0 w0", "a0 w+", "a+0.4 w-", "a+0.4 w0", "a+0.4 w+",
-];
+const ACTION_NAMES: [&str; N_ACTIONS] =
+    ["a-0.4 w-", "a-0.4 w0", "a-0.4 w+", "a0 w-", "a0 w0", "a0 w+", "a+0.4 w-", "a+0.4 w0", "a+0.4 w+"];
 
 type Quantiles = [[f32; N_ACTIONS]; eddy_core::K];
 
@@ -349,7 +350,8 @@ where
         order.sort_by(|&i, &j| taus[i].total_cmp(&taus[j]));
         let scaled: Vec<(f64, f64)> =
             order.iter().map(|&j| (f64::from(quantiles[j][a]), f64::from(taus[j] * picture.phi))).collect();
-        let greedy: Vec<(f64, f64)> = order.iter().map(|&j| (f64::from(greedy_quantiles[j][a]), f64::from(taus[j]))).collect();
+        let greedy: Vec<(f64, f64)> =
+            order.iter().map(|&j| (f64::from(greedy_quantiles[j][a]), f64::from(taus[j]))).collect();
         let chosen = a == picture.action;
         let tag = match (chosen, a == picture.greedy_action) {
             (true, true) => " [both]",

@@ -41,7 +41,9 @@ impl fmt::Display for WeightsError {
         match self {
             WeightsError::Io { path, source } => write!(f, "{path}: {source}"),
             WeightsError::Decode { path, source } => write!(f, "{path}: {source}"),
-            WeightsError::StateDict { path, tensor, expected } => write!(f, "{path}: tensor `{tensor}`: expected {expected}"),
+            WeightsError::StateDict { path, tensor, expected } => {
+                write!(f, "{path}: tensor `{tensor}`: expected {expected}")
+            }
         }
     }
 }
@@ -71,7 +73,8 @@ pub fn file_architecture(path: &Path) -> Result<Option<Architecture>, WeightsErr
 pub fn load_eddy<W: NetworkWeights>(path: &Path, zeroed: fn() -> W) -> Result<Box<W>, WeightsError> {
     let bytes = read(path)?;
     let mut weights = Box::new(zeroed());
-    decode_into(&bytes, weights.as_mut()).map_err(|source| WeightsError::Decode { path: path.display().to_string(), source })?;
+    decode_into(&bytes, weights.as_mut())
+        .map_err(|source| WeightsError::Decode { path: path.display().to_string(), source })?;
     Ok(weights)
 }
 
@@ -88,18 +91,29 @@ pub fn load_dqn(path: &Path) -> Result<Box<DqnWeights>, WeightsError> {
 /// The weights of architecture `W` from a JSON state dict
 /// `{name: {"shape": [...], "data": [flat row-major numbers]}}` (values read as f64, then
 /// rounded to f32: exact for the reference files, which hold f32 values widened to f64).
-pub fn from_state_dict_json<W: NetworkWeights>(text: &str, path: &str, zeroed: fn() -> W) -> Result<Box<W>, WeightsError> {
-    let bad = |tensor: &str, expected: String| WeightsError::StateDict { path: path.to_owned(), tensor: tensor.to_owned(), expected };
+pub fn from_state_dict_json<W: NetworkWeights>(
+    text: &str,
+    path: &str,
+    zeroed: fn() -> W,
+) -> Result<Box<W>, WeightsError> {
+    let bad = |tensor: &str, expected: String| WeightsError::StateDict {
+        path: path.to_owned(),
+        tensor: tensor.to_owned(),
+        expected,
+    };
     let json: Value = serde_json::from_str(text).map_err(|e| bad("(file)", format!("a JSON object ({e})")))?;
     let mut weights = Box::new(zeroed());
     for spec in W::TENSORS {
         let tensor = json.get(spec.name).ok_or_else(|| bad(spec.name, "this key in the state dict".into()))?;
-        let want_shape: Vec<u64> = if spec.cols == 0 { vec![spec.rows.into()] } else { vec![spec.rows.into(), spec.cols.into()] };
-        let shape: Option<Vec<u64>> = tensor.get("shape").and_then(Value::as_array).map(|dims| dims.iter().filter_map(Value::as_u64).collect());
+        let want_shape: Vec<u64> =
+            if spec.cols == 0 { vec![spec.rows.into()] } else { vec![spec.rows.into(), spec.cols.into()] };
+        let shape: Option<Vec<u64>> =
+            tensor.get("shape").and_then(Value::as_array).map(|dims| dims.iter().filter_map(Value::as_u64).collect());
         if shape.as_ref() != Some(&want_shape) {
             return Err(bad(spec.name, format!("shape {want_shape:?}, found {shape:?}")));
         }
-        let data = tensor.get("data").and_then(Value::as_array).ok_or_else(|| bad(spec.name, "a `data` array".into()))?;
+        let data =
+            tensor.get("data").and_then(Value::as_array).ok_or_else(|| bad(spec.name, "a `data` array".into()))?;
         let values: Option<Vec<f32>> = data.iter().map(|v| v.as_f64().map(|x| x as f32)).collect();
         let values = values.ok_or_else(|| bad(spec.name, "numbers in `data`".into()))?;
         if let Some(i) = values.iter().position(|v| !v.is_finite()) {
@@ -112,7 +126,8 @@ pub fn from_state_dict_json<W: NetworkWeights>(text: &str, path: &str, zeroed: f
 
 /// Reads a JSON state dict file of architecture `arch` and returns the `.eddy` bytes.
 pub fn import_json(path: &Path, arch: Architecture) -> Result<Vec<u8>, WeightsError> {
-    let text = std::fs::read_to_string(path).map_err(|source| WeightsError::Io { path: path.display().to_string(), source })?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|source| WeightsError::Io { path: path.display().to_string(), source })?;
     let name = path.display().to_string();
     match arch {
         Architecture::Dqn => Ok(encode(from_state_dict_json(&text, &name, DqnWeights::zeroed)?.as_ref())),

@@ -28,15 +28,13 @@ use serde_json::Value;
 const RANDOM_SEEDS: u64 = 4;
 
 fn reference() -> PathBuf {
-    std::env::var("EDDY_PAPER_PROTOCOL").map(PathBuf::from).unwrap_or_else(|_| {
-        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference"))
-    })
+    std::env::var("EDDY_PAPER_PROTOCOL")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference")))
 }
 
 fn protocol_dir() -> PathBuf {
-    std::env::var("EDDY_PAPER_PROTOCOL")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| reference().join("paper_protocol"))
+    std::env::var("EDDY_PAPER_PROTOCOL").map(PathBuf::from).unwrap_or_else(|_| reference().join("paper_protocol"))
 }
 
 fn read(path: PathBuf) -> String {
@@ -81,8 +79,10 @@ fn load_authors(files: &[&str]) -> Authors {
 fn weights() -> (Arc<IqnWeights>, Arc<DqnWeights>) {
     let iqn_path = reference().join("iqn_seed3/iqn_seed3_weights.json");
     let dqn_path = reference().join("dqn_seed3/dqn_seed3_weights.json");
-    let iqn = from_state_dict_json(&read(iqn_path.clone()), &iqn_path.display().to_string(), IqnWeights::zeroed).unwrap();
-    let dqn = from_state_dict_json(&read(dqn_path.clone()), &dqn_path.display().to_string(), DqnWeights::zeroed).unwrap();
+    let iqn =
+        from_state_dict_json(&read(iqn_path.clone()), &iqn_path.display().to_string(), IqnWeights::zeroed).unwrap();
+    let dqn =
+        from_state_dict_json(&read(dqn_path.clone()), &dqn_path.display().to_string(), DqnWeights::zeroed).unwrap();
     (Arc::from(iqn), Arc::from(dqn))
 }
 
@@ -106,8 +106,14 @@ fn deterministic_planners_match_the_authors_episode_by_episode() {
         (LoadedPlanner::classic(PlannerKind::Bug), "BA"),
         (LoadedPlanner::from_iqn("iqn adaptive", iqn.clone(), None, TauSpec::Paper), "adaptive_IQN paper taus"),
     ];
-    for (phi, key) in [(0.25, "IQN_0.25 paper taus"), (0.5, "IQN_0.5 paper taus"), (0.75, "IQN_0.75 paper taus"), (1.0, "IQN_1.0 paper taus")] {
-        planners.push((LoadedPlanner::from_iqn(&format!("iqn phi={phi}"), iqn.clone(), Some(phi), TauSpec::Paper), key));
+    for (phi, key) in [
+        (0.25, "IQN_0.25 paper taus"),
+        (0.5, "IQN_0.5 paper taus"),
+        (0.75, "IQN_0.75 paper taus"),
+        (1.0, "IQN_1.0 paper taus"),
+    ] {
+        planners
+            .push((LoadedPlanner::from_iqn(&format!("iqn phi={phi}"), iqn.clone(), Some(phi), TauSpec::Paper), key));
     }
     let loaded: Vec<LoadedPlanner> = planners.iter().map(|(p, _)| p.clone()).collect();
     let mut report = String::new();
@@ -131,7 +137,10 @@ fn deterministic_planners_match_the_authors_episode_by_episode() {
                     same_actions += 1;
                 }
                 if (r.record.outcome, r.record.steps) != (o, s) {
-                    differing.push(format!("{} (ours {:?}/{}, authors {:?}/{})", r.scenario, r.record.outcome, r.record.steps, o, s));
+                    differing.push(format!(
+                        "{} (ours {:?}/{}, authors {:?}/{})",
+                        r.scenario, r.record.outcome, r.record.steps, o, s
+                    ));
                 }
             }
             let agree = mine.len() - differing.len();
@@ -168,7 +177,9 @@ fn random_tau_iqn_success_agrees_statistically() {
         let authors = load_authors(&[&format!("results_{case}.json")]);
         for (phi, key) in [(None, "adaptive_IQN"), (Some(1.0), "IQN_1.0")] {
             let planners: Vec<LoadedPlanner> = (0..RANDOM_SEEDS)
-                .map(|seed| LoadedPlanner::from_iqn(&format!("{key} random:{seed}"), iqn.clone(), phi, TauSpec::Random(seed)))
+                .map(|seed| {
+                    LoadedPlanner::from_iqn(&format!("{key} random:{seed}"), iqn.clone(), phi, TauSpec::Random(seed))
+                })
                 .collect();
             let results = run(&planners, case);
             let ours = results.iter().filter(|r| r.record.outcome == Outcome::Goal).count();

@@ -1,0 +1,375 @@
+//! Firmware in the loop: the planners inside QEMU decide exactly as the host's eddy-core.
+//!
+//! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target; the images are built by
+//! `fw_link::build_image` (cached by weight CRC). The authors' JSON weights are converted to
+//! `.eddy` files under the firmware target directory at run time (never committed);
+//! `EDDY_IQN_WEIGHTS_JSON`, `EDDY_DQN_WEIGHTS_JSON` and `EDDY_PARITY_SCENARIOS` point the
+//! tests at other files of the same formats, `EDDY_PARITY_EPISODES` changes the count.
+//!
+//! `cargo test --release -p eddy-sim --test firmware_parity -- --ignored --nocapture
+//! instruction_budget_report` prints the per-planner instruction table of the firmware
+//! README (20 episodes per planner, a few minutes).
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use eddy_core::{Action, Architecture, Decision, Observation, Planner};
+use eddy_link::{
+    ConfigRejection, CostUnit, ErrorCode, FallbackReason, MAX_FRAME, Message, PlannerConfig, PlannerKind, RiskConfig,
+    TauConfig, WeightsFault, WeightsState, encode_frame, kind,
+};
+use eddy_sim::fw_link::{
+    BUDGET_CYCLES, Board, CostSummary, FirmwarePlanner, FwError, QemuOptions, build_image, check_weights, evaluate_fw,
+    firmware_target_dir, planner_config,
+};
+use eddy_sim::harness::{LoopConfig, run_episode};
+use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
+use eddy_sim::scenario::Scenario;
+use eddy_sim::scenario_file::load_scenario_list;
+use eddy_sim::weights_io;
+use eddy_sim::world::{Mode, World};
+
+/// The tolerance on Q values (relative); the board is in fact bit-identical.
+const Q_RELATIVE_TOLERANCE: f64 = 1e-6;
+
+fn reference(var: &str, file: &str) -> PathBuf {
+    std::env::var_os(var)
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/reference").join(file))
+}
+
+/// The authors' weights as `.eddy` files, converted once per test binary.
+fn weight_files() -> &'static (PathBuf, PathBuf) {
+    static FILES: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
+    FILES.get_or_init(|| {
+        let dir = firmware_target_dir().join("test-weights");
+        std::fs::create_dir_all(&dir).expect("weights directory");
+        let convert = |var: &str, json: &str, arch: Architecture, name: &str| {
+            let source = reference(var, json);
+            let bytes = weights_io::import_json(&source, arch).unwrap_or_else(|e| panic!("{e}"));
+            let path = dir.join(name);
+            if std::fs::read(&path).ok().as_deref() != Some(bytes.as_slice()) {
+                weights_io::write_atomic(&path, &bytes).unwrap_or_else(|e| panic!("{e}"));
+            }
+            path
+        };
+        (
+            convert("EDDY_IQN_WEIGHTS_JSON", "iqn_seed3/iqn_seed3_weights.json", Architecture::Iqn, "iqn_seed3.eddy"),
+            convert("EDDY_DQN_WEIGHTS_JSON", "dqn_seed3/dqn_seed3_weights.json", Architecture::Dqn, "dqn_seed3.eddy"),
+        )
+    })
+}
+
+fn scenarios() -> Vec<Scenario> {
+    let path = reference("EDDY_PARITY_SCENARIOS", "paper_protocol/scenarios_tc1.json");
+    let set = load_scenario_list(&path).unwrap_or_else(|e| panic!("{e}"));
+    let n = std::env::var("EDDY_PARITY_EPISODES").ok().and_then(|v| v.parse().ok()).unwrap_or(20);
+    set.scenarios.into_iter().take(n).collect()
+}
+
+/// Runs the host planner next to the board's on every observation and records differences.
+struct Lockstep<'a> {
+    board: &'a mut FirmwarePlanner,
+    host: Box<dyn Planner + 'a>,
+    decisions: u64,
+    max_relative_q: f64,
+    mismatches: Vec<String>,
+}
+
+fn relative(a: f32, b: f32) -> f64 {
+    let (a, b) = (f64::from(a), f64::from(b));
+    if a == b { 0.0 } else { (a - b).abs() / a.abs().max(b.abs()) }
+}
+
+impl Planner for Lockstep<'_> {
+    fn decide(&mut self, obs: &Observation) -> Decision {
+        let host = self.host.decide(obs);
+        let board = self.board.decide(obs);
+        self.decisions += 1;
+        let mut differs = host.action != board.action || host.fallback != board.fallback;
+        differs |= host.phi.map(f32::to_bits) != board.phi.map(f32::to_bits);
+        match (host.q_values, board.q_values) {
+            (Some(h), Some(b)) => {
+                for (x, y) in h.iter().zip(b.iter()) {
+                    let r = relative(*x, *y);
+                    self.max_relative_q = self.max_relative_q.max(r);
+                    differs |= r > Q_RELATIVE_TOLERANCE;
+                }
+            }
+            (None, None) => {}
+            _ => differs = true,
+        }
+        if differs && self.mismatches.len() < 10 {
+            self.mismatches.push(format!("decision {}: host {host:?}, board {board:?}", self.decisions));
+        }
+        board
+    }
+}
+
+struct Parity {
+    decisions: u64,
+    max_relative_q: f64,
+    costs: Vec<u32>,
+}
+
+/// Every episode of `scenarios` with `spec` decided on the board, the host's planner
+/// checked against it at every step.
+fn parity(spec_text: &str, scenarios: &[Scenario]) -> Parity {
+    let spec: PlannerSpec = spec_text.parse().unwrap_or_else(|e| panic!("{e}"));
+    let loaded = LoadedPlanner::load(&spec).unwrap_or_else(|e| panic!("{e}"));
+    let mut board = FirmwarePlanner::for_spec(&spec, &QemuOptions::default()).unwrap_or_else(|e| panic!("{e}"));
+    let config = LoopConfig::default();
+    let mut result = Parity { decisions: 0, max_relative_q: 0.0, costs: Vec::new() };
+    for (index, scenario) in scenarios.iter().enumerate() {
+        board.configure(planner_config(&spec, index as u64)).unwrap_or_else(|e| panic!("{e}"));
+        let host = loaded.instantiate(index as u64).expect("host planner");
+        let mut world = World::from_scenario(scenario, Mode::Compat).expect("scenario");
+        let mut lockstep =
+            Lockstep { board: &mut board, host, decisions: 0, max_relative_q: 0.0, mismatches: Vec::new() };
+        let record = run_episode(&mut world, &mut lockstep, &config);
+        let (decisions, max_rel) = (lockstep.decisions, lockstep.max_relative_q);
+        let mismatches = std::mem::take(&mut lockstep.mismatches);
+        drop(lockstep);
+        if let Some(e) = board.take_error() {
+            panic!("{spec_text}, episode {index}: link failure: {e}");
+        }
+        assert!(mismatches.is_empty(), "{spec_text}, episode {index}:\n{}", mismatches.join("\n"));
+        assert_eq!(record.fallbacks, 0, "{spec_text}, episode {index}");
+        result.decisions += decisions;
+        result.max_relative_q = result.max_relative_q.max(max_rel);
+        result.costs.extend(board.take_costs());
+    }
+    let stats = board.board().stats().expect("stats");
+    assert_eq!(u64::from(stats.decisions), result.decisions);
+    board.into_board().shutdown().expect("shutdown");
+    result
+}
+
+fn report(spec: &str, p: &Parity, episodes: usize) {
+    let s = CostSummary::of(&p.costs);
+    eprintln!(
+        "{spec}: {episodes} episodes, {} decisions equal to the host (max relative |dQ| {:e}); instructions mean {:.0}, max {}, over budget {}",
+        p.decisions, p.max_relative_q, s.mean, s.max, s.overruns
+    );
+}
+
+#[test]
+fn iqn_on_the_board_decides_like_the_host() {
+    let (iqn, _) = weight_files();
+    let scenarios = scenarios();
+    assert!(scenarios.len() >= 20 || std::env::var_os("EDDY_PARITY_EPISODES").is_some());
+    // Two boards at once: grid taus with adaptive phi, seeded random taus with a fixed phi.
+    let specs = [format!("iqn:{},taus=grid", iqn.display()), format!("iqn:{},phi=0.5,taus=random:7", iqn.display())];
+    std::thread::scope(|scope| {
+        let runs: Vec<_> = specs.iter().map(|spec| (spec, scope.spawn(|| parity(spec, &scenarios)))).collect();
+        for (spec, run) in runs {
+            let p = run.join().expect("parity thread");
+            report(spec, &p, scenarios.len());
+            assert!(p.decisions > 20 * scenarios.len() as u64);
+        }
+    });
+}
+
+#[test]
+fn dqn_apf_and_bug_on_the_board_decide_like_the_host() {
+    let (_, dqn) = weight_files();
+    let scenarios = scenarios();
+    let few = &scenarios[..scenarios.len().min(5)];
+    let dqn_spec = format!("dqn:{}", dqn.display());
+    std::thread::scope(|scope| {
+        let dqn_run = scope.spawn(|| parity(&dqn_spec, few));
+        for spec in ["apf", "ba"] {
+            let p = parity(spec, few);
+            report(spec, &p, few.len());
+        }
+        report(&dqn_spec, &dqn_run.join().expect("dqn thread"), few.len());
+    });
+}
+
+fn boot(iqn: Option<&Path>, dqn: Option<&Path>) -> Board {
+    let image = build_image(iqn, dqn).unwrap_or_else(|e| panic!("{e}"));
+    Board::spawn_qemu(&image, &QemuOptions::default()).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn device_error(result: Result<Message, FwError>) -> (ErrorCode, u32) {
+    match result {
+        Ok(Message::Error(e)) | Err(FwError::Device { error: e, .. }) => (e.code, e.detail),
+        other => panic!("expected an ERROR frame, got {other:?}"),
+    }
+}
+
+#[test]
+fn corrupt_weights_are_reported_and_the_board_holds_the_safe_action() {
+    let (iqn, _) = weight_files();
+    let mut bytes = std::fs::read(iqn).expect("iqn file");
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0x40; // one payload bit: only the CRC can tell
+    let corrupt = firmware_target_dir().join("test-weights").join("iqn_corrupt.eddy");
+    weights_io::write_atomic(&corrupt, &bytes).expect("write");
+    let mut board = boot(Some(&corrupt), None);
+
+    let status = board.boot_status().iqn;
+    assert!(
+        matches!(status.state, WeightsState::Invalid(WeightsFault::Decode(eddy_core::DecodeError::Checksum { .. }))),
+        "{status:?}"
+    );
+    assert_eq!(status.architecture, Architecture::Iqn.id(), "the header is intact, only the payload is not");
+    assert_eq!((board.boot_status().dqn.state, board.boot_status().dqn.architecture), (WeightsState::Absent, 0));
+    let refusal = check_weights(board.boot_status(), Some(&corrupt), None).unwrap_err().to_string();
+    assert!(refusal.contains("refused its IQN weights"), "{refusal}");
+    let other = check_weights(board.boot_status(), Some(iqn), None).unwrap_err().to_string();
+    assert!(other.contains("embeds other IQN weights"), "{other}");
+
+    let iqn_config = PlannerConfig { planner: PlannerKind::Iqn, risk: RiskConfig::Adaptive, taus: TauConfig::Paper };
+    let (code, detail) = device_error(board.request(&Message::Config(iqn_config)));
+    assert_eq!((code, detail), (ErrorCode::ConfigRejected, ConfigRejection::WeightsInvalid as u32));
+    let mut obs = Observation::ZERO;
+    obs.goal = [30.0, 30.0];
+    let held = board.decide(&obs).expect("decision");
+    assert_eq!(held.action, Action::SAFE.index() as u8);
+    assert_eq!(held.fallback, Some(FallbackReason::WeightsInvalid));
+    let dqn_config = PlannerConfig { planner: PlannerKind::Dqn, ..iqn_config };
+    let (code, detail) = device_error(board.request(&Message::Config(dqn_config)));
+    assert_eq!((code, detail), (ErrorCode::ConfigRejected, ConfigRejection::WeightsAbsent as u32));
+
+    // The classical planners need no weights and still work.
+    board.configure(PlannerConfig { planner: PlannerKind::Apf, ..iqn_config }).expect("apf");
+    let apf = board.decide(&obs).expect("decision");
+    assert_eq!(apf.fallback, None);
+    board.shutdown().expect("shutdown");
+}
+
+#[test]
+fn bad_frames_get_error_frames_never_silence() {
+    let mut board = boot(None, None);
+    assert_eq!(board.boot_status().iqn.state, WeightsState::Absent);
+    let mut obs = Observation::ZERO;
+    obs.goal = [30.0, 30.0];
+
+    // Before any CONFIG the board holds the safe action.
+    let held = board.decide(&obs).expect("decision");
+    assert_eq!((held.action, held.fallback), (Action::SAFE.index() as u8, Some(FallbackReason::NotConfigured)));
+
+    let unsolicited = |board: &mut Board, bytes: &[u8]| -> ErrorCode {
+        board.write(bytes).expect("write");
+        match board.next_frame("an ERROR frame") {
+            Ok((0xFFFF, Message::Error(e))) => e.code,
+            other => panic!("expected an unsolicited ERROR, got {other:?}"),
+        }
+    };
+    // Garbage, an overlong run, a flipped bit, a truncated frame.
+    assert_eq!(unsolicited(&mut board, &[0x01, 0x00]), ErrorCode::BadLength);
+    assert_eq!(
+        unsolicited(&mut board, &[0x55; 1000].iter().copied().chain([0]).collect::<Vec<_>>()),
+        ErrorCode::BadLength
+    );
+    assert_eq!(unsolicited(&mut board, &[0x05, 1, 2, 3, 0x00]), ErrorCode::BadEncoding);
+    let mut wire = [0u8; MAX_FRAME];
+    let n = Message::Observation(obs.to_array()).encode_frame(40, &mut wire).expect("frame");
+    let mut flipped = wire[..n].to_vec();
+    flipped[20] ^= 0x01;
+    assert_eq!(unsolicited(&mut board, &flipped), ErrorCode::BadCrc);
+    let mut truncated = wire[..n - 10].to_vec();
+    truncated.push(0);
+    assert!(matches!(
+        unsolicited(&mut board, &truncated),
+        ErrorCode::BadCrc | ErrorCode::BadLength | ErrorCode::BadEncoding
+    ));
+
+    // Valid frames the board cannot use: unknown type, a reply type, a bad payload, a gap.
+    let seq_now = |board: &mut Board| match board.request(&Message::HelloRequest) {
+        Ok(Message::Hello(_)) => {}
+        other => panic!("{other:?}"),
+    };
+    seq_now(&mut board);
+    let raw = |board: &mut Board, kind: u8, seq: u16, payload: &[u8]| -> (u16, ErrorCode, u32) {
+        let mut wire = [0u8; MAX_FRAME];
+        let n = encode_frame(kind, seq, payload, &mut wire).expect("frame");
+        board.write(&wire[..n]).expect("write");
+        match board.next_frame("an ERROR reply") {
+            Ok((seq, Message::Error(e))) => (seq, e.code, e.detail),
+            other => panic!("expected an ERROR reply, got {other:?}"),
+        }
+    };
+    // The host's counter is at 2 (decide, hello); the board expects 3 next.
+    assert_eq!(raw(&mut board, 0x42, 3, &[]), (3, ErrorCode::UnknownType, 0x42));
+    assert_eq!(raw(&mut board, kind::DECISION, 4, &[0; 47]), (4, ErrorCode::Unexpected, u32::from(kind::DECISION)));
+    assert_eq!(
+        raw(&mut board, kind::OBSERVATION, 5, &[0; 7]),
+        (5, ErrorCode::BadPayload, u32::from(kind::OBSERVATION))
+    );
+    let gap = raw(&mut board, kind::HELLO_REQUEST, 9, &[]);
+    assert_eq!((gap.0, gap.1), (9, ErrorCode::SequenceGap));
+    assert_eq!(eddy_link::SequenceGap::from_detail(gap.2), eddy_link::SequenceGap { expected: 6, got: 9 });
+    // The board expects 10 now; the host's own counter says 3: its next request is a gap too,
+    // after which both agree again.
+    let (code, _) = device_error(board.request(&Message::HelloRequest));
+    assert_eq!(code, ErrorCode::SequenceGap);
+    seq_now(&mut board);
+
+    // Non-finite input, a bad phi: defined answers.
+    board
+        .configure(PlannerConfig { planner: PlannerKind::Bug, risk: RiskConfig::Adaptive, taus: TauConfig::Paper })
+        .expect("bug");
+    let mut nan = obs;
+    nan.sonar[3] = [f32::NAN, 1.0];
+    let fallback = board.decide(&nan).expect("decision");
+    assert_eq!(
+        (fallback.action, fallback.fallback),
+        (Action::SAFE.index() as u8, Some(FallbackReason::NonFiniteObservation))
+    );
+    let bad_phi = PlannerConfig { planner: PlannerKind::Iqn, risk: RiskConfig::Fixed(1.5), taus: TauConfig::Grid };
+    let (code, detail) = device_error(board.request(&Message::Config(bad_phi)));
+    assert_eq!((code, detail), (ErrorCode::ConfigRejected, ConfigRejection::WeightsAbsent as u32));
+
+    let stats = board.stats().expect("stats");
+    assert!(stats.frames_bad >= 10, "{stats:?}");
+    assert!(stats.stack_used > 0 && stats.stack_used < stats.stack_size, "{stats:?}");
+    board.shutdown().expect("shutdown");
+}
+
+/// The figures of the firmware README: every planner on 20 paper-protocol episodes inside
+/// QEMU, instructions per decision. Slow (minutes): run on demand.
+#[test]
+#[ignore = "minutes of emulation; run on demand for the README's table"]
+fn instruction_budget_report() {
+    let (iqn, dqn) = weight_files();
+    let scenarios = scenarios();
+    let specs = [
+        format!("iqn:{}", iqn.display()),
+        format!("iqn:{},phi=1.0", iqn.display()),
+        format!("iqn:{},phi=0.25", iqn.display()),
+        format!("iqn:{},taus=random:7", iqn.display()),
+        format!("dqn:{}", dqn.display()),
+        "apf".to_owned(),
+        "ba".to_owned(),
+    ];
+    let names =
+        ["IQN adaptive (paper taus)", "IQN phi=1.0", "IQN phi=0.25", "IQN adaptive (random taus)", "DQN", "APF", "BA"];
+    eprintln!(
+        "| planner | decisions | instr. mean | instr. max | ms at 168 MHz (mean / max) | margin to 3.36 M (mean / max) | over budget | stack bytes |"
+    );
+    eprintln!("|---|---|---|---|---|---|---|---|");
+    for (spec, name) in specs.iter().zip(names) {
+        let spec: PlannerSpec = spec.parse().expect("spec");
+        let eval = evaluate_fw(&spec, &scenarios, Mode::Compat, &LoopConfig::default(), 2, &QemuOptions::default())
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(eval.cost_unit, CostUnit::Instructions);
+        let s = eval.summary();
+        assert_eq!(eval.results(0).len(), scenarios.len());
+        assert_eq!(eval.cost_json()["max"], s.max);
+        eprintln!(
+            "| {name} | {} | {:.0} | {} | {:.2} / {:.2} | {:+.0} % / {:+.0} % | {} | {} |",
+            s.decisions,
+            s.mean,
+            s.max,
+            CostSummary::ms_at_168mhz(s.mean),
+            CostSummary::ms_at_168mhz(f64::from(s.max)),
+            100.0 * s.margin_mean(),
+            100.0 * s.margin_max(),
+            s.overruns,
+            eval.stack_used
+        );
+    }
+    eprintln!("budget: {BUDGET_CYCLES} cycles per decision (20 ms at 168 MHz); instructions are not cycles");
+}

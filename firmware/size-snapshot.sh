@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Writes firmware/SIZES.txt: flash and static RAM of every image variant, for review to diff.
+# Sizes do not depend on the weight values (fixed layout), so the snapshot embeds all-zero
+# weights (EDDY_FW_IQN=zeros, see build.rs) and needs no trained model.
+#   usage: firmware/size-snapshot.sh            (needs llvm-size or arm-none-eabi-size)
+# The stack high-water mark is a run-time figure (painted stack, STATS frame): see README.md.
+set -euo pipefail
+cd "$(dirname "$0")"
+export CARGO_TARGET_DIR="${EDDY_FW_TARGET_DIR:-$PWD/../target/firmware}/size-snapshot"
+size_tool=$(command -v llvm-size || command -v arm-none-eabi-size || true)
+if [ -z "$size_tool" ]; then
+  echo "size-snapshot.sh: needs llvm-size (apt-get install llvm) or arm-none-eabi-size" >&2
+  exit 1
+fi
+elf="$CARGO_TARGET_DIR/thumbv7em-none-eabihf/release/eddy-firmware"
+out=SIZES.txt.partial
+{
+  echo "# eddy-firmware image sizes, bytes (firmware/size-snapshot.sh; rustc $(rustc --version | cut -d' ' -f2))"
+  echo "# flash = .vector_table + .text + .rodata + .data; static RAM = .data + .bss + .uninit"
+  echo "# (the stack comes on top: high-water mark in README.md, measured by painting the stack)"
+  printf '%-34s %8s %8s %8s %6s %6s %8s %10s\n' variant vector text rodata data bss flash static_ram
+  for variant in "mps2-an386 no-weights::" "mps2-an386 iqn+dqn::zeros" "stm32f4 no-weights:--features=stm32f4:" "stm32f4 iqn+dqn:--features=stm32f4:zeros"; do
+    name=${variant%%:*}; rest=${variant#*:}; features=${rest%%:*}; weights=${rest#*:}
+    # shellcheck disable=SC2086
+    EDDY_FW_IQN=$weights EDDY_FW_DQN=$weights cargo build --release --quiet $features
+    "$size_tool" -A "$elf" | awk -v name="$name" '
+      $1 == ".vector_table" { v = $2 } $1 == ".text" { t = $2 } $1 == ".rodata" { r = $2 }
+      $1 == ".data" { d = $2 } $1 == ".bss" { b = $2 } $1 == ".uninit" { u = $2 }
+      END { printf "%-34s %8d %8d %8d %6d %6d %8d %10d\n", name, v, t, r, d, b, v + t + r + d, d + b + u }'
+  done
+  echo "# of which the weights (two copies each: the .eddy blob and the decoded static):"
+  echo "#   IQN 35,785 params = 143,140 B per copy; DQN 27,650 params = 110,600 B per copy"
+} > "$out"
+mv "$out" SIZES.txt
+cat SIZES.txt

@@ -1,0 +1,106 @@
+//! Everything that touches the hardware, and the only module allowed `unsafe` (the crate
+//! root denies it): fixed-address device registers ([`Reg`]), the painted-stack scan, the
+//! hard-fault handler. The rest of the firmware is safe Rust over [`board`].
+//!
+//! Counting ([`Stopwatch`]): on QEMU, SysTick on the core clock under `-icount shift=0`
+//! ticks once per 40 executed instructions (mps2-an386's 25 MHz against icount's 1 ns per
+//! instruction), so the cost unit is instructions, at a resolution of 40. On silicon, the
+//! DWT cycle counter gives cycles (it reads 0 under QEMU).
+#![allow(unsafe_code)]
+
+#[cfg(not(feature = "stm32f4"))]
+pub mod mps2;
+#[cfg(not(feature = "stm32f4"))]
+pub use mps2 as board;
+
+#[cfg(feature = "stm32f4")]
+pub mod stm32f4;
+#[cfg(feature = "stm32f4")]
+pub use stm32f4 as board;
+
+use cortex_m_rt::{ExceptionFrame, exception};
+use eddy_link::{ErrorCode, ErrorReport, MAX_FRAME, Message};
+
+pub use board::Stopwatch;
+
+/// A 32-bit device register at a fixed address.
+#[derive(Clone, Copy, Debug)]
+pub struct Reg(usize);
+
+impl Reg {
+    /// The register at `address`.
+    ///
+    /// # Safety
+    /// `address` must be a memory-mapped device register of the chip the image runs on,
+    /// valid for 32-bit volatile reads and writes at any time, and not memory that Rust
+    /// code uses as an object. Every `Reg` in this crate is a `const` built from the chip's
+    /// reference manual, so the claim is made once per register, where it can be checked.
+    pub const unsafe fn at(address: usize) -> Reg {
+        Reg(address)
+    }
+
+    /// Volatile read.
+    pub fn read(self) -> u32 {
+        // SAFETY: a device register by the contract of `Reg::at`.
+        unsafe { core::ptr::read_volatile(self.0 as *const u32) }
+    }
+
+    /// Volatile write.
+    pub fn write(self, value: u32) {
+        // SAFETY: a device register by the contract of `Reg::at`.
+        unsafe { core::ptr::write_volatile(self.0 as *mut u32, value) }
+    }
+
+    /// Read, change, write back (the STM32F4 clock and pin setup).
+    #[cfg_attr(not(feature = "stm32f4"), allow(dead_code))]
+    pub fn modify(self, f: impl FnOnce(u32) -> u32) {
+        self.write(f(self.read()));
+    }
+}
+
+unsafe extern "C" {
+    /// cortex-m-rt: the initial stack pointer (the top of RAM). Only its address is used.
+    static _stack_start: u32;
+    /// cortex-m-rt: the end of `.bss`/`.uninit`, the lowest address the stack may reach;
+    /// `paint-stack` fills `_stack_end.._stack_start` with `STACK_PAINT_VALUE` before `main`.
+    static _stack_end: u32;
+}
+
+/// The stack's high-water mark since boot and the stack region's size, in bytes: the
+/// lowest word in the region that no longer holds the paint marks the deepest use.
+pub fn stack_high_water() -> (u32, u32) {
+    let top = (&raw const _stack_start) as usize;
+    let bottom = (&raw const _stack_end) as usize;
+    let mut address = bottom;
+    while address < top {
+        // SAFETY: `bottom..top` is RAM reserved for the stack by the linker script, aligned
+        // to 4 (asserted by link.x); reading a word of it has no side effects.
+        let word = unsafe { core::ptr::read_volatile(address as *const u32) };
+        if word != cortex_m_rt::STACK_PAINT_VALUE {
+            break;
+        }
+        address += 4;
+    }
+    ((top - address) as u32, (top - bottom) as u32)
+}
+
+/// Sends an ERROR frame with `code` and `detail` (sequence number 0xFFFF: not a reply),
+/// then halts the board.
+pub fn fatal(code: ErrorCode, detail: u32) -> ! {
+    let mut wire = [0u8; MAX_FRAME];
+    if let Ok(n) = Message::Error(ErrorReport { code, detail }).encode_frame(0xFFFF, &mut wire) {
+        board::write_bytes(wire.get(..n).unwrap_or(&[]));
+    }
+    board::halt(1)
+}
+
+#[exception]
+unsafe fn HardFault(frame: &ExceptionFrame) -> ! {
+    // The faulting program counter tells where; nothing else is trusted any more.
+    fatal(ErrorCode::Fault, frame.pc())
+}
+
+#[panic_handler]
+fn panic(info: &core::panic::PanicInfo<'_>) -> ! {
+    fatal(ErrorCode::Panic, info.location().map_or(0, |l| l.line()))
+}

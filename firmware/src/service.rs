@@ -1,0 +1,200 @@
+//! The board's side of the protocol: one reply per frame, and the planner in between.
+
+use eddy_core::{ApfPlanner, BugPlanner, DqnPlanner, IqnPlanner, Observation, Planner, Risk, TauSource, Xoshiro128pp};
+use eddy_link::{
+    BUDGET_CYCLES, BootStatus, ConfigRejection, DecisionReport, ErrorCode, ErrorReport, FallbackReason, Frame,
+    FrameError, MAX_FRAME, Message, MessageError, PROTOCOL_VERSION, PlannerConfig, PlannerKind, RiskConfig, SeqCheck,
+    Stats, TauConfig, WeightsState, kind,
+};
+
+use crate::hw::{self, Stopwatch, board};
+use crate::weights;
+
+/// Sequence number of frames that answer no request (boot HELLO, framing errors, fatal).
+const UNSOLICITED: u16 = 0xFFFF;
+
+/// The planner that answers observations.
+// One instance lives in `Service` and there is no allocator to box the IQN's 1.4 KB of
+// scratch into: the size difference is the point.
+#[allow(clippy::large_enum_variant)]
+enum Active {
+    /// No usable planner: every decision is the safe action, for this reason.
+    Hold(FallbackReason),
+    Iqn(IqnPlanner<'static>),
+    Dqn(DqnPlanner<'static>),
+    Apf(ApfPlanner),
+    Bug(BugPlanner),
+}
+
+impl Active {
+    fn decide(&mut self, obs: &Observation) -> DecisionReport {
+        let decision = match self {
+            Active::Hold(reason) => return DecisionReport::hold(*reason, 0),
+            Active::Iqn(p) => p.decide(obs),
+            Active::Dqn(p) => p.decide(obs),
+            Active::Apf(p) => p.decide(obs),
+            Active::Bug(p) => p.decide(obs),
+        };
+        DecisionReport::from_decision(&decision, 0, false)
+    }
+}
+
+/// The protocol state.
+pub struct Service {
+    boot: BootStatus,
+    config: Option<PlannerConfig>,
+    planner: Active,
+    seq: SeqCheck,
+    stats: Stats,
+    wire: [u8; MAX_FRAME],
+}
+
+impl Service {
+    /// The service after the boot check.
+    pub fn new(iqn: eddy_link::WeightsStatus, dqn: eddy_link::WeightsStatus) -> Self {
+        let boot = BootStatus {
+            protocol: PROTOCOL_VERSION,
+            target: board::TARGET,
+            cost_unit: board::COST_UNIT,
+            budget: BUDGET_CYCLES,
+            iqn,
+            dqn,
+        };
+        Service {
+            boot,
+            config: None,
+            planner: Active::Hold(FallbackReason::NotConfigured),
+            seq: SeqCheck::new(),
+            stats: Stats::default(),
+            wire: [0; MAX_FRAME],
+        }
+    }
+
+    fn send(&mut self, seq: u16, message: &Message) {
+        if let Ok(n) = message.encode_frame(seq, &mut self.wire) {
+            board::write_bytes(self.wire.get(..n).unwrap_or(&[]));
+        }
+    }
+
+    fn error(&mut self, seq: u16, code: ErrorCode, detail: u32) {
+        self.stats.frames_bad = self.stats.frames_bad.saturating_add(1);
+        self.send(seq, &Message::Error(ErrorReport { code, detail }));
+    }
+
+    /// Sends the boot HELLO.
+    pub fn announce(&mut self) {
+        let hello = Message::Hello(self.boot);
+        self.send(UNSOLICITED, &hello);
+    }
+
+    /// Answers one received frame (or refused bytes) with exactly one frame.
+    pub fn handle(&mut self, frame: Result<Frame<'_>, FrameError>) {
+        let frame = match frame {
+            Ok(frame) => frame,
+            Err(e) => return self.error(UNSOLICITED, ErrorCode::from(e), 0),
+        };
+        let seq = frame.seq;
+        if let Err(gap) = self.seq.check(seq) {
+            return self.error(seq, ErrorCode::SequenceGap, gap.to_detail());
+        }
+        let message = match Message::decode(frame.kind, frame.payload) {
+            Ok(message) => message,
+            Err(MessageError::UnknownType(t)) => return self.error(seq, ErrorCode::UnknownType, u32::from(t)),
+            Err(_) => return self.error(seq, ErrorCode::BadPayload, u32::from(frame.kind)),
+        };
+        self.stats.frames_ok = self.stats.frames_ok.saturating_add(1);
+        match message {
+            Message::HelloRequest => {
+                let hello = Message::Hello(self.boot);
+                self.send(seq, &hello);
+            }
+            Message::Config(config) => match self.build(&config) {
+                Ok(planner) => {
+                    self.planner = planner;
+                    self.config = Some(config);
+                    self.send(seq, &Message::Ack(kind::CONFIG));
+                }
+                Err(reason) => {
+                    // Hold the safe action rather than keep an old planner the host gave up on.
+                    self.config = None;
+                    self.planner = Active::Hold(match reason {
+                        ConfigRejection::WeightsInvalid => FallbackReason::WeightsInvalid,
+                        _ => FallbackReason::NotConfigured,
+                    });
+                    self.error(seq, ErrorCode::ConfigRejected, reason as u32);
+                }
+            },
+            Message::Reset => {
+                if let Some(Ok(planner)) = self.config.map(|c| self.build(&c)) {
+                    self.planner = planner;
+                }
+                let (frames_ok, frames_bad) = (self.stats.frames_ok, self.stats.frames_bad);
+                self.stats = Stats { frames_ok, frames_bad, ..Stats::default() };
+                self.send(seq, &Message::Ack(kind::RESET));
+            }
+            Message::Observation(values) => {
+                let report = self.decide(&Observation::from_array(&values));
+                self.send(seq, &Message::Decision(report));
+            }
+            Message::StatsRequest => {
+                let (used, size) = hw::stack_high_water();
+                self.stats.stack_used = used;
+                self.stats.stack_size = size;
+                let stats = Message::Stats(self.stats);
+                self.send(seq, &stats);
+            }
+            Message::Shutdown => {
+                self.send(seq, &Message::Ack(kind::SHUTDOWN));
+                board::halt(0);
+            }
+            Message::Hello(_) | Message::Ack(_) | Message::Decision(_) | Message::Stats(_) | Message::Error(_) => {
+                self.stats.frames_ok = self.stats.frames_ok.saturating_sub(1);
+                self.error(seq, ErrorCode::Unexpected, u32::from(frame.kind));
+            }
+        }
+    }
+
+    /// One decision, timed: only the planner's `decide` is between the two counter reads.
+    fn decide(&mut self, obs: &Observation) -> DecisionReport {
+        let stopwatch = Stopwatch::start();
+        let mut report = self.planner.decide(obs);
+        let cost = stopwatch.cost();
+        report.cost = cost;
+        report.overrun = cost > self.boot.budget;
+        let s = &mut self.stats;
+        s.decisions = s.decisions.saturating_add(1);
+        s.overruns = s.overruns.saturating_add(u32::from(report.overrun));
+        s.cost_max = s.cost_max.max(cost);
+        s.cost_total = s.cost_total.saturating_add(u64::from(cost));
+        report
+    }
+
+    fn build(&self, config: &PlannerConfig) -> Result<Active, ConfigRejection> {
+        let usable = |state: WeightsState| match state {
+            WeightsState::Valid => Ok(()),
+            WeightsState::Absent => Err(ConfigRejection::WeightsAbsent),
+            WeightsState::Invalid(_) => Err(ConfigRejection::WeightsInvalid),
+        };
+        Ok(match config.planner {
+            PlannerKind::Iqn => {
+                usable(self.boot.iqn.state)?;
+                let risk = match config.risk {
+                    RiskConfig::Adaptive => Risk::Adaptive,
+                    RiskConfig::Fixed(phi) => Risk::Fixed(phi),
+                };
+                let taus = match config.taus {
+                    TauConfig::Paper => TauSource::Paper,
+                    TauConfig::Grid => TauSource::Grid,
+                    TauConfig::Random { seed } => TauSource::Random(Xoshiro128pp::seed_from_u64(seed)),
+                };
+                Active::Iqn(IqnPlanner::new(&weights::IQN, risk, taus).map_err(|_| ConfigRejection::PhiOutOfRange)?)
+            }
+            PlannerKind::Dqn => {
+                usable(self.boot.dqn.state)?;
+                Active::Dqn(DqnPlanner::new(&weights::DQN))
+            }
+            PlannerKind::Apf => Active::Apf(ApfPlanner::new()),
+            PlannerKind::Bug => Active::Bug(BugPlanner::new()),
+        })
+    }
+}
