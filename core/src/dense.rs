@@ -11,7 +11,7 @@
 /// (`core/tests/golden.rs`): each output accumulates `x[i] * w[o][i]` in input order from
 /// zero and adds the bias last, as a GEMM kernel does (`C = A B`, then `+ bias`). The other
 /// orders tried (bias first, 8 and 16 partial sums, f64 accumulation) were further from
-/// torch's IQN outputs; see BENCHMARKS.md / the eddy-core closing notes for the figures.
+/// torch's IQN outputs (figures in ARCHITECTURE.md, Numerics).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Dense<const IN: usize, const OUT: usize> {
     /// Transposed weight, `[IN][OUT]`.
@@ -97,20 +97,25 @@ impl<const IN: usize, const OUT: usize> Dense<IN, OUT> {
         }
     }
 
-    /// `out = W x + b` accumulated in f64 (every product exact) and rounded once to f32.
-    /// Used by the DQN, whose PyTorch outputs (a batch-1 GEMV kernel) it matches 3x more
-    /// closely than [`Dense::forward`]. Costs soft-float time on an FPU without f64.
+    /// `out = W x + b` with compensated (Kahan) f32 summation in input order, bias added
+    /// last. Used by the DQN: it matches the authors' batch-1 PyTorch outputs about as
+    /// closely as f64 accumulation (max |dQ| 1.37e-4 against 1.26e-4; plain f32 gives
+    /// 4.3e-4) with f32 operations only, which the Cortex-M4's FPU has (f64 is software
+    /// there: 5.4 M instructions per DQN decision instead of about 0.2 M).
     #[inline]
-    pub fn forward_f64(&self, x: &[f32; IN], out: &mut [f32; OUT]) {
-        let mut acc = [0.0f64; OUT];
+    pub fn forward_compensated(&self, x: &[f32; IN], out: &mut [f32; OUT]) {
+        let mut sum = [0.0f32; OUT];
+        let mut carry = [0.0f32; OUT];
         for (&xi, row) in x.iter().zip(self.weight_t.iter()) {
-            let xi = f64::from(xi);
-            for (a, &w) in acc.iter_mut().zip(row.iter()) {
-                *a += xi * f64::from(w);
+            for ((s, c), &w) in sum.iter_mut().zip(carry.iter_mut()).zip(row.iter()) {
+                let y = xi * w - *c;
+                let t = *s + y;
+                *c = (t - *s) - y;
+                *s = t;
             }
         }
-        for ((y, a), &b) in out.iter_mut().zip(acc.iter()).zip(self.bias.iter()) {
-            *y = (*a + f64::from(b)) as f32;
+        for ((y, s), &b) in out.iter_mut().zip(sum.iter()).zip(self.bias.iter()) {
+            *y = *s + b;
         }
     }
 
@@ -142,8 +147,15 @@ impl<const IN: usize, const OUT: usize> Dense<IN, OUT> {
     }
 }
 
-/// Outputs per register tile of [`Dense::forward_block`].
+/// Outputs per register tile of [`Dense::forward_block`]. The tile only changes the loop
+/// order, never a sum's order, so every value is the same bits for any tile.
+/// x86-64 (16 vector registers of 4): 4 inputs x 8 outputs = 8 accumulator registers.
+#[cfg(not(target_arch = "arm"))]
 pub const TILE: usize = 8;
+/// Cortex-M4 (32 single-precision registers): 4 inputs x 4 outputs = 16 accumulators,
+/// measured about half the instructions of 4 x 8 there (spills).
+#[cfg(target_arch = "arm")]
+pub const TILE: usize = 4;
 
 /// ReLU as a compare and select (on the Cortex-M4 `f32::max` is a library call).
 /// NaN maps to 0.
@@ -169,9 +181,9 @@ mod tests {
         let mut out = [0.0; 2];
         layer.forward(&[1.0, -1.0, 2.0], &mut out);
         assert_eq!(out, [1.0 - 2.0 + 6.0 + 0.5, 4.0 - 5.0 + 12.0 - 0.5]);
-        let mut out64 = [0.0; 2];
-        layer.forward_f64(&[1.0, -1.0, 2.0], &mut out64);
-        assert_eq!(out, out64);
+        let mut compensated = [0.0; 2];
+        layer.forward_compensated(&[1.0, -1.0, 2.0], &mut compensated);
+        assert_eq!(out, compensated);
         layer.forward_relu(&[-1.0, 0.0, 0.0], &mut out);
         assert_eq!(out, [0.0, 0.0]);
     }
@@ -192,6 +204,19 @@ mod tests {
             layer.forward(xb, &mut single);
             assert_eq!(single.map(f32::to_bits), yb.map(f32::to_bits));
         }
+    }
+
+    #[test]
+    fn compensated_sum_keeps_what_plain_f32_loses() {
+        // 1 + 1e-8 * 8 in f32: each small term alone vanishes against 1, their sum does not.
+        let mut layer = Dense::<9, 1>::zeroed();
+        layer.weight_t = [[1.0]; 9];
+        let x = [1.0, 1e-8, 1e-8, 1e-8, 1e-8, 1e-8, 1e-8, 1e-8, 1e-8];
+        let (mut plain, mut compensated) = ([0.0], [0.0]);
+        layer.forward(&x, &mut plain);
+        layer.forward_compensated(&x, &mut compensated);
+        assert_eq!(plain, [1.0]);
+        assert_eq!(compensated, [1.0 + 8e-8]);
     }
 
     #[test]

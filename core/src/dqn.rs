@@ -43,22 +43,22 @@ impl DqnWeights {
 
     /// The 9 Q values of one observation.
     pub fn forward(&self, obs: &Observation, q: &mut [f32; N_ACTIONS]) {
-        // f64 accumulation throughout: see `Dense::forward_f64` for why.
+        // Compensated f32 sums throughout: see `Dense::forward_compensated` for why.
         let mut features = [0.0f32; N_FEAT];
-        self.encoders.features_f64(obs, &mut features);
+        self.encoders.features_compensated(obs, &mut features);
         let mut h1 = [0.0f32; N_HIDDEN];
         let mut h2 = [0.0f32; N_HIDDEN];
         let mut extracted = [0.0f32; N_ACTIONS];
-        self.hidden_layer.forward_f64(&features, &mut h1);
+        self.hidden_layer.forward_compensated(&features, &mut h1);
         relu_in_place(&mut h1);
-        self.hidden_layer_2.forward_f64(&h1, &mut h2);
+        self.hidden_layer_2.forward_compensated(&h1, &mut h2);
         relu_in_place(&mut h2);
-        self.output_layer.forward_f64(&h2, &mut extracted);
-        self.head_0.forward_f64(&extracted, &mut h1);
+        self.output_layer.forward_compensated(&h2, &mut extracted);
+        self.head_0.forward_compensated(&extracted, &mut h1);
         relu_in_place(&mut h1);
-        self.head_2.forward_f64(&h1, &mut h2);
+        self.head_2.forward_compensated(&h1, &mut h2);
         relu_in_place(&mut h2);
-        self.head_4.forward_f64(&h2, q);
+        self.head_4.forward_compensated(&h2, q);
     }
 }
 

@@ -57,8 +57,8 @@ impl Encoders {
         self.features_with(obs, out, false);
     }
 
-    /// The features with f64 accumulation ([`Dense::forward_f64`]), for the DQN.
-    pub fn features_f64(&self, obs: &Observation, out: &mut [f32; N_FEAT]) {
+    /// The features with compensated sums ([`Dense::forward_compensated`]), for the DQN.
+    pub fn features_compensated(&self, obs: &Observation, out: &mut [f32; N_FEAT]) {
         self.features_with(obs, out, true);
     }
 
@@ -71,9 +71,9 @@ impl Encoders {
             *dst = *src;
         }
         if wide {
-            self.velocity_encoder.forward_f64(&obs.velocity, &mut velocity);
-            self.goal_encoder.forward_f64(&obs.goal, &mut goal);
-            self.sensor_encoder.forward_f64(&sonar_in, &mut sonar);
+            self.velocity_encoder.forward_compensated(&obs.velocity, &mut velocity);
+            self.goal_encoder.forward_compensated(&obs.goal, &mut goal);
+            self.sensor_encoder.forward_compensated(&sonar_in, &mut sonar);
         } else {
             self.velocity_encoder.forward(&obs.velocity, &mut velocity);
             self.goal_encoder.forward(&obs.goal, &mut goal);
@@ -113,10 +113,11 @@ impl IqnWeights {
     }
 
     /// The cosine features of one (already risk-scaled) fraction `t = tau * phi`:
-    /// `cos(t * float32(pi * i))`, i = 0..63, with libm's `cosf`.
+    /// `cos(t * float32(pi * i))`, i = 0..63, with the crate's f32 cosine
+    /// ([`crate::cosine::cosf`], within 1 ulp of libm's).
     pub fn cosines(t: f32, out: &mut [f32; N_COS]) {
         for (c, &pi_i) in out.iter_mut().zip(PIS.iter()) {
-            *c = libm::cosf(t * pi_i);
+            *c = crate::cosine::cosf(t * pi_i);
         }
     }
 

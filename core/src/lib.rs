@@ -36,6 +36,7 @@
 
 pub mod action;
 pub mod classic;
+pub mod cosine;
 pub mod crc32;
 pub mod dense;
 pub mod dqn;
