@@ -299,12 +299,18 @@ fn render(args: RenderArgs) -> Result<(), Failure> {
     if let Some(step) = args.distribution {
         let first = planners.first().ok_or("no planner")?;
         let picture = render::render_distribution(&scenario, first, mode, args.index as u64, step, &args.out)?;
+        let mut order: Vec<usize> = (0..picture.q.len()).collect();
+        order.sort_by(|&a, &b| picture.q[b].total_cmp(&picture.q[a]));
+        let (best, second) = (order[0], order[1]);
         eprintln!(
-            "wrote {}: decision {step}, phi {:.3}, action {} (greedy phi = 1 would take {})",
+            "wrote {}: decision {step}, phi {:.3}, action {} (greedy phi = 1 would take {}); Q[{best}] = {}, Q[{second}] = {}, gap {:e}",
             args.out.display(),
             picture.phi,
             picture.action,
-            picture.greedy_action
+            picture.greedy_action,
+            picture.q[best],
+            picture.q[second],
+            picture.q[best] - picture.q[second]
         );
     } else {
         let records = render::render_scenario(&scenario, &planners, mode, args.index as u64, &args.out)?;
