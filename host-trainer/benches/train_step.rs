@@ -1,0 +1,142 @@
+//! The three costs of a training run: one IQN gradient step (batch 32 x 8 fractions: target
+//! and online forward, quantile Huber loss, backward, global clipping, Adam, weight sync to
+//! eddy-core), one DQN gradient step (the same for the DQN), and one environment step with
+//! acting through eddy-core (paper curriculum, greedy IQN / DQN action every step: the cost
+//! after the epsilon decay).
+//!
+//! `CARGO_TARGET_DIR=/tmp/target-trainer cargo bench -p eddy-trainer --bench train_step`
+
+// criterion_group! generates undocumented public functions.
+#![allow(missing_docs)]
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use eddy_core::{DqnWeights, IqnWeights, K, N_ACTIONS, Observation};
+use eddy_trainer::convert::pytorch_default_init;
+use eddy_trainer::env::{Curriculum, TrainEnv};
+use eddy_trainer::learner::{DqnLearner, IqnLearner, LearnConfig, TargetRule, first_argmax};
+use eddy_trainer::replay::{Batch, ReplayBuffer};
+use eddy_trainer::rng::TrainRng;
+
+fn config(max_grad_norm: f32) -> LearnConfig {
+    LearnConfig {
+        gamma: 0.99,
+        learning_rate: 1e-4,
+        adam_epsilon: 1e-8,
+        max_grad_norm,
+        n_tau: 8,
+        n_tau_target: 8,
+        target_rule: TargetRule::Paper,
+    }
+}
+
+/// A replay buffer filled with real transitions of the paper curriculum (random actions).
+fn filled_replay() -> ReplayBuffer {
+    let mut replay = ReplayBuffer::new(20_000);
+    let mut env = TrainEnv::new(3, Curriculum::Paper).unwrap();
+    let mut rng = TrainRng::new(3, 1);
+    for step in 0..20_000u64 {
+        let obs = *env.obs();
+        let action = rng.below(9) as usize;
+        let t = env.step(action);
+        replay.push(&obs, action, t.reward, &t.next_obs, t.done);
+        if t.done {
+            env.reset_next(step + 1).unwrap();
+        }
+    }
+    replay
+}
+
+fn gradient_steps(c: &mut Criterion) {
+    let replay = filled_replay();
+    let mut rng = TrainRng::new(0, 0);
+    let mut batch = Batch::default();
+
+    let mut iqn_init = Box::new(IqnWeights::zeroed());
+    pytorch_default_init(iqn_init.as_mut(), &mut rng);
+    let mut iqn = IqnLearner::new(&iqn_init, config(0.5));
+    let mut sync = Box::new(IqnWeights::zeroed());
+    c.bench_function("iqn_gradient_step", |b| {
+        b.iter(|| {
+            replay.sample(32, &mut rng, &mut batch);
+            iqn.update(&batch, &mut rng).unwrap();
+            iqn.weights(&mut sync).unwrap();
+        })
+    });
+
+    let mut dqn_init = Box::new(DqnWeights::zeroed());
+    pytorch_default_init(dqn_init.as_mut(), &mut rng);
+    let mut dqn = DqnLearner::new(&dqn_init, config(10.0));
+    let mut sync = Box::new(DqnWeights::zeroed());
+    c.bench_function("dqn_gradient_step", |b| {
+        b.iter(|| {
+            replay.sample(32, &mut rng, &mut batch);
+            dqn.update(&batch).unwrap();
+            dqn.weights(&mut sync).unwrap();
+        })
+    });
+}
+
+fn env_steps(c: &mut Criterion) {
+    let mut rng = TrainRng::new(1, 1);
+    let mut iqn = Box::new(IqnWeights::zeroed());
+    pytorch_default_init(iqn.as_mut(), &mut rng);
+    let mut dqn = Box::new(DqnWeights::zeroed());
+    pytorch_default_init(dqn.as_mut(), &mut rng);
+    let mut replay = ReplayBuffer::new(100_000);
+
+    let mut env = TrainEnv::new(5, Curriculum::Paper).unwrap();
+    let mut step = 0u64;
+    c.bench_function("env_step_with_iqn_acting", |b| {
+        b.iter(|| {
+            let obs = *env.obs();
+            let taus: [f32; K] = std::array::from_fn(|_| rng.next_f32());
+            let mut z = [[0.0f32; N_ACTIONS]; K];
+            let mut q = [0.0f32; N_ACTIONS];
+            iqn.forward(&Observation::from_array(&obs), &taus, 1.0, &mut z, &mut q);
+            let action = first_argmax(&q);
+            let t = env.step(action);
+            replay.push(&obs, action, t.reward, &t.next_obs, t.done);
+            step += 1;
+            if t.done {
+                env.reset_next(step).unwrap();
+            }
+        })
+    });
+
+    let mut env = TrainEnv::new(6, Curriculum::Paper).unwrap();
+    c.bench_function("env_step_with_dqn_acting", |b| {
+        b.iter(|| {
+            let obs = *env.obs();
+            let mut q = [0.0f32; N_ACTIONS];
+            dqn.forward(&Observation::from_array(&obs), &mut q);
+            let action = first_argmax(&q);
+            let t = env.step(action);
+            replay.push(&obs, action, t.reward, &t.next_obs, t.done);
+            step += 1;
+            if t.done {
+                env.reset_next(step).unwrap();
+            }
+        })
+    });
+
+    let mut env = TrainEnv::new(7, Curriculum::Paper).unwrap();
+    c.bench_function("env_step_random_action", |b| {
+        b.iter(|| {
+            let obs = *env.obs();
+            let action = rng.below(9) as usize;
+            let t = env.step(action);
+            replay.push(&obs, action, t.reward, &t.next_obs, t.done);
+            step += 1;
+            if t.done {
+                env.reset_next(step).unwrap();
+            }
+        })
+    });
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(4));
+    targets = gradient_steps, env_steps
+}
+criterion_main!(benches);

@@ -1,0 +1,156 @@
+//! burn <-> eddy-core weights, both directions, bit for bit.
+//!
+//! burn's `Linear.weight` is `[d_in, d_out]` row-major, which is exactly eddy-core's
+//! `Dense::weight_t` (`[IN][OUT]`), so both directions are plain copies of f32 values: no
+//! arithmetic touches a weight, and a round trip returns the same bits.
+
+use burn::module::Param;
+use burn::nn::Linear;
+use burn::tensor::{Device, Tensor, TensorData};
+use eddy_core::dense::Dense;
+use eddy_core::iqn::Encoders;
+use eddy_core::{DqnWeights, IqnWeights};
+
+use crate::model::{DqnFeatures, DqnHead, DqnNet, DqnQNetwork, IqnNet};
+
+/// A burn layer whose shape differs from the eddy-core layer it is copied into.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ShapeError {
+    /// Which layer (PyTorch name).
+    pub layer: &'static str,
+    /// What was found (`[d_in, d_out]` of the weight, or the bias length).
+    pub found: Vec<usize>,
+    /// What eddy-core expects.
+    pub expected: Vec<usize>,
+}
+
+impl std::fmt::Display for ShapeError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "layer {}: shape {:?}, expected {:?} ([d_in, d_out] / [d_out])",
+            self.layer, self.found, self.expected
+        )
+    }
+}
+
+impl std::error::Error for ShapeError {}
+
+fn values(tensor_data: TensorData, layer: &'static str) -> Result<Vec<f32>, ShapeError> {
+    let shape = tensor_data.shape().to_vec();
+    tensor_data.try_to_vec::<f32>().map_err(|_| ShapeError { layer, found: shape, expected: vec![] })
+}
+
+/// Copies a burn `Linear` into an eddy-core `Dense`.
+pub fn linear_to_dense<const IN: usize, const OUT: usize>(
+    linear: &Linear,
+    dense: &mut Dense<IN, OUT>,
+    layer: &'static str,
+) -> Result<(), ShapeError> {
+    let weight = linear.weight.val();
+    let dims = weight.dims();
+    if dims != [IN, OUT] {
+        return Err(ShapeError { layer, found: dims.to_vec(), expected: vec![IN, OUT] });
+    }
+    let w = values(weight.into_data(), layer)?;
+    for (row, src) in dense.weight_t.iter_mut().zip(w.chunks_exact(OUT)) {
+        row.copy_from_slice(src);
+    }
+    match &linear.bias {
+        Some(bias) => {
+            let b = values(bias.val().into_data(), layer)?;
+            if b.len() != OUT {
+                return Err(ShapeError { layer, found: vec![b.len()], expected: vec![OUT] });
+            }
+            dense.bias.copy_from_slice(&b);
+        }
+        None => dense.bias = [0.0; OUT],
+    }
+    Ok(())
+}
+
+/// A burn `Linear` holding an eddy-core `Dense`'s values (fresh parameter ids, gradients
+/// required when `device` has autodiff).
+pub fn dense_to_linear<const IN: usize, const OUT: usize>(dense: &Dense<IN, OUT>, device: &Device) -> Linear {
+    let w: Vec<f32> = dense.weight_t.iter().flatten().copied().collect();
+    let weight = Tensor::<2>::from_data(TensorData::new(w, [IN, OUT]), device);
+    let bias = Tensor::<1>::from_data(TensorData::new(dense.bias.to_vec(), [OUT]), device);
+    Linear { weight: Param::from_tensor(weight), bias: Some(Param::from_tensor(bias)) }
+}
+
+fn encoders_to_core(velocity: &Linear, goal: &Linear, sensor: &Linear, out: &mut Encoders) -> Result<(), ShapeError> {
+    linear_to_dense(velocity, &mut out.velocity_encoder, "velocity_encoder")?;
+    linear_to_dense(goal, &mut out.goal_encoder, "goal_encoder")?;
+    linear_to_dense(sensor, &mut out.sensor_encoder, "sensor_encoder")
+}
+
+/// burn IQN -> eddy-core weights.
+pub fn iqn_to_core(net: &IqnNet, out: &mut IqnWeights) -> Result<(), ShapeError> {
+    encoders_to_core(&net.velocity_encoder, &net.goal_encoder, &net.sensor_encoder, &mut out.encoders)?;
+    linear_to_dense(&net.cos_embedding, &mut out.cos_embedding, "cos_embedding")?;
+    linear_to_dense(&net.hidden_layer, &mut out.hidden_layer, "hidden_layer")?;
+    linear_to_dense(&net.hidden_layer_2, &mut out.hidden_layer_2, "hidden_layer_2")?;
+    linear_to_dense(&net.output_layer, &mut out.output_layer, "output_layer")
+}
+
+/// eddy-core weights -> burn IQN on `device`.
+pub fn iqn_from_core(w: &IqnWeights, device: &Device) -> IqnNet {
+    IqnNet {
+        velocity_encoder: dense_to_linear(&w.encoders.velocity_encoder, device),
+        goal_encoder: dense_to_linear(&w.encoders.goal_encoder, device),
+        sensor_encoder: dense_to_linear(&w.encoders.sensor_encoder, device),
+        cos_embedding: dense_to_linear(&w.cos_embedding, device),
+        hidden_layer: dense_to_linear(&w.hidden_layer, device),
+        hidden_layer_2: dense_to_linear(&w.hidden_layer_2, device),
+        output_layer: dense_to_linear(&w.output_layer, device),
+    }
+}
+
+/// burn DQN -> eddy-core weights.
+pub fn dqn_to_core(net: &DqnNet, out: &mut DqnWeights) -> Result<(), ShapeError> {
+    let f = &net.q_net.features_extractor;
+    encoders_to_core(&f.velocity_encoder, &f.goal_encoder, &f.sensor_encoder, &mut out.encoders)?;
+    linear_to_dense(&f.hidden_layer, &mut out.hidden_layer, "q_net.features_extractor.hidden_layer")?;
+    linear_to_dense(&f.hidden_layer_2, &mut out.hidden_layer_2, "q_net.features_extractor.hidden_layer_2")?;
+    linear_to_dense(&f.output_layer, &mut out.output_layer, "q_net.features_extractor.output_layer")?;
+    let h = &net.q_net.q_net;
+    linear_to_dense(&h.layer_0, &mut out.head_0, "q_net.q_net.0")?;
+    linear_to_dense(&h.layer_2, &mut out.head_2, "q_net.q_net.2")?;
+    linear_to_dense(&h.layer_4, &mut out.head_4, "q_net.q_net.4")
+}
+
+/// eddy-core weights -> burn DQN on `device`.
+pub fn dqn_from_core(w: &DqnWeights, device: &Device) -> DqnNet {
+    DqnNet {
+        q_net: DqnQNetwork {
+            features_extractor: DqnFeatures {
+                velocity_encoder: dense_to_linear(&w.encoders.velocity_encoder, device),
+                goal_encoder: dense_to_linear(&w.encoders.goal_encoder, device),
+                sensor_encoder: dense_to_linear(&w.encoders.sensor_encoder, device),
+                hidden_layer: dense_to_linear(&w.hidden_layer, device),
+                hidden_layer_2: dense_to_linear(&w.hidden_layer_2, device),
+                output_layer: dense_to_linear(&w.output_layer, device),
+            },
+            q_net: DqnHead {
+                layer_0: dense_to_linear(&w.head_0, device),
+                layer_2: dense_to_linear(&w.head_2, device),
+                layer_4: dense_to_linear(&w.head_4, device),
+            },
+        },
+    }
+}
+
+/// PyTorch's default `nn.Linear` initialisation, U(-1/sqrt(in), 1/sqrt(in)) for weight and
+/// bias, drawn from the trainer's seeded generator in PyTorch order.
+pub fn pytorch_default_init<W: eddy_core::NetworkWeights>(w: &mut W, rng: &mut crate::rng::TrainRng) {
+    let mut index = 0;
+    while let Some(layer) = w.layer_mut(index) {
+        let (_, fan_in) = layer.shape();
+        let bound = 1.0 / (fan_in as f32).sqrt();
+        let (out, inp) = layer.shape();
+        let weights: Vec<f32> = (0..out * inp).map(|_| (rng.next_f32() * 2.0 - 1.0) * bound).collect();
+        let biases: Vec<f32> = (0..out).map(|_| (rng.next_f32() * 2.0 - 1.0) * bound).collect();
+        layer.load(&mut weights.into_iter(), &mut biases.into_iter());
+        index += 1;
+    }
+}

@@ -1,0 +1,230 @@
+//! Learning curves over seeds, like the paper's Fig. 4: the mean and standard error of the
+//! evaluation return and success rate against training steps (`eddy-train curves`).
+//!
+//! Each argument is a run directory or a directory of runs (a sweep's `OUT`). Runs are
+//! grouped by learner (and IQN target rule) read from each run's `config.json`;
+//! IQN groups get a greedy (phi = 1) and an adaptive curve. Only the evaluation steps that
+//! every run of a group has reached are plotted, so a group's mean is always over the same
+//! seeds. PNG or SVG, by the output's extension. Text needs a TrueType font: `EDDY_FONT`, or
+//! DejaVu Sans / Liberation Sans from the usual system paths.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, anyhow, bail};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use crate::eval::EvalSummary;
+use crate::train::{Algo, EvalRecord, TrainConfig, config_path, read_eval_log};
+
+/// One curve: label and, per step, the values of every seed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Curve {
+    /// Legend text.
+    pub label: String,
+    /// `(step, mean, standard error)` of the return.
+    pub returns: Vec<(u64, f64, f64)>,
+    /// `(step, mean, standard error)` of the success rate.
+    pub success: Vec<(u64, f64, f64)>,
+    /// Seeds in the mean.
+    pub seeds: usize,
+}
+
+fn mean_se(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    if values.len() < 2 {
+        return (mean, 0.0);
+    }
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, (var / n).sqrt())
+}
+
+fn curve(label: String, runs: &[Vec<EvalRecord>], pick: fn(&EvalRecord) -> Option<&EvalSummary>) -> Option<Curve> {
+    let mut by_step: BTreeMap<u64, Vec<&EvalSummary>> = BTreeMap::new();
+    for run in runs {
+        for record in run {
+            if let Some(s) = pick(record) {
+                by_step.entry(record.step).or_default().push(s);
+            }
+        }
+    }
+    let full: Vec<(u64, Vec<&EvalSummary>)> = by_step.into_iter().filter(|(_, v)| v.len() == runs.len()).collect();
+    if full.is_empty() {
+        return None;
+    }
+    let stat = |f: fn(&EvalSummary) -> f64| {
+        full.iter()
+            .map(|(step, v)| {
+                let (m, se) = mean_se(&v.iter().map(|s| f(s)).collect::<Vec<_>>());
+                (*step, m, se)
+            })
+            .collect()
+    };
+    Some(Curve { label, returns: stat(|s| s.return_mean), success: stat(|s| s.success_rate), seeds: runs.len() })
+}
+
+/// Run directories among `dirs`: each one holding a `config.json` is a run; one that does not
+/// stands for the runs directly inside it (a sweep's directory).
+pub fn expand_runs(dirs: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut runs = Vec::new();
+    for dir in dirs {
+        if config_path(dir).is_file() {
+            runs.push(dir.clone());
+            continue;
+        }
+        if !dir.is_dir() {
+            bail!("{}: not a run directory (no config.json) nor a directory of runs", dir.display());
+        }
+        let mut inner: Vec<PathBuf> = std::fs::read_dir(dir)
+            .with_context(|| format!("cannot list {}", dir.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| config_path(p).is_file())
+            .collect();
+        if inner.is_empty() {
+            bail!("{}: holds no run (no config.json in it or in its subdirectories)", dir.display());
+        }
+        inner.sort();
+        runs.extend(inner);
+    }
+    Ok(runs)
+}
+
+/// Reads the runs (see [`expand_runs`]) and builds the curves.
+pub fn load_curves(dirs: &[PathBuf]) -> Result<Vec<Curve>> {
+    let mut groups: BTreeMap<String, (Algo, Vec<Vec<EvalRecord>>)> = BTreeMap::new();
+    for dir in &expand_runs(dirs)? {
+        let path = config_path(dir);
+        let text = std::fs::read_to_string(&path).with_context(|| format!("{}: not a run directory", dir.display()))?;
+        let config: TrainConfig =
+            serde_json::from_str(&text).with_context(|| format!("{}: not a training configuration", path.display()))?;
+        let label = match config.algo {
+            Algo::Iqn => {
+                format!("IQN ({} target)", serde_json::to_value(config.learn.target_rule)?.as_str().unwrap_or("?"))
+            }
+            Algo::Dqn => "DQN".to_owned(),
+        };
+        let log = read_eval_log(dir)?;
+        groups.entry(label).or_insert((config.algo, Vec::new())).1.push(log);
+    }
+    let mut curves = Vec::new();
+    for (label, (algo, runs)) in groups {
+        curves.extend(curve(format!("{label}, greedy"), &runs, |r| Some(&r.greedy)));
+        if algo == Algo::Iqn {
+            curves.extend(curve(format!("{label}, adaptive"), &runs, |r| r.adaptive.as_ref()));
+        }
+    }
+    if curves.is_empty() {
+        bail!("no evaluation step is shared by all runs of any group");
+    }
+    Ok(curves)
+}
+
+fn register_font() -> Result<()> {
+    let mut candidates: Vec<PathBuf> = std::env::var_os("EDDY_FONT").map(PathBuf::from).into_iter().collect();
+    for p in [
+        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+        "/usr/share/fonts/TTF/DejaVuSans.ttf",
+        "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+        "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    ] {
+        candidates.push(p.into());
+    }
+    for path in &candidates {
+        if let Ok(bytes) = std::fs::read(path) {
+            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+            plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
+                .map_err(|_| anyhow!("{}: not a usable TrueType font", path.display()))?;
+            return Ok(());
+        }
+    }
+    bail!("no TrueType font found for the plot's text (tried {candidates:?}); set EDDY_FONT to a .ttf file")
+}
+
+/// Distinguishable line colours (the "tab10" palette).
+const COLORS: [(u8, u8, u8); 6] =
+    [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)];
+
+fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    curves: &[Curve],
+    title: &str,
+    y_desc: &str,
+    pick: fn(&Curve) -> &Vec<(u64, f64, f64)>,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing the plot: {e:?}");
+    let points = curves.iter().flat_map(|c| pick(c).iter());
+    let (mut x_max, mut y_min, mut y_max) = (1u64, f64::INFINITY, f64::NEG_INFINITY);
+    for &(s, m, se) in points {
+        x_max = x_max.max(s);
+        y_min = y_min.min(m - se);
+        y_max = y_max.max(m + se);
+    }
+    if y_max - y_min < 1e-9 {
+        y_min -= 0.5;
+        y_max += 0.5;
+    }
+    let pad = 0.05 * (y_max - y_min);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..x_max as f64, (y_min - pad)..(y_max + pad))
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("training steps")
+        .y_desc(y_desc)
+        .x_label_formatter(&|x| if *x >= 1e6 { format!("{:.1}M", x / 1e6) } else { format!("{:.0}k", x / 1e3) })
+        .draw()
+        .map_err(err)?;
+    for (i, c) in curves.iter().enumerate() {
+        let (r, g, b) = COLORS[i % COLORS.len()];
+        let color = RGBColor(r, g, b).to_rgba();
+        let series = pick(c);
+        let mut band: Vec<(f64, f64)> = series.iter().map(|&(s, m, se)| (s as f64, m + se)).collect();
+        band.extend(series.iter().rev().map(|&(s, m, se)| (s as f64, m - se)));
+        chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.2).filled()))).map_err(err)?;
+        chart
+            .draw_series(LineSeries::new(series.iter().map(|&(s, m, _)| (s as f64, m)), color.stroke_width(2)))
+            .map_err(err)?
+            .label(format!("{} (n = {})", c.label, c.seeds))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(err)?;
+    Ok(())
+}
+
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, curves: &[Curve]) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(|e| anyhow!("drawing the plot: {e:?}"))?;
+    let (left, right) = root.split_horizontally(root.dim_in_pixel().0 / 2);
+    panel(&left, curves, "evaluation return (mean +- s.e. over seeds)", "return", |c| &c.returns)?;
+    panel(&right, curves, "success rate (mean +- s.e. over seeds)", "success rate", |c| &c.success)?;
+    root.present().map_err(|e| anyhow!("writing the plot: {e:?}"))
+}
+
+/// Plots `curves` to `out` (`.png` or `.svg`).
+pub fn plot(curves: &[Curve], out: &Path) -> Result<()> {
+    register_font()?;
+    let size = (1400, 520);
+    match out.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+        Some("png") => draw(BitMapBackend::new(out, size).into_drawing_area(), curves),
+        Some("svg") => draw(SVGBackend::new(out, size).into_drawing_area(), curves),
+        _ => bail!("{}: the plot file must end in .png or .svg", out.display()),
+    }
+}

@@ -1,0 +1,209 @@
+//! The adapter between the trainer and eddy-sim: every use of the simulator's API is in this
+//! file, so that a rename in eddy-sim is a one-file change.
+//!
+//! Training episodes are drawn with eddy-sim's `generate_episode(params, seed, episode)`,
+//! which derives each scenario from `(seed, episode index)` alone; a checkpoint therefore
+//! only stores the episode index, the step count at its reset (which fixed its curriculum
+//! stage) and the actions taken so far, and [`TrainEnv::restore`] replays them to the exact
+//! mid-episode state (eddy-sim's `World` cannot be serialised or set mid-episode).
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use eddy_sim::scenario_file::load_eval_config;
+use eddy_sim::{ActionIndex, GenerationParams, MAX_EPISODE_STEPS, Mode, Outcome, Scenario, StartGoal, World};
+use serde::{Deserialize, Serialize};
+
+/// Observation as the networks see it (the f64 observation rounded to f32, as
+/// `torch.from_numpy(o).float()`).
+pub type Obs = [f32; eddy_core::N_OBS];
+
+/// Which worlds training episodes are drawn from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Curriculum {
+    /// The paper's Table I by total step count (4/6/30 m, 6/8/35 m, 8/10/40 m).
+    Paper,
+    /// A small fixed world for tests: 1 core, 2 obstacles, start and goal more than 20 m apart.
+    Tiny,
+}
+
+/// The tiny curriculum's world: cores, obstacles, start-goal distance.
+pub const TINY_WORLD: (usize, usize, f64) = (1, 2, 20.0);
+
+impl Curriculum {
+    /// Generation parameters for an episode reset after `total_steps` training steps.
+    pub fn params(self, total_steps: u64) -> GenerationParams {
+        let mut params = GenerationParams::training(total_steps);
+        if self == Curriculum::Tiny {
+            params.num_cores = TINY_WORLD.0;
+            params.num_obstacles = TINY_WORLD.1;
+            params.start_goal = StartGoal::Random { min_distance: TINY_WORLD.2 };
+        }
+        params
+    }
+}
+
+fn to_f32(obs: &eddy_sim::Observation) -> Obs {
+    let mut out = [0.0f32; eddy_core::N_OBS];
+    for (dst, src) in out.iter_mut().zip(obs.iter()) {
+        *dst = *src as f32;
+    }
+    out
+}
+
+fn action_index(action: usize) -> ActionIndex {
+    // Actions come from `0..9` by construction (argmax over 9 values or a draw below 9).
+    ActionIndex::new(action.min(eddy_sim::N_ACTIONS - 1)).unwrap_or(ActionIndex::ALL[0])
+}
+
+/// One transition's outcome.
+#[derive(Clone, Copy, Debug)]
+pub struct Transition {
+    /// Observation after the action.
+    pub next_obs: Obs,
+    /// Reward of the action.
+    pub reward: f32,
+    /// The episode ended (goal, collision, or the time limit: all terminal in training).
+    pub done: bool,
+    /// Why it ended.
+    pub outcome: Option<Outcome>,
+}
+
+/// Where the current training episode stands, enough to rebuild it exactly.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeCursor {
+    /// Index of the episode in the run's stream.
+    pub episode: u64,
+    /// Total training steps when it was reset (fixes its curriculum stage).
+    pub reset_at_step: u64,
+    /// Actions taken in it so far.
+    pub actions: Vec<u8>,
+    /// Return so far.
+    pub episode_return: f64,
+}
+
+/// The training environment: a stream of generated episodes.
+pub struct TrainEnv {
+    world: World,
+    seed: u64,
+    curriculum: Curriculum,
+    cursor: EpisodeCursor,
+    obs: Obs,
+}
+
+impl TrainEnv {
+    /// Episode 0 of the stream seeded with `seed`.
+    pub fn new(seed: u64, curriculum: Curriculum) -> Result<Self> {
+        let cursor = EpisodeCursor { episode: 0, reset_at_step: 0, actions: Vec::new(), episode_return: 0.0 };
+        Self::restore(seed, curriculum, cursor)
+    }
+
+    /// Rebuilds an episode in progress by regenerating its scenario and replaying its actions.
+    pub fn restore(seed: u64, curriculum: Curriculum, cursor: EpisodeCursor) -> Result<Self> {
+        let scenario = eddy_sim::generate_episode(&curriculum.params(cursor.reset_at_step), seed, cursor.episode);
+        let mut world = World::from_scenario(&scenario, Mode::Compat)
+            .with_context(|| format!("generated training episode {} is invalid", cursor.episode))?;
+        let mut obs = to_f32(&world.reset());
+        let mut episode_return = 0.0;
+        for &a in &cursor.actions {
+            let step = world.step(action_index(a.into()));
+            episode_return += step.reward;
+            obs = to_f32(&step.observation);
+            if step.done() {
+                bail!("checkpointed episode {} ended during its replay: the simulator changed", cursor.episode);
+            }
+        }
+        if episode_return.to_bits() != cursor.episode_return.to_bits() {
+            bail!(
+                "replaying episode {} gave return {episode_return}, the checkpoint says {}: the simulator changed",
+                cursor.episode,
+                cursor.episode_return
+            );
+        }
+        Ok(TrainEnv { world, seed, curriculum, cursor, obs })
+    }
+
+    /// The current observation.
+    pub fn obs(&self) -> &Obs {
+        &self.obs
+    }
+
+    /// Where the episode stands (for a checkpoint).
+    pub fn cursor(&self) -> &EpisodeCursor {
+        &self.cursor
+    }
+
+    /// One action.
+    pub fn step(&mut self, action: usize) -> Transition {
+        let step = self.world.step(action_index(action));
+        self.cursor.actions.push(action as u8);
+        self.cursor.episode_return += step.reward;
+        self.obs = to_f32(&step.observation);
+        Transition { next_obs: self.obs, reward: step.reward as f32, done: step.done(), outcome: step.outcome }
+    }
+
+    /// Starts the next episode of the stream; `total_steps` picks its curriculum stage.
+    pub fn reset_next(&mut self, total_steps: u64) -> Result<()> {
+        let cursor = EpisodeCursor {
+            episode: self.cursor.episode + 1,
+            reset_at_step: total_steps,
+            actions: Vec::new(),
+            episode_return: 0.0,
+        };
+        *self = Self::restore(self.seed, self.curriculum, cursor)?;
+        Ok(())
+    }
+}
+
+/// The result of one evaluation episode.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeResult {
+    /// Sum of rewards.
+    pub episode_return: f64,
+    /// Reached the goal.
+    pub success: bool,
+    /// Actions taken.
+    pub steps: u32,
+    /// Seconds of simulated time (actions x N x dt).
+    pub time: f64,
+    /// Sum over actions of |a/0.4| + |w/(pi/6)|.
+    pub energy: f64,
+}
+
+/// Runs one evaluation episode of at most 1000 actions (the authors' evaluation loop, which
+/// stops before the simulator's own time limit fires).
+pub fn run_episode(scenario: &Scenario, policy: &mut dyn FnMut(&Obs) -> usize) -> Result<EpisodeResult> {
+    let mut world = World::from_scenario(scenario, Mode::Compat).context("evaluation scenario is invalid")?;
+    let action_time = scenario.robot.dt * f64::from(scenario.robot.n_substeps);
+    let mut obs = to_f32(&world.reset());
+    let mut result = EpisodeResult { episode_return: 0.0, success: false, steps: 0, time: 0.0, energy: 0.0 };
+    while world.step_count() < MAX_EPISODE_STEPS {
+        let action = action_index(policy(&obs));
+        let step = world.step(action);
+        result.episode_return += step.reward;
+        result.steps += 1;
+        result.energy += f64::from(action.energy_cost());
+        obs = to_f32(&step.observation);
+        if step.done() {
+            result.success = step.outcome == Some(Outcome::Goal);
+            break;
+        }
+    }
+    result.time = f64::from(result.steps) * action_time;
+    Ok(result)
+}
+
+/// The 30 training-evaluation scenarios of the authors' `eval_config.json`.
+pub fn load_eval_scenarios(path: &Path) -> Result<Vec<Scenario>> {
+    let set = load_eval_config(path).with_context(|| format!("cannot load evaluation scenarios {}", path.display()))?;
+    if set.scenarios.is_empty() {
+        bail!("{}: no scenarios", path.display());
+    }
+    Ok(set.scenarios)
+}
+
+/// `count` evaluation scenarios of the tiny curriculum, fixed by `seed` (for short test runs).
+pub fn tiny_eval_scenarios(count: u64, seed: u64) -> Vec<Scenario> {
+    (0..count).map(|k| eddy_sim::generate_episode(&Curriculum::Tiny.params(0), seed, k)).collect()
+}

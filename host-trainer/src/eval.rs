@@ -1,0 +1,82 @@
+//! Evaluation on fixed scenarios, greedy (phi = 1) and adaptive, through eddy-core's
+//! planners: exactly the code path the vessel runs.
+
+use anyhow::{Result, anyhow};
+use eddy_core::{DqnPlanner, DqnWeights, IqnPlanner, IqnWeights, Observation, Planner, Risk, TauSource};
+use eddy_sim::Scenario;
+use serde::{Deserialize, Serialize};
+
+use crate::env::{EpisodeResult, run_episode};
+
+/// Summary of one policy over a scenario set.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalSummary {
+    /// Episodes run.
+    pub episodes: usize,
+    /// Mean return.
+    pub return_mean: f64,
+    /// Standard error of the mean return.
+    pub return_se: f64,
+    /// Fraction of episodes that reached the goal.
+    pub success_rate: f64,
+    /// Mean time (s) over successful episodes, if any.
+    pub time_mean: Option<f64>,
+    /// Mean energy over successful episodes, if any.
+    pub energy_mean: Option<f64>,
+}
+
+impl EvalSummary {
+    /// Summarises episode results.
+    pub fn from_results(results: &[EpisodeResult]) -> Self {
+        let n = results.len().max(1) as f64;
+        let mean = results.iter().map(|r| r.episode_return).sum::<f64>() / n;
+        let var = if results.len() > 1 {
+            results.iter().map(|r| (r.episode_return - mean).powi(2)).sum::<f64>() / (n - 1.0)
+        } else {
+            0.0
+        };
+        let wins: Vec<&EpisodeResult> = results.iter().filter(|r| r.success).collect();
+        let over_wins = |f: fn(&EpisodeResult) -> f64| {
+            (!wins.is_empty()).then(|| wins.iter().map(|r| f(r)).sum::<f64>() / wins.len() as f64)
+        };
+        EvalSummary {
+            episodes: results.len(),
+            return_mean: mean,
+            return_se: (var / n).sqrt(),
+            success_rate: wins.len() as f64 / n,
+            time_mean: over_wins(|r| r.time),
+            energy_mean: over_wins(|r| r.energy),
+        }
+    }
+}
+
+/// Runs an IQN policy (the paper's fixed fractions, so evaluation is deterministic) with
+/// risk rule `risk` over `scenarios`.
+pub fn evaluate_iqn(weights: &IqnWeights, risk: Risk, scenarios: &[Scenario]) -> Result<EvalSummary> {
+    let mut results = Vec::with_capacity(scenarios.len());
+    for scenario in scenarios {
+        let mut planner = IqnPlanner::new(weights, risk, TauSource::Paper).map_err(|e| anyhow!("{e}"))?;
+        results.push(run_episode(scenario, &mut |obs| planner.decide(&Observation::from_array(obs)).action.index())?);
+    }
+    Ok(EvalSummary::from_results(&results))
+}
+
+/// Runs the greedy DQN over `scenarios`.
+pub fn evaluate_dqn(weights: &DqnWeights, scenarios: &[Scenario]) -> Result<EvalSummary> {
+    let mut results = Vec::with_capacity(scenarios.len());
+    for scenario in scenarios {
+        let mut planner = DqnPlanner::new(weights);
+        results.push(run_episode(scenario, &mut |obs| planner.decide(&Observation::from_array(obs)).action.index())?);
+    }
+    Ok(EvalSummary::from_results(&results))
+}
+
+/// Runs a uniformly random policy (the baseline the learning tests compare against).
+pub fn evaluate_random(scenarios: &[Scenario], seed: u64) -> Result<EvalSummary> {
+    let mut rng = crate::rng::TrainRng::new(seed, 99);
+    let mut results = Vec::with_capacity(scenarios.len());
+    for scenario in scenarios {
+        results.push(run_episode(scenario, &mut |_| rng.below(9) as usize)?);
+    }
+    Ok(EvalSummary::from_results(&results))
+}

@@ -1,0 +1,394 @@
+//! The gradient steps (SPEC section 6), on burn's autodiff over the flex CPU backend.
+//!
+//! One update = forward of the target network (no autodiff) on `s'`, the TD targets on the
+//! host (the target rule is a 32 x 8 x 9 argmax, not worth graph nodes), forward of the
+//! online network with autodiff, the loss, backward, **global** gradient-norm clipping (the
+//! norm over all parameters at once, as `torch.nn.utils.clip_grad_norm_`; burn's built-in
+//! clipping is per tensor), and burn's Adam (PyTorch's defaults: betas 0.9/0.999, eps 1e-8).
+
+use anyhow::{Context, Result, anyhow};
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::store::ModuleRecord;
+use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use eddy_core::{DqnWeights, IqnWeights, N_ACTIONS};
+use serde::{Deserialize, Serialize};
+
+use crate::convert;
+use crate::model::{DqnNet, IqnNet, obs_tensor, training_cosine_tensor};
+use crate::replay::Batch;
+use crate::rng::TrainRng;
+
+/// How the IQN's TD target picks the next action (SPEC section 6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum TargetRule {
+    /// The paper's equation: a* = argmax_a of the mean over the N' target fractions of
+    /// Z'(s', a), then Z'_j(s', a*) for every j.
+    Paper,
+    /// The authors' code: for each target fraction j separately, max_a Z'_j(s', a).
+    Authors,
+}
+
+/// The learning constants shared by both learners.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LearnConfig {
+    /// Discount.
+    pub gamma: f32,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Adam epsilon (PyTorch's default, not burn's 1e-5).
+    pub adam_epsilon: f32,
+    /// Global gradient-norm bound.
+    pub max_grad_norm: f32,
+    /// IQN: fractions per online estimate (N).
+    pub n_tau: usize,
+    /// IQN: fractions per target estimate (N').
+    pub n_tau_target: usize,
+    /// IQN: the target rule.
+    pub target_rule: TargetRule,
+}
+
+/// What one update measured.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UpdateStats {
+    /// The loss before the step.
+    pub loss: f32,
+    /// The global gradient norm before clipping.
+    pub grad_norm: f32,
+}
+
+/// Keeps burn's per-step buffers in the heap instead of the kernel's hands.
+///
+/// glibc's malloc serves blocks above `M_MMAP_THRESHOLD` (128 KiB at start) with fresh mmaps
+/// and gives the top of the heap back to the OS past `M_TRIM_THRESHOLD` (128 KiB); burn's
+/// IQN step allocates and frees buffers of 200-800 KiB per operation, so every step
+/// page-faulted its working set in again: 17 % of the step in `perf` (page faults, page
+/// clearing, `brk`). Freeing one mmapped block raises both thresholds dynamically (to its
+/// size and twice that), so one 24 MiB block freed at start-up ends it. A no-op elsewhere.
+pub fn keep_heap_warm() {
+    let block: Vec<u8> = Vec::with_capacity(24 << 20);
+    drop(std::hint::black_box(block));
+}
+
+/// The flex CPU device with autodiff (the online network lives there).
+pub fn training_device() -> Device {
+    keep_heap_warm();
+    Device::flex().autodiff()
+}
+
+/// The global L2 norm of `model`'s gradients in `grads`.
+pub fn global_grad_norm<M: Module>(model: &M, grads: &GradientsParams) -> f32 {
+    let mut norm = GradNorm { grads, sum_sq: 0.0 };
+    model.visit(&mut norm);
+    norm.sum_sq.sqrt() as f32
+}
+
+/// Sum of squares of every parameter's gradient.
+struct GradNorm<'a> {
+    grads: &'a GradientsParams,
+    sum_sq: f64,
+}
+
+impl ModuleVisitor for GradNorm<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(grad) = self.grads.get::<D>(param.id)
+            && let Ok(values) = grad.into_data().try_to_vec::<f32>()
+        {
+            self.sum_sq += values.iter().map(|&g| f64::from(g) * f64::from(g)).sum::<f64>();
+        }
+    }
+}
+
+/// Multiplies every gradient by one factor.
+struct ScaleGrads<'a> {
+    grads: &'a mut GradientsParams,
+    factor: f32,
+}
+
+impl ModuleVisitor for ScaleGrads<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(grad) = self.grads.remove::<D>(param.id) {
+            self.grads.register(param.id, grad.mul_scalar(self.factor));
+        }
+    }
+}
+
+/// Clips the gradients to a global L2 norm of `max_norm` the way PyTorch's
+/// `clip_grad_norm_` does (factor `max_norm / (norm + 1e-6)` when below 1); returns the norm
+/// before clipping.
+pub fn clip_global_norm<M: Module>(model: &M, grads: &mut GradientsParams, max_norm: f32) -> f32 {
+    let total = global_grad_norm(model, grads);
+    let factor = max_norm / (total + 1e-6);
+    if factor < 1.0 {
+        model.visit(&mut ScaleGrads { grads, factor });
+    }
+    total
+}
+
+fn adam(config: &LearnConfig) -> ModuleOptimizer {
+    AdamConfig::new().with_epsilon(config.adam_epsilon).init()
+}
+
+fn bytes_of<M: Module>(model: &M) -> Result<Vec<u8>> {
+    Ok(model.clone().into_record().into_bytes().map_err(|e| anyhow!("{e}"))?.to_vec())
+}
+
+fn load_module<M: Module>(empty: M, bytes: &[u8], what: &str) -> Result<M> {
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec())).map_err(|e| anyhow!("{what}: {e}"))?;
+    empty.try_load_record(record).map_err(|e| anyhow!("{what}: {e}"))
+}
+
+/// Everything a learner needs to resume, as bytes (burnpack records keep parameter ids, so
+/// the optimizer state finds its parameters again).
+#[derive(Clone, Debug, Default)]
+pub struct LearnerState {
+    /// The online network.
+    pub model: Vec<u8>,
+    /// The target network.
+    pub target: Vec<u8>,
+    /// Adam's moments and step counts.
+    pub optimizer: Vec<u8>,
+}
+
+fn tensor_values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
+    t.into_data().try_to_vec::<f32>().map_err(|e| anyhow!("reading a tensor: {e:?}"))
+}
+
+/// One-hot `[B, 1, 9]` masks of the taken actions (a product and a sum select Z(s, a)
+/// exactly: the other terms are zeros).
+fn action_mask(actions: &[u8]) -> Vec<f32> {
+    let mut mask = vec![0.0f32; actions.len() * N_ACTIONS];
+    for (row, &a) in mask.chunks_exact_mut(N_ACTIONS).zip(actions) {
+        if let Some(m) = row.get_mut(usize::from(a)) {
+            *m = 1.0;
+        }
+    }
+    mask
+}
+
+/// Huber loss with kappa = 1, elementwise: 0.5 d^2 if |d| <= 1, else |d| - 0.5, written as
+/// `0.5 min(|d|, 1)^2 + (|d| - min(|d|, 1))`.
+fn huber<const D: usize>(td: Tensor<D>) -> Tensor<D> {
+    let abs = td.abs();
+    let small = abs.clone().clamp_max(1.0);
+    small.clone().mul(small.clone()).mul_scalar(0.5).add(abs.sub(small))
+}
+
+/// The IQN learner: online and target networks, Adam.
+pub struct IqnLearner {
+    config: LearnConfig,
+    device: Device,
+    inner: Device,
+    model: IqnNet,
+    target: IqnNet,
+    optim: ModuleOptimizer,
+}
+
+impl IqnLearner {
+    /// A learner starting from `init` (target = online).
+    pub fn new(init: &IqnWeights, config: LearnConfig) -> Self {
+        let device = training_device();
+        let inner = device.clone().inner();
+        let model = convert::iqn_from_core(init, &device);
+        let target = model.valid();
+        IqnLearner { config, device, inner, optim: adam(&config), model, target }
+    }
+
+    /// One gradient step on `batch`; fractions come from `rng`.
+    pub fn update(&mut self, batch: &Batch, rng: &mut TrainRng) -> Result<UpdateStats> {
+        let b = batch.len();
+        let (n, n2) = (self.config.n_tau, self.config.n_tau_target);
+        // Target: Z'(s', .) at N' fresh fractions (phi = 1, so t = tau).
+        let t_next: Vec<f32> = (0..b * n2).map(|_| rng.next_f32()).collect();
+        let z_next = self.target.quantiles(
+            obs_tensor(&batch.next_obs, &self.inner),
+            training_cosine_tensor(&t_next, &self.inner),
+            n2,
+        );
+        let z_next = tensor_values(z_next)?;
+        let mut targets = vec![0.0f32; b * n2];
+        for (i, (row, zb)) in targets.chunks_exact_mut(n2).zip(z_next.chunks_exact(n2 * N_ACTIONS)).enumerate() {
+            let best = match self.config.target_rule {
+                TargetRule::Paper => {
+                    let mut mean = [0.0f32; N_ACTIONS];
+                    for z in zb.chunks_exact(N_ACTIONS) {
+                        for (m, v) in mean.iter_mut().zip(z) {
+                            *m += *v;
+                        }
+                    }
+                    Some(first_argmax(&mean))
+                }
+                TargetRule::Authors => None,
+            };
+            let (r, d) = (batch.rewards[i], batch.dones[i]);
+            for (t, z) in row.iter_mut().zip(zb.chunks_exact(N_ACTIONS)) {
+                let next = match best {
+                    Some(a) => z[a],
+                    None => z.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+                };
+                // The authors' order: r + gamma * Z' * (1 - done).
+                *t = r + self.config.gamma * next * (1.0 - d);
+            }
+        }
+
+        // Online: Z(s, a) at N fresh fractions.
+        let taus: Vec<f32> = (0..b * n).map(|_| rng.next_f32()).collect();
+        let dev = &self.device;
+        let z = self.model.quantiles(obs_tensor(&batch.obs, dev), training_cosine_tensor(&taus, dev), n);
+        let mask = Tensor::<3>::from_data(TensorData::new(action_mask(&batch.actions), [b, 1, N_ACTIONS]), dev);
+        let z_a = z.mul(mask).sum_dim(2); // [B, N, 1]
+        let target = Tensor::<3>::from_data(TensorData::new(targets, [b, 1, n2]), dev);
+        let td = target.sub(z_a); // [B, N, N']: delta_ij = T_j - Z_i
+        let below = td.clone().detach().lower_elem(0.0).float();
+        let tau = Tensor::<3>::from_data(TensorData::new(taus, [b, n, 1]), dev);
+        let weight = tau.sub(below).abs();
+        // Sum over i, mean over j, mean over the batch.
+        let loss = weight.mul(huber(td)).sum().mul_scalar(1.0 / (b * n2) as f32);
+        let loss_value = loss.clone().into_scalar::<f32>();
+        let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
+        let grad_norm = clip_global_norm(&self.model, &mut grads, self.config.max_grad_norm);
+        // Moving the module in (not a clone) lets Adam update parameters whose buffers
+        // nothing else holds.
+        let model = std::mem::replace(&mut self.model, self.target.clone());
+        self.model = self.optim.step(self.config.learning_rate, model, grads);
+        Ok(UpdateStats { loss: loss_value, grad_norm })
+    }
+
+    /// Hard copy online -> target.
+    pub fn copy_target(&mut self) {
+        self.target = self.model.valid();
+    }
+
+    /// The online network's weights in eddy-core's layout.
+    pub fn weights(&self, out: &mut IqnWeights) -> Result<()> {
+        convert::iqn_to_core(&self.model, out).context("online IQN to eddy-core")
+    }
+
+    /// The target network's weights in eddy-core's layout.
+    pub fn target_weights(&self, out: &mut IqnWeights) -> Result<()> {
+        convert::iqn_to_core(&self.target, out).context("target IQN to eddy-core")
+    }
+
+    /// The online network (for parity checks and benchmarks).
+    pub fn model(&self) -> &IqnNet {
+        &self.model
+    }
+
+    /// Serialises networks and optimizer.
+    pub fn state(&self) -> Result<LearnerState> {
+        Ok(LearnerState {
+            model: bytes_of(&self.model)?,
+            target: bytes_of(&self.target)?,
+            optimizer: self.optim.into_bytes().map_err(|e| anyhow!("optimizer state: {e}"))?.to_vec(),
+        })
+    }
+
+    /// Rebuilds a learner from [`IqnLearner::state`].
+    pub fn from_state(state: &LearnerState, config: LearnConfig) -> Result<Self> {
+        let device = training_device();
+        let inner = device.clone().inner();
+        let model = load_module(IqnNet::new(&device), &state.model, "online IQN")?;
+        let target = load_module(IqnNet::new(&inner), &state.target, "target IQN")?;
+        let optim = adam(&config)
+            .from_bytes(Bytes::from_bytes_vec(state.optimizer.clone()))
+            .map_err(|e| anyhow!("optimizer state: {e}"))?;
+        Ok(IqnLearner { config, device, inner, model, target, optim })
+    }
+}
+
+/// Index of the first maximum.
+pub fn first_argmax(values: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &v) in values.iter().enumerate() {
+        if v > values[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+/// The DQN learner (SB3's DQN as the authors ran it).
+pub struct DqnLearner {
+    config: LearnConfig,
+    device: Device,
+    inner: Device,
+    model: DqnNet,
+    target: DqnNet,
+    optim: ModuleOptimizer,
+}
+
+impl DqnLearner {
+    /// A learner starting from `init` (target = online).
+    pub fn new(init: &DqnWeights, config: LearnConfig) -> Self {
+        let device = training_device();
+        let inner = device.clone().inner();
+        let model = convert::dqn_from_core(init, &device);
+        let target = model.valid();
+        DqnLearner { config, device, inner, optim: adam(&config), model, target }
+    }
+
+    /// One gradient step: Huber (smooth L1, mean) between Q(s, a) and
+    /// `r + gamma * (1 - done) * max_a' Q_target(s', a')`.
+    pub fn update(&mut self, batch: &Batch) -> Result<UpdateStats> {
+        let b = batch.len();
+        let q_next = tensor_values(self.target.q_values(obs_tensor(&batch.next_obs, &self.inner)))?;
+        let targets: Vec<f32> = q_next
+            .chunks_exact(N_ACTIONS)
+            .zip(batch.rewards.iter().zip(&batch.dones))
+            .map(|(q, (&r, &d))| {
+                r + (1.0 - d) * self.config.gamma * q.iter().copied().fold(f32::NEG_INFINITY, f32::max)
+            })
+            .collect();
+        let dev = &self.device;
+        let q = self.model.q_values(obs_tensor(&batch.obs, dev));
+        let mask = Tensor::<2>::from_data(TensorData::new(action_mask(&batch.actions), [b, N_ACTIONS]), dev);
+        let q_a = q.mul(mask).sum_dim(1); // [B, 1]
+        let target = Tensor::<2>::from_data(TensorData::new(targets, [b, 1]), dev);
+        let loss = huber(q_a.sub(target)).mean();
+        let loss_value = loss.clone().into_scalar::<f32>();
+        let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
+        let grad_norm = clip_global_norm(&self.model, &mut grads, self.config.max_grad_norm);
+        // Moving the module in (not a clone) lets Adam update parameters whose buffers
+        // nothing else holds.
+        let model = std::mem::replace(&mut self.model, self.target.clone());
+        self.model = self.optim.step(self.config.learning_rate, model, grads);
+        Ok(UpdateStats { loss: loss_value, grad_norm })
+    }
+
+    /// Hard copy online -> target.
+    pub fn copy_target(&mut self) {
+        self.target = self.model.valid();
+    }
+
+    /// The online network's weights in eddy-core's layout.
+    pub fn weights(&self, out: &mut DqnWeights) -> Result<()> {
+        convert::dqn_to_core(&self.model, out).context("online DQN to eddy-core")
+    }
+
+    /// The online network.
+    pub fn model(&self) -> &DqnNet {
+        &self.model
+    }
+
+    /// Serialises networks and optimizer.
+    pub fn state(&self) -> Result<LearnerState> {
+        Ok(LearnerState {
+            model: bytes_of(&self.model)?,
+            target: bytes_of(&self.target)?,
+            optimizer: self.optim.into_bytes().map_err(|e| anyhow!("optimizer state: {e}"))?.to_vec(),
+        })
+    }
+
+    /// Rebuilds a learner from [`DqnLearner::state`].
+    pub fn from_state(state: &LearnerState, config: LearnConfig) -> Result<Self> {
+        let device = training_device();
+        let inner = device.clone().inner();
+        let model = load_module(DqnNet::new(&device), &state.model, "online DQN")?;
+        let target = load_module(DqnNet::new(&inner), &state.target, "target DQN")?;
+        let optim = adam(&config)
+            .from_bytes(Bytes::from_bytes_vec(state.optimizer.clone()))
+            .map_err(|e| anyhow!("optimizer state: {e}"))?;
+        Ok(DqnLearner { config, device, inner, model, target, optim })
+    }
+}

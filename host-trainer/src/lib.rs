@@ -1,0 +1,54 @@
+//! # eddy-trainer: IQN and DQN learning on the CPU with burn
+//!
+//! The only crate of eddy that knows burn. It trains the two learned planners of
+//! `shared/SPEC.md` (sections 5 and 6) and hands their weights to eddy-core.
+//!
+//! The data flow, module by module:
+//!
+//! 1. [`env`]: the adapter to eddy-sim (training episodes by `(seed, episode)`, the
+//!    curriculum, evaluation episodes). Nothing else touches eddy-sim.
+//! 2. [`replay`]: the preallocated uniform replay buffer.
+//! 3. [`model`]: the networks as burn modules, field names = PyTorch names.
+//! 4. [`convert`]: burn <-> eddy-core weights, bit for bit.
+//! 5. [`learner`]: one gradient step (quantile Huber / Huber, global gradient-norm clipping,
+//!    Adam), the target rules.
+//! 6. [`train`]: the schedule (epsilon, learning starts, update and target periods),
+//!    acting through eddy-core, evaluation, checkpoints, resumption.
+//! 7. [`eval`]: greedy and adaptive evaluation through eddy-core's planners.
+//! 8. [`checkpoint`]: atomic, checksummed checkpoint files.
+//! 9. [`import`] and [`export`]: PyTorch state dicts in, `.eddy` weight files (+ JSON) out.
+//! 10. [`curves`] and [`sweep`]: learning-curve plots over seeds, parallel seed runs.
+//!
+//! ## Commands (`eddy-train`)
+//!
+//! ```text
+//! eddy-train import --pytorch ../shared/reference/iqn_seed3/network_params.pth --arch iqn --out W.eddy
+//! eddy-train import --pytorch ../shared/reference/dqn_seed3/policy.pth --arch dqn --out W.eddy
+//! eddy-train train --algo iqn|dqn --seed S --steps 3000000 --out DIR [--target-rule paper|authors]
+//! eddy-train train --resume DIR
+//! eddy-train export --checkpoint DIR --out weights/NAME.eddy      # + weights/NAME.json
+//! eddy-train curves DIR... --out curves.png|svg
+//! eddy-train sweep --algo iqn --seeds 0..5 --jobs 2 --out RUNS [-- TRAIN OPTIONS]
+//! ```
+//!
+//! A run directory holds `config.json` (the [`train::TrainConfig`]), `eval.jsonl` (one
+//! [`train::EvalRecord`] per evaluation) and `checkpoint.bin` (the last checkpoint, replay
+//! buffer included: 215 MB when full, 0.5 s to write).
+//!
+//! Architecture invariant: acting never calls burn. After every gradient step the online
+//! weights are copied into eddy-core's `IqnWeights`/`DqnWeights` and the environment steps
+//! run eddy-core's forward pass, the same code the vessel runs.
+
+pub mod checkpoint;
+pub mod convert;
+pub mod curves;
+pub mod env;
+pub mod eval;
+pub mod export;
+pub mod import;
+pub mod learner;
+pub mod model;
+pub mod replay;
+pub mod rng;
+pub mod sweep;
+pub mod train;

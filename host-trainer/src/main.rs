@@ -1,0 +1,213 @@
+//! `eddy-train`: import PyTorch weights, train IQN/DQN, export to eddy-core, plot, sweep.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use eddy_core::NetworkWeights;
+use eddy_trainer::env::Curriculum;
+use eddy_trainer::export::{encode, export_checkpoint, write_weight_file};
+use eddy_trainer::import::{import_dqn, import_iqn};
+use eddy_trainer::learner::TargetRule;
+use eddy_trainer::train::{Algo, EvalSet, RunOptions, TrainConfig, Trainer};
+use eddy_trainer::{curves, sweep};
+
+#[derive(Parser)]
+#[command(name = "eddy-train", version, about = "IQN and DQN training for eddy (burn, CPU)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Convert a PyTorch state dict (.pth) into an eddy-core weight file.
+    Import {
+        /// The .pth file (IQN: the authors' network_params.pth; DQN: SB3's policy.pth).
+        #[arg(long)]
+        pytorch: PathBuf,
+        /// Which network it holds.
+        #[arg(long, value_enum)]
+        arch: Algo,
+        /// The .eddy file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Export a training checkpoint to an eddy-core weight file plus NAME.json metadata.
+    Export {
+        /// A run directory or its checkpoint.bin.
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// The .eddy file to write (NAME.json goes next to it).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Train a learner (SPEC section 6), or continue a killed run with --resume.
+    Train(TrainArgs),
+    /// Plot learning curves (mean and standard error over seeds) to PNG or SVG.
+    Curves {
+        /// Run directories, or directories of runs such as a sweep's OUT (grouped by learner
+        /// from their config.json).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output file, .png or .svg.
+        #[arg(long, default_value = "curves.png")]
+        out: PathBuf,
+    },
+    /// Run several seeds as parallel processes.
+    Sweep {
+        /// The learner.
+        #[arg(long, value_enum)]
+        algo: Algo,
+        /// Seeds: `0..5`, `0..=4` or `1,3,7`.
+        #[arg(long, default_value = "0..5")]
+        seeds: String,
+        /// Processes at once.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Parent directory; seed S goes to OUT/seed_S.
+        #[arg(long)]
+        out: PathBuf,
+        /// Further `train` arguments, after `--`.
+        #[arg(last = true)]
+        train_args: Vec<String>,
+    },
+}
+
+#[derive(clap::Args)]
+struct TrainArgs {
+    /// Continue the run in this directory from its last checkpoint (every other option is
+    /// taken from the run, except --stop-after and --quiet).
+    #[arg(long, conflicts_with_all = ["algo", "out"])]
+    resume: Option<PathBuf>,
+    /// The learner.
+    #[arg(long, value_enum, required_unless_present = "resume")]
+    algo: Option<Algo>,
+    /// Seed of everything random in the run.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Environment steps.
+    #[arg(long, default_value_t = 3_000_000)]
+    steps: u64,
+    /// Run directory (config.json, eval.jsonl, checkpoint.bin).
+    #[arg(long, required_unless_present = "resume")]
+    out: Option<PathBuf>,
+    /// IQN target: the paper's equation or the authors' per-fraction max.
+    #[arg(long, value_enum, default_value = "paper")]
+    target_rule: TargetRule,
+    /// Training worlds.
+    #[arg(long, value_enum, default_value = "paper")]
+    curriculum: Curriculum,
+    /// Evaluation scenarios (the authors' eval_config.json layout).
+    #[arg(long, default_value = "../shared/reference/iqn_seed3/eval_config.json")]
+    eval_config: PathBuf,
+    /// Evaluate on N generated tiny-curriculum scenarios instead of --eval-config.
+    #[arg(long)]
+    eval_tiny: Option<u64>,
+    /// Evaluation period in steps.
+    #[arg(long, default_value_t = 10_000)]
+    eval_every: u64,
+    /// Checkpoint period in steps.
+    #[arg(long, default_value_t = 100_000)]
+    checkpoint_every: u64,
+    /// Steps before the first gradient step.
+    #[arg(long, default_value_t = 10_000)]
+    learning_starts: u64,
+    /// Replay capacity.
+    #[arg(long, default_value_t = 1_000_000)]
+    buffer_size: usize,
+    /// Hard target copy period in steps.
+    #[arg(long, default_value_t = 10_000)]
+    target_update: u64,
+    /// Stop (with a checkpoint) after this many steps; --resume continues.
+    #[arg(long)]
+    stop_after: Option<u64>,
+    /// No progress bar or log lines.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn import(pytorch: &Path, arch: Algo, out: &Path) -> Result<()> {
+    let (bytes, params) = match arch {
+        Algo::Iqn => {
+            let w = import_iqn(pytorch)?;
+            (encode(w.as_ref(), &mut Box::new(eddy_core::IqnWeights::zeroed()))?, eddy_core::IqnWeights::PARAMS)
+        }
+        Algo::Dqn => {
+            let w = import_dqn(pytorch)?;
+            (encode(w.as_ref(), &mut Box::new(eddy_core::DqnWeights::zeroed()))?, eddy_core::DqnWeights::PARAMS)
+        }
+    };
+    let sha = write_weight_file(out, &bytes)?;
+    println!("{}: {params} parameters, {} bytes, sha256 {sha}", out.display(), bytes.len());
+    Ok(())
+}
+
+fn train(args: TrainArgs) -> Result<()> {
+    let options = RunOptions { stop_after: args.stop_after, quiet: args.quiet };
+    let mut trainer = if let Some(dir) = &args.resume {
+        let trainer = Trainer::resume(dir)?;
+        if !args.quiet {
+            eprintln!("resuming {} at step {}", dir.display(), trainer.step());
+        }
+        trainer
+    } else {
+        let (Some(algo), Some(out)) = (args.algo, &args.out) else {
+            bail!("--algo and --out are required for a new run");
+        };
+        // Absolute, so that --resume works from any directory.
+        let eval_config = if args.eval_tiny.is_some() {
+            args.eval_config.clone()
+        } else {
+            std::fs::canonicalize(&args.eval_config)
+                .with_context(|| format!("evaluation scenarios {}: cannot open", args.eval_config.display()))?
+        };
+        let mut config = TrainConfig::spec(algo, args.seed, args.steps, eval_config);
+        config.curriculum = args.curriculum;
+        config.learn.target_rule = args.target_rule;
+        config.eval_every = args.eval_every;
+        config.checkpoint_every = args.checkpoint_every;
+        config.learning_starts = args.learning_starts;
+        config.buffer_size = args.buffer_size;
+        config.target_update = args.target_update;
+        if let Some(count) = args.eval_tiny {
+            config.eval_set = EvalSet::Tiny { count, seed: 1_000_003 };
+        }
+        Trainer::start(out, config)?
+    };
+    trainer.run(&options)
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Import { pytorch, arch, out } => import(&pytorch, arch, &out),
+        Command::Export { checkpoint, out } => {
+            let meta = export_checkpoint(&checkpoint, &out)?;
+            println!("{}: step {}, sha256 {}", out.display(), meta.steps, meta.sha256);
+            Ok(())
+        }
+        Command::Train(args) => train(args),
+        Command::Curves { dirs, out } => {
+            let curves = curves::load_curves(&dirs)?;
+            curves::plot(&curves, &out)?;
+            println!("{}: {} curves", out.display(), curves.len());
+            Ok(())
+        }
+        Command::Sweep { algo, seeds, jobs, out, train_args } => {
+            let exe = std::env::current_exe().context("cannot find this program's path")?;
+            let sweep = sweep::Sweep { algo, seeds: sweep::parse_seeds(&seeds)?, jobs, out, train_args };
+            sweep::run(&exe, &sweep)
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("eddy-train: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,240 @@
+//! The IQN and DQN networks as burn modules (SPEC section 5).
+//!
+//! Field names are the PyTorch state-dict names, so the authors' files load through
+//! burn-store without renaming; the one exception is the DQN's SB3 head, whose PyTorch
+//! names are `q_net.q_net.0`, `.2`, `.4` (an `nn.Sequential` with ReLUs at 1 and 3): a Rust
+//! field cannot be called `0`, so the fields are `layer_0`, `layer_2`, `layer_4` and the
+//! importer remaps `q_net.q_net.N.` to `q_net.q_net.layer_N.` ([`crate::import`]).
+//!
+//! burn's `Linear` stores its weight as `[d_in, d_out]` (eddy-core's `Dense::weight_t`
+//! layout), PyTorch as `[out, in]`: burn-store's PyTorch adapter transposes on load.
+//!
+//! The cosine features of the quantile fractions are computed on the host with eddy-core's
+//! own `IqnWeights::cosines` (libm `cosf`, the authors' f32 arithmetic) and enter the graph as
+//! a constant `[B * N, 64]` tensor: they need no gradient, and it keeps the autodiff graph
+//! small.
+
+use burn::module::Module;
+use burn::nn::{Linear, LinearConfig};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor, TensorData};
+use eddy_core::{IqnWeights, K, N_ACTIONS, N_COS, N_FEAT, N_HIDDEN, N_OBS};
+
+/// Velocity, goal and sonar slices of the observation: `(start, len)`.
+const VELOCITY: (usize, usize) = (0, 2);
+const GOAL: (usize, usize) = (2, 2);
+const SONAR: (usize, usize) = (4, 22);
+
+/// The authors' IQN `ObsEncoder` (35,785 parameters).
+#[derive(Module, Debug)]
+pub struct IqnNet {
+    /// `velocity_encoder`, 2 -> 16, no activation.
+    pub velocity_encoder: Linear,
+    /// `goal_encoder`, 2 -> 16, no activation.
+    pub goal_encoder: Linear,
+    /// `sensor_encoder`, 22 -> 176, no activation.
+    pub sensor_encoder: Linear,
+    /// `cos_embedding`, 64 -> 208, ReLU.
+    pub cos_embedding: Linear,
+    /// `hidden_layer`, 208 -> 64, ReLU.
+    pub hidden_layer: Linear,
+    /// `hidden_layer_2`, 64 -> 64, ReLU.
+    pub hidden_layer_2: Linear,
+    /// `output_layer`, 64 -> 9: one quantile value per action.
+    pub output_layer: Linear,
+}
+
+fn linear(d_in: usize, d_out: usize, device: &Device) -> Linear {
+    LinearConfig::new(d_in, d_out).init(device)
+}
+
+/// The 208 state features `[velocity(16), goal(16), sonar(176)]`, no activation.
+fn encode(velocity: &Linear, goal: &Linear, sensor: &Linear, obs: Tensor<2>) -> Tensor<2> {
+    let v = velocity.forward(obs.clone().narrow(1, VELOCITY.0, VELOCITY.1));
+    let g = goal.forward(obs.clone().narrow(1, GOAL.0, GOAL.1));
+    let s = sensor.forward(obs.narrow(1, SONAR.0, SONAR.1));
+    Tensor::cat(vec![v, g, s], 1)
+}
+
+impl IqnNet {
+    /// A network with burn's default initialisation (the trainer overwrites it from its own
+    /// seeded generator, see [`crate::convert::iqn_from_core`]).
+    pub fn new(device: &Device) -> Self {
+        IqnNet {
+            velocity_encoder: linear(2, 16, device),
+            goal_encoder: linear(2, 16, device),
+            sensor_encoder: linear(22, 176, device),
+            cos_embedding: linear(N_COS, N_FEAT, device),
+            hidden_layer: linear(N_FEAT, N_HIDDEN, device),
+            hidden_layer_2: linear(N_HIDDEN, N_HIDDEN, device),
+            output_layer: linear(N_HIDDEN, N_ACTIONS, device),
+        }
+    }
+
+    /// Quantile values `[B, N, 9]` for observations `[B, 26]` and the cosine features
+    /// `[B * N, 64]` of N risk-scaled fractions per observation (row `b * N + j`).
+    pub fn quantiles(&self, obs: Tensor<2>, cosines: Tensor<2>, n_tau: usize) -> Tensor<3> {
+        let [batch, _] = obs.dims();
+        let features = encode(&self.velocity_encoder, &self.goal_encoder, &self.sensor_encoder, obs);
+        let embedded = relu(self.cos_embedding.forward(cosines)).reshape([batch, n_tau, N_FEAT]);
+        let h = (embedded * features.unsqueeze_dim::<3>(1)).reshape([batch * n_tau, N_FEAT]);
+        let h = relu(self.hidden_layer.forward(h));
+        let h = relu(self.hidden_layer_2.forward(h));
+        self.output_layer.forward(h).reshape([batch, n_tau, N_ACTIONS])
+    }
+}
+
+/// The DQN's feature extractor (SB3 `features_extractor`): the three encoders, then
+/// ReLU(208 -> 64), ReLU(64 -> 64), 64 -> 9 with no activation.
+#[derive(Module, Debug)]
+pub struct DqnFeatures {
+    /// `velocity_encoder`, 2 -> 16.
+    pub velocity_encoder: Linear,
+    /// `goal_encoder`, 2 -> 16.
+    pub goal_encoder: Linear,
+    /// `sensor_encoder`, 22 -> 176.
+    pub sensor_encoder: Linear,
+    /// `hidden_layer`, 208 -> 64, ReLU.
+    pub hidden_layer: Linear,
+    /// `hidden_layer_2`, 64 -> 64, ReLU.
+    pub hidden_layer_2: Linear,
+    /// `output_layer`, 64 -> 9, no activation.
+    pub output_layer: Linear,
+}
+
+/// SB3's default Q head: ReLU(9 -> 64), ReLU(64 -> 64), 64 -> 9. PyTorch calls the layers
+/// `0`, `2` and `4` (see the module docs).
+#[derive(Module, Debug)]
+pub struct DqnHead {
+    /// `q_net.q_net.0`, 9 -> 64, ReLU.
+    pub layer_0: Linear,
+    /// `q_net.q_net.2`, 64 -> 64, ReLU.
+    pub layer_2: Linear,
+    /// `q_net.q_net.4`, 64 -> 9: the Q values.
+    pub layer_4: Linear,
+}
+
+/// SB3's `QNetwork`: `features_extractor` then `q_net`.
+#[derive(Module, Debug)]
+pub struct DqnQNetwork {
+    /// `q_net.features_extractor`.
+    pub features_extractor: DqnFeatures,
+    /// `q_net.q_net`.
+    pub q_net: DqnHead,
+}
+
+/// The authors' SB3 DQN policy network (only its `q_net`; SB3's `q_net_target` is a copy).
+#[derive(Module, Debug)]
+pub struct DqnNet {
+    /// `q_net`.
+    pub q_net: DqnQNetwork,
+}
+
+impl DqnNet {
+    /// A network with burn's default initialisation.
+    pub fn new(device: &Device) -> Self {
+        DqnNet {
+            q_net: DqnQNetwork {
+                features_extractor: DqnFeatures {
+                    velocity_encoder: linear(2, 16, device),
+                    goal_encoder: linear(2, 16, device),
+                    sensor_encoder: linear(22, 176, device),
+                    hidden_layer: linear(N_FEAT, N_HIDDEN, device),
+                    hidden_layer_2: linear(N_HIDDEN, N_HIDDEN, device),
+                    output_layer: linear(N_HIDDEN, N_ACTIONS, device),
+                },
+                q_net: DqnHead {
+                    layer_0: linear(N_ACTIONS, N_HIDDEN, device),
+                    layer_2: linear(N_HIDDEN, N_HIDDEN, device),
+                    layer_4: linear(N_HIDDEN, N_ACTIONS, device),
+                },
+            },
+        }
+    }
+
+    /// Q values `[B, 9]` for observations `[B, 26]`.
+    pub fn q_values(&self, obs: Tensor<2>) -> Tensor<2> {
+        let f = &self.q_net.features_extractor;
+        let x = encode(&f.velocity_encoder, &f.goal_encoder, &f.sensor_encoder, obs);
+        let x = relu(f.hidden_layer.forward(x));
+        let x = relu(f.hidden_layer_2.forward(x));
+        let x = f.output_layer.forward(x);
+        let head = &self.q_net.q_net;
+        let x = relu(head.layer_0.forward(x));
+        let x = relu(head.layer_2.forward(x));
+        head.layer_4.forward(x)
+    }
+}
+
+/// `[B, 26]` observations as a tensor.
+pub fn obs_tensor(obs: &[f32], device: &Device) -> Tensor<2> {
+    let batch = obs.len() / N_OBS;
+    Tensor::from_data(TensorData::new(obs[..batch * N_OBS].to_vec(), [batch, N_OBS]), device)
+}
+
+/// The cosine features `[taus.len(), 64]` of risk-scaled fractions `t` (one row per
+/// fraction), computed by eddy-core's `IqnWeights::cosines` so that burn and the core see
+/// the same bits.
+pub fn cosine_tensor(t: &[f32], device: &Device) -> Tensor<2> {
+    let mut data = vec![0.0f32; t.len() * N_COS];
+    let mut row = [0.0f32; N_COS];
+    for (dst, &tj) in data.chunks_exact_mut(N_COS).zip(t) {
+        IqnWeights::cosines(tj, &mut row);
+        dst.copy_from_slice(&row);
+    }
+    Tensor::from_data(TensorData::new(data, [t.len(), N_COS]), device)
+}
+
+/// The cosine features of the training fractions, `cos(pi * i * t)` for i = 0..63, by the
+/// Chebyshev recurrence `c_{i+1} = 2 cos(pi t) c_i - c_{i-1}` in f64, rounded to f32 once.
+///
+/// 64 multiply-adds per fraction instead of 64 `cosf` calls: the host-side cosines were 17 %
+/// of an IQN gradient step (perf, 512 fractions per step). The values are the exact cosines
+/// (the f64 recurrence drifts by about 1e-13) rounded to f32; they differ from the authors'
+/// `cos(t * float32(pi * i))` by the f32 rounding of that product (up to 2e-5 at i = 63, see
+/// the test), which is noise for learning. Acting, evaluation and the parity tests keep
+/// eddy-core's exact arithmetic ([`cosine_tensor`]).
+pub fn training_cosine_tensor(t: &[f32], device: &Device) -> Tensor<2> {
+    let mut data = vec![0.0f32; t.len() * N_COS];
+    for (row, &tj) in data.chunks_exact_mut(N_COS).zip(t) {
+        let c1 = (std::f64::consts::PI * f64::from(tj)).cos();
+        let (mut prev, mut cur) = (1.0f64, c1);
+        row[0] = 1.0;
+        for v in row.iter_mut().skip(1) {
+            *v = cur as f32;
+            let next = 2.0 * c1 * cur - prev;
+            prev = cur;
+            cur = next;
+        }
+    }
+    Tensor::from_data(TensorData::new(data, [t.len(), N_COS]), device)
+}
+
+/// Quantiles `[K][9]` and Q values of one observation through the burn IQN, the way
+/// eddy-core's `IqnWeights::forward` computes them (t = tau * phi in f32, Q = mean).
+/// For parity tests and inference checks.
+pub fn iqn_forward_one(
+    net: &IqnNet,
+    obs: &[f32; N_OBS],
+    taus: &[f32; K],
+    phi: f32,
+    device: &Device,
+) -> ([[f32; N_ACTIONS]; K], [f32; N_ACTIONS]) {
+    let t: Vec<f32> = taus.iter().map(|&tau| tau * phi).collect();
+    let z = net.quantiles(obs_tensor(obs, device), cosine_tensor(&t, device), K);
+    let values = z.into_data().try_to_vec::<f32>().unwrap_or_default();
+    let mut quantiles = [[0.0f32; N_ACTIONS]; K];
+    for (dst, src) in quantiles.iter_mut().zip(values.chunks_exact(N_ACTIONS)) {
+        dst.copy_from_slice(src);
+    }
+    let mut q = [0.0f32; N_ACTIONS];
+    for z in quantiles.iter() {
+        for (qa, za) in q.iter_mut().zip(z) {
+            *qa += *za;
+        }
+    }
+    for qa in q.iter_mut() {
+        *qa /= K as f32;
+    }
+    (quantiles, q)
+}

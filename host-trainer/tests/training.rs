@@ -1,0 +1,259 @@
+//! Short training runs: learning on the tiny curriculum (IQN and DQN), the checkpoint ->
+//! export -> eddy-core decode round trip, and resumption after SIGKILL.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+use eddy_core::{DqnWeights, IqnWeights, NetworkWeights};
+use eddy_trainer::checkpoint;
+use eddy_trainer::env::{Curriculum, tiny_eval_scenarios};
+use eddy_trainer::eval::evaluate_random;
+use eddy_trainer::export::export_checkpoint;
+use eddy_trainer::learner::{DqnLearner, IqnLearner, TargetRule};
+use eddy_trainer::train::{Algo, EvalSet, Meta, RunOptions, TrainConfig, Trainer, read_eval_log};
+
+/// The tiny test worlds' evaluation set: 30 scenarios (the size of the real set).
+const EVAL_COUNT: u64 = 30;
+const EVAL_SEED: u64 = 1_000_003;
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("training-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn tiny(algo: Algo, seed: u64, steps: u64) -> TrainConfig {
+    let mut config = TrainConfig::spec(algo, seed, steps, PathBuf::new());
+    config.curriculum = Curriculum::Tiny;
+    config.eval_set = EvalSet::Tiny { count: EVAL_COUNT, seed: EVAL_SEED };
+    config.learning_starts = 1_000;
+    config.buffer_size = 50_000;
+    config.eval_every = 5_000;
+    config.checkpoint_every = 10_000;
+    config
+}
+
+/// Learning means: the final greedy evaluation return is at least RANDOM + 600 and at least
+/// half the episodes reach the goal. A uniformly random policy on the same 30 scenarios
+/// returns -835 (no success: 1000-action timeouts and collisions; printed below); a policy that reaches
+/// the goal returns about +100.
+const MARGIN_OVER_RANDOM: f64 = 600.0;
+const MIN_SUCCESS: f64 = 0.5;
+
+fn learns(algo: Algo, seed: u64) {
+    let dir = tmp(&format!("learn-{algo:?}"));
+    let started = Instant::now();
+    let mut trainer = Trainer::start(&dir, tiny(algo, seed, 20_000)).unwrap();
+    trainer.run(&RunOptions { stop_after: None, quiet: true }).unwrap();
+    let log = read_eval_log(&dir).unwrap();
+    let last = log.last().unwrap();
+    assert_eq!(last.step, 20_000);
+    let random = evaluate_random(&tiny_eval_scenarios(EVAL_COUNT, EVAL_SEED), 0).unwrap();
+    println!(
+        "{algo:?} 20k tiny steps in {:.1} s: returns {:?}, success {:.2}; random policy {:.1} (success {:.2})",
+        started.elapsed().as_secs_f64(),
+        log.iter().map(|r| r.greedy.return_mean.round()).collect::<Vec<_>>(),
+        last.greedy.success_rate,
+        random.return_mean,
+        random.success_rate
+    );
+    assert!(last.greedy.return_mean >= random.return_mean + MARGIN_OVER_RANDOM, "{last:?} vs {random:?}");
+    assert!(last.greedy.success_rate >= MIN_SUCCESS, "{last:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn iqn_learns_on_the_tiny_curriculum() {
+    learns(Algo::Iqn, 0);
+}
+
+#[test]
+fn dqn_learns_on_the_tiny_curriculum() {
+    learns(Algo::Dqn, 0);
+}
+
+fn bits<W: NetworkWeights>(w: &W) -> Vec<u32> {
+    let mut out = Vec::new();
+    w.for_each_param(&mut |v| out.push(v.to_bits()));
+    out
+}
+
+#[test]
+fn export_writes_what_the_checkpoint_holds() {
+    for (algo, rule) in
+        [(Algo::Iqn, TargetRule::Paper), (Algo::Iqn, TargetRule::Authors), (Algo::Dqn, TargetRule::Paper)]
+    {
+        let dir = tmp(&format!("export-{algo:?}-{rule:?}"));
+        let mut config = tiny(algo, 3, 3_000);
+        config.learn.target_rule = rule;
+        config.learning_starts = 500;
+        config.eval_set = EvalSet::Tiny { count: 3, seed: EVAL_SEED };
+        let mut trainer = Trainer::start(&dir, config.clone()).unwrap();
+        trainer.run(&RunOptions { stop_after: None, quiet: true }).unwrap();
+        let out = dir.join("weights").join("model.eddy");
+        let meta = export_checkpoint(&dir, &out).unwrap();
+        let bytes = std::fs::read(&out).unwrap();
+        let json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.with_extension("json")).unwrap()).unwrap();
+        assert_eq!(json["sha256"], eddy_trainer::export::sha256_hex(&bytes));
+        assert_eq!(json["steps"], 3_000);
+        assert_eq!(json["seed"], 3);
+        assert_eq!(json["final_evaluation"]["step"], 3_000);
+        assert_eq!(meta.bytes, bytes.len());
+        let loaded = checkpoint::load(&checkpoint::checkpoint_path(&dir)).unwrap();
+        match algo {
+            Algo::Iqn => {
+                assert_eq!(json["architecture"], "iqn");
+                assert_eq!(json["target_rule"], serde_json::to_value(rule).unwrap());
+                let mut decoded = Box::new(IqnWeights::zeroed());
+                eddy_core::decode_into(&bytes, decoded.as_mut()).unwrap();
+                let mut expected = Box::new(IqnWeights::zeroed());
+                IqnLearner::from_state(&loaded.learner, config.learn).unwrap().weights(&mut expected).unwrap();
+                assert_eq!(bits(decoded.as_ref()), bits(expected.as_ref()));
+            }
+            Algo::Dqn => {
+                assert_eq!(json["architecture"], "dqn");
+                let mut decoded = Box::new(DqnWeights::zeroed());
+                eddy_core::decode_into(&bytes, decoded.as_mut()).unwrap();
+                let mut expected = Box::new(DqnWeights::zeroed());
+                DqnLearner::from_state(&loaded.learner, config.learn).unwrap().weights(&mut expected).unwrap();
+                assert_eq!(bits(decoded.as_ref()), bits(expected.as_ref()));
+            }
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
+
+fn train_cli(args: &[&str], dir: &Path) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_eddy-train"));
+    cmd.arg("train").args(args).arg("--quiet");
+    if !args.contains(&"--resume") {
+        cmd.arg("--out").arg(dir);
+    }
+    cmd
+}
+
+const RUN: &[&str] = &[
+    "--algo",
+    "iqn",
+    "--seed",
+    "11",
+    "--steps",
+    "8000",
+    "--curriculum",
+    "tiny",
+    "--eval-tiny",
+    "5",
+    "--eval-every",
+    "1000",
+    "--checkpoint-every",
+    "1000",
+    "--learning-starts",
+    "500",
+    "--buffer-size",
+    "20000",
+    "--target-update",
+    "2000",
+];
+
+/// The evaluation log without its wall-clock fields.
+fn eval_log(dir: &Path) -> Vec<String> {
+    read_eval_log(dir)
+        .unwrap()
+        .into_iter()
+        .map(|mut r| {
+            r.wall_seconds = 0.0;
+            r.eval_seconds = 0.0;
+            serde_json::to_string(&r).unwrap()
+        })
+        .collect()
+}
+
+fn final_weights(dir: &Path) -> Vec<u8> {
+    let out = dir.join("final.eddy");
+    export_checkpoint(dir, &out).unwrap();
+    std::fs::read(out).unwrap()
+}
+
+fn checkpoint_step(dir: &Path) -> Option<u64> {
+    let loaded = checkpoint::load(&checkpoint::checkpoint_path(dir)).ok()?;
+    let meta: Meta = serde_json::from_slice(&loaded.meta_json).ok()?;
+    Some(meta.step)
+}
+
+fn kill_when(mut child: Child, ready: impl Fn() -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !ready() {
+        assert!(Instant::now() < deadline, "the run never reached the kill point");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before it could be killed");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL
+    let status = child.wait().unwrap();
+    assert!(!status.success(), "the run was not killed: {status}");
+}
+
+#[test]
+fn a_run_killed_with_sigkill_resumes_to_the_same_result() {
+    let reference = tmp("reference");
+    assert!(train_cli(RUN, &reference).status().unwrap().success());
+    let expected_weights = final_weights(&reference);
+    let expected_log = eval_log(&reference);
+    assert_eq!(expected_log.len(), 8);
+
+    // Killed mid-run, some way past a checkpoint (so evaluation lines after it must go).
+    let killed = tmp("killed");
+    let child = train_cli(RUN, &killed).spawn().unwrap();
+    kill_when(child, || checkpoint_step(&killed).is_some_and(|s| s >= 3000));
+    let resumed_from = checkpoint_step(&killed).unwrap();
+    assert!(train_cli(&["--resume", killed.to_str().unwrap()], &killed).status().unwrap().success());
+    assert_eq!(eval_log(&killed), expected_log, "resumed from step {resumed_from}");
+    assert_eq!(final_weights(&killed), expected_weights, "resumed from step {resumed_from}");
+
+    // Killed before its first checkpoint: the resumption starts over.
+    let early = tmp("early");
+    let child = train_cli(RUN, &early).spawn().unwrap();
+    kill_when(child, || early.join("config.json").exists());
+    assert!(train_cli(&["--resume", early.to_str().unwrap()], &early).status().unwrap().success());
+    assert_eq!(final_weights(&early), expected_weights);
+
+    // A new run refuses a directory that holds one.
+    let again = train_cli(RUN, &reference).output().unwrap();
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
+    for dir in [reference, killed, early] {
+        std::fs::remove_dir_all(dir).ok();
+    }
+}
+
+#[test]
+fn sweep_runs_seeds_in_parallel_and_curves_plots_them() {
+    let out = tmp("sweep");
+    let status = Command::new(env!("CARGO_BIN_EXE_eddy-train"))
+        .args(["sweep", "--algo", "dqn", "--seeds", "0..2", "--jobs", "2", "--out"])
+        .arg(&out)
+        .args(["--", "--steps", "2000", "--curriculum", "tiny", "--eval-tiny", "3", "--eval-every", "500"])
+        .args(["--learning-starts", "500", "--buffer-size", "5000"])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    for seed in 0..2 {
+        assert_eq!(read_eval_log(&out.join(format!("seed_{seed}"))).unwrap().len(), 4);
+    }
+    for file in ["curves.png", "curves.svg"] {
+        let plot = out.join(file);
+        let status = Command::new(env!("CARGO_BIN_EXE_eddy-train"))
+            .arg("curves")
+            .arg(&out)
+            .arg("--out")
+            .arg(&plot)
+            .status()
+            .unwrap();
+        assert!(status.success());
+        assert!(std::fs::metadata(&plot).unwrap().len() > 1000);
+    }
+    std::fs::remove_dir_all(&out).ok();
+}
