@@ -14,6 +14,11 @@ use crate::rng::Rng;
 /// Number of sonar beams the observation has room for.
 pub const N_BEAMS: usize = 11;
 
+/// Most sub-steps per action a scenario may ask for ([`Scenario::validate`]): the world keeps
+/// each action's sub-step trajectory, so `N` bounds memory and time per action (the paper
+/// uses 5 and 10; `N` = 4,294,967,295 from a file aborted on a 64 GiB allocation).
+pub const MAX_SUBSTEPS: u32 = 10_000;
+
 /// Tries the authors' generator makes for each of: the start/goal pair, the cores, the
 /// obstacles.
 pub const PLACEMENT_TRIES: u32 = 500;
@@ -274,6 +279,9 @@ impl Scenario {
         positive("robot.dt", r.dt)?;
         if r.n_substeps == 0 {
             return Err(invalid("robot.N", "must be at least 1"));
+        }
+        if r.n_substeps > MAX_SUBSTEPS {
+            return Err(invalid("robot.N", format!("must be at most {MAX_SUBSTEPS}, is {}", r.n_substeps)));
         }
         finite("robot.length", r.length)?;
         finite("robot.width", r.width)?;
@@ -646,11 +654,21 @@ mod tests {
     }
 
     #[test]
-    fn overlapping_opposite_spin_cores_are_rejected() {
+    fn opposite_spin_cores_follow_the_authors_formula_literally() {
         let mut env = EnvConfig::default();
         env.cores.push(Core { x: 25.0, y: 25.0, clockwise: true, gamma: 20.0 });
-        let near = Core { x: 25.6, y: 25.0, clockwise: false, gamma: 20.0 };
+        // Closer than 2 r0: Gl / (2 pi (dis - 2 r0)) is negative, so the authors accept it.
+        let overlapping = Core { x: 25.6, y: 25.0, clockwise: false, gamma: 20.0 };
+        assert!(env.accepts_core(&overlapping));
+        // Exactly 2 r0: division by zero gives +inf, refused.
+        let touching = Core { x: 26.0, y: 25.0, clockwise: false, gamma: 20.0 };
+        assert!(!env.accepts_core(&touching));
+        // Just outside 2 r0 the induced speed is huge: refused.
+        let near = Core { x: 26.1, y: 25.0, clockwise: false, gamma: 20.0 };
         assert!(!env.accepts_core(&near));
+        // Far enough: accepted.
+        let far = Core { x: 35.0, y: 25.0, clockwise: false, gamma: 20.0 };
+        assert!(env.accepts_core(&far));
     }
 
     #[test]

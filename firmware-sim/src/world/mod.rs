@@ -228,6 +228,12 @@ impl World {
         self.speed += (a - self.resistance * self.speed) * dt;
         self.speed = self.speed.clamp(0.0, self.robot.max_speed);
         self.theta += w * dt;
+        // Beyond a few turns the loops below take unbounded time (at 1e20 rad, `theta - TAU`
+        // is `theta`: forever), so a scenario's huge `init_theta` or turn rate is reduced
+        // first. Within 64 turns the authors' loops run unchanged, bit for bit.
+        if self.theta.abs() >= 64.0 * TAU {
+            self.theta = self.theta.rem_euclid(TAU);
+        }
         while self.theta < 0.0 {
             self.theta += TAU;
         }
