@@ -1,0 +1,151 @@
+//! # The no-panic proof of eddy-core (and of eddy-link's receive path)
+//!
+//! A thumbv7em-none-eabihf binary that calls every decision and decoding entry point on
+//! inputs the optimiser cannot see ([`black_box`]), built with the firmware's release
+//! profile. Its panic handler calls [`eddy_core_must_not_panic`], which no object defines,
+//! and the link drops every section that the entry point cannot reach (`--gc-sections`).
+//! So if any call to the panic machinery (an index out of bounds, an `unwrap`, an overflow
+//! check, a division by zero, ...) survives optimisation anywhere below these calls, the
+//! panic handler is live and the link fails with
+//! `undefined symbol: eddy_core_must_not_panic`. A build that links is the proof.
+//!
+//! `--features canary` adds one input-dependent `unwrap`: that build must fail to link,
+//! which shows that the check is not vacuous. `--profile size --features decode-only` proves
+//! the decision and decoding paths (without the encoders) at opt-level "s". The image is
+//! never run.
+#![no_std]
+#![no_main]
+
+use core::hint::black_box;
+
+#[cfg(not(feature = "decode-only"))]
+use eddy_core::weights::{NetworkWeights, encode_into};
+use eddy_core::weights::{decode_into, inspect};
+use eddy_core::{
+    ApfPlanner, BugPlanner, DqnPlanner, DqnWeights, IqnPlanner, IqnWeights, K, N_OBS, Observation, Planner, Risk,
+    TauSource, Xoshiro128pp, adaptive_phi,
+};
+#[cfg(not(feature = "decode-only"))]
+use eddy_link::{DecisionReport, MAX_FRAME, MAX_PAYLOAD};
+use eddy_link::{Message, Parser, SeqCheck, parse_body};
+
+unsafe extern "C" {
+    /// Defined nowhere: a live reference to it is a link error.
+    safe fn eddy_core_must_not_panic() -> !;
+}
+
+#[panic_handler]
+fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
+    eddy_core_must_not_panic()
+}
+
+/// Input bytes: opaque to the optimiser, so every length and value is possible.
+static INPUT: [u8; 512] = [0; 512];
+static IQN: IqnWeights = IqnWeights::zeroed();
+static DQN: DqnWeights = DqnWeights::zeroed();
+
+fn bytes() -> &'static [u8] {
+    black_box(&INPUT[..])
+}
+
+fn observation() -> Observation {
+    let values: [f32; N_OBS] = black_box([0.0; N_OBS]);
+    black_box(Observation::from_array(&values))
+}
+
+/// The weight decoder (both networks), the header reader and the encoder.
+fn weights() {
+    let mut iqn = IqnWeights::zeroed();
+    let _ = black_box(decode_into(bytes(), &mut iqn));
+    black_box(&iqn);
+    let mut dqn = DqnWeights::zeroed();
+    let _ = black_box(decode_into(bytes(), &mut dqn));
+    black_box(&dqn);
+    let _ = black_box(inspect(bytes()));
+    #[cfg(not(feature = "decode-only"))]
+    encoder();
+}
+
+/// The encoder (used on the host; the firmware never calls it).
+#[cfg(not(feature = "decode-only"))]
+fn encoder() {
+    let mut buf = [0u8; IqnWeights::ENCODED_LEN_MAX];
+    let _ = black_box(encode_into(black_box(&IQN), black_box(&mut buf[..])));
+    black_box(&buf);
+}
+
+/// Every planner with every configuration the firmware can be sent: risk and tau source are
+/// chosen at run time, as the firmware's CONFIG handler does.
+fn planners() {
+    let obs = observation();
+    let risk = match black_box(0u8) {
+        0 => Risk::Adaptive,
+        _ => Risk::Fixed(black_box(0.5)),
+    };
+    let taus = match black_box(0u8) {
+        0 => TauSource::Paper,
+        1 => TauSource::Grid,
+        2 => TauSource::Random(Xoshiro128pp::seed_from_u64(black_box(7))),
+        _ => TauSource::Custom(black_box([0.5; K])),
+    };
+    if let Ok(mut iqn) = IqnPlanner::new(black_box(&IQN), risk, taus) {
+        black_box(iqn.decide(&obs));
+        black_box(iqn.decide(&observation()));
+        black_box(iqn.quantiles());
+        black_box(iqn.taus());
+    }
+    black_box(DqnPlanner::new(black_box(&DQN)).decide(&obs));
+    black_box(ApfPlanner::new().decide(&obs));
+    black_box(ApfPlanner::force(&obs));
+    black_box(BugPlanner::new().decide(&obs));
+    black_box(adaptive_phi(&obs));
+}
+
+/// eddy-link, the firmware's receive and send path: the streaming parser, message decoding,
+/// sequence check, and encoding a reply.
+fn link() {
+    let mut parser = Parser::new();
+    let mut seq = SeqCheck::new();
+    for &byte in bytes() {
+        if let Some(Ok(frame)) = parser.push(byte) {
+            let _ = black_box(seq.check(frame.seq));
+            let _ = black_box(Message::decode(frame.kind, frame.payload));
+        }
+    }
+    let _ = black_box(parse_body(bytes()));
+    #[cfg(not(feature = "decode-only"))]
+    replies();
+}
+
+/// The firmware's replies: a decision report, encoded into a frame.
+#[cfg(not(feature = "decode-only"))]
+fn replies() {
+    let decision = black_box(ApfPlanner::new().decide(&observation()));
+    let report = DecisionReport::from_decision(&decision, black_box(40), black_box(false));
+    black_box(report.to_decision());
+    let mut wire = [0u8; MAX_FRAME];
+    let _ = black_box(Message::Decision(report).encode_frame(black_box(3), &mut wire));
+    let mut payload = [0u8; MAX_PAYLOAD];
+    let message = black_box(Message::Observation(black_box([1.0; N_OBS])));
+    black_box(message.encode_payload(&mut payload));
+    black_box(&wire);
+}
+
+#[cfg(feature = "canary")]
+fn canary() {
+    // Input-dependent: the optimiser cannot prove the slice non-empty.
+    black_box(bytes().first().copied().unwrap());
+}
+
+/// The entry point `nopanic.ld` names.
+#[unsafe(no_mangle)]
+pub extern "C" fn _start() -> ! {
+    weights();
+    planners();
+    link();
+    #[cfg(feature = "canary")]
+    canary();
+    loop {
+        core::hint::spin_loop();
+    }
+}
