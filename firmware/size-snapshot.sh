@@ -30,6 +30,8 @@ out=SIZES.txt.partial
   done
   echo "# of which the weights (two copies each: the .eddy blob and the decoded static):"
   echo "#   IQN 35,785 params = 143,140 B per copy; DQN 27,650 params = 110,600 B per copy"
+  echo "# and, with IQN weights, two cosine-embedding tables (paper and grid fractions at phi = 1):"
+  echo "#   2 x 26,756 B (EmbeddingTable: 32 x 208 f32 + the 32 fractions + phi)"
 } > "$out"
 mv "$out" SIZES.txt
 cat SIZES.txt

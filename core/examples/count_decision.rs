@@ -1,28 +1,26 @@
-//! Makes `N` adaptive-IQN decisions (default 1) on a fixed observation, for instruction
-//! counting: `valgrind --tool=callgrind target/release/examples/count_decision N`; the
+//! Makes `N` decisions of one measured case (those of `benches/decide.rs`), for instruction
+//! counting: `valgrind --tool=callgrind target/release/examples/count_decision CASE N`; the
 //! difference between two values of N, divided by their difference, is the cost of one
-//! decision without the setup.
+//! decision without the setup. `count_decision list` prints the cases;
+//! `core/count-instructions.sh` runs them all.
 
-use eddy_core::{IqnPlanner, IqnWeights, NetworkWeights, Observation, Planner, Risk, TauSource, Xoshiro128pp};
+#[allow(dead_code)]
+#[path = "../benches/support/mod.rs"]
+mod support;
 
 fn main() {
-    let n: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(1);
-    let mut weights = Box::new(IqnWeights::zeroed());
-    let mut rng = Xoshiro128pp::seed_from_u64(1);
-    for spec in IqnWeights::TENSORS {
-        let data: Vec<f32> = (0..spec.len()).map(|_| (rng.next_unit_f32() - 0.5) * 0.6).collect();
-        weights.set_tensor(spec.name, &data).expect("shape");
+    let mut args = std::env::args().skip(1);
+    let name = args.next().unwrap_or_else(|| "iqn_adaptive_phi_lt_1".to_owned());
+    if name == "list" {
+        support::CASES.iter().for_each(|c| println!("{c}"));
+        return;
     }
-    let mut obs = Observation::ZERO;
-    obs.velocity = [1.2, -0.3];
-    obs.goal = [28.0, 9.5];
-    obs.sonar[4] = [4.0, -0.9];
-    obs.sonar[5] = [4.3, 0.0];
-    obs.sonar[6] = [4.9, 1.1];
-    let mut planner = IqnPlanner::new(&weights, Risk::Adaptive, TauSource::Paper).expect("config");
+    let n: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(1);
+    let fixture = support::Fixture::new();
+    let (mut planner, obs) = support::case(&fixture, &name);
     let mut checksum = 0usize;
     for _ in 0..n {
         checksum += planner.decide(std::hint::black_box(&obs)).action.index();
     }
-    println!("{n} decisions, action sum {checksum}");
+    println!("{name}: {n} decisions, action sum {checksum}");
 }

@@ -1,7 +1,7 @@
 //! The IQN network (the authors' `ObsEncoder`) and the risk-aware planner around it.
 
 use crate::action::{N_ACTIONS, argmax_first};
-use crate::dense::{Dense, relu_in_place};
+use crate::dense::{ActiveInputs, Dense, Epilogue, Lanes, ReluLanes, Store, relu_times};
 use crate::observation::{N_BEAMS, Observation};
 use crate::planner::{Decision, Fallback, Planner};
 use crate::rng::Xoshiro128pp;
@@ -33,6 +33,52 @@ pub const PIS: [f32; N_COS] = {
     }
     out
 };
+
+/// `cosines[i][b] = cos(t[b] * float32(pi * i))` with [`crate::cosine::cosf`].
+#[inline(always)]
+fn fill_cosines<const B: usize>(t: &[f32; B], cosines: &mut Lanes<N_COS, B>) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use crate::cosine::lanes::{cos_x4, cos_x8, cos_x16};
+        use crate::dense::SPLAT;
+        use wide::{f32x4, f32x8, f32x16};
+        if SPLAT == 1 && B == 4 {
+            // Lanes hold [i][b]: arguments t[b] * pi[i] in that order, 16 (or 8) at a time.
+            let t_pattern: [f32; 16] = core::array::from_fn(|k| t.get(k % 4).copied().unwrap_or(0.0));
+            let flat = cosines.as_flat_mut();
+            if cfg!(target_feature = "avx512f") {
+                let tv = f32x16::new(t_pattern);
+                for (n, chunk) in flat.chunks_exact_mut(16).enumerate() {
+                    let pis = f32x16::new(core::array::from_fn(|k| PIS.get((n * 16 + k) / 4).copied().unwrap_or(0.0)));
+                    chunk.copy_from_slice(&cos_x16(tv * pis).to_array());
+                }
+            } else {
+                let tv = f32x8::new(core::array::from_fn(|k| t_pattern.get(k).copied().unwrap_or(0.0)));
+                for (n, chunk) in flat.chunks_exact_mut(8).enumerate() {
+                    let pis = f32x8::new(core::array::from_fn(|k| PIS.get((n * 8 + k) / 4).copied().unwrap_or(0.0)));
+                    chunk.copy_from_slice(&cos_x8(tv * pis).to_array());
+                }
+            }
+            return;
+        }
+        if B == 4 {
+            // SSE2: the 4 fractions of one input at a time, then each splatted into Lanes.
+            let tv = f32x4::new(core::array::from_fn(|b| t.get(b).copied().unwrap_or(0.0)));
+            for (i, &pi_i) in PIS.iter().enumerate() {
+                let c = cos_x4(tv * f32x4::splat(pi_i)).to_array();
+                for (b, &cb) in c.iter().enumerate() {
+                    cosines.set(i, b, cb);
+                }
+            }
+            return;
+        }
+    }
+    for (b, &tb) in t.iter().enumerate() {
+        for (i, &pi_i) in PIS.iter().enumerate() {
+            cosines.set(i, b, crate::cosine::cosf(tb * pi_i));
+        }
+    }
+}
 
 /// The three observation encoders shared by IQN and DQN: velocity 2->16, goal 2->16,
 /// sonar 22->176, no activation, concatenated in that order into 208 features.
@@ -130,25 +176,54 @@ impl IqnWeights {
         t: &[f32; B],
         out: &mut [[f32; N_ACTIONS]; B],
     ) {
-        let mut cosines = [[0.0f32; N_COS]; B];
-        for (c, &tb) in cosines.iter_mut().zip(t.iter()) {
-            Self::cosines(tb, c);
-        }
-        let mut h = [[0.0f32; N_FEAT]; B];
-        self.cos_embedding.forward_block(&cosines, &mut h);
-        for hb in h.iter_mut() {
-            relu_in_place(hb);
-            for (hi, fi) in hb.iter_mut().zip(features.iter()) {
-                *hi *= *fi;
+        let mut cosines = Lanes::<N_COS, B>::new();
+        let mut h = Lanes::<N_FEAT, B>::new();
+        let (mut h1, mut h2) = (Lanes::<N_HIDDEN, B>::new(), Lanes::<N_HIDDEN, B>::new());
+        self.embed_block(t, &mut cosines, &mut Embedded { h: &mut h, features });
+        self.head_block(&h, &mut h1, &mut h2, None, out);
+    }
+
+    /// `cos_embedding(cos(t[b] * float32(pi * i)))` into `out` (which applies the ReLU).
+    #[inline(always)]
+    fn embed_block<const B: usize>(&self, t: &[f32; B], cosines: &mut Lanes<N_COS, B>, out: &mut impl Epilogue<B>) {
+        fill_cosines(t, cosines);
+        self.cos_embedding.forward_lanes(cosines, out);
+    }
+
+    /// The three layers after the embedding, on a block of embedded features. With
+    /// `active` (finite weights only), the last two layers skip the inputs that the ReLU
+    /// zeroed in the whole block (about 40 % and 50 % of them with the authors' weights).
+    #[inline(always)]
+    fn head_block<const B: usize>(
+        &self,
+        h: &Lanes<N_FEAT, B>,
+        h1: &mut Lanes<N_HIDDEN, B>,
+        h2: &mut Lanes<N_HIDDEN, B>,
+        active: Option<&mut ActiveInputs<N_HIDDEN>>,
+        out: &mut [[f32; N_ACTIONS]; B],
+    ) {
+        self.hidden_layer.forward_lanes(h, &mut ReluLanes(h1));
+        match active {
+            Some(active) => {
+                h1.active(active);
+                self.hidden_layer_2.forward_lanes_active(h1, active, &mut ReluLanes(h2));
+                h2.active(active);
+                self.output_layer.forward_lanes_active(h2, active, &mut Store(out));
+            }
+            None => {
+                self.hidden_layer_2.forward_lanes(h1, &mut ReluLanes(h2));
+                self.output_layer.forward_lanes(h2, &mut Store(out));
             }
         }
-        let mut h1 = [[0.0f32; N_HIDDEN]; B];
-        let mut h2 = [[0.0f32; N_HIDDEN]; B];
-        self.hidden_layer.forward_block(&h, &mut h1);
-        h1.iter_mut().for_each(|v| relu_in_place(v));
-        self.hidden_layer_2.forward_block(&h1, &mut h2);
-        h2.iter_mut().for_each(|v| relu_in_place(v));
-        self.output_layer.forward_block(&h2, out);
+    }
+
+    /// True if every parameter is finite (always so for weights from
+    /// [`crate::decode_into`]): then a zero input contributes exactly nothing to a sum.
+    pub fn is_finite(&self) -> bool {
+        use crate::weights::NetworkWeights;
+        let mut finite = true;
+        self.for_each_param(&mut |w| finite &= w.is_finite());
+        finite
     }
 
     /// The full forward pass for K fractions: `quantiles[j]` = Z(tau_j * phi) and
@@ -161,14 +236,47 @@ impl IqnWeights {
         quantiles: &mut [[f32; N_ACTIONS]; K],
         q: &mut [f32; N_ACTIONS],
     ) {
+        self.forward_with(obs, taus, phi, None, &mut IqnScratch::new(), quantiles, q);
+    }
+
+    /// [`IqnWeights::forward`], reading the embedding from `table` when it holds exactly
+    /// these fractions and this phi (same bits either way: the table holds the values the
+    /// embedding would compute), in caller-owned scratch space.
+    /// The caller vouches that `table` was computed from these weights
+    /// ([`IqnPlanner::with_embedding`] checks it).
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward_with(
+        &self,
+        obs: &Observation,
+        taus: &[f32; K],
+        phi: f32,
+        table: Option<&EmbeddingTable>,
+        scratch: &mut IqnScratch,
+        quantiles: &mut [[f32; N_ACTIONS]; K],
+        q: &mut [f32; N_ACTIONS],
+    ) {
         let mut features = [0.0f32; N_FEAT];
         self.encoders.features(obs, &mut features);
+        let table = table.filter(|t| t.matches(taus, phi));
+        let IqnScratch { cosines, h, h1, h2, active, skip_zeros } = scratch;
         let (tau_blocks, _) = taus.as_chunks::<TAU_BLOCK>();
         let (z_blocks, _) = quantiles.as_chunks_mut::<TAU_BLOCK>();
-        for (tau_block, z_block) in tau_blocks.iter().zip(z_blocks.iter_mut()) {
-            // The authors multiply in f32: float32(tau) * float32(phi).
-            let t: [f32; TAU_BLOCK] = core::array::from_fn(|b| tau_block.get(b).copied().unwrap_or(0.0) * phi);
-            self.quantiles_block(&features, &t, z_block);
+        for (block, (tau_block, z_block)) in tau_blocks.iter().zip(z_blocks.iter_mut()).enumerate() {
+            match table.and_then(|t| t.rows.as_chunks::<TAU_BLOCK>().0.get(block)) {
+                Some(rows) => {
+                    for (b, row) in rows.iter().enumerate() {
+                        for (o, (&e, &f)) in row.iter().zip(features.iter()).enumerate() {
+                            h.set(o, b, e * f);
+                        }
+                    }
+                }
+                None => {
+                    // The authors multiply in f32: float32(tau) * float32(phi).
+                    let t: [f32; TAU_BLOCK] = core::array::from_fn(|b| tau_block.get(b).copied().unwrap_or(0.0) * phi);
+                    self.embed_block(&t, cosines, &mut Embedded { h, features: &features });
+                }
+            }
+            self.head_block(h, h1, h2, skip_zeros.then_some(&mut *active), z_block);
         }
         *q = [0.0; N_ACTIONS];
         for z in quantiles.iter() {
@@ -179,6 +287,194 @@ impl IqnWeights {
         for qa in q.iter_mut() {
             *qa /= K as f32;
         }
+    }
+}
+
+/// The activations of one block of [`TAU_BLOCK`] fractions between the layers, in the
+/// kernels' layout ([`Lanes`]): about 6.4 KB on the Cortex-M4, 26 KB on x86-64 with SSE2
+/// only (inputs repeated 4 times there), 6.4 KB with AVX. Every value is written before it
+/// is read, so a scratch can be reused without zeroing it again.
+#[derive(Clone)]
+pub struct IqnScratch {
+    cosines: Lanes<N_COS, TAU_BLOCK>,
+    h: Lanes<N_FEAT, TAU_BLOCK>,
+    h1: Lanes<N_HIDDEN, TAU_BLOCK>,
+    h2: Lanes<N_HIDDEN, TAU_BLOCK>,
+    active: ActiveInputs<N_HIDDEN>,
+    /// Skip the inputs the ReLU zeroed: set only for weights known to be finite.
+    skip_zeros: bool,
+}
+
+impl Default for IqnScratch {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl IqnScratch {
+    /// Zeroed scratch space, for weights that may hold infinities (every sum reads every
+    /// input, as [`IqnWeights::forward`] does).
+    pub const fn new() -> Self {
+        IqnScratch {
+            cosines: Lanes::new(),
+            h: Lanes::new(),
+            h1: Lanes::new(),
+            h2: Lanes::new(),
+            active: ActiveInputs::new(),
+            skip_zeros: false,
+        }
+    }
+
+    /// Scratch space for `weights`: the layers after the ReLUs skip the inputs that are
+    /// zero in a whole block when every weight is finite (then bit-identical; checked here).
+    pub fn for_weights(weights: &IqnWeights) -> Self {
+        IqnScratch { skip_zeros: weights.is_finite(), ..Self::new() }
+    }
+}
+
+/// Epilogue of the cosine embedding: `ReLU(e) * features`, as the hidden layer's input.
+struct Embedded<'a, const B: usize> {
+    h: &'a mut Lanes<N_FEAT, B>,
+    features: &'a [f32; N_FEAT],
+}
+
+impl<const B: usize> Epilogue<B> for Embedded<'_, B> {
+    #[inline(always)]
+    fn tile<const T: usize>(&mut self, o0: usize, values: &[[f32; T]; B]) {
+        let Some(f) = self.features.get(o0..).and_then(|f| f.first_chunk::<T>()) else { return };
+        let mut v = *values;
+        v.iter_mut().for_each(|row| relu_times(row, Some(f)));
+        self.h.set_tile(o0, &v);
+    }
+}
+
+/// Epilogue of the cosine embedding into table rows: `ReLU(e)`.
+struct TableRows<'a, const B: usize>(&'a mut [[f32; N_FEAT]; B]);
+
+impl<const B: usize> Epilogue<B> for TableRows<'_, B> {
+    #[inline(always)]
+    fn tile<const T: usize>(&mut self, o0: usize, values: &[[f32; T]; B]) {
+        for (row, vb) in self.0.iter_mut().zip(values.iter()) {
+            if let Some(dst) = row.get_mut(o0..).and_then(|r| r.first_chunk_mut::<T>()) {
+                *dst = *vb;
+                relu_times(dst, None);
+            }
+        }
+    }
+}
+
+/// Epilogue that compares `ReLU(e)` with table rows, bit for bit.
+struct SameRows<'a, const B: usize> {
+    rows: &'a [[f32; N_FEAT]; B],
+    same: bool,
+}
+
+impl<const B: usize> Epilogue<B> for SameRows<'_, B> {
+    #[inline(always)]
+    fn tile<const T: usize>(&mut self, o0: usize, values: &[[f32; T]; B]) {
+        for (row, vb) in self.rows.iter().zip(values.iter()) {
+            let mut v = *vb;
+            relu_times(&mut v, None);
+            match row.get(o0..).and_then(|r| r.first_chunk::<T>()) {
+                // One OR of XORs, no compare per value.
+                Some(stored) => {
+                    let diff = stored.iter().zip(v.iter()).fold(0u32, |d, (s, e)| d | (s.to_bits() ^ e.to_bits()));
+                    self.same &= diff == 0;
+                }
+                None => self.same = false,
+            }
+        }
+    }
+}
+
+impl core::fmt::Debug for IqnScratch {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("IqnScratch { .. }")
+    }
+}
+
+/// The cosine embedding `ReLU(cos_embedding(cos(pi * i * tau_j * phi)))` of one fixed set
+/// of K fractions at one phi, computed once: with fixed fractions and a fixed phi it does
+/// not depend on the observation, and it is 43 % of a decision's multiply-adds. With
+/// adaptive risk and no obstacle within sonar range (phi = 1, the common case) the same
+/// holds for a table at phi = 1.
+///
+/// 26.8 KB. It is plain data with a `const` constructor, so a firmware can compute it at
+/// build time and keep it in flash ([`EmbeddingTable::from_parts`]); a host computes it at
+/// start-up ([`EmbeddingTable::fill`]). A planner accepts a table only after recomputing it
+/// from its own weights ([`IqnPlanner::with_embedding`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct EmbeddingTable {
+    taus: [f32; K],
+    phi: f32,
+    rows: [[f32; N_FEAT]; K],
+}
+
+impl Default for EmbeddingTable {
+    fn default() -> Self {
+        Self::zeroed()
+    }
+}
+
+impl EmbeddingTable {
+    /// A table that matches no decision (phi = 0 is never a valid risk level).
+    pub const fn zeroed() -> Self {
+        EmbeddingTable { taus: [0.0; K], phi: 0.0, rows: [[0.0; N_FEAT]; K] }
+    }
+
+    /// A table from its parts, as `fill` computed them (for tables generated at build time;
+    /// a planner checks the rows against its weights before it uses them).
+    pub const fn from_parts(taus: [f32; K], phi: f32, rows: [[f32; N_FEAT]; K]) -> Self {
+        EmbeddingTable { taus, phi, rows }
+    }
+
+    /// Computes the table of `taus` at `phi` from `weights`, in place (no 27 KB temporary).
+    pub fn fill(&mut self, weights: &IqnWeights, taus: &[f32; K], phi: f32) {
+        self.taus = *taus;
+        self.phi = phi;
+        let (tau_blocks, _) = taus.as_chunks::<TAU_BLOCK>();
+        let (row_blocks, _) = self.rows.as_chunks_mut::<TAU_BLOCK>();
+        for (tau_block, rows) in tau_blocks.iter().zip(row_blocks.iter_mut()) {
+            let t: [f32; TAU_BLOCK] = core::array::from_fn(|b| tau_block.get(b).copied().unwrap_or(0.0) * phi);
+            weights.embed_block(&t, &mut Lanes::new(), &mut TableRows(rows));
+        }
+    }
+
+    /// True if `fill(weights, self.taus(), self.phi())` would give these rows, bit for bit.
+    /// Costs about half a decision (the embedding of K fractions).
+    pub fn is_for(&self, weights: &IqnWeights) -> bool {
+        let (tau_blocks, _) = self.taus.as_chunks::<TAU_BLOCK>();
+        let (row_blocks, _) = self.rows.as_chunks::<TAU_BLOCK>();
+        let mut same = true;
+        for (tau_block, rows) in tau_blocks.iter().zip(row_blocks.iter()) {
+            let t: [f32; TAU_BLOCK] = core::array::from_fn(|b| tau_block.get(b).copied().unwrap_or(0.0) * self.phi);
+            let mut check = SameRows { rows, same: true };
+            weights.embed_block(&t, &mut Lanes::new(), &mut check);
+            same &= check.same;
+        }
+        same
+    }
+
+    /// True if the table holds exactly these fractions (bit for bit) and this phi.
+    #[inline]
+    pub fn matches(&self, taus: &[f32; K], phi: f32) -> bool {
+        self.phi.to_bits() == phi.to_bits()
+            && self.taus.iter().zip(taus.iter()).all(|(a, b)| a.to_bits() == b.to_bits())
+    }
+
+    /// The fractions (before the multiplication by phi).
+    pub fn taus(&self) -> &[f32; K] {
+        &self.taus
+    }
+
+    /// The risk level.
+    pub fn phi(&self) -> f32 {
+        self.phi
+    }
+
+    /// `rows()[j][o]` = ReLU(cos_embedding(cos(tau_j * phi)))[o].
+    pub fn rows(&self) -> &[[f32; N_FEAT]; K] {
+        &self.rows
     }
 }
 
@@ -274,6 +570,9 @@ pub enum ConfigError {
     PhiOutOfRange,
     /// A caller-supplied tau outside [0, 1] or not finite.
     TauOutOfRange,
+    /// An embedding table computed from other weights, or for fractions or a phi this
+    /// planner never uses.
+    EmbeddingMismatch,
 }
 
 impl core::fmt::Display for ConfigError {
@@ -281,6 +580,9 @@ impl core::fmt::Display for ConfigError {
         match self {
             ConfigError::PhiOutOfRange => f.write_str("risk level phi must be finite and in (0, 1]"),
             ConfigError::TauOutOfRange => f.write_str("quantile fractions must be finite and in [0, 1]"),
+            ConfigError::EmbeddingMismatch => {
+                f.write_str("the embedding table was not computed from these weights, fractions and phi")
+            }
         }
     }
 }
@@ -289,7 +591,8 @@ impl core::fmt::Display for ConfigError {
 /// action = argmax of Q (first maximum wins).
 ///
 /// It borrows its weights (a `static`, flash, or the caller's heap on a host) and owns its
-/// scratch space, about 1.4 KB. A decision never fails: a non-finite observation, or a
+/// results, about 1.4 KB (the 6 KB of activations are on the stack during a decision,
+/// [`IqnScratch`]). A decision never fails: a non-finite observation, or a
 /// non-finite network output (possible only for absurdly large inputs), yields
 /// [`crate::Action::SAFE`] with all-zero Q values and quantiles and the reason in
 /// [`Decision::fallback`].
@@ -300,6 +603,9 @@ pub struct IqnPlanner<'w> {
     tau_source: TauSource,
     taus: [f32; K],
     quantiles: [[f32; N_ACTIONS]; K],
+    embedding: Option<&'w EmbeddingTable>,
+    /// Every weight is finite: the layers after a ReLU may skip its zeros (checked once).
+    skip_zeros: bool,
 }
 
 impl<'w> IqnPlanner<'w> {
@@ -315,7 +621,53 @@ impl<'w> IqnPlanner<'w> {
         {
             return Err(ConfigError::TauOutOfRange);
         }
-        Ok(IqnPlanner { weights, risk, tau_source, taus: [0.0; K], quantiles: [[0.0; N_ACTIONS]; K] })
+        Ok(IqnPlanner {
+            weights,
+            risk,
+            tau_source,
+            taus: [0.0; K],
+            quantiles: [[0.0; N_ACTIONS]; K],
+            embedding: None,
+            skip_zeros: weights.is_finite(),
+        })
+    }
+
+    /// A planner that reads the cosine embedding from `table` whenever a decision uses the
+    /// table's fractions and phi (same answers, bit for bit, as [`IqnPlanner::new`]; about
+    /// half the work). For adaptive risk, a table at phi = 1 serves every decision without
+    /// an obstacle within sonar range.
+    ///
+    /// Refused with [`ConfigError::EmbeddingMismatch`] unless the table is for a fixed tau
+    /// source of this planner (paper, grid or custom, same bits), for its phi (a fixed phi
+    /// equal to the table's; for adaptive risk, any phi in (0, 1]), and computed from these
+    /// weights: the planner recomputes it once here (about half a decision).
+    pub fn with_embedding(
+        weights: &'w IqnWeights,
+        risk: Risk,
+        tau_source: TauSource,
+        table: &'w EmbeddingTable,
+    ) -> Result<Self, ConfigError> {
+        let mut planner = Self::new(weights, risk, tau_source)?;
+        let taus = match &planner.tau_source {
+            TauSource::Paper => PAPER_TAUS,
+            TauSource::Grid => GRID_TAUS,
+            TauSource::Custom(taus) => *taus,
+            TauSource::Random(_) => return Err(ConfigError::EmbeddingMismatch),
+        };
+        let phi_usable = match risk {
+            Risk::Fixed(phi) => phi.to_bits() == table.phi.to_bits(),
+            Risk::Adaptive => table.phi > 0.0 && table.phi <= 1.0,
+        };
+        if !phi_usable || !table.matches(&taus, table.phi) || !table.is_for(weights) {
+            return Err(ConfigError::EmbeddingMismatch);
+        }
+        planner.embedding = Some(table);
+        Ok(planner)
+    }
+
+    /// The embedding table this planner reads, if any.
+    pub fn embedding(&self) -> Option<&'w EmbeddingTable> {
+        self.embedding
     }
 
     /// The risk rule.
@@ -362,7 +714,11 @@ impl Planner for IqnPlanner<'_> {
             Risk::Adaptive => adaptive_phi(obs),
         };
         let mut q = [0.0f32; N_ACTIONS];
-        self.weights.forward(obs, &self.taus, phi, &mut self.quantiles, &mut q);
+        // On the stack, not in the planner: a planner is moved around (the firmware keeps it
+        // in an enum), and every copy of 6 KB (26 KB on x86-64) was stack on the M4.
+        let mut scratch = IqnScratch::new();
+        scratch.skip_zeros = self.skip_zeros;
+        self.weights.forward_with(obs, &self.taus, phi, self.embedding, &mut scratch, &mut self.quantiles, &mut q);
         let finite = self.quantiles.iter().flatten().all(|z| z.is_finite());
         match argmax_first(&q) {
             Some(action) if finite && q.iter().all(|v| v.is_finite()) => {

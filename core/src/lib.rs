@@ -30,6 +30,23 @@
 //! [`Action::SAFE`] (decelerate, keep heading) with [`Decision::fallback`] set to
 //! [`Fallback::NonFiniteObservation`]. If finite but absurd input overflows the arithmetic,
 //! the answer is the same with [`Fallback::NonFiniteOutput`]. A decision never carries a NaN.
+//!
+//! ## Speed, and the same bits everywhere
+//! An IQN decision is about 1.0 M multiply-adds. They run in register tiles of 4 fractions
+//! ([`dense::Dense::forward_lanes`]); the layers after a ReLU skip the inputs it zeroed in
+//! the whole block; with fixed fractions and phi (for adaptive risk: phi = 1, no obstacle
+//! in sonar range) the cosine embedding, 43 % of the work, can be read from an
+//! [`EmbeddingTable`] computed once ([`IqnPlanner::with_embedding`]). None of this changes a
+//! bit: each output is still summed in input order from zero, bias last, so the default
+//! x86-64 build, a `-C target-cpu=native` build and the Cortex-M4 give identical answers.
+//!
+//! On x86-64 the tiles are explicit SIMD (through `wide`): SSE2 by default, AVX or
+//! AVX-512 when the target has them, e.g.
+//! `RUSTFLAGS="-C target-cpu=native" cargo bench -p eddy-core` (about 2.5x faster here).
+//! The `fma` feature adds fused multiply-adds where the target has them
+//! (`RUSTFLAGS="-C target-cpu=native" cargo build --features eddy-core/fma`): faster
+//! again, but the rounding changes, so its answers are no longer those of the M4 and the
+//! golden tests must be run in that build (they pass; figures in BENCHMARKS.md).
 #![no_std]
 #![forbid(unsafe_code)]
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing))]
@@ -50,8 +67,8 @@ pub use action::{Action, N_ACTIONS};
 pub use classic::{ApfPlanner, BugPlanner};
 pub use dqn::{DqnPlanner, DqnWeights};
 pub use iqn::{
-    ConfigError, GRID_TAUS, IqnPlanner, IqnWeights, K, N_COS, N_FEAT, N_HIDDEN, PAPER_TAUS, Risk, TauSource,
-    adaptive_phi,
+    ConfigError, EmbeddingTable, GRID_TAUS, IqnPlanner, IqnScratch, IqnWeights, K, N_COS, N_FEAT, N_HIDDEN, PAPER_TAUS,
+    Risk, TauSource, adaptive_phi,
 };
 pub use observation::{N_BEAMS, N_OBS, Observation};
 pub use planner::{Decision, Fallback, Planner};

@@ -2,8 +2,9 @@
 
 use eddy_core::weights::{self, FORMAT_VERSION, MAGIC, inspect};
 use eddy_core::{
-    ApfPlanner, BugPlanner, DecodeError, DqnPlanner, DqnWeights, IqnPlanner, IqnWeights, K, N_ACTIONS, N_OBS,
-    NetworkWeights, Observation, Planner, Risk, TauSource, Xoshiro128pp, adaptive_phi, decode_into, encode_into,
+    ApfPlanner, BugPlanner, ConfigError, DecodeError, DqnPlanner, DqnWeights, EmbeddingTable, GRID_TAUS, IqnPlanner,
+    IqnWeights, K, N_ACTIONS, N_OBS, NetworkWeights, Observation, PAPER_TAUS, Planner, Risk, TauSource, Xoshiro128pp,
+    adaptive_phi, decode_into, encode_into,
 };
 use proptest::prelude::*;
 use std::sync::OnceLock;
@@ -33,6 +34,26 @@ fn encoded<W: NetworkWeights>(w: &W) -> Vec<u8> {
     let n = encode_into(w, &mut buf).unwrap();
     buf.truncate(n);
     buf
+}
+
+/// The cosine-embedding table of the paper's fractions at phi = 1 for [`iqn`].
+fn paper_table() -> &'static EmbeddingTable {
+    static T: OnceLock<Box<EmbeddingTable>> = OnceLock::new();
+    T.get_or_init(|| {
+        let mut t = Box::new(EmbeddingTable::zeroed());
+        t.fill(iqn(), &PAPER_TAUS, 1.0);
+        t
+    })
+}
+
+/// What a decision returns, as bits.
+fn decision_bits(p: &mut IqnPlanner<'_>, obs: &Observation) -> (usize, Option<[u32; N_ACTIONS]>, Vec<u32>) {
+    let d = p.decide(obs);
+    (
+        d.action.index(),
+        d.q_values.map(|q| q.map(f32::to_bits)),
+        p.quantiles().iter().flatten().map(|z| z.to_bits()).collect(),
+    )
 }
 
 fn iqn_blob() -> &'static [u8] {
@@ -121,6 +142,26 @@ proptest! {
             prop_assert_eq!(d.fallback, Some(eddy_core::Fallback::NonFiniteObservation));
             prop_assert_eq!(d.q_values, None);
         }
+    }
+
+    /// The cached embedding and the skipped zero inputs change no bit: a planner with the
+    /// table (which also skips the zeros) against `IqnWeights::forward` (neither).
+    #[test]
+    fn cached_and_sparse_decisions_are_bit_identical(obs in observation(), open_water in any::<bool>(), fixed in prop::option::of(prop_oneof![Just(1.0f32), 0.01f32..=1.0])) {
+        let mut obs = obs;
+        if open_water {
+            obs.sonar = [[0.0; 2]; eddy_core::N_BEAMS];
+        }
+        let risk = fixed.map_or(Risk::Adaptive, Risk::Fixed);
+        let mut table = Box::new(EmbeddingTable::zeroed());
+        table.fill(iqn(), &PAPER_TAUS, fixed.unwrap_or(1.0));
+        let mut fast = IqnPlanner::with_embedding(iqn(), risk, TauSource::Paper, &table).unwrap();
+        let got = decision_bits(&mut fast, &obs);
+        let phi = match risk { Risk::Fixed(phi) => phi, Risk::Adaptive => adaptive_phi(&obs) };
+        let (mut z, mut q) = ([[0.0f32; N_ACTIONS]; K], [0.0f32; N_ACTIONS]);
+        iqn().forward(&obs, &PAPER_TAUS, phi, &mut z, &mut q);
+        prop_assert_eq!(got.1, Some(q.map(f32::to_bits)));
+        prop_assert_eq!(got.2, z.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>());
     }
 
     #[test]
@@ -247,4 +288,51 @@ fn overflowing_inputs_give_the_safe_action_not_nan() {
     assert_eq!(d.action, eddy_core::Action::SAFE);
     assert!(p.quantiles().iter().flatten().all(|z| *z == 0.0));
     let _ = weights::HEADER_MAX;
+}
+
+#[test]
+fn an_embedding_table_is_used_only_where_it_applies() {
+    let table = paper_table();
+    assert!(table.is_for(iqn()));
+    assert!(table.matches(&PAPER_TAUS, 1.0));
+    assert!(!table.matches(&PAPER_TAUS, 0.999_999_94));
+    assert!(!table.matches(&GRID_TAUS, 1.0));
+    // A table of other weights, of other fractions, for another phi, or for random fractions.
+    let other = random_weights(99, Box::new(IqnWeights::zeroed()));
+    assert!(!table.is_for(&other));
+    let refused = |w: &IqnWeights, risk, taus| IqnPlanner::with_embedding(w, risk, taus, table).err();
+    assert_eq!(refused(&other, Risk::Adaptive, TauSource::Paper), Some(ConfigError::EmbeddingMismatch));
+    assert_eq!(refused(iqn(), Risk::Adaptive, TauSource::Grid), Some(ConfigError::EmbeddingMismatch));
+    assert_eq!(refused(iqn(), Risk::Fixed(0.5), TauSource::Paper), Some(ConfigError::EmbeddingMismatch));
+    let random = TauSource::Random(Xoshiro128pp::seed_from_u64(1));
+    assert_eq!(refused(iqn(), Risk::Adaptive, random), Some(ConfigError::EmbeddingMismatch));
+    assert_eq!(refused(iqn(), Risk::Fixed(1.5), TauSource::Paper), Some(ConfigError::PhiOutOfRange));
+    assert_eq!(EmbeddingTable::zeroed().phi(), 0.0, "an empty table matches no decision");
+    let mut p = IqnPlanner::with_embedding(iqn(), Risk::Fixed(1.0), TauSource::Custom(PAPER_TAUS), table).unwrap();
+    assert!(p.embedding().is_some());
+    assert_eq!(p.decide(&Observation::ZERO).phi, Some(1.0));
+
+    // Built at compile time the same way (what the firmware's build script does).
+    let copied = EmbeddingTable::from_parts(*table.taus(), table.phi(), *table.rows());
+    assert_eq!(&copied, table);
+    let mut rows = *table.rows();
+    rows[7][100] = f32::from_bits(rows[7][100].to_bits() ^ 1);
+    assert!(!EmbeddingTable::from_parts(PAPER_TAUS, 1.0, rows).is_for(iqn()), "one bit off is refused");
+}
+
+#[test]
+fn zero_inputs_are_skipped_only_for_finite_weights() {
+    // An infinite weight on an input the ReLU zeroes: the dense sum makes 0 * inf = NaN and
+    // the planner must fall back, as it did before the zeros were skipped.
+    // (The output layer's: after the hidden layers the ReLU would turn the NaN into 0.)
+    let mut w = Box::new(iqn().clone());
+    w.output_layer.weight_t[3] = [f32::INFINITY; N_ACTIONS];
+    w.hidden_layer_2.bias[3] = -1e30;
+    w.hidden_layer_2.weight_t.iter_mut().for_each(|row| row[3] = 0.0);
+    assert!(!w.is_finite());
+    let mut p = IqnPlanner::new(&w, Risk::Adaptive, TauSource::Paper).unwrap();
+    let mut obs = Observation::ZERO;
+    obs.goal = [20.0, 5.0];
+    assert_eq!(p.decide(&obs).fallback, Some(eddy_core::Fallback::NonFiniteOutput));
+    assert!(iqn().is_finite());
 }

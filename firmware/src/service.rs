@@ -182,12 +182,21 @@ impl Service {
                     RiskConfig::Adaptive => Risk::Adaptive,
                     RiskConfig::Fixed(phi) => Risk::Fixed(phi),
                 };
-                let taus = match config.taus {
-                    TauConfig::Paper => TauSource::Paper,
-                    TauConfig::Grid => TauSource::Grid,
-                    TauConfig::Random { seed } => TauSource::Random(Xoshiro128pp::seed_from_u64(seed)),
+                let (taus, table) = match config.taus {
+                    TauConfig::Paper => (TauSource::Paper, weights::IQN_EMBEDDING_PAPER),
+                    TauConfig::Grid => (TauSource::Grid, weights::IQN_EMBEDDING_GRID),
+                    TauConfig::Random { seed } => (TauSource::Random(Xoshiro128pp::seed_from_u64(seed)), None),
                 };
-                Active::Iqn(IqnPlanner::new(&weights::IQN, risk, taus).map_err(|_| ConfigRejection::PhiOutOfRange)?)
+                // The flash tables are at phi = 1: for adaptive risk (open water) and phi = 1.
+                let table = table.filter(|_| matches!(risk, Risk::Adaptive) || risk == Risk::Fixed(1.0));
+                let planner = match table {
+                    // Refused only if the table is not this image's (it is checked against
+                    // the weights here, once): then the planner runs without it.
+                    Some(table) => IqnPlanner::with_embedding(&weights::IQN, risk, taus.clone(), table)
+                        .or_else(|_| IqnPlanner::new(&weights::IQN, risk, taus)),
+                    None => IqnPlanner::new(&weights::IQN, risk, taus),
+                };
+                Active::Iqn(planner.map_err(|_| ConfigRejection::PhiOutOfRange)?)
             }
             PlannerKind::Dqn => {
                 usable(self.boot.dqn.state)?;

@@ -22,8 +22,8 @@ use core::hint::black_box;
 use eddy_core::weights::{NetworkWeights, encode_into};
 use eddy_core::weights::{decode_into, inspect};
 use eddy_core::{
-    ApfPlanner, BugPlanner, DqnPlanner, DqnWeights, IqnPlanner, IqnWeights, K, N_OBS, Observation, Planner, Risk,
-    TauSource, Xoshiro128pp, adaptive_phi,
+    ApfPlanner, BugPlanner, DqnPlanner, DqnWeights, EmbeddingTable, IqnPlanner, IqnWeights, K, N_OBS, Observation,
+    PAPER_TAUS, Planner, Risk, TauSource, Xoshiro128pp, adaptive_phi,
 };
 #[cfg(not(feature = "decode-only"))]
 use eddy_link::{DecisionReport, MAX_FRAME, MAX_PAYLOAD};
@@ -43,6 +43,7 @@ fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
 static INPUT: [u8; 512] = [0; 512];
 static IQN: IqnWeights = IqnWeights::zeroed();
 static DQN: DqnWeights = DqnWeights::zeroed();
+static TABLE: EmbeddingTable = EmbeddingTable::zeroed();
 
 fn bytes() -> &'static [u8] {
     black_box(&INPUT[..])
@@ -88,12 +89,20 @@ fn planners() {
         2 => TauSource::Random(Xoshiro128pp::seed_from_u64(black_box(7))),
         _ => TauSource::Custom(black_box([0.5; K])),
     };
-    if let Ok(mut iqn) = IqnPlanner::new(black_box(&IQN), risk, taus) {
+    if let Ok(mut iqn) = IqnPlanner::new(black_box(&IQN), risk, taus.clone()) {
         black_box(iqn.decide(&obs));
         black_box(iqn.decide(&observation()));
         black_box(iqn.quantiles());
         black_box(iqn.taus());
     }
+    // With the cosine-embedding table (the firmware's CONFIG path: checked, then read).
+    if let Ok(mut iqn) = IqnPlanner::with_embedding(black_box(&IQN), risk, taus, black_box(&TABLE)) {
+        black_box(iqn.decide(&obs));
+    }
+    let mut table = EmbeddingTable::zeroed();
+    table.fill(black_box(&IQN), black_box(&PAPER_TAUS), black_box(1.0));
+    black_box(table.is_for(black_box(&IQN)));
+    black_box(&table);
     black_box(DqnPlanner::new(black_box(&DQN)).decide(&obs));
     black_box(ApfPlanner::new().decide(&obs));
     black_box(ApfPlanner::force(&obs));

@@ -1,0 +1,138 @@
+//! Instructions per decision of every planner configuration, on QEMU's Cortex-M4F.
+//!
+//! ```text
+//! cd firmware && EDDY_FW_IQN=path/to/iqn.eddy EDDY_FW_DQN=path/to/dqn.eddy \
+//!     cargo run --release --example profile_decide
+//! ```
+//! The same cases as eddy-core's `benches/decide.rs` and `examples/count_decision.rs`
+//! (obstacle at 4.1 m so that adaptive phi = 0.41; open water so that phi = 1), each timed
+//! over one decision after one warm-up decision, in instructions (SysTick x 40 under
+//! `-icount shift=0`, resolution 40), printed over semihosting. QEMU only.
+#![no_std]
+#![no_main]
+
+#[allow(unused_imports, dead_code)]
+mod weights {
+    include!(concat!(env!("OUT_DIR"), "/weights.rs"));
+}
+
+use core::hint::black_box;
+
+use cortex_m::peripheral::SYST;
+use cortex_m::peripheral::syst::SystClkSource;
+use cortex_m_rt::entry;
+use cortex_m_semihosting::{debug, hprintln};
+use eddy_core::{
+    ApfPlanner, BugPlanner, DqnPlanner, EmbeddingTable, IqnPlanner, Observation, PAPER_TAUS, Planner, Risk, TauSource,
+    Xoshiro128pp,
+};
+
+fn instructions(f: &mut dyn FnMut()) -> u32 {
+    let start = SYST::get_current();
+    f();
+    let end = SYST::get_current();
+    (start.wrapping_sub(end) & 0x00FF_FFFF) * 40
+}
+
+fn report(name: &str, planner: &mut dyn Planner, obs: &Observation) {
+    let _ = black_box(planner.decide(black_box(obs)));
+    let cost = instructions(&mut || _ = black_box(planner.decide(black_box(obs))));
+    hprintln!("{}: {}", name, cost);
+}
+
+#[entry]
+fn main() -> ! {
+    let Some(peripherals) = cortex_m::Peripherals::take() else { panic!("peripherals") };
+    let mut syst = peripherals.SYST;
+    syst.set_clock_source(SystClkSource::Core);
+    syst.set_reload(0x00FF_FFFF);
+    syst.clear_current();
+    syst.enable_counter();
+
+    let mut obstacle = Observation::ZERO;
+    obstacle.velocity = [1.2, -0.3];
+    obstacle.goal = [28.0, 9.5];
+    obstacle.sonar[4] = [4.0, -0.9];
+    obstacle.sonar[5] = [4.3, 0.0];
+    obstacle.sonar[6] = [4.9, 1.1];
+    let mut open = obstacle;
+    open.sonar = [[0.0; 2]; 11];
+
+    let w = &weights::IQN;
+    let mut table = EmbeddingTable::zeroed();
+    let fill = instructions(&mut || table.fill(w, &PAPER_TAUS, 1.0));
+    hprintln!("instructions per decision (resolution 40); table fill {}", fill);
+    let table = &table;
+    let check = instructions(&mut || _ = black_box(table.is_for(w)));
+    hprintln!("table check at configuration: {}", check);
+
+    let paper = |risk| IqnPlanner::new(w, risk, TauSource::Paper).ok();
+    let cached = |risk| IqnPlanner::with_embedding(w, risk, TauSource::Paper, table).ok();
+    let random = TauSource::Random(Xoshiro128pp::seed_from_u64(5));
+    let cases: [(&str, Option<IqnPlanner<'_>>, &Observation); 6] = [
+        ("iqn_adaptive_phi_lt_1", cached(Risk::Adaptive), &obstacle),
+        ("iqn_adaptive_phi_1_cached", cached(Risk::Adaptive), &open),
+        ("iqn_adaptive_phi_1_uncached", paper(Risk::Adaptive), &open),
+        ("iqn_fixed_phi_0.25", paper(Risk::Fixed(0.25)), &obstacle),
+        ("iqn_fixed_phi_1_cached", cached(Risk::Fixed(1.0)), &obstacle),
+        ("iqn_adaptive_random_taus", IqnPlanner::new(w, Risk::Adaptive, random).ok(), &obstacle),
+    ];
+    for (name, planner, obs) in cases {
+        match planner {
+            Some(mut p) => report(name, &mut p, obs),
+            None => hprintln!("{}: refused", name),
+        }
+    }
+    stages(w, &obstacle);
+    report("dqn", &mut DqnPlanner::new(&weights::DQN), &obstacle);
+    report("apf", &mut ApfPlanner::new(), &obstacle);
+    report("bug", &mut BugPlanner::new(), &obstacle);
+    debug::exit(debug::EXIT_SUCCESS);
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
+
+/// Where one block of 4 fractions of an adaptive decision goes (x8 per decision).
+fn stages(w: &eddy_core::IqnWeights, obs: &Observation) {
+    use eddy_core::dense::{ActiveInputs, Lanes, ReluLanes, Store};
+    use eddy_core::iqn::PIS;
+    let phi = eddy_core::adaptive_phi(obs);
+    let t: [f32; 4] = core::array::from_fn(|b| PAPER_TAUS[b + 12] * phi);
+    let mut cos = Lanes::<64, 4>::new();
+    let c = instructions(&mut || {
+        for (b, &tb) in t.iter().enumerate() {
+            for (i, &p) in PIS.iter().enumerate() {
+                cos.set(i, b, eddy_core::cosine::cosf(black_box(tb) * p));
+            }
+        }
+    });
+    hprintln!("stage (one block of 4 fractions): 256 cosines {}", c);
+    let mut h = Lanes::<208, 4>::new();
+    let e = instructions(&mut || w.cos_embedding.forward_lanes(black_box(&cos), &mut ReluLanes(&mut h)));
+    hprintln!("stage: cos_embedding 64->208 + ReLU {}", e);
+    let mut h1 = Lanes::<64, 4>::new();
+    let l1 = instructions(&mut || w.hidden_layer.forward_lanes(black_box(&h), &mut ReluLanes(&mut h1)));
+    hprintln!("stage: hidden_layer 208->64 + ReLU {}", l1);
+    let mut active = ActiveInputs::<64>::new();
+    let a = instructions(&mut || h1.active(&mut active));
+    hprintln!("stage: active inputs {} ({} of 64)", a, active.indices().len());
+    let mut h2 = Lanes::<64, 4>::new();
+    let l2d = instructions(&mut || w.hidden_layer_2.forward_lanes(black_box(&h1), &mut ReluLanes(&mut h2)));
+    let l2 =
+        instructions(&mut || w.hidden_layer_2.forward_lanes_active(black_box(&h1), &active, &mut ReluLanes(&mut h2)));
+    hprintln!("stage: hidden_layer_2 64->64 + ReLU dense {} / sparse {}", l2d, l2);
+    h2.active(&mut active);
+    let mut z = [[0.0f32; 9]; 4];
+    let od = instructions(&mut || w.output_layer.forward_lanes(black_box(&h2), &mut Store(&mut z)));
+    let os = instructions(&mut || w.output_layer.forward_lanes_active(black_box(&h2), &active, &mut Store(&mut z)));
+    hprintln!("stage: output_layer 64->9 dense {} / sparse {} ({} of 64 active)", od, os, active.indices().len());
+}
+
+#[panic_handler]
+fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
+    debug::exit(debug::EXIT_FAILURE);
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
