@@ -216,30 +216,52 @@ fn invalid(field: impl Into<String>, reason: impl Into<String>) -> InvalidScenar
     InvalidScenario { field: field.into(), reason: reason.into() }
 }
 
+/// The largest magnitude [`Scenario::validate`] accepts for any number of a scenario
+/// (lengths, positions, speeds, accelerations, turn rates, circulations, rewards): the
+/// authors' worlds use at most a few hundred. With it, and [`MIN_POSITIVE`] for the numbers
+/// the world divides by, every intermediate of a step stays far inside f64 (RELIABILITY.md, S4).
+pub const MAX_MAGNITUDE: f64 = 1e6;
+/// The smallest value [`Scenario::validate`] accepts where a number must be positive (the
+/// world divides by `max_speed` and the core radius).
+pub const MIN_POSITIVE: f64 = 1e-6;
+/// The longest sub-step [`Scenario::validate`] accepts, seconds (the authors': 0.05).
+pub const MAX_DT: f64 = 10.0;
+
 fn finite(field: &str, value: f64) -> Result<(), InvalidScenario> {
-    if value.is_finite() { Ok(()) } else { Err(invalid(field, format!("must be finite, is {value}"))) }
+    if !value.is_finite() {
+        Err(invalid(field, format!("must be finite, is {value}")))
+    } else if value.abs() > MAX_MAGNITUDE {
+        Err(invalid(field, format!("must be at most {MAX_MAGNITUDE:e} in magnitude, is {value:e}")))
+    } else {
+        Ok(())
+    }
 }
 
 fn positive(field: &str, value: f64) -> Result<(), InvalidScenario> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
+    if !(value.is_finite() && value > 0.0) {
         Err(invalid(field, format!("must be finite and > 0, is {value}")))
+    } else if value < MIN_POSITIVE {
+        Err(invalid(field, format!("must be at least {MIN_POSITIVE:e}, is {value:e}")))
+    } else {
+        finite(field, value)
     }
 }
 
 fn non_negative(field: &str, value: f64) -> Result<(), InvalidScenario> {
     if value.is_finite() && value >= 0.0 {
-        Ok(())
+        finite(field, value)
     } else {
         Err(invalid(field, format!("must be finite and >= 0, is {value}")))
     }
 }
 
 impl Scenario {
-    /// Checks what the simulator relies on: every number finite, lengths, radii and time
-    /// steps positive, at least one sub-step, exactly [`N_BEAMS`] sonar beams. After this
-    /// check no step of the world can produce a NaN from the scenario's numbers.
+    /// Checks what the simulator relies on: every number finite and at most
+    /// [`MAX_MAGNITUDE`] in magnitude, lengths, radii and time steps at least
+    /// [`MIN_POSITIVE`], the sub-step at most [`MAX_DT`], at least one sub-step, exactly
+    /// [`N_BEAMS`] sonar beams. After this check no step of the world can produce a NaN or an
+    /// infinity from the scenario's numbers (the speed is clamped to `[0, max_speed]`, the
+    /// resistance is at most 1e12, the flow of one core at most 1.6e11 m/s).
     pub fn validate(&self) -> Result<(), InvalidScenario> {
         let e = &self.env;
         positive("env.width", e.width)?;
@@ -277,6 +299,9 @@ impl Scenario {
         }
         let r = &self.robot;
         positive("robot.dt", r.dt)?;
+        if r.dt > MAX_DT {
+            return Err(invalid("robot.dt", format!("must be at most {MAX_DT}, is {}", r.dt)));
+        }
         if r.n_substeps == 0 {
             return Err(invalid("robot.N", "must be at least 1"));
         }

@@ -227,12 +227,18 @@ fn energy_of_every_action_is_0_1_or_2_and_agrees_with_eddy_core() {
 
 /// Regression (RELIABILITY.md, fault S1): a scenario file with `"init_theta": 1e20` loaded
 /// fine and then hung `World::step` forever (`theta - 2 pi == theta` at 1e20, so the wrap
-/// loop never ended). Now the first sub-step reduces the heading.
+/// loop never ended). Now the first sub-step reduces the heading, and since S4's fix
+/// `validate` refuses headings beyond 1e6 rad outright.
 #[test]
 fn regression_huge_initial_heading_steps_in_bounded_time() {
-    for theta in [1e20, -1e20, 1e300, -f64::MAX, f64::MAX, 64.0 * TAU, -64.0 * TAU, 1e6, -7.5] {
+    for theta in [1e20, -1e20, 1e300, -f64::MAX, f64::MAX, 64.0 * TAU, -64.0 * TAU, 1e6, -1e6, -7.5] {
         let mut s = Scenario::default();
         s.robot.init_theta = theta;
+        if theta.abs() > 1e6 {
+            let err = World::from_scenario(&s, Mode::Compat).unwrap_err().to_string();
+            assert!(err.contains("robot.init_theta"), "{err}");
+            continue;
+        }
         for mode in [Mode::Compat, Mode::Strict] {
             let mut world = World::from_scenario(&s, mode).unwrap();
             for a in [0, 4, 8] {
@@ -244,12 +250,17 @@ fn regression_huge_initial_heading_steps_in_bounded_time() {
     }
 }
 
-/// Regression (fault S2): a turn rate of 1e20 rad/s hung the first step the same way.
+/// Regression (fault S2): a turn rate of 1e20 rad/s hung the first step the same way (now
+/// refused beyond 1e6 rad/s; within, the heading wraps in bounded time).
 #[test]
 fn regression_huge_turn_rate_steps_in_bounded_time() {
-    for w in [1e20, -1e20, 1e300, 4e3] {
+    for w in [1e20, -1e20, 1e300, 1e6, 4e3] {
         let mut s = Scenario::default();
         s.robot.w = [-w, 0.0, w];
+        if w.abs() > 1e6 {
+            assert!(World::from_scenario(&s, Mode::Compat).unwrap_err().to_string().contains("robot.w[0]"));
+            continue;
+        }
         let mut world = World::from_scenario(&s, Mode::Compat).unwrap();
         for a in ActionIndex::ALL {
             world.step(a);
@@ -281,20 +292,49 @@ fn regression_four_billion_substeps_are_refused_at_load() {
     assert!(world.last_action_trajectory().len() <= MAX_SUBSTEPS as usize);
 }
 
-/// Known gap (RELIABILITY.md, fault S4), not fixed here: `Scenario::validate` promises that
-/// no step produces a NaN from a scenario's numbers, but it checks finiteness and signs, not
-/// magnitudes. `a = 1e308` with `max_speed = 1e-300` makes the water resistance
-/// `max(a) / max_speed` infinite and `inf * 0` a NaN speed on the first sub-step. The
-/// planners answer a NaN observation with the safe action, so nothing crashes, but the
-/// episode is meaningless. Un-ignore once validate bounds magnitudes.
+/// Fault S4 (RELIABILITY.md), fixed: `validate` bounds magnitudes, not only signs. The
+/// scenario that gave a NaN speed (`a = 1e308`, `max_speed = 1e-300`: infinite resistance,
+/// `inf * 0`) is refused, and the most extreme scenario it accepts (every magnitude at its
+/// bound, the divisors at their minimum) steps with finite observations.
 #[test]
-#[ignore = "known gap S4: validate does not bound magnitudes; absurd finite scenarios give NaN"]
-fn known_gap_absurd_finite_scenarios_give_finite_observations() {
+fn absurd_scenarios_are_refused_and_extreme_valid_ones_stay_finite() {
     let mut s = Scenario::default();
     s.robot.a = [-1e308, 0.0, 1e308];
     s.robot.max_speed = 1e-300;
-    assert!(s.validate().is_ok());
-    let mut world = World::from_scenario(&s, Mode::Compat).unwrap();
-    let step = world.step(ActionIndex::new(8).unwrap());
-    assert!(step.observation.iter().all(|v| v.is_finite()), "{:?}", step.observation);
+    let err = s.validate().unwrap_err().to_string();
+    assert!(err.contains("robot.max_speed") || err.contains("robot.a"), "{err}");
+    s.robot.max_speed = 1e-6;
+    assert!(s.validate().unwrap_err().to_string().contains("robot.a[0]: must be at most 1e6 in magnitude"));
+    for (field, edit) in [
+        ("robot.dt", (|s: &mut Scenario| s.robot.dt = 11.0) as fn(&mut Scenario)),
+        ("env.r", |s| s.env.core_radius = 1e-9),
+        ("env.goal_reward", |s| s.env.goal_reward = 2e6),
+    ] {
+        let mut bad = Scenario::default();
+        edit(&mut bad);
+        assert!(bad.validate().unwrap_err().to_string().contains(field), "{field}");
+    }
+
+    // Every magnitude at the bounds validate allows.
+    s.robot.a = [-1e6, 0.0, 1e6];
+    s.robot.w = [-1e6, 0.0, 1e6];
+    s.robot.max_speed = 1e-6;
+    s.robot.dt = 10.0;
+    s.robot.n_substeps = 10;
+    s.env.core_radius = 1e-6;
+    let [x, y] = s.env.start;
+    s.env.cores = vec![
+        Core { x, y, clockwise: true, gamma: 1e6 },
+        Core { x: x + 1e-7, y, clockwise: false, gamma: 1e6 },
+        Core { x: 1e6, y: -1e6, clockwise: true, gamma: 1e6 },
+    ];
+    s.validate().unwrap();
+    for mode in [Mode::Compat, Mode::Strict] {
+        let mut world = World::from_scenario(&s, mode).unwrap();
+        for action in [8, 0, 4, 8, 6, 2, 8, 8] {
+            let step = world.step(ActionIndex::new(action).unwrap());
+            assert!(step.observation.iter().all(|v| v.is_finite()), "{mode:?}: {:?}", step.observation);
+            assert!(step.reward.is_finite());
+        }
+    }
 }

@@ -470,8 +470,16 @@ impl DecisionReport {
 
     /// The eddy-core decision this report carries. `None` for the board-only reasons
     /// ([`FallbackReason::NotConfigured`], [`FallbackReason::WeightsInvalid`]), which a host
-    /// must treat as a link-level failure.
+    /// must treat as a link-level failure. Also `None` for a report that breaks eddy-core's
+    /// `Decision` contract (a Q value that is NaN or infinite, a phi outside (0, 1]): the
+    /// board's eddy-core never sends one, so it can only come from a fault, and the host
+    /// must not pass it on (RELIABILITY.md, L1).
     pub fn to_decision(&self) -> Option<Decision> {
+        if self.q_values.is_some_and(|q| q.iter().any(|v| !v.is_finite()))
+            || self.phi.is_some_and(|phi| !(phi > 0.0 && phi <= 1.0))
+        {
+            return None;
+        }
         let fallback = match self.fallback {
             None => None,
             Some(FallbackReason::NonFiniteObservation) => Some(Fallback::NonFiniteObservation),

@@ -104,15 +104,12 @@ fn decisions_the_host_cannot_act_on_are_refused() {
     assert_eq!(back.action as usize, Action::SAFE.index());
 }
 
-/// Known gap (RELIABILITY.md, fault L1), not fixed here: a DECISION whose Q values are NaN
-/// or infinite, or whose phi is outside (0, 1], decodes, and `to_decision` hands it to the
-/// host as an eddy-core `Decision`, whose contract is "Q values always finite, phi in
-/// (0, 1]". eddy-core on the board never produces one, and the CRC-32 makes line noise an
-/// unlikely source, but the host (`fw_link::FirmwarePlanner`) would pass a NaN on to the
-/// evaluation. Un-ignore once `to_decision` (or the decoder) refuses them.
+/// Fault L1 (RELIABILITY.md), fixed: a DECISION whose Q values are NaN or infinite, or whose
+/// phi is outside (0, 1], may decode (the frame is well formed), but `to_decision` refuses to
+/// hand it to the host as an eddy-core `Decision`, whose contract is "Q values always
+/// finite, phi in (0, 1]". A valid report next to each checks that the refusal is the values'.
 #[test]
-#[ignore = "known gap L1: a DECISION with a NaN Q value or phi out of (0, 1] reaches the host as a Decision"]
-fn known_gap_non_finite_decisions_never_reach_the_host() {
+fn non_finite_decisions_never_reach_the_host() {
     for (q, phi) in [
         ([f32::NAN; N_ACTIONS], 0.5),
         ([f32::INFINITY; N_ACTIONS], 0.5),
@@ -124,5 +121,11 @@ fn known_gap_non_finite_decisions_never_reach_the_host() {
         if let Ok(Message::Decision(report)) = Message::decode(kind::DECISION, &payload) {
             assert_eq!(report.to_decision(), None, "Q {q:?} phi {phi}");
         }
+    }
+    for (q, phi) in [([0.5; N_ACTIONS], 0.5), ([-3.0e38; N_ACTIONS], 1.0), ([0.0; N_ACTIONS], f32::MIN_POSITIVE)] {
+        let payload = decision_payload(3, 0b011, 0, phi, q);
+        let Ok(Message::Decision(report)) = Message::decode(kind::DECISION, &payload) else { panic!("{q:?} {phi}") };
+        let decision = report.to_decision().unwrap();
+        assert_eq!((decision.action.index(), decision.q_values, decision.phi), (3, Some(q), Some(phi)));
     }
 }
