@@ -2,6 +2,13 @@
 //! one, directory fsynced; a run killed at any moment leaves either the old or the new
 //! checkpoint, never a torn one.
 //!
+//! A run directory keeps two: `checkpoint.bin` (the newest) and `checkpoint.prev.bin` (the
+//! one before). [`save_rotating`] writes the new one to a temporary file and fsyncs it, then
+//! renames the newest to `.prev` and the temporary file to the newest, so that at every
+//! moment at least one complete, verified checkpoint exists. [`load_latest`] reads the
+//! newest and, if it is missing or fails verification (a damaged disk, a bad copy), says so
+//! on stderr and falls back to the previous one.
+//!
 //! Layout: `EDDYCKPT`, a little-endian u32 format version, then five sections, each a u64
 //! length and its bytes: the run metadata (JSON), the online network, the target network
 //! (burnpack records), the optimizer state (burnpack), the replay buffer
@@ -23,6 +30,11 @@ const VERSION: u32 = 1;
 /// The checkpoint file of a run directory.
 pub fn checkpoint_path(dir: &Path) -> PathBuf {
     dir.join("checkpoint.bin")
+}
+
+/// The previous checkpoint of a run directory (kept by [`save_rotating`]).
+pub fn previous_checkpoint_path(dir: &Path) -> PathBuf {
+    dir.join("checkpoint.prev.bin")
 }
 
 /// A writer that hashes what passes through it.
@@ -53,38 +65,103 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()
     let dir = path.parent().unwrap_or(Path::new("."));
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp"));
-    {
-        let file = File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
-        let mut out = BufWriter::with_capacity(1 << 20, file);
-        write(&mut out)?;
-        let file =
-            out.into_inner().map_err(|e| e.into_error()).with_context(|| format!("writing {}", tmp.display()))?;
-        file.sync_all().with_context(|| format!("fsync {}", tmp.display()))?;
-    }
+    write_synced(&tmp, write)?;
     fs::rename(&tmp, path).with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
-    if let Ok(d) = File::open(dir) {
-        // Makes the rename itself durable; not every filesystem supports it.
-        let _ = d.sync_all();
-    }
+    sync_dir(dir);
     Ok(())
 }
 
-/// Saves a checkpoint.
+/// Creates `path`, fills it with `write` and fsyncs it.
+fn write_synced(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
+    let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut out = BufWriter::with_capacity(1 << 20, file);
+    write(&mut out)?;
+    let file = out.into_inner().map_err(|e| e.into_error()).with_context(|| format!("writing {}", path.display()))?;
+    file.sync_all().with_context(|| format!("fsync {}", path.display()))
+}
+
+/// Makes renames in `dir` durable; not every filesystem supports it.
+fn sync_dir(dir: &Path) {
+    if let Ok(d) = File::open(dir) {
+        let _ = d.sync_all();
+    }
+}
+
+/// Saves a checkpoint to `path` (atomically, replacing any file there).
 pub fn save(path: &Path, meta_json: &[u8], learner: &LearnerState, replay: &ReplayBuffer) -> Result<()> {
-    write_atomic(path, |out| {
-        let mut out = Hashing { inner: out, hasher: Sha256::new() };
-        out.write_all(MAGIC)?;
-        out.write_all(&VERSION.to_le_bytes())?;
-        section(&mut out, meta_json)?;
-        section(&mut out, &learner.model)?;
-        section(&mut out, &learner.target)?;
-        section(&mut out, &learner.optimizer)?;
-        out.write_all(&(replay.encoded_len() as u64).to_le_bytes())?;
-        replay.write_to(&mut out)?;
-        let digest = out.hasher.finalize();
-        out.inner.write_all(&digest)?;
-        Ok(())
-    })
+    write_atomic(path, |out| write_checkpoint(out, meta_json, learner, replay))
+}
+
+/// Saves the run's newest checkpoint in `dir`, keeping the one it replaces as
+/// `checkpoint.prev.bin` (the order of the steps: module documentation).
+pub fn save_rotating(dir: &Path, meta_json: &[u8], learner: &LearnerState, replay: &ReplayBuffer) -> Result<()> {
+    let newest = checkpoint_path(dir);
+    let previous = previous_checkpoint_path(dir);
+    let tmp = dir.join(".checkpoint.new.tmp");
+    write_synced(&tmp, |out| write_checkpoint(out, meta_json, learner, replay))?;
+    if newest.exists() {
+        fs::rename(&newest, &previous)
+            .with_context(|| format!("cannot rename {} to {}", newest.display(), previous.display()))?;
+    }
+    fs::rename(&tmp, &newest).with_context(|| format!("cannot rename {} to {}", tmp.display(), newest.display()))?;
+    sync_dir(dir);
+    Ok(())
+}
+
+/// Which checkpoint [`load_latest`] used.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Source {
+    /// `checkpoint.bin`.
+    Newest,
+    /// `checkpoint.prev.bin`, because the newest was missing or damaged (the reason).
+    Previous(String),
+}
+
+/// Reads the newest valid checkpoint of a run directory: `checkpoint.bin`, or
+/// `checkpoint.prev.bin` if that is missing or fails verification (the reason goes to
+/// stderr and into the returned [`Source`]). `Ok(None)` if the directory holds neither.
+/// An error if every checkpoint there is damaged.
+pub fn load_latest(dir: &Path) -> Result<Option<(Loaded, Source)>> {
+    let newest = checkpoint_path(dir);
+    let previous = previous_checkpoint_path(dir);
+    let reason = match load(&newest) {
+        Ok(loaded) => return Ok(Some((loaded, Source::Newest))),
+        Err(e) if newest.exists() => format!("{e:#}"),
+        Err(_) => format!("{} is missing", newest.display()),
+    };
+    if !previous.exists() {
+        if newest.exists() {
+            bail!("{reason}, and there is no previous checkpoint {} to fall back to", previous.display());
+        }
+        return Ok(None);
+    }
+    match load(&previous) {
+        Ok(loaded) => {
+            eprintln!("warning: {reason}; using the previous checkpoint {}", previous.display());
+            Ok(Some((loaded, Source::Previous(reason))))
+        }
+        Err(e) => bail!("{reason}, and the previous checkpoint is damaged too: {e:#}"),
+    }
+}
+
+fn write_checkpoint(
+    out: &mut dyn Write,
+    meta_json: &[u8],
+    learner: &LearnerState,
+    replay: &ReplayBuffer,
+) -> Result<()> {
+    let mut out = Hashing { inner: out, hasher: Sha256::new() };
+    out.write_all(MAGIC)?;
+    out.write_all(&VERSION.to_le_bytes())?;
+    section(&mut out, meta_json)?;
+    section(&mut out, &learner.model)?;
+    section(&mut out, &learner.target)?;
+    section(&mut out, &learner.optimizer)?;
+    out.write_all(&(replay.encoded_len() as u64).to_le_bytes())?;
+    replay.write_to(&mut out)?;
+    let digest = out.hasher.finalize();
+    out.inner.write_all(&digest)?;
+    Ok(())
 }
 
 /// A checkpoint read back: metadata, learner state, and the raw replay section.

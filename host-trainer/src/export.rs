@@ -80,8 +80,17 @@ pub fn resolve_checkpoint(path: &Path) -> PathBuf {
 
 /// Exports a checkpoint's online network to `out` (`.eddy`) and `out` with `.json`.
 pub fn export_checkpoint(checkpoint: &Path, out: &Path) -> Result<ExportMeta> {
-    let ckpt = resolve_checkpoint(checkpoint);
-    let loaded = checkpoint::load(&ckpt)?;
+    let (ckpt, loaded) = if checkpoint.is_dir() {
+        match checkpoint::load_latest(checkpoint)? {
+            Some((loaded, checkpoint::Source::Newest)) => (checkpoint::checkpoint_path(checkpoint), loaded),
+            Some((loaded, checkpoint::Source::Previous(_))) => {
+                (checkpoint::previous_checkpoint_path(checkpoint), loaded)
+            }
+            None => bail!("{} holds no checkpoint", checkpoint.display()),
+        }
+    } else {
+        (checkpoint.to_owned(), checkpoint::load(checkpoint)?)
+    };
     let meta: Meta = serde_json::from_slice(&loaded.meta_json)
         .with_context(|| format!("{}: metadata section is not valid", ckpt.display()))?;
     let config = meta.config.clone();

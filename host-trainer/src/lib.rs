@@ -40,6 +40,7 @@
 //! run eddy-core's forward pass, the same code the vessel runs.
 
 pub mod checkpoint;
+pub mod choose;
 pub mod convert;
 pub mod curves;
 pub mod env;

@@ -11,7 +11,7 @@ use eddy_trainer::export::{encode, export_checkpoint, write_weight_file};
 use eddy_trainer::import::{import_dqn, import_iqn};
 use eddy_trainer::learner::TargetRule;
 use eddy_trainer::train::{Algo, EvalSet, RunOptions, TrainConfig, Trainer};
-use eddy_trainer::{curves, sweep};
+use eddy_trainer::{choose, curves, sweep};
 
 #[derive(Parser)]
 #[command(name = "eddy-train", version, about = "IQN and DQN training for eddy (burn, CPU)")]
@@ -45,6 +45,17 @@ enum Command {
     },
     /// Train a learner (SPEC section 6), or continue a killed run with --resume.
     Train(TrainArgs),
+    /// Rank runs of one learner by their training-time evaluation (never the test
+    /// scenarios) and export the best run's newest checkpoint.
+    Choose {
+        /// Run directories, all of one learner.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// The .eddy file to write the chosen checkpoint to (NAME.json next to it); without
+        /// it, only the ranking is printed.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Plot learning curves (mean and standard error over seeds) to PNG or SVG.
     Curves {
         /// Run directories, or directories of runs such as a sweep's OUT (grouped by learner
@@ -188,6 +199,25 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Train(args) => train(args),
+        Command::Choose { dirs, out } => {
+            let ranked = choose::rank(&dirs)?;
+            print!("{}", choose::table(&ranked));
+            let Some(best) = ranked.first() else { bail!("no candidates") };
+            if !best.finished() {
+                eprintln!("warning: no run of this learner has finished; the best unfinished checkpoint is chosen");
+            }
+            if let Some(out) = out {
+                let meta = export_checkpoint(&best.dir, &out)?;
+                println!(
+                    "chose {} (step {}): {}, sha256 {}",
+                    best.dir.display(),
+                    meta.steps,
+                    out.display(),
+                    meta.sha256
+                );
+            }
+            Ok(())
+        }
         Command::Curves { dirs, out } => {
             let curves = curves::load_curves(&dirs)?;
             curves::plot(&curves, &out)?;

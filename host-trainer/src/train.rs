@@ -383,7 +383,10 @@ impl Trainer {
     /// Starts a new run in `dir` (which must not already hold one).
     pub fn start(dir: &Path, config: TrainConfig) -> Result<Self> {
         config.validate()?;
-        if checkpoint::checkpoint_path(dir).exists() || config_path(dir).exists() {
+        if checkpoint::checkpoint_path(dir).exists()
+            || checkpoint::previous_checkpoint_path(dir).exists()
+            || config_path(dir).exists()
+        {
             bail!("{} already holds a run; continue it with --resume {}", dir.display(), dir.display());
         }
         fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -413,12 +416,11 @@ impl Trainer {
         })
     }
 
-    /// Continues the run in `dir` from its last checkpoint (or from the start if it was killed
-    /// before its first checkpoint). Evaluation lines written after that checkpoint are dropped,
+    /// Continues the run in `dir` from its last checkpoint (the previous one if the last is
+    /// damaged; from the start if it was killed before its first checkpoint). Evaluation lines written after that checkpoint are dropped,
     /// since those steps run again.
     pub fn resume(dir: &Path) -> Result<Self> {
-        let ckpt = checkpoint::checkpoint_path(dir);
-        if !ckpt.exists() {
+        let Some((loaded, source)) = checkpoint::load_latest(dir)? else {
             let path = config_path(dir);
             let text = fs::read_to_string(&path)
                 .with_context(|| format!("{} holds no run to resume (no checkpoint, no config.json)", dir.display()))?;
@@ -426,8 +428,11 @@ impl Trainer {
                 .with_context(|| format!("{}: not a training configuration", path.display()))?;
             fs::remove_file(&path).with_context(|| format!("cannot replace {}", path.display()))?;
             return Trainer::start(dir, config);
-        }
-        let loaded = checkpoint::load(&ckpt)?;
+        };
+        let ckpt = match source {
+            checkpoint::Source::Newest => checkpoint::checkpoint_path(dir),
+            checkpoint::Source::Previous(_) => checkpoint::previous_checkpoint_path(dir),
+        };
         let meta: Meta = serde_json::from_slice(&loaded.meta_json)
             .with_context(|| format!("{}: metadata section is not valid", ckpt.display()))?;
         let config = meta.config.clone();
@@ -503,7 +508,7 @@ impl Trainer {
     /// Writes a checkpoint now.
     pub fn save_checkpoint(&self) -> Result<()> {
         let meta = serde_json::to_vec(&self.meta())?;
-        checkpoint::save(&checkpoint::checkpoint_path(&self.dir), &meta, &self.agent.state()?, &self.replay)
+        checkpoint::save_rotating(&self.dir, &meta, &self.agent.state()?, &self.replay)
     }
 
     /// Evaluates now and appends the record to `eval.jsonl`.

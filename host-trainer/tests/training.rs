@@ -1,10 +1,12 @@
 //! Short training runs: learning on the tiny curriculum (IQN and DQN), the checkpoint ->
-//! export -> eddy-core decode round trip, and resumption after SIGKILL.
+//! export -> eddy-core decode round trip, resumption after SIGKILL (at chosen and at seeded
+//! random moments), and the fallback to the previous checkpoint when the newest is damaged.
 
 mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
+use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 use eddy_core::{DqnWeights, IqnWeights, NetworkWeights};
@@ -196,13 +198,36 @@ fn kill_when(mut child: Child, ready: impl Fn() -> bool) {
     assert!(!status.success(), "the run was not killed: {status}");
 }
 
+/// The uninterrupted run of [`RUN`]: its final weights, evaluation log and wall time.
+struct Reference {
+    weights: Vec<u8>,
+    log: Vec<String>,
+    wall: Duration,
+}
+
+fn reference() -> &'static Reference {
+    static REFERENCE: OnceLock<Reference> = OnceLock::new();
+    REFERENCE.get_or_init(|| {
+        let dir = tmp("reference");
+        let started = Instant::now();
+        assert!(train_cli(RUN, &dir).status().unwrap().success());
+        let wall = started.elapsed();
+        let reference = Reference { weights: final_weights(&dir), log: eval_log(&dir), wall };
+        assert_eq!(reference.log.len(), 8);
+        // Two checkpoints kept: the newest and the one before.
+        assert!(checkpoint::checkpoint_path(&dir).exists());
+        assert!(checkpoint::previous_checkpoint_path(&dir).exists());
+        std::fs::remove_dir_all(dir).ok();
+        reference
+    })
+}
+
 #[test]
 fn a_run_killed_with_sigkill_resumes_to_the_same_result() {
-    let reference = tmp("reference");
-    assert!(train_cli(RUN, &reference).status().unwrap().success());
-    let expected_weights = final_weights(&reference);
-    let expected_log = eval_log(&reference);
-    assert_eq!(expected_log.len(), 8);
+    let Reference { weights: expected_weights, log: expected_log, .. } = reference();
+    let reference = tmp("refuses");
+    std::fs::create_dir_all(&reference).unwrap();
+    std::fs::write(reference.join("config.json"), b"{}").unwrap();
 
     // Killed mid-run, some way past a checkpoint (so evaluation lines after it must go).
     let killed = tmp("killed");
@@ -210,21 +235,130 @@ fn a_run_killed_with_sigkill_resumes_to_the_same_result() {
     kill_when(child, || checkpoint_step(&killed).is_some_and(|s| s >= 3000));
     let resumed_from = checkpoint_step(&killed).unwrap();
     assert!(train_cli(&["--resume", killed.to_str().unwrap()], &killed).status().unwrap().success());
-    assert_eq!(eval_log(&killed), expected_log, "resumed from step {resumed_from}");
-    assert_eq!(final_weights(&killed), expected_weights, "resumed from step {resumed_from}");
+    assert_eq!(&eval_log(&killed), expected_log, "resumed from step {resumed_from}");
+    assert_eq!(&final_weights(&killed), expected_weights, "resumed from step {resumed_from}");
 
     // Killed before its first checkpoint: the resumption starts over.
     let early = tmp("early");
     let child = train_cli(RUN, &early).spawn().unwrap();
     kill_when(child, || early.join("config.json").exists());
     assert!(train_cli(&["--resume", early.to_str().unwrap()], &early).status().unwrap().success());
-    assert_eq!(final_weights(&early), expected_weights);
+    assert_eq!(&final_weights(&early), expected_weights);
 
     // A new run refuses a directory that holds one.
     let again = train_cli(RUN, &reference).output().unwrap();
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
     for dir in [reference, killed, early] {
+        std::fs::remove_dir_all(dir).ok();
+    }
+}
+
+/// SplitMix64: the kill moments of the random-kill test (seeded, so a failure can be rerun).
+fn splitmix(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Issue 8: SIGKILL at 5 seeded random moments of one run (each resumed from whatever the
+/// kill left: no checkpoint yet, a checkpoint being written, between the two renames, ...),
+/// then the run completes with the uninterrupted run's evaluation log and weights, bit for bit.
+#[test]
+fn a_run_killed_at_five_random_moments_resumes_to_the_same_result() {
+    const KILLS: usize = 5;
+    let reference = reference();
+    let dir = tmp("random-kills");
+    // Kill moments uniform in [0, wall / 3): a resumed run first reloads its checkpoint, and
+    // five kills must leave it unfinished. EDDY_KILL_SEED reruns another sequence.
+    let seed = std::env::var("EDDY_KILL_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(0x5EED_u64);
+    let mut rng = seed;
+    let window_ms = (reference.wall.as_millis() as u64 / 3).max(50);
+    let mut kills = Vec::new();
+    let mut attempts = 0;
+    while kills.len() < KILLS {
+        attempts += 1;
+        assert!(attempts <= 4 * KILLS, "the run kept finishing before the kill moment (seed {seed:#x})");
+        let resume = dir.join("config.json").exists();
+        let args: Vec<&str> = if resume { vec!["--resume", dir.to_str().unwrap()] } else { RUN.to_vec() };
+        let mut child = train_cli(&args, &dir).spawn().unwrap();
+        let delay = Duration::from_millis(splitmix(&mut rng) % window_ms);
+        let started = Instant::now();
+        while started.elapsed() < delay && child.try_wait().unwrap().is_none() {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        if child.try_wait().unwrap().is_some() {
+            // Finished before the moment: start this run again from scratch.
+            std::fs::remove_dir_all(&dir).unwrap();
+            kills.clear();
+            continue;
+        }
+        child.kill().unwrap(); // SIGKILL
+        assert!(!child.wait().unwrap().success());
+        let newest = checkpoint_step(&dir);
+        let mid_write = dir.join(".checkpoint.new.tmp").exists();
+        kills.push(format!("{} ms (checkpoint {newest:?}, mid-write {mid_write})", delay.as_millis()));
+    }
+    eprintln!("killed at (seed {seed:#x}, window {window_ms} ms): {kills:?}");
+    let resume = ["--resume", dir.to_str().unwrap()];
+    let args: &[&str] = if dir.join("config.json").exists() { &resume } else { RUN };
+    assert!(train_cli(args, &dir).status().unwrap().success());
+    assert_eq!(eval_log(&dir), reference.log, "killed at {kills:?}");
+    assert_eq!(final_weights(&dir), reference.weights, "killed at {kills:?}");
+    std::fs::remove_dir_all(dir).ok();
+}
+
+/// Flips one byte in the middle of `path`.
+fn damage(path: &Path) {
+    let mut bytes = std::fs::read(path).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x40;
+    std::fs::write(path, bytes).unwrap();
+}
+
+/// Issue 8: a damaged newest checkpoint is detected (SHA-256) and the previous one used; a
+/// missing newest (a kill between the two renames) likewise; both damaged is a clear error.
+#[test]
+fn a_damaged_checkpoint_falls_back_to_the_previous_one() {
+    let reference = reference();
+    let stop = ["--stop-after", "4000"];
+    for case in ["damaged", "missing", "truncated", "both-damaged"] {
+        let dir = tmp(&format!("fallback-{case}"));
+        let args: Vec<&str> = RUN.iter().chain(stop.iter()).copied().collect();
+        assert!(train_cli(&args, &dir).status().unwrap().success());
+        assert_eq!(checkpoint_step(&dir), Some(4000));
+        let newest = checkpoint::checkpoint_path(&dir);
+        let previous = checkpoint::previous_checkpoint_path(&dir);
+        match case {
+            "damaged" => damage(&newest),
+            "missing" => std::fs::remove_file(&newest).unwrap(),
+            "truncated" => {
+                let len = std::fs::metadata(&newest).unwrap().len();
+                std::fs::OpenOptions::new().write(true).open(&newest).unwrap().set_len(len / 3).unwrap();
+            }
+            _ => {
+                damage(&newest);
+                damage(&previous);
+            }
+        }
+        assert!(checkpoint::load(&previous).is_ok() || case == "both-damaged");
+        let out = train_cli(&["--resume", dir.to_str().unwrap()], &dir).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        if case == "both-damaged" {
+            assert!(!out.status.success(), "{case}: resumed from damaged checkpoints");
+            assert!(stderr.contains("previous checkpoint is damaged too"), "{case}: {stderr}");
+        } else {
+            assert!(out.status.success(), "{case}: {stderr}");
+            assert!(stderr.contains("using the previous checkpoint"), "{case}: {stderr}");
+            if case != "missing" {
+                assert!(stderr.contains("is not a valid eddy checkpoint"), "{case}: {stderr}");
+            }
+            // Resumed from step 3000, it ends where the uninterrupted run ends.
+            assert_eq!(eval_log(&dir), reference.log, "{case}");
+            assert_eq!(final_weights(&dir), reference.weights, "{case}");
+        }
         std::fs::remove_dir_all(dir).ok();
     }
 }
