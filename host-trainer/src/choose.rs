@@ -126,9 +126,9 @@ pub fn table(ranked: &[Candidate]) -> String {
             c.step,
             if c.finished() { "" } else { " (unfinished)" },
             c.greedy.success_rate,
-            adaptive(|a| a.success_rate),
+            adaptive(|a| a.success_rate, 3),
             c.greedy.return_mean,
-            adaptive(|a| a.return_mean),
+            adaptive(|a| a.return_mean, 1),
         ));
     }
     out
