@@ -116,8 +116,9 @@ pub fn table(ranked: &[Candidate]) -> String {
     );
     for (i, c) in ranked.iter().enumerate() {
         let rule = c.target_rule.map_or("-".to_owned(), |r| format!("{r:?}").to_lowercase());
-        let adaptive =
-            |f: fn(&EvalSummary) -> f64| c.adaptive.as_ref().map_or("-".to_owned(), |a| format!("{:.3}", f(a)));
+        let adaptive = |f: fn(&EvalSummary) -> f64, digits: usize| {
+            c.adaptive.as_ref().map_or("-".to_owned(), |a| format!("{:.digits$}", f(a)))
+        };
         out.push_str(&format!(
             "| {} | {} | {rule} | {} | {}{} | {:.3} | {} | {:.1} | {} |\n",
             i + 1,
