@@ -367,6 +367,17 @@ fn accumulate<const IN: usize, const OUT: usize, const B: usize, const T: usize>
             return simd::accumulate::<f32x4, IN, OUT, B, T>(weight_t, x, active, o0);
         }
     }
+    #[cfg(all(target_arch = "arm", feature = "m4-asm"))]
+    if B == 4 && T == 4 && SPLAT == 1 && active.is_none() {
+        let tile = crate::m4::tile4x4(weight_t.as_flattened(), OUT, x.values.as_flattened().as_flattened(), IN, o0);
+        let mut acc = [[0.0f32; T]; B];
+        for (row, tile_row) in acc.iter_mut().zip(tile.iter()) {
+            for (a, &v) in row.iter_mut().zip(tile_row.iter()) {
+                *a = v;
+            }
+        }
+        return acc;
+    }
     match active {
         None => accumulate_scalar::<IN, OUT, B, T>(weight_t, x, o0),
         Some(active) => accumulate_active_scalar::<IN, OUT, B, T>(weight_t, x, active, o0),

@@ -205,8 +205,15 @@ impl IqnWeights {
         self.hidden_layer.forward_lanes(h, &mut ReluLanes(h1));
         match active {
             Some(active) => {
-                h1.active(active);
-                self.hidden_layer_2.forward_lanes_active(h1, active, &mut ReluLanes(h2));
+                // With the M4's assembly tile the dense pass of hidden_layer_2 is cheaper
+                // than listing and skipping its zero inputs (24.6 k against 25.7 k
+                // instructions per block: BENCHMARKS.md); the bits are the same either way.
+                if cfg!(all(target_arch = "arm", feature = "m4-asm")) {
+                    self.hidden_layer_2.forward_lanes(h1, &mut ReluLanes(h2));
+                } else {
+                    h1.active(active);
+                    self.hidden_layer_2.forward_lanes_active(h1, active, &mut ReluLanes(h2));
+                }
                 h2.active(active);
                 self.output_layer.forward_lanes_active(h2, active, &mut Store(out));
             }

@@ -1,6 +1,7 @@
 //! # eddy-core: the onboard planner
 //!
-//! `#![no_std]`, no allocator, no `unsafe`, no panics on any input. Everything a USV
+//! `#![no_std]`, no allocator, no `unsafe` (one exception: the Cortex-M4's assembly tile
+//! behind the `m4-asm` feature, `src/m4.rs`), no panics on any input. Everything a USV
 //! autopilot needs to turn one [`Observation`] into one [`Action`]:
 //!
 //! 1. [`observation`]: the 26 floats the vessel sees (velocity, goal, 11 sonar points),
@@ -48,7 +49,8 @@
 //! again, but the rounding changes, so its answers are no longer those of the M4 and the
 //! golden tests must be run in that build (they pass; figures in BENCHMARKS.md).
 #![no_std]
-#![forbid(unsafe_code)]
+// No unsafe code, except the Cortex-M4 kernel's inline assembly (`m4`, with `m4-asm`).
+#![cfg_attr(not(all(target_arch = "arm", feature = "m4-asm")), forbid(unsafe_code))]
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing))]
 
 pub mod action;
@@ -58,6 +60,9 @@ pub mod crc32;
 pub mod dense;
 pub mod dqn;
 pub mod iqn;
+#[cfg(all(target_arch = "arm", feature = "m4-asm"))]
+#[allow(unsafe_code)]
+mod m4;
 pub mod observation;
 pub mod planner;
 pub mod rng;
