@@ -65,6 +65,8 @@ pub mod iqn;
 mod m4;
 pub mod observation;
 pub mod planner;
+#[cfg(feature = "quant")]
+pub mod quant;
 pub mod rng;
 pub mod weights;
 

@@ -584,8 +584,15 @@ impl Drop for Board {
 // Planner specifications
 
 /// Parses `fw:SPEC`; `None` if `text` does not start with `fw:`.
+/// The firmware runs the f32 network only: `fw:iqn:...,quant` is refused.
 pub fn parse_fw_spec(text: &str) -> Option<Result<PlannerSpec, SpecError>> {
-    text.strip_prefix(FW_PREFIX).map(str::parse)
+    text.strip_prefix(FW_PREFIX).map(|spec| {
+        let spec: PlannerSpec = spec.parse()?;
+        if matches!(spec.kind, planner_spec::PlannerKind::Iqn { quant: true, .. }) {
+            return Err(SpecError(format!("planner `{text}`: the firmware image has no quantised path")));
+        }
+        Ok(spec)
+    })
 }
 
 /// The CONFIG of `spec` for episode `episode` (`taus=random:SEED` draws from the same

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::Arc;
 
+use eddy_core::quant::{QuantIqnPlanner, QuantIqnWeights};
 use eddy_core::{
     ApfPlanner, BugPlanner, ConfigError, DqnPlanner, DqnWeights, IqnPlanner, IqnWeights, Planner, Risk, TauSource,
     Xoshiro128pp,
@@ -47,6 +48,9 @@ pub enum PlannerKind {
         phi: Option<f32>,
         /// Fraction source.
         taus: TauSpec,
+        /// The quantised path (`,quant`: eddy-core's `QuantIqnPlanner`, 12-bit integer
+        /// layers) instead of the f32 network.
+        quant: bool,
     },
 }
 
@@ -72,7 +76,7 @@ impl fmt::Display for SpecError {
 impl std::error::Error for SpecError {}
 
 const SPEC_HELP: &str =
-    "expected apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED]";
+    "expected apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED][,quant]";
 
 impl FromStr for PlannerSpec {
     type Err = SpecError;
@@ -88,8 +92,12 @@ impl FromStr for PlannerSpec {
                     let mut parts = rest.split(',');
                     let path =
                         parts.next().filter(|p| !p.is_empty()).ok_or_else(|| err("missing weight file".into()))?;
-                    let (mut phi, mut taus) = (None, TauSpec::Paper);
+                    let (mut phi, mut taus, mut quant) = (None, TauSpec::Paper, false);
                     for option in parts {
+                        if option == "quant" {
+                            quant = true;
+                            continue;
+                        }
                         match option.split_once('=') {
                             Some(("phi", "adaptive")) => phi = None,
                             Some(("phi", value)) => {
@@ -109,7 +117,7 @@ impl FromStr for PlannerSpec {
                             _ => return Err(err(format!("unknown option `{option}`; {SPEC_HELP}"))),
                         }
                     }
-                    PlannerKind::Iqn { weights: PathBuf::from(path), phi, taus }
+                    PlannerKind::Iqn { weights: PathBuf::from(path), phi, taus, quant }
                 }
                 _ => return Err(err(SPEC_HELP.into())),
             },
@@ -133,39 +141,48 @@ pub struct LoadedPlanner {
     pub spec: PlannerSpec,
     iqn: Option<Arc<IqnWeights>>,
     dqn: Option<Arc<DqnWeights>>,
+    quant: Option<Arc<QuantIqnWeights>>,
 }
 
 impl LoadedPlanner {
     /// Loads the weights the specification names.
     pub fn load(spec: &PlannerSpec) -> Result<LoadedPlanner, WeightsError> {
-        let (mut iqn, mut dqn) = (None, None);
+        let (mut iqn, mut dqn, mut quant) = (None, None, None);
         match &spec.kind {
-            PlannerKind::Iqn { weights, .. } => iqn = Some(Arc::from(weights_io::load_iqn(weights)?)),
+            PlannerKind::Iqn { weights, quant: q, .. } => {
+                let w: Arc<IqnWeights> = Arc::from(weights_io::load_iqn(weights)?);
+                if *q {
+                    let mut qw = Box::new(QuantIqnWeights::zeroed());
+                    qw.quantize_from(&w);
+                    quant = Some(Arc::from(qw));
+                }
+                iqn = Some(w);
+            }
             PlannerKind::Dqn { weights } => dqn = Some(Arc::from(weights_io::load_dqn(weights)?)),
             PlannerKind::Apf | PlannerKind::Bug => {}
         }
-        Ok(LoadedPlanner { spec: spec.clone(), iqn, dqn })
+        Ok(LoadedPlanner { spec: spec.clone(), iqn, dqn, quant })
     }
 
     /// An IQN planner with weights already in memory (tests, the trainer).
     pub fn from_iqn(text: &str, weights: Arc<IqnWeights>, phi: Option<f32>, taus: TauSpec) -> LoadedPlanner {
         let spec = PlannerSpec {
             text: text.to_owned(),
-            kind: PlannerKind::Iqn { weights: PathBuf::from("(memory)"), phi, taus },
+            kind: PlannerKind::Iqn { weights: PathBuf::from("(memory)"), phi, taus, quant: false },
         };
-        LoadedPlanner { spec, iqn: Some(weights), dqn: None }
+        LoadedPlanner { spec, iqn: Some(weights), dqn: None, quant: None }
     }
 
     /// A DQN planner with weights already in memory.
     pub fn from_dqn(text: &str, weights: Arc<DqnWeights>) -> LoadedPlanner {
         let spec = PlannerSpec { text: text.to_owned(), kind: PlannerKind::Dqn { weights: PathBuf::from("(memory)") } };
-        LoadedPlanner { spec, iqn: None, dqn: Some(weights) }
+        LoadedPlanner { spec, iqn: None, dqn: Some(weights), quant: None }
     }
 
     /// A classical planner (no weights).
     pub fn classic(kind: PlannerKind) -> LoadedPlanner {
         let text = if kind == PlannerKind::Apf { "apf" } else { "ba" };
-        LoadedPlanner { spec: PlannerSpec { text: text.to_owned(), kind }, iqn: None, dqn: None }
+        LoadedPlanner { spec: PlannerSpec { text: text.to_owned(), kind }, iqn: None, dqn: None, quant: None }
     }
 
     /// The IQN weights, for IQN planners.
@@ -185,6 +202,11 @@ impl LoadedPlanner {
     /// an in-memory IQN planner built with a phi outside (0, 1].
     pub fn instantiate(&self, episode: u64) -> Result<Box<dyn Planner + '_>, ConfigError> {
         Ok(match (&self.spec.kind, &self.dqn) {
+            (PlannerKind::Iqn { phi, taus, quant: true, .. }, _) => {
+                let Some(weights) = &self.quant else { return Err(ConfigError::PhiOutOfRange) };
+                let risk = phi.map_or(Risk::Adaptive, Risk::Fixed);
+                Box::new(QuantIqnPlanner::new(weights, risk, tau_source(*taus, episode))?)
+            }
             (PlannerKind::Iqn { .. }, _) => Box::new(self.instantiate_iqn(episode)?),
             (PlannerKind::Dqn { .. }, Some(weights)) => Box::new(DqnPlanner::new(weights)),
             (PlannerKind::Apf, _) => Box::new(ApfPlanner::new()),
@@ -199,12 +221,16 @@ impl LoadedPlanner {
             return Err(ConfigError::PhiOutOfRange);
         };
         let risk = phi.map_or(Risk::Adaptive, Risk::Fixed);
-        let source = match *taus {
-            TauSpec::Paper => TauSource::Paper,
-            TauSpec::Grid => TauSource::Grid,
-            TauSpec::Random(seed) => TauSource::Random(Xoshiro128pp::seed_from_u64(episode_seed(seed, episode))),
-        };
-        IqnPlanner::new(weights, risk, source)
+        IqnPlanner::new(weights, risk, tau_source(*taus, episode))
+    }
+}
+
+/// The fraction source of `taus` for episode `episode`.
+fn tau_source(taus: TauSpec, episode: u64) -> TauSource {
+    match taus {
+        TauSpec::Paper => TauSource::Paper,
+        TauSpec::Grid => TauSource::Grid,
+        TauSpec::Random(seed) => TauSource::Random(Xoshiro128pp::seed_from_u64(episode_seed(seed, episode))),
     }
 }
 
@@ -215,11 +241,22 @@ mod tests {
     #[test]
     fn parses_every_form() {
         let p: PlannerSpec = "iqn:w.eddy,phi=0.25,taus=random:7".parse().unwrap();
-        assert_eq!(p.kind, PlannerKind::Iqn { weights: "w.eddy".into(), phi: Some(0.25), taus: TauSpec::Random(7) });
+        assert_eq!(
+            p.kind,
+            PlannerKind::Iqn { weights: "w.eddy".into(), phi: Some(0.25), taus: TauSpec::Random(7), quant: false }
+        );
         let p: PlannerSpec = "iqn:w.eddy".parse().unwrap();
-        assert_eq!(p.kind, PlannerKind::Iqn { weights: "w.eddy".into(), phi: None, taus: TauSpec::Paper });
+        assert_eq!(
+            p.kind,
+            PlannerKind::Iqn { weights: "w.eddy".into(), phi: None, taus: TauSpec::Paper, quant: false }
+        );
+        let p: PlannerSpec = "iqn:w.eddy,quant,phi=0.5".parse().unwrap();
+        assert_eq!(
+            p.kind,
+            PlannerKind::Iqn { weights: "w.eddy".into(), phi: Some(0.5), taus: TauSpec::Paper, quant: true }
+        );
         let p: PlannerSpec = "iqn:w.eddy,taus=grid,phi=adaptive".parse().unwrap();
-        assert_eq!(p.kind, PlannerKind::Iqn { weights: "w.eddy".into(), phi: None, taus: TauSpec::Grid });
+        assert_eq!(p.kind, PlannerKind::Iqn { weights: "w.eddy".into(), phi: None, taus: TauSpec::Grid, quant: false });
         assert_eq!("dqn:d.eddy".parse::<PlannerSpec>().unwrap().kind, PlannerKind::Dqn { weights: "d.eddy".into() });
         assert_eq!("apf".parse::<PlannerSpec>().unwrap().kind, PlannerKind::Apf);
         assert_eq!("ba".parse::<PlannerSpec>().unwrap().kind, PlannerKind::Bug);

@@ -83,6 +83,7 @@ fn main() -> ! {
             None => hprintln!("{}: refused", name),
         }
     }
+    quant(w, &obstacle, &open);
     stages(w, &obstacle);
     report("dqn", &mut DqnPlanner::new(&weights::DQN), &obstacle);
     report("apf", &mut ApfPlanner::new(), &obstacle);
@@ -90,6 +91,20 @@ fn main() -> ! {
     debug::exit(debug::EXIT_SUCCESS);
     loop {
         cortex_m::asm::wfi();
+    }
+}
+
+/// The quantised path (eddy-core feature `quant`), its weights built here on the stack.
+fn quant(w: &eddy_core::IqnWeights, obstacle: &Observation, open: &Observation) {
+    use eddy_core::quant::{QuantIqnPlanner, QuantIqnWeights};
+    let mut qw = QuantIqnWeights::zeroed();
+    let build = instructions(&mut || qw.quantize_from(black_box(w)));
+    hprintln!("quant: quantize weights {}", build);
+    for (name, obs) in [("quant_iqn_adaptive_phi_lt_1", obstacle), ("quant_iqn_adaptive_phi_1", open)] {
+        match QuantIqnPlanner::new(&qw, Risk::Adaptive, TauSource::Paper) {
+            Ok(mut p) => report(name, &mut p, obs),
+            Err(_) => hprintln!("{}: refused", name),
+        }
     }
 }
 

@@ -1,0 +1,97 @@
+//! The quantised IQN path (feature `quant`) against the f32 network on the authors' golden
+//! observations: how far its Q values move and whether the greedy action changes.
+#![cfg(feature = "quant")]
+
+use eddy_core::quant::{QDense, QuantIqnPlanner, QuantIqnWeights};
+use eddy_core::{Fallback, dense::Dense};
+use eddy_core::{IqnPlanner, IqnWeights, NetworkWeights, Observation, Planner, Risk, TauSource};
+use serde_json::Value;
+
+fn load(file: &str) -> Value {
+    let path = format!("{}/../../shared/reference/{file}", env!("CARGO_MANIFEST_DIR"));
+    serde_json::from_str(&std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"))).unwrap()
+}
+
+fn f32s(v: &Value) -> Vec<f32> {
+    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect()
+}
+
+fn authors_iqn() -> Box<IqnWeights> {
+    let json = load("iqn_seed3/iqn_seed3_weights.json");
+    let mut w = Box::new(IqnWeights::zeroed());
+    for spec in IqnWeights::TENSORS {
+        w.set_tensor(spec.name, &f32s(&json[spec.name]["data"])).unwrap();
+    }
+    w
+}
+
+/// Measured on the 40 golden observations x 4 risk settings: max |dQ| 0.25 (Q up to about
+/// 110), every first-max action the same; the bound leaves room for other weights.
+const MAX_DQ: f32 = 0.5;
+
+#[test]
+fn quantised_planner_stays_close_to_the_f32_network() {
+    let w = authors_iqn();
+    let mut q = Box::new(QuantIqnWeights::zeroed());
+    q.quantize_from(&w);
+    let golden = load("golden_forward.json");
+    let (mut cases, mut same, mut max_dq) = (0, 0, 0.0f32);
+    for o in golden["observations"].as_array().unwrap() {
+        let v = f32s(&o["obs_float32"]);
+        let obs = Observation::from_array(&v.try_into().unwrap());
+        for risk in [Risk::Adaptive, Risk::Fixed(1.0), Risk::Fixed(0.5), Risk::Fixed(0.25)] {
+            let a = IqnPlanner::new(&w, risk, TauSource::Paper).unwrap().decide(&obs);
+            let b = QuantIqnPlanner::new(&q, risk, TauSource::Paper).unwrap().decide(&obs);
+            assert_eq!(a.phi, b.phi);
+            let (qa, qb) = (a.q_values.unwrap(), b.q_values.unwrap());
+            max_dq = qa.iter().zip(qb.iter()).map(|(x, y)| (x - y).abs()).fold(max_dq, f32::max);
+            cases += 1;
+            same += usize::from(a.action == b.action);
+        }
+    }
+    eprintln!("quantised vs f32: {cases} decisions, {same} same action, max |dQ| {max_dq}");
+    assert!(max_dq < MAX_DQ, "max |dQ| {max_dq}");
+    assert!(same * 100 >= cases * 99, "{same} of {cases} actions agree");
+}
+
+#[test]
+fn quantised_layer_is_exact_on_representable_values() {
+    // Weights and inputs on the 12-bit grids: the integer sums are exact, so the result is
+    // the f32 product of exact sums.
+    let mut d = Dense::<4, 4>::zeroed();
+    for o in 0..4 {
+        for i in 0..4 {
+            d.weight_t[i][o] = [2047.0, -1024.0, 3.0, 0.0][(o + i) % 4];
+        }
+        d.bias[o] = o as f32;
+    }
+    let mut q = QDense::<4, 4>::zeroed();
+    q.quantize_from(&d);
+    let x = [2047.0f32, 1.0, -2.0, 0.0];
+    let mut y = [0.0f32; 4];
+    assert!(q.forward(&x, &mut y));
+    let mut exact = [0.0f32; 4];
+    d.forward(&x, &mut exact);
+    assert_eq!(y, exact);
+    // Zero input: the bias. Non-finite input: refused.
+    assert!(q.forward(&[0.0; 4], &mut y));
+    assert_eq!(y, [0.0, 1.0, 2.0, 3.0]);
+    assert!(!q.forward(&[1.0, f32::NAN, 0.0, 0.0], &mut y));
+    assert!(!q.forward(&[1.0, f32::INFINITY, 0.0, 0.0], &mut y));
+}
+
+#[test]
+fn quantised_planner_answers_bad_input_like_the_f32_one() {
+    let w = authors_iqn();
+    let mut q = Box::new(QuantIqnWeights::zeroed());
+    q.quantize_from(&w);
+    let mut p = QuantIqnPlanner::new(&q, Risk::Adaptive, TauSource::Paper).unwrap();
+    let mut obs = Observation::ZERO;
+    obs.velocity[0] = f32::NAN;
+    let d = p.decide(&obs);
+    assert_eq!((d.action, d.fallback), (eddy_core::Action::SAFE, Some(Fallback::NonFiniteObservation)));
+    obs.velocity[0] = 3e38;
+    let d = p.decide(&obs);
+    assert!(d.action.index() < 9 && d.q_values.is_none_or(|q| q.iter().all(|v| v.is_finite())));
+    assert!(QuantIqnPlanner::new(&q, Risk::Fixed(0.0), TauSource::Paper).is_err());
+}
