@@ -158,12 +158,19 @@ where
     DB::ErrorType: 'static,
 {
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing the plot: {e:?}");
-    let points = curves.iter().flat_map(|c| pick(c).iter());
-    let (mut x_max, mut y_min, mut y_max) = (1u64, f64::INFINITY, f64::NEG_INFINITY);
-    for &(s, m, se) in points {
-        x_max = x_max.max(s);
-        y_min = y_min.min(m - se);
-        y_max = y_max.max(m + se);
+    let x_max = curves.iter().flat_map(|c| pick(c).iter()).map(|p| p.0).max().unwrap_or(1).max(1);
+    // The y range covers the curves after the first 5 % of the steps: the first evaluations
+    // (an untrained network, returns down to -2,500) would otherwise flatten everything
+    // that follows; they are clipped at the bottom.
+    let (mut y_min, mut y_max) = (f64::INFINITY, f64::NEG_INFINITY);
+    for &(s, m, se) in curves.iter().flat_map(|c| pick(c).iter()) {
+        if s * 20 >= x_max {
+            y_min = y_min.min(m - se);
+            y_max = y_max.max(m + se);
+        }
+    }
+    if !y_min.is_finite() || !y_max.is_finite() {
+        (y_min, y_max) = (0.0, 1.0);
     }
     if y_max - y_min < 1e-9 {
         y_min -= 0.5;
