@@ -618,16 +618,7 @@ pub struct IqnPlanner<'w> {
 impl<'w> IqnPlanner<'w> {
     /// A planner over `weights` with a risk rule and a source of fractions.
     pub fn new(weights: &'w IqnWeights, risk: Risk, tau_source: TauSource) -> Result<Self, ConfigError> {
-        if let Risk::Fixed(phi) = risk
-            && !(phi > 0.0 && phi <= 1.0)
-        {
-            return Err(ConfigError::PhiOutOfRange);
-        }
-        if let TauSource::Custom(taus) = &tau_source
-            && !taus.iter().all(|t| (0.0..=1.0).contains(t))
-        {
-            return Err(ConfigError::TauOutOfRange);
-        }
+        check_config(risk, &tau_source)?;
         Ok(IqnPlanner {
             weights,
             risk,
@@ -698,12 +689,54 @@ impl<'w> IqnPlanner<'w> {
     }
 
     fn next_taus(&mut self) {
-        self.taus = match &mut self.tau_source {
-            TauSource::Paper => PAPER_TAUS,
-            TauSource::Grid => GRID_TAUS,
-            TauSource::Custom(taus) => *taus,
-            TauSource::Random(rng) => core::array::from_fn(|_| rng.next_unit_f32()),
-        };
+        self.taus = draw_taus(&mut self.tau_source);
+    }
+}
+
+/// The checks of [`IqnPlanner::new`]: a fixed phi in (0, 1], custom fractions in [0, 1].
+pub(crate) fn check_config(risk: Risk, tau_source: &TauSource) -> Result<(), ConfigError> {
+    if let Risk::Fixed(phi) = risk
+        && !(phi > 0.0 && phi <= 1.0)
+    {
+        return Err(ConfigError::PhiOutOfRange);
+    }
+    if let TauSource::Custom(taus) = tau_source
+        && !taus.iter().all(|t| (0.0..=1.0).contains(t))
+    {
+        return Err(ConfigError::TauOutOfRange);
+    }
+    Ok(())
+}
+
+/// The next decision's fractions from `source`.
+#[inline(always)]
+pub(crate) fn draw_taus(source: &mut TauSource) -> [f32; K] {
+    match source {
+        TauSource::Paper => PAPER_TAUS,
+        TauSource::Grid => GRID_TAUS,
+        TauSource::Custom(taus) => *taus,
+        TauSource::Random(rng) => core::array::from_fn(|_| rng.next_unit_f32()),
+    }
+}
+
+/// The decision from a forward pass's quantiles and Q values: the first maximum, or the safe
+/// action (and zeroed quantiles) if any value is not finite.
+#[inline(always)]
+pub(crate) fn finish_decision(
+    quantiles: &mut [[f32; N_ACTIONS]; K],
+    q: &[f32; N_ACTIONS],
+    phi: f32,
+    finite: bool,
+) -> Decision {
+    let finite = finite && quantiles.iter().flatten().all(|z| z.is_finite());
+    match argmax_first(q) {
+        Some(action) if finite && q.iter().all(|v| v.is_finite()) => {
+            Decision { action, q_values: Some(*q), phi: Some(phi), fallback: None }
+        }
+        _ => {
+            *quantiles = [[0.0; N_ACTIONS]; K];
+            Decision::fallback(Fallback::NonFiniteOutput)
+        }
     }
 }
 
@@ -726,16 +759,7 @@ impl Planner for IqnPlanner<'_> {
         let mut scratch = IqnScratch::new();
         scratch.skip_zeros = self.skip_zeros;
         self.weights.forward_with(obs, &self.taus, phi, self.embedding, &mut scratch, &mut self.quantiles, &mut q);
-        let finite = self.quantiles.iter().flatten().all(|z| z.is_finite());
-        match argmax_first(&q) {
-            Some(action) if finite && q.iter().all(|v| v.is_finite()) => {
-                Decision { action, q_values: Some(q), phi: Some(phi), fallback: None }
-            }
-            _ => {
-                self.quantiles = [[0.0; N_ACTIONS]; K];
-                Decision::fallback(Fallback::NonFiniteOutput)
-            }
-        }
+        finish_decision(&mut self.quantiles, &q, phi, true)
     }
 }
 

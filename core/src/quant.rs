@@ -16,10 +16,11 @@
 //! success rate on the paper's protocol. 12 bits rather than 16 so that the `i32` sums cannot
 //! overflow (the M4's `SMLAD` accumulates in 32 bits).
 
-use crate::action::{N_ACTIONS, argmax_first};
+use crate::action::N_ACTIONS;
 use crate::dense::{Dense, relu};
 use crate::iqn::{
-    ConfigError, Encoders, GRID_TAUS, IqnWeights, K, N_COS, N_FEAT, N_HIDDEN, PAPER_TAUS, Risk, TauSource, adaptive_phi,
+    ConfigError, Encoders, IqnWeights, K, N_COS, N_FEAT, N_HIDDEN, Risk, TauSource, adaptive_phi, check_config,
+    draw_taus, finish_decision,
 };
 use crate::observation::Observation;
 use crate::planner::{Decision, Fallback, Planner};
@@ -209,16 +210,7 @@ pub struct QuantIqnPlanner<'w> {
 impl<'w> QuantIqnPlanner<'w> {
     /// A planner over `weights`; the same checks as [`crate::IqnPlanner::new`].
     pub fn new(weights: &'w QuantIqnWeights, risk: Risk, tau_source: TauSource) -> Result<Self, ConfigError> {
-        if let Risk::Fixed(phi) = risk
-            && !(phi > 0.0 && phi <= 1.0)
-        {
-            return Err(ConfigError::PhiOutOfRange);
-        }
-        if let TauSource::Custom(taus) = &tau_source
-            && !taus.iter().all(|t| (0.0..=1.0).contains(t))
-        {
-            return Err(ConfigError::TauOutOfRange);
-        }
+        check_config(risk, &tau_source)?;
         Ok(QuantIqnPlanner { weights, risk, tau_source, taus: [0.0; K], quantiles: [[0.0; N_ACTIONS]; K] })
     }
 
@@ -230,12 +222,7 @@ impl<'w> QuantIqnPlanner<'w> {
 
 impl Planner for QuantIqnPlanner<'_> {
     fn decide(&mut self, obs: &Observation) -> Decision {
-        self.taus = match &mut self.tau_source {
-            TauSource::Paper => PAPER_TAUS,
-            TauSource::Grid => GRID_TAUS,
-            TauSource::Custom(taus) => *taus,
-            TauSource::Random(rng) => core::array::from_fn(|_| rng.next_unit_f32()),
-        };
+        self.taus = draw_taus(&mut self.tau_source);
         if !obs.is_finite() {
             self.quantiles = [[0.0; N_ACTIONS]; K];
             return Decision::fallback(Fallback::NonFiniteObservation);
@@ -259,15 +246,6 @@ impl Planner for QuantIqnPlanner<'_> {
         for qa in q.iter_mut() {
             *qa /= K as f32;
         }
-        let finite = ok && self.quantiles.iter().flatten().all(|z| z.is_finite());
-        match argmax_first(&q) {
-            Some(action) if finite && q.iter().all(|v| v.is_finite()) => {
-                Decision { action, q_values: Some(q), phi: Some(phi), fallback: None }
-            }
-            _ => {
-                self.quantiles = [[0.0; N_ACTIONS]; K];
-                Decision::fallback(Fallback::NonFiniteOutput)
-            }
-        }
+        finish_decision(&mut self.quantiles, &q, phi, ok)
     }
 }
