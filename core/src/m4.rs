@@ -95,3 +95,58 @@ pub(crate) fn tile4x4(w: &[f32], out: usize, x: &[f32], n: usize, o0: usize) -> 
     }
     acc
 }
+
+/// `acc[k] = sum_i x[i] * w(k, i)` for one group of 4 outputs of a quantised layer
+/// (`crate::quant::QDense`'s interleaved layout: per 4 inputs, 16 consecutive weights, 4
+/// per output), by `SMLAD` (two 16 x 16-bit products added to a 32-bit sum per
+/// instruction). Exact: the same integer as the portable loop. All zero if `x.len()` is not
+/// a positive multiple of 4, `w` is shorter than `4 x.len()`, or either does not start
+/// 8-byte aligned (`crate::quant` keeps both in 8-aligned storage).
+#[inline(always)]
+pub(crate) fn dot4_i16(x: &[i16], w: &[i16]) -> [i32; 4] {
+    let mut acc = [0i32; 4];
+    let n = x.len() / 4;
+    let aligned = (x.as_ptr() as usize).is_multiple_of(8) && (w.as_ptr() as usize).is_multiple_of(8);
+    if n == 0 || !x.len().is_multiple_of(4) || w.len() < 4 * x.len() || !aligned {
+        return acc;
+    }
+    let [a0, a1, a2, a3] = &mut acc;
+    // SAFETY: the loop runs n >= 1 times; iteration j reads the 8 bytes `x[4 j .. 4 j + 4]`
+    // (in bounds: x.len() = 4 n) and the 32 bytes `w[16 j .. 16 j + 16]` (in bounds:
+    // w.len() >= 4 x.len() = 16 n). LDRD needs word-aligned addresses: both slices start
+    // 8-byte aligned (checked above) and every offset is a multiple of 8. Nothing is written
+    // but the operand registers.
+    unsafe {
+        asm!(
+            "2:",
+            "ldrd {x0}, {x1}, [{xp}], #8",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a0}, {x0}, {w0}, {a0}",
+            "smlad {a0}, {x1}, {w1}, {a0}",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a1}, {x0}, {w0}, {a1}",
+            "smlad {a1}, {x1}, {w1}, {a1}",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a2}, {x0}, {w0}, {a2}",
+            "smlad {a2}, {x1}, {w1}, {a2}",
+            "ldrd {w0}, {w1}, [{wp}], #8",
+            "smlad {a3}, {x0}, {w0}, {a3}",
+            "smlad {a3}, {x1}, {w1}, {a3}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            a0 = inout(reg) *a0,
+            a1 = inout(reg) *a1,
+            a2 = inout(reg) *a2,
+            a3 = inout(reg) *a3,
+            xp = inout(reg) x.as_ptr() => _,
+            wp = inout(reg) w.as_ptr() => _,
+            n = inout(reg) n => _,
+            x0 = out(reg) _,
+            x1 = out(reg) _,
+            w0 = out(reg) _,
+            w1 = out(reg) _,
+            options(nostack, readonly),
+        );
+    }
+    acc
+}

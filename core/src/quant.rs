@@ -34,11 +34,22 @@ fn round_to_i16(v: f32) -> i16 {
     (v + 0.5f32.copysign(v)) as i16
 }
 
+/// 8-byte aligned storage (the M4 kernel's `LDRD` loads need word alignment).
+#[derive(Clone, Debug, PartialEq)]
+#[repr(C, align(8))]
+pub struct Aligned<T>(pub T);
+
 /// A dense layer with 12-bit weights and per-output scales: `y = W x + b` approximately.
+/// `IN` and `OUT` must be multiples of 4 (a compile-time check).
+///
+/// The weights of each group of 4 outputs (`w[4 t .. 4 t + 4]`, 4 `IN` values) are stored
+/// interleaved by blocks of 4 inputs: weight (o = 4 t + k, i = 4 j + m) at flat index
+/// `16 j + 4 k + m` of the group, so that the kernel reads 16 consecutive values per 4
+/// inputs ([`QDense::weight`] reads one).
 #[derive(Clone, Debug, PartialEq)]
 pub struct QDense<const IN: usize, const OUT: usize> {
-    /// `w[o][i]`, |w| <= [`Q_MAX`].
-    pub w: [[i16; IN]; OUT],
+    /// The quantised weights (|w| <= [`Q_MAX`]) in the interleaved layout above.
+    pub w: Aligned<[[i16; IN]; OUT]>,
     /// Per output: the f32 value of one weight step.
     pub scale: [f32; OUT],
     /// Bias, f32.
@@ -46,15 +57,30 @@ pub struct QDense<const IN: usize, const OUT: usize> {
 }
 
 impl<const IN: usize, const OUT: usize> QDense<IN, OUT> {
+    const SHAPE: () = assert!(IN.is_multiple_of(4) && OUT.is_multiple_of(4) && IN > 0, "QDense needs multiples of 4");
+
     /// All zero.
     pub const fn zeroed() -> Self {
-        QDense { w: [[0; IN]; OUT], scale: [0.0; OUT], bias: [0.0; OUT] }
+        let () = Self::SHAPE;
+        QDense { w: Aligned([[0; IN]; OUT]), scale: [0.0; OUT], bias: [0.0; OUT] }
+    }
+
+    /// The position of weight (o, i) in the interleaved layout: (group row, column).
+    fn slot(o: usize, i: usize) -> (usize, usize) {
+        let flat = 16 * (i / 4) + 4 * (o % 4) + i % 4;
+        (4 * (o / 4) + flat / IN, flat % IN)
+    }
+
+    /// The quantised weight of output `o`, input `i` (0 outside the shape).
+    pub fn weight(&self, o: usize, i: usize) -> i16 {
+        let (r, c) = Self::slot(o, i);
+        self.w.0.get(r).and_then(|row| row.get(c)).copied().unwrap_or(0)
     }
 
     /// Quantises `layer` (finite weights; a non-finite weight gives a non-finite scale, so
     /// non-finite outputs, which the planner answers with the safe action).
     pub fn quantize_from(&mut self, layer: &Dense<IN, OUT>) {
-        for (o, (row, scale)) in self.w.iter_mut().zip(self.scale.iter_mut()).enumerate() {
+        for (o, scale) in self.scale.iter_mut().enumerate() {
             let mut max = 0.0f32;
             for i in 0..IN {
                 let a = layer.weight_at(o, i).abs();
@@ -64,8 +90,11 @@ impl<const IN: usize, const OUT: usize> QDense<IN, OUT> {
             }
             *scale = if max > 0.0 { max / Q_MAX as f32 } else { 1.0 };
             let inv = if max > 0.0 { Q_MAX as f32 / max } else { 0.0 };
-            for (i, q) in row.iter_mut().enumerate() {
-                *q = round_to_i16(layer.weight_at(o, i) * inv);
+            for i in 0..IN {
+                let (r, c) = Self::slot(o, i);
+                if let Some(q) = self.w.0.get_mut(r).and_then(|row| row.get_mut(c)) {
+                    *q = round_to_i16(layer.weight_at(o, i) * inv);
+                }
             }
         }
         self.bias = layer.bias;
@@ -90,53 +119,47 @@ impl<const IN: usize, const OUT: usize> QDense<IN, OUT> {
         }
         let x_scale = max / Q_MAX as f32;
         let inv = Q_MAX as f32 / max;
-        let mut xq = [0i16; IN];
-        for (q, &v) in xq.iter_mut().zip(x.iter()) {
+        let mut xq = Aligned([0i16; IN]);
+        for (q, &v) in xq.0.iter_mut().zip(x.iter()) {
             *q = round_to_i16(v * inv);
         }
-        let (rows4, rows_rest) = self.w.as_chunks::<4>();
-        let (outs4, outs_rest) = out.as_chunks_mut::<4>();
-        let (scales4, scales_rest) = self.scale.as_chunks::<4>();
-        let (bias4, bias_rest) = self.bias.as_chunks::<4>();
-        for (((rows, outs), scales), biases) in rows4.iter().zip(outs4.iter_mut()).zip(scales4).zip(bias4) {
-            let acc = dot4(&xq, rows);
+        let (groups, _) = self.w.0.as_chunks::<4>();
+        let (outs4, _) = out.as_chunks_mut::<4>();
+        let (scales4, _) = self.scale.as_chunks::<4>();
+        let (bias4, _) = self.bias.as_chunks::<4>();
+        for (((group, outs), scales), biases) in groups.iter().zip(outs4.iter_mut()).zip(scales4).zip(bias4) {
+            let acc = dot4(&xq.0, group.as_flattened());
             for (((o, a), &s), &b) in outs.iter_mut().zip(acc).zip(scales).zip(biases) {
                 *o = a as f32 * (x_scale * s) + b;
             }
-        }
-        for (((row, o), &s), &b) in rows_rest.iter().zip(outs_rest.iter_mut()).zip(scales_rest).zip(bias_rest) {
-            let acc = dot4(&xq, &[*row, *row, *row, *row]);
-            *o = acc[0] as f32 * (x_scale * s) + b;
         }
         true
     }
 }
 
-/// The exact integer dot products of `x` with 4 weight rows, two inputs at a time (the
-/// pattern the Cortex-M4's `SMLAD` computes).
+/// The exact integer dot products of `x` with the 4 weight rows of one group (interleaved
+/// layout, [`QDense`]): `acc[k] = sum_i x[i] * w(k, i)`.
 #[inline(always)]
-fn dot4<const IN: usize>(x: &[i16; IN], rows: &[[i16; IN]; 4]) -> [i32; 4] {
-    let mut acc = [0i32; 4];
-    let (xp, xr) = x.as_chunks::<2>();
-    let [r0, r1, r2, r3] = rows;
-    let (p0, _) = r0.as_chunks::<2>();
-    let (p1, _) = r1.as_chunks::<2>();
-    let (p2, _) = r2.as_chunks::<2>();
-    let (p3, _) = r3.as_chunks::<2>();
-    for ((((x2, w0), w1), w2), w3) in xp.iter().zip(p0).zip(p1).zip(p2).zip(p3) {
-        let (a, b) = (i32::from(x2[0]), i32::from(x2[1]));
-        acc[0] += a * i32::from(w0[0]) + b * i32::from(w0[1]);
-        acc[1] += a * i32::from(w1[0]) + b * i32::from(w1[1]);
-        acc[2] += a * i32::from(w2[0]) + b * i32::from(w2[1]);
-        acc[3] += a * i32::from(w3[0]) + b * i32::from(w3[1]);
+fn dot4(x: &[i16], group: &[i16]) -> [i32; 4] {
+    #[cfg(all(target_arch = "arm", feature = "m4-asm"))]
+    {
+        crate::m4::dot4_i16(x, group)
     }
-    if let Some(&last) = xr.first() {
-        let a = i32::from(last);
-        for (acc_k, row) in acc.iter_mut().zip(rows.iter()) {
-            *acc_k += a * row.last().map_or(0, |&w| i32::from(w));
+    #[cfg(not(all(target_arch = "arm", feature = "m4-asm")))]
+    {
+        let mut acc = [0i32; 4];
+        let (xs, _) = x.as_chunks::<4>();
+        let (ws, _) = group.as_chunks::<16>();
+        for (x4, w16) in xs.iter().zip(ws) {
+            let (rows, _) = w16.as_chunks::<4>();
+            for (a, w4) in acc.iter_mut().zip(rows) {
+                for (&xm, &wm) in x4.iter().zip(w4) {
+                    *a += i32::from(xm) * i32::from(wm);
+                }
+            }
         }
+        acc
     }
-    acc
 }
 
 /// The IQN weights with the three big layers quantised ([`QDense`]); about 61 KB of `i16`.

@@ -95,3 +95,31 @@ fn quantised_planner_answers_bad_input_like_the_f32_one() {
     assert!(d.action.index() < 9 && d.q_values.is_none_or(|q| q.iter().all(|v| v.is_finite())));
     assert!(QuantIqnPlanner::new(&q, Risk::Fixed(0.0), TauSource::Paper).is_err());
 }
+
+/// The bits the board computes for the same cases (`firmware/examples/profile_decide.rs`
+/// prints `q-bits` for them): the integer sums are exact and every f32 step is the same
+/// IEEE operation, so host and M4 agree. Checked in session 2: equal (BENCHMARKS.md); the
+/// values are pinned here, so a change of the quantised arithmetic shows.
+#[test]
+fn quantised_bits_for_the_board_comparison() {
+    let w = authors_iqn();
+    let mut q = Box::new(QuantIqnWeights::zeroed());
+    q.quantize_from(&w);
+    let mut obstacle = Observation::ZERO;
+    obstacle.velocity = [1.2, -0.3];
+    obstacle.goal = [28.0, 9.5];
+    obstacle.sonar[4] = [4.0, -0.9];
+    obstacle.sonar[5] = [4.3, 0.0];
+    obstacle.sonar[6] = [4.9, 1.1];
+    let mut open = obstacle;
+    open.sonar = [[0.0; 2]; 11];
+    for (name, obs, board) in [
+        ("quant_iqn_adaptive_phi_lt_1", obstacle, (6, 0x3320_f603)),
+        ("quant_iqn_adaptive_phi_1", open, (7, 0x29bc_b0ac)),
+    ] {
+        let d = QuantIqnPlanner::new(&q, Risk::Adaptive, TauSource::Paper).unwrap().decide(&obs);
+        let bits = d.q_values.map_or(0u32, |q| q.iter().fold(0u32, |h, v| h.rotate_left(5) ^ v.to_bits()));
+        eprintln!("{name}: action {} q-bits {bits:08x}", d.action.index());
+        assert_eq!((d.action.index(), bits), board, "{name}: the board's answer");
+    }
+}

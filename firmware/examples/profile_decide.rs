@@ -102,7 +102,13 @@ fn quant(w: &eddy_core::IqnWeights, obstacle: &Observation, open: &Observation) 
     hprintln!("quant: quantize weights {}", build);
     for (name, obs) in [("quant_iqn_adaptive_phi_lt_1", obstacle), ("quant_iqn_adaptive_phi_1", open)] {
         match QuantIqnPlanner::new(&qw, Risk::Adaptive, TauSource::Paper) {
-            Ok(mut p) => report(name, &mut p, obs),
+            Ok(mut p) => {
+                report(name, &mut p, obs);
+                // The bits, to compare with the host's (`core/tests/quant.rs` prints the same).
+                let d = p.decide(obs);
+                let bits = d.q_values.map_or(0u32, |q| q.iter().fold(0u32, |h, v| h.rotate_left(5) ^ v.to_bits()));
+                hprintln!("{}: action {} q-bits {:08x}", name, d.action.index(), bits);
+            }
             Err(_) => hprintln!("{}: refused", name),
         }
     }
