@@ -102,6 +102,7 @@ pub(crate) fn tile4x4(w: &[f32], out: usize, x: &[f32], n: usize, o0: usize) -> 
 /// instruction). Exact: the same integer as the portable loop. All zero if `x.len()` is not
 /// a positive multiple of 4, `w` is shorter than `4 x.len()`, or either does not start
 /// 8-byte aligned (`crate::quant` keeps both in 8-aligned storage).
+#[cfg(feature = "quant")]
 #[inline(always)]
 pub(crate) fn dot4_i16(x: &[i16], w: &[i16]) -> [i32; 4] {
     let mut acc = [0i32; 4];
