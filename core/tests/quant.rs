@@ -7,6 +7,11 @@ use eddy_core::{Fallback, dense::Dense};
 use eddy_core::{IqnPlanner, IqnWeights, NetworkWeights, Observation, Planner, Risk, TauSource};
 use serde_json::Value;
 
+// The observations of the benchmarks and of the firmware's `profile_decide`.
+#[allow(dead_code)]
+#[path = "../benches/support/mod.rs"]
+mod support;
+
 fn load(file: &str) -> Value {
     let path = format!("{}/../../shared/reference/{file}", env!("CARGO_MANIFEST_DIR"));
     serde_json::from_str(&std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"))).unwrap()
@@ -25,9 +30,9 @@ fn authors_iqn() -> Box<IqnWeights> {
     w
 }
 
-/// Measured on the 40 golden observations x 4 risk settings: max |dQ| 0.25 (Q up to about
-/// 110), every first-max action the same; the bound leaves room for other weights.
-const MAX_DQ: f32 = 0.5;
+/// Measured on the 40 golden observations x 4 risk settings: max |dQ| 0.2436 (Q up to about
+/// 110), rounded up; every first-max action the same.
+const MAX_DQ: f32 = 0.25;
 
 #[test]
 fn quantised_planner_stays_close_to_the_f32_network() {
@@ -51,7 +56,7 @@ fn quantised_planner_stays_close_to_the_f32_network() {
     }
     eprintln!("quantised vs f32: {cases} decisions, {same} same action, max |dQ| {max_dq}");
     assert!(max_dq < MAX_DQ, "max |dQ| {max_dq}");
-    assert!(same * 100 >= cases * 99, "{same} of {cases} actions agree");
+    assert_eq!(same, cases, "{same} of {cases} actions agree");
 }
 
 #[test]
@@ -105,14 +110,7 @@ fn quantised_bits_for_the_board_comparison() {
     let w = authors_iqn();
     let mut q = Box::new(QuantIqnWeights::zeroed());
     q.quantize_from(&w);
-    let mut obstacle = Observation::ZERO;
-    obstacle.velocity = [1.2, -0.3];
-    obstacle.goal = [28.0, 9.5];
-    obstacle.sonar[4] = [4.0, -0.9];
-    obstacle.sonar[5] = [4.3, 0.0];
-    obstacle.sonar[6] = [4.9, 1.1];
-    let mut open = obstacle;
-    open.sonar = [[0.0; 2]; 11];
+    let (obstacle, open) = (support::obstacle_observation(), support::open_water_observation());
     for (name, obs, board) in [
         ("quant_iqn_adaptive_phi_lt_1", obstacle, (6, 0x3320_f603)),
         ("quant_iqn_adaptive_phi_1", open, (7, 0x29bc_b0ac)),

@@ -108,24 +108,15 @@ pub fn save_rotating(dir: &Path, meta_json: &[u8], learner: &LearnerState, repla
     Ok(())
 }
 
-/// Which checkpoint [`load_latest`] used.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Source {
-    /// `checkpoint.bin`.
-    Newest,
-    /// `checkpoint.prev.bin`, because the newest was missing or damaged (the reason).
-    Previous(String),
-}
-
 /// Reads the newest valid checkpoint of a run directory: `checkpoint.bin`, or
 /// `checkpoint.prev.bin` if that is missing or fails verification (the reason goes to
-/// stderr and into the returned [`Source`]). `Ok(None)` if the directory holds neither.
+/// stderr); with the path of the file read. `Ok(None)` if the directory holds neither.
 /// An error if every checkpoint there is damaged.
-pub fn load_latest(dir: &Path) -> Result<Option<(Loaded, Source)>> {
+pub fn load_latest(dir: &Path) -> Result<Option<(Loaded, PathBuf)>> {
     let newest = checkpoint_path(dir);
     let previous = previous_checkpoint_path(dir);
     let reason = match load(&newest) {
-        Ok(loaded) => return Ok(Some((loaded, Source::Newest))),
+        Ok(loaded) => return Ok(Some((loaded, newest))),
         Err(e) if newest.exists() => format!("{e:#}"),
         Err(_) => format!("{} is missing", newest.display()),
     };
@@ -138,7 +129,7 @@ pub fn load_latest(dir: &Path) -> Result<Option<(Loaded, Source)>> {
     match load(&previous) {
         Ok(loaded) => {
             eprintln!("warning: {reason}; using the previous checkpoint {}", previous.display());
-            Ok(Some((loaded, Source::Previous(reason))))
+            Ok(Some((loaded, previous)))
         }
         Err(e) => bail!("{reason}, and the previous checkpoint is damaged too: {e:#}"),
     }

@@ -73,19 +73,11 @@ pub struct ExportMeta {
     pub exported_by: String,
 }
 
-/// `--checkpoint` may name the run directory or its `checkpoint.bin`.
-pub fn resolve_checkpoint(path: &Path) -> PathBuf {
-    if path.is_dir() { checkpoint::checkpoint_path(path) } else { path.to_owned() }
-}
-
 /// Exports a checkpoint's online network to `out` (`.eddy`) and `out` with `.json`.
 pub fn export_checkpoint(checkpoint: &Path, out: &Path) -> Result<ExportMeta> {
     let (ckpt, loaded) = if checkpoint.is_dir() {
         match checkpoint::load_latest(checkpoint)? {
-            Some((loaded, checkpoint::Source::Newest)) => (checkpoint::checkpoint_path(checkpoint), loaded),
-            Some((loaded, checkpoint::Source::Previous(_))) => {
-                (checkpoint::previous_checkpoint_path(checkpoint), loaded)
-            }
+            Some((loaded, path)) => (path, loaded),
             None => bail!("{} holds no checkpoint", checkpoint.display()),
         }
     } else {

@@ -420,7 +420,7 @@ impl Trainer {
     /// damaged; from the start if it was killed before its first checkpoint). Evaluation lines written after that checkpoint are dropped,
     /// since those steps run again.
     pub fn resume(dir: &Path) -> Result<Self> {
-        let Some((loaded, source)) = checkpoint::load_latest(dir)? else {
+        let Some((loaded, ckpt)) = checkpoint::load_latest(dir)? else {
             let path = config_path(dir);
             let text = fs::read_to_string(&path)
                 .with_context(|| format!("{} holds no run to resume (no checkpoint, no config.json)", dir.display()))?;
@@ -428,10 +428,6 @@ impl Trainer {
                 .with_context(|| format!("{}: not a training configuration", path.display()))?;
             fs::remove_file(&path).with_context(|| format!("cannot replace {}", path.display()))?;
             return Trainer::start(dir, config);
-        };
-        let ckpt = match source {
-            checkpoint::Source::Newest => checkpoint::checkpoint_path(dir),
-            checkpoint::Source::Previous(_) => checkpoint::previous_checkpoint_path(dir),
         };
         let meta: Meta = serde_json::from_slice(&loaded.meta_json)
             .with_context(|| format!("{}: metadata section is not valid", ckpt.display()))?;
