@@ -38,6 +38,7 @@
 pub mod action;
 pub mod fw_link;
 pub mod harness;
+pub mod numpy_rng;
 pub mod planner_spec;
 pub mod protocol;
 pub mod render;
@@ -49,10 +50,12 @@ pub mod weights_io;
 pub mod world;
 
 pub use action::{ActionIndex, InvalidAction, N_ACTIONS};
+pub use numpy_rng::RandomState;
 pub use rng::Rng;
 pub use scenario::{
     Core, CurriculumStage, EnvConfig, GenerationParams, InitialState, InvalidScenario, N_BEAMS, Obstacle, RobotConfig,
-    Scenario, SonarConfig, StartGoal, TestCase, generate_episode, generate_scenario,
+    Scenario, ScenarioDraws, SonarConfig, StartGoal, Stream, StreamError, TestCase, generate_episode,
+    generate_scenario, test_case_scenarios,
 };
 pub use scenario_file::{ScenarioFileError, ScenarioSet};
 pub use world::{InvalidState, MAX_EPISODE_STEPS, Mode, N_OBS, Observation, Outcome, SonarHit, Step, World, flow_at};

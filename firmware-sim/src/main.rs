@@ -11,7 +11,7 @@ use eddy_sim::harness::LoopConfig;
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::protocol::{evaluate, summarise, tables, to_json};
 use eddy_sim::scenario_file::{ScenarioSet, load_scenarios, write_scenario_list};
-use eddy_sim::{GenerationParams, Mode, Scenario, TestCase, fw_link, generate_episode, render, replay, weights_io};
+use eddy_sim::{Mode, Scenario, Stream, TestCase, fw_link, render, replay, test_case_scenarios, weights_io};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the
@@ -33,17 +33,17 @@ enum Command {
     /// Time planners on the observations of real episodes (the same observations for all)
     /// and print median, p99 and max nanoseconds per decision.
     Bench(BenchArgs),
-    /// Write generated test-case scenarios to a scenario file ({"scenarios": [...]}).
+    /// Write test-case scenarios to a scenario file ({"scenarios": [...]}, the layout of
+    /// ../shared/reference/paper_protocol/).
     Scenarios {
         /// Test case.
         #[arg(long, value_enum)]
         case: CaseArg,
-        /// Number of scenarios.
+        /// Number of scenarios (the paper stream has 500 per case).
         #[arg(long, default_value_t = 500)]
         episodes: usize,
-        /// Generator seed.
-        #[arg(long, default_value_t = 15)]
-        seed: u64,
+        #[command(flatten)]
+        source: SourceArgs,
         /// Output file.
         #[arg(long)]
         out: PathBuf,
@@ -60,13 +60,12 @@ struct RenderArgs {
     /// Scenario file (eval_config.json or {"scenarios": [...]}).
     #[arg(long, value_name = "FILE", required_unless_present = "case")]
     scenarios: Option<PathBuf>,
-    /// Or a generated test-case scenario (with --seed).
+    /// Or a test-case scenario (with --stream and --seed).
     #[arg(long, value_enum, conflicts_with = "scenarios")]
     case: Option<CaseArg>,
-    /// Generator seed for --case.
-    #[arg(long, default_value_t = 15)]
-    seed: u64,
-    /// Scenario index in the file (or episode number for --case).
+    #[command(flatten)]
+    source: SourceArgs,
+    /// Scenario index in the file (or in the test case for --case).
     #[arg(long, default_value_t = 0)]
     index: usize,
     /// Planners to draw (SPEC as for eval). With --distribution, the first must be iqn:.
@@ -90,8 +89,16 @@ struct BenchArgs {
     #[arg(long = "planner", required = true, value_name = "SPEC")]
     planners: Vec<PlannerSpec>,
     /// Scenario file whose episodes give the observations.
-    #[arg(long, value_name = "FILE")]
-    scenarios: PathBuf,
+    #[arg(long, value_name = "FILE", required_unless_present = "cases")]
+    scenarios: Option<PathBuf>,
+    /// Or test-case scenarios (with --stream, --seed, --episodes).
+    #[arg(long = "case", value_enum, conflicts_with = "scenarios")]
+    cases: Vec<CaseArg>,
+    /// Scenarios per test case for --case.
+    #[arg(long, default_value_t = 500)]
+    episodes: usize,
+    #[command(flatten)]
+    source: SourceArgs,
     /// World semantics for the recorded episodes.
     #[arg(long, value_enum, default_value = "compat")]
     mode: ModeArg,
@@ -123,6 +130,41 @@ enum ArchArg {
     Dqn,
 }
 
+/// Where --case scenarios come from.
+#[derive(Args, Debug, Clone, Copy)]
+struct SourceArgs {
+    /// The scenario stream for --case: `paper` is the paper's own (numpy RandomState(SEED) as
+    /// the authors' run_experiments.py uses it: Test Case 2 = resets 0..499, Test Case 1 =
+    /// resets 500..999; at most 500 per case); `fresh` a new RandomState(SEED) per test case
+    /// (how ../shared/reference/paper_protocol was drawn, seed 2026; any number); `eddy`
+    /// eddy-sim's own per-episode generator (the authors' rules on another stream).
+    #[arg(long, value_enum, default_value = "paper")]
+    stream: StreamArg,
+    /// Seed of the stream (the paper's: 15).
+    #[arg(long, default_value_t = 15)]
+    seed: u64,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+enum StreamArg {
+    /// The paper's own scenarios (numpy, both cases on one stream).
+    Paper,
+    /// A fresh numpy stream per test case.
+    Fresh,
+    /// eddy-sim's own generator.
+    Eddy,
+}
+
+impl StreamArg {
+    fn stream(self) -> Stream {
+        match self {
+            StreamArg::Paper => Stream::Paper,
+            StreamArg::Fresh => Stream::Fresh,
+            StreamArg::Eddy => Stream::Eddy,
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 enum CaseArg {
     Tc1,
@@ -143,15 +185,15 @@ struct EvalArgs {
     /// prefix fw: to run it inside the firmware on an emulated Cortex-M4 (QEMU). Repeat for several.
     #[arg(long = "planner", required = true, value_name = "SPEC", value_parser = parse_entry)]
     planners: Vec<Entry>,
-    /// Test case(s) with generated scenarios: tc1 (4 cores, 6 obstacles), tc2 (8 cores, 10 obstacles).
+    /// Test case(s): tc1 (4 cores, 6 obstacles), tc2 (8 cores, 10 obstacles); scenarios from
+    /// --stream (default: the paper's own) with --seed (default 15, the paper's).
     #[arg(long = "case", value_enum, conflicts_with = "scenarios", required_unless_present = "scenarios")]
     cases: Vec<CaseArg>,
-    /// Scenarios per test case.
+    /// Scenarios per test case (the first N of the stream).
     #[arg(long, default_value_t = 500)]
     episodes: usize,
-    /// Scenario generator seed (eddy-sim's generator; see README).
-    #[arg(long, default_value_t = 15)]
-    seed: u64,
+    #[command(flatten)]
+    source: SourceArgs,
     /// A scenario file instead of generated scenarios (eval_config.json or {"scenarios": [...]}).
     #[arg(long, value_name = "FILE")]
     scenarios: Option<PathBuf>,
@@ -198,7 +240,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => eval(args),
         Command::Render(args) => render(args),
         Command::Bench(args) => bench(args),
-        Command::Scenarios { case, episodes, seed, out } => write_scenarios(case, episodes, seed, &out),
+        Command::Scenarios { case, episodes, source, out } => write_scenarios(case, episodes, source, &out),
         Command::Weights { command: WeightsCommand::ImportJson { arch, input, out } } => {
             import_json(arch, &input, &out)
         }
@@ -239,7 +281,16 @@ fn test_case(case: CaseArg) -> (&'static str, TestCase) {
 
 fn bench(args: BenchArgs) -> Result<(), Failure> {
     let planners: Vec<LoadedPlanner> = args.planners.iter().map(LoadedPlanner::load).collect::<Result<_, _>>()?;
-    let scenarios = load_scenarios(&args.scenarios)?.scenarios;
+    let scenarios = match &args.scenarios {
+        Some(path) => load_scenarios(path)?.scenarios,
+        None => {
+            let mut all = Vec::new();
+            for case in &args.cases {
+                all.extend(generated(*case, args.episodes, args.source)?);
+            }
+            all
+        }
+    };
     let driver = planners.first().ok_or("no planner")?;
     let observations = replay::record_observations(driver, &scenarios, mode_of(args.mode))?;
     eprintln!("{} observations from {} episodes driven by {}", observations.len(), scenarios.len(), driver.spec.text);
@@ -267,15 +318,23 @@ fn bench(args: BenchArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-fn generated(case: CaseArg, episodes: usize, seed: u64) -> Vec<Scenario> {
-    let params = GenerationParams::paper_test(test_case(case).1);
-    (0..episodes as u64).map(|i| generate_episode(&params, seed, i)).collect()
+fn generated(case: CaseArg, episodes: usize, source: SourceArgs) -> Result<Vec<Scenario>, Failure> {
+    Ok(test_case_scenarios(test_case(case).1, source.stream.stream(), source.seed, episodes)?)
 }
 
-fn write_scenarios(case: CaseArg, episodes: usize, seed: u64, out: &Path) -> Result<(), Failure> {
+fn source_name(source: SourceArgs) -> String {
+    format!("{} stream, seed {}", source.stream.stream().name(), source.seed)
+}
+
+fn write_scenarios(case: CaseArg, episodes: usize, source: SourceArgs, out: &Path) -> Result<(), Failure> {
     let set = ScenarioSet {
-        description: Some(format!("{} scenarios of {}, eddy-sim generator seed {seed}", episodes, test_case(case).0)),
-        scenarios: generated(case, episodes, seed),
+        description: Some(format!(
+            "{episodes} scenarios of {}, the paper's test setting (start (5,5), goal (45,45), heading pi/4, \
+             speed 0, N=5, boundary on), {}",
+            test_case(case).0,
+            source_name(source)
+        )),
+        scenarios: generated(case, episodes, source)?,
     };
     write_scenario_list(out, &set)?;
     eprintln!("wrote {} ({episodes} scenarios)", out.display());
@@ -292,7 +351,7 @@ fn render(args: RenderArgs) -> Result<(), Failure> {
                 format!("{}: --index {} but the file has {count} scenarios", path.display(), args.index)
             })?
         }
-        (None, Some(case)) => generated(case, args.index + 1, args.seed).pop().ok_or("no scenario")?,
+        (None, Some(case)) => generated(case, args.index + 1, args.source)?.pop().ok_or("no scenario")?,
         (None, None) => return Err("give --scenarios FILE or --case tc1|tc2".into()),
     };
     let planners: Vec<LoadedPlanner> = args.planners.iter().map(LoadedPlanner::load).collect::<Result<_, _>>()?;
@@ -351,10 +410,9 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
         sets.push((path.display().to_string(), load_scenarios(path)?.scenarios));
     } else {
         for case in &args.cases {
-            let (name, tc) = test_case(*case);
-            let _ = tc;
-            let scenarios = generated(*case, args.episodes, args.seed);
-            sets.push((format!("{name}, {} scenarios, seed {}", args.episodes, args.seed), scenarios));
+            let (name, _) = test_case(*case);
+            let scenarios = generated(*case, args.episodes, args.source)?;
+            sets.push((format!("{name}, {} scenarios, {}", args.episodes, source_name(args.source)), scenarios));
         }
     }
     let config = LoopConfig { budget: Duration::from_secs_f64(args.budget_ms / 1e3), ..LoopConfig::default() };

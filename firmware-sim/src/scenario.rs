@@ -9,6 +9,7 @@ use core::f64::consts::{FRAC_PI_4, PI, TAU};
 use core::fmt;
 
 use crate::action::{ACCELERATIONS, TURN_RATES};
+use crate::numpy_rng::{RandomState, SeedOutOfRange};
 use crate::rng::Rng;
 
 /// Number of sonar beams the observation has room for.
@@ -353,10 +354,9 @@ impl EnvConfig {
     ///   if `Gl/(2 pi (dis - 2 r0)) > p * Gs/(2 pi r0)` with Gl, Gs the larger and smaller
     ///   circulation.
     ///
-    /// One deliberate difference: opposite-spin cores with `dis <= 2 r0` (overlapping cores)
-    /// are rejected. The authors' formula divides by `dis - 2 r0 <= 0` there and accepts
-    /// them (a negative "speed" is never too large), against the rule's intent. Their streams
-    /// are not reproduced anyway (another PRNG), so this changes no reference scenario.
+    /// As the authors' formula, literally: opposite-spin cores less than `2 r0` apart give a
+    /// negative "speed" and are accepted; exactly `2 r0` apart, IEEE division gives +inf and
+    /// they are refused. Needed to reproduce the authors' streams ([`Stream::Paper`]).
     pub fn accepts_core(&self, core: &Core) -> bool {
         let r0 = self.core_radius;
         if core.x - r0 < 0.0 || core.x + r0 > self.width {
@@ -574,11 +574,40 @@ impl CurriculumStage {
     }
 }
 
+/// The two kinds of draw the scenario generator makes: eddy-sim's own [`Rng`] and numpy's
+/// legacy [`RandomState`] (the authors' stream) both provide them.
+pub trait ScenarioDraws {
+    /// A uniform draw from `[low, high)`, `low + (high - low) * u`.
+    fn uniform(&mut self, low: f64, high: f64) -> f64;
+    /// A fair coin (the authors' `binomial(1, 0.5)`): the spin of a core.
+    fn coin(&mut self) -> bool;
+}
+
+impl ScenarioDraws for Rng {
+    fn uniform(&mut self, low: f64, high: f64) -> f64 {
+        Rng::uniform(self, low, high)
+    }
+    fn coin(&mut self) -> bool {
+        Rng::coin(self)
+    }
+}
+
+impl ScenarioDraws for RandomState {
+    fn uniform(&mut self, low: f64, high: f64) -> f64 {
+        RandomState::uniform(self, low, high)
+    }
+    fn coin(&mut self) -> bool {
+        self.binomial_half()
+    }
+}
+
 /// Draws one scenario with the authors' placement procedure, in their order of draws:
 /// start/goal pairs (if random), then cores (centre x, centre y, spin, edge speed per try),
 /// then obstacles (centre x, centre y, radius per try), then the initial state (heading,
-/// speed; if random). `env.seed` is left at 0; [`generate_episode`] records the seed.
-pub fn generate_scenario(params: &GenerationParams, rng: &mut Rng) -> Scenario {
+/// speed; if random). Each of the three placements makes at most [`PLACEMENT_TRIES`] tries
+/// and keeps fewer items when they run out (no retry: the stream simply goes on).
+/// `env.seed` is left at 0; [`generate_episode`] and [`test_case_scenarios`] record it.
+pub fn generate_scenario<R: ScenarioDraws>(params: &GenerationParams, rng: &mut R) -> Scenario {
     let mut env = EnvConfig::default();
     let mut robot = RobotConfig { n_substeps: params.n_substeps, ..RobotConfig::default() };
 
@@ -661,6 +690,131 @@ pub fn generate_episode(params: &GenerationParams, seed: u64, episode: u64) -> S
     scenario.env.seed = seed;
     scenario.extra.insert("episode".to_owned(), serde_json::Value::from(episode));
     scenario
+}
+
+/// Resets per test case in the authors' `run_experiments.py` (and so the most scenarios the
+/// paper stream has per case).
+pub const PAPER_RESETS_PER_CASE: usize = 500;
+
+/// Where the test cases' scenarios come from (`eddy-sim --stream`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Stream {
+    /// The paper's own: one numpy `RandomState(seed)` for both test cases, as the authors'
+    /// `run_experiments.py` uses it (Test Case 2 first, on the same env objects): Test Case 2
+    /// scenario i is reset i, Test Case 1 scenario i is reset 500 + i. At most 500 per case.
+    Paper,
+    /// A fresh numpy `RandomState(seed)` per test case, resets 0..N-1 (how the public
+    /// seed-2026 files of `reference/paper_protocol/` were drawn). Any N.
+    Fresh,
+    /// eddy-sim's own per-episode generator ([`generate_episode`], xoshiro256++): the
+    /// authors' placement rules on another stream; what training draws from.
+    Eddy,
+}
+
+impl Stream {
+    /// The name `--stream` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stream::Paper => "paper",
+            Stream::Fresh => "fresh",
+            Stream::Eddy => "eddy",
+        }
+    }
+}
+
+/// Test-case scenarios that a stream cannot give.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum StreamError {
+    /// numpy takes seeds in `[0, 2^32 - 1]` only.
+    Seed(SeedOutOfRange),
+    /// The paper stream has 500 resets per test case.
+    TooMany {
+        /// Scenarios asked for.
+        episodes: usize,
+    },
+}
+
+impl fmt::Display for StreamError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StreamError::Seed(e) => write!(f, "{e} (the paper and fresh streams are numpy's)"),
+            StreamError::TooMany { episodes } => write!(
+                f,
+                "the paper stream has {PAPER_RESETS_PER_CASE} scenarios per test case (the authors' \
+                 run_experiments.py), {episodes} asked for; use --stream fresh for more"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for StreamError {}
+
+fn case_label(case: TestCase) -> &'static str {
+    match case {
+        TestCase::Tc1 => "TC1",
+        TestCase::Tc2 => "TC2",
+    }
+}
+
+fn record_test_scenario(
+    mut s: Scenario,
+    case: TestCase,
+    stream: Stream,
+    seed: u64,
+    index: usize,
+    reset: usize,
+) -> Scenario {
+    let params = GenerationParams::paper_test(case);
+    s.env.seed = seed;
+    let extra = &mut s.extra;
+    extra.insert("index".to_owned(), serde_json::Value::from(index));
+    extra.insert("test_case".to_owned(), serde_json::Value::from(case_label(case)));
+    extra.insert("env_seed".to_owned(), serde_json::Value::from(seed));
+    extra.insert("num_obs".to_owned(), serde_json::Value::from(params.num_obstacles));
+    extra.insert("num_cores".to_owned(), serde_json::Value::from(params.num_cores));
+    extra.insert("stream".to_owned(), serde_json::Value::from(stream.name()));
+    extra.insert("reset".to_owned(), serde_json::Value::from(reset));
+    s
+}
+
+/// The first `episodes` scenarios of the paper's test case `case` (start (5, 5), goal
+/// (45, 45), heading pi/4, speed 0, N = 5, boundary on) from `stream` seeded with `seed`.
+///
+/// Each scenario records `env.seed = seed` and, as extra fields, `index` (its place in the
+/// set), `test_case`, `env_seed`, `num_obs`, `num_cores` (the counts asked for), `stream` and
+/// `reset` (the reset of the stream it is: `500 + index` for Test Case 1 on the paper
+/// stream, the index otherwise).
+pub fn test_case_scenarios(
+    case: TestCase,
+    stream: Stream,
+    seed: u64,
+    episodes: usize,
+) -> Result<Vec<Scenario>, StreamError> {
+    let params = GenerationParams::paper_test(case);
+    match stream {
+        Stream::Eddy => Ok((0..episodes)
+            .map(|i| record_test_scenario(generate_episode(&params, seed, i as u64), case, stream, seed, i, i))
+            .collect()),
+        Stream::Fresh | Stream::Paper => {
+            if stream == Stream::Paper && episodes > PAPER_RESETS_PER_CASE {
+                return Err(StreamError::TooMany { episodes });
+            }
+            let mut rs = RandomState::from_u64(seed).map_err(StreamError::Seed)?;
+            let mut first_reset = 0;
+            if stream == Stream::Paper && case == TestCase::Tc1 {
+                let tc2 = GenerationParams::paper_test(TestCase::Tc2);
+                for _ in 0..PAPER_RESETS_PER_CASE {
+                    generate_scenario(&tc2, &mut rs);
+                }
+                first_reset = PAPER_RESETS_PER_CASE;
+            }
+            Ok((0..episodes)
+                .map(|i| {
+                    record_test_scenario(generate_scenario(&params, &mut rs), case, stream, seed, i, first_reset + i)
+                })
+                .collect())
+        }
+    }
 }
 
 #[cfg(test)]

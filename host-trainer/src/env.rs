@@ -28,6 +28,10 @@ pub enum Curriculum {
     Tiny,
 }
 
+/// The largest out-of-bounds penalty magnitude a run may set (a reward scale far beyond the
+/// task's: the goal gives +100, a collision -50).
+pub const MAX_BOUNDARY_PENALTY: f64 = 1e4;
+
 /// The tiny curriculum's world: cores, obstacles, start-goal distance.
 pub const TINY_WORLD: (usize, usize, f64) = (1, 2, 20.0);
 
@@ -83,25 +87,65 @@ pub struct EpisodeCursor {
     pub episode_return: f64,
 }
 
+/// What leaving the map does in training worlds.
+///
+/// The paper's training has no boundary (SPEC section 6): a vessel may wander off the 50 m map
+/// and come back, so its network never learns that leaving the map ends a test episode.
+/// [`Boundary::Terminal`] is eddy's boundary-aware variant (beyond the paper): the world's
+/// boundary is on, leaving it ends the episode (a true terminal: no bootstrapping) and adds
+/// `penalty` to that action's reward.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Boundary {
+    /// The paper's: no boundary in training.
+    Open,
+    /// Leaving the map is terminal, with this reward added (negative).
+    Terminal {
+        /// Added to the reward of the action that leaves the map.
+        penalty: f64,
+    },
+}
+
+impl Boundary {
+    /// From the run configuration's `boundary_penalty` (None: the paper's open map).
+    pub fn from_penalty(penalty: Option<f64>) -> Self {
+        match penalty {
+            None => Boundary::Open,
+            Some(penalty) => Boundary::Terminal { penalty },
+        }
+    }
+}
+
 /// The training environment: a stream of generated episodes.
 pub struct TrainEnv {
     world: World,
     seed: u64,
     curriculum: Curriculum,
+    boundary: Boundary,
     cursor: EpisodeCursor,
     obs: Obs,
 }
 
 impl TrainEnv {
-    /// Episode 0 of the stream seeded with `seed`.
+    /// Episode 0 of the stream seeded with `seed`, the paper's open map.
     pub fn new(seed: u64, curriculum: Curriculum) -> Result<Self> {
+        Self::with_boundary(seed, curriculum, Boundary::Open)
+    }
+
+    /// Episode 0 of the stream seeded with `seed`.
+    pub fn with_boundary(seed: u64, curriculum: Curriculum, boundary: Boundary) -> Result<Self> {
         let cursor = EpisodeCursor { episode: 0, reset_at_step: 0, actions: Vec::new(), episode_return: 0.0 };
-        Self::restore(seed, curriculum, cursor)
+        Self::restore(seed, curriculum, boundary, cursor)
     }
 
     /// Rebuilds an episode in progress by regenerating its scenario and replaying its actions.
-    pub fn restore(seed: u64, curriculum: Curriculum, cursor: EpisodeCursor) -> Result<Self> {
-        let scenario = eddy_sim::generate_episode(&curriculum.params(cursor.reset_at_step), seed, cursor.episode);
+    pub fn restore(seed: u64, curriculum: Curriculum, boundary: Boundary, cursor: EpisodeCursor) -> Result<Self> {
+        let mut scenario = eddy_sim::generate_episode(&curriculum.params(cursor.reset_at_step), seed, cursor.episode);
+        if let Boundary::Terminal { penalty } = boundary {
+            if !(penalty.is_finite() && penalty.abs() <= MAX_BOUNDARY_PENALTY) {
+                bail!("boundary penalty {penalty} must be finite and at most {MAX_BOUNDARY_PENALTY} in magnitude");
+            }
+            scenario.set_boundary = true;
+        }
         let mut world = World::from_scenario(&scenario, Mode::Compat)
             .with_context(|| format!("generated training episode {} is invalid", cursor.episode))?;
         let mut obs = to_f32(&world.reset());
@@ -121,7 +165,7 @@ impl TrainEnv {
                 cursor.episode_return
             );
         }
-        Ok(TrainEnv { world, seed, curriculum, cursor, obs })
+        Ok(TrainEnv { world, seed, curriculum, boundary, cursor, obs })
     }
 
     /// The current observation.
@@ -137,10 +181,14 @@ impl TrainEnv {
     /// One action.
     pub fn step(&mut self, action: usize) -> Transition {
         let step = self.world.step(action_index(action));
+        let mut reward = step.reward;
+        if let (Boundary::Terminal { penalty }, Some(Outcome::OutOfBounds)) = (self.boundary, step.outcome) {
+            reward += penalty;
+        }
         self.cursor.actions.push(action as u8);
-        self.cursor.episode_return += step.reward;
+        self.cursor.episode_return += reward;
         self.obs = to_f32(&step.observation);
-        Transition { next_obs: self.obs, reward: step.reward as f32, done: step.done(), outcome: step.outcome }
+        Transition { next_obs: self.obs, reward: reward as f32, done: step.done(), outcome: step.outcome }
     }
 
     /// Starts the next episode of the stream; `total_steps` picks its curriculum stage.
@@ -151,7 +199,7 @@ impl TrainEnv {
             actions: Vec::new(),
             episode_return: 0.0,
         };
-        *self = Self::restore(self.seed, self.curriculum, cursor)?;
+        *self = Self::restore(self.seed, self.curriculum, self.boundary, cursor)?;
         Ok(())
     }
 }
@@ -169,6 +217,8 @@ pub struct EpisodeResult {
     pub time: f64,
     /// Sum over actions of |a/0.4| + |w/(pi/6)|.
     pub energy: f64,
+    /// How it ended (None: the 1000-action limit of the loop).
+    pub outcome: Option<Outcome>,
 }
 
 /// Runs one evaluation episode of at most 1000 actions (the authors' evaluation loop, which
@@ -177,7 +227,8 @@ pub fn run_episode(scenario: &Scenario, policy: &mut dyn FnMut(&Obs) -> usize) -
     let mut world = World::from_scenario(scenario, Mode::Compat).context("evaluation scenario is invalid")?;
     let action_time = scenario.robot.dt * f64::from(scenario.robot.n_substeps);
     let mut obs = to_f32(&world.reset());
-    let mut result = EpisodeResult { episode_return: 0.0, success: false, steps: 0, time: 0.0, energy: 0.0 };
+    let mut result =
+        EpisodeResult { episode_return: 0.0, success: false, steps: 0, time: 0.0, energy: 0.0, outcome: None };
     while world.step_count() < MAX_EPISODE_STEPS {
         let action = action_index(policy(&obs));
         let step = world.step(action);
@@ -187,6 +238,7 @@ pub fn run_episode(scenario: &Scenario, policy: &mut dyn FnMut(&Obs) -> usize) -
         obs = to_f32(&step.observation);
         if step.done() {
             result.success = step.outcome == Some(Outcome::Goal);
+            result.outcome = step.outcome;
             break;
         }
     }
@@ -201,6 +253,21 @@ pub fn load_eval_scenarios(path: &Path) -> Result<Vec<Scenario>> {
         bail!("{}: no scenarios", path.display());
     }
     Ok(set.scenarios)
+}
+
+/// The default training-evaluation set: 30 scenarios shaped like the authors'
+/// `eval_config.json` (start (5, 5), goal (45, 45), random initial heading and speed, N = 10,
+/// no boundary), 10 each with 4 cores / 6 obstacles, 6 / 8 and 8 / 10 (the curriculum's
+/// stages), drawn by eddy-sim's generator from `seed`. No file needed.
+pub fn default_eval_scenarios(seed: u64) -> Vec<Scenario> {
+    let mut out = Vec::with_capacity(30);
+    for (stage, &(cores, obstacles)) in [(4, 6), (6, 8), (8, 10)].iter().enumerate() {
+        let params = GenerationParams::training_evaluation(cores, obstacles);
+        for k in 0..10u64 {
+            out.push(eddy_sim::generate_episode(&params, seed, stage as u64 * 10 + k));
+        }
+    }
+    out
 }
 
 /// `count` evaluation scenarios of the tiny curriculum, fixed by `seed` (for short test runs).

@@ -3,7 +3,7 @@
 
 use anyhow::{Result, anyhow};
 use eddy_core::{DqnPlanner, DqnWeights, IqnPlanner, IqnWeights, Observation, Planner, Risk, TauSource};
-use eddy_sim::Scenario;
+use eddy_sim::{Outcome, Scenario};
 use serde::{Deserialize, Serialize};
 
 use crate::env::{EpisodeResult, run_episode};
@@ -19,6 +19,15 @@ pub struct EvalSummary {
     pub return_se: f64,
     /// Fraction of episodes that reached the goal.
     pub success_rate: f64,
+    /// Standard error of the success rate, sqrt(p (1 - p) / n).
+    #[serde(default)]
+    pub success_se: f64,
+    /// Fraction of episodes that left the map (boundary on).
+    #[serde(default)]
+    pub out_of_bounds_rate: f64,
+    /// Fraction of episodes that ended in a collision.
+    #[serde(default)]
+    pub collision_rate: f64,
     /// Mean time (s) over successful episodes, if any.
     pub time_mean: Option<f64>,
     /// Mean energy over successful episodes, if any.
@@ -39,11 +48,16 @@ impl EvalSummary {
         let over_wins = |f: fn(&EpisodeResult) -> f64| {
             (!wins.is_empty()).then(|| wins.iter().map(|r| f(r)).sum::<f64>() / wins.len() as f64)
         };
+        let rate = |o: Outcome| results.iter().filter(|r| r.outcome == Some(o)).count() as f64 / n;
+        let success = wins.len() as f64 / n;
         EvalSummary {
             episodes: results.len(),
             return_mean: mean,
             return_se: (var / n).sqrt(),
-            success_rate: wins.len() as f64 / n,
+            success_rate: success,
+            success_se: (success * (1.0 - success) / n).sqrt(),
+            out_of_bounds_rate: rate(Outcome::OutOfBounds),
+            collision_rate: rate(Outcome::Collision),
             time_mean: over_wins(|r| r.time),
             energy_mean: over_wins(|r| r.energy),
         }

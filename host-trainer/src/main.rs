@@ -10,7 +10,7 @@ use eddy_trainer::env::Curriculum;
 use eddy_trainer::export::{encode, export_checkpoint, write_weight_file};
 use eddy_trainer::import::{import_dqn, import_iqn};
 use eddy_trainer::learner::TargetRule;
-use eddy_trainer::train::{Algo, EvalSet, RunOptions, TrainConfig, Trainer};
+use eddy_trainer::train::{Algo, DEFAULT_EVAL_SEED, EvalSet, RunOptions, TrainConfig, Trainer, Validation};
 use eddy_trainer::{choose, curves, sweep};
 
 #[derive(Parser)]
@@ -110,12 +110,29 @@ struct TrainArgs {
     /// Training worlds.
     #[arg(long, value_enum, default_value = "paper")]
     curriculum: Curriculum,
-    /// Evaluation scenarios (the authors' eval_config.json layout).
-    #[arg(long, default_value = "../shared/reference/iqn_seed3/eval_config.json")]
-    eval_config: PathBuf,
-    /// Evaluate on N generated tiny-curriculum scenarios instead of --eval-config.
+    /// Training-evaluation scenarios from a file (the authors' eval_config.json layout, e.g.
+    /// ../shared/reference/iqn_seed3/eval_config.json). Default: 30 generated scenarios of the
+    /// same kind (10 per curriculum stage, seed 348), no file needed.
+    #[arg(long, conflicts_with = "eval_tiny")]
+    eval_config: Option<PathBuf>,
+    /// Evaluate on N generated tiny-curriculum scenarios instead.
     #[arg(long)]
     eval_tiny: Option<u64>,
+    /// Validation scenario files (`eddy-sim scenarios` output: drawn like the test, at seeds
+    /// other than the test's; scripts/validation-sets.sh). Each validation writes
+    /// DIR/snapshots/step-N.eddy and a line of DIR/validation.jsonl.
+    #[arg(long, num_args = 1.., value_name = "FILE")]
+    validate: Vec<PathBuf>,
+    /// Validation period in steps.
+    #[arg(long, default_value_t = 50_000)]
+    validate_every: u64,
+    /// First validated step.
+    #[arg(long, default_value_t = 1_500_000)]
+    validate_from: u64,
+    /// Boundary-aware training (beyond the paper): the map's boundary is on in training
+    /// worlds, leaving it ends the episode and adds this reward (e.g. -50, as a collision).
+    #[arg(long, allow_hyphen_values = true, value_name = "REWARD")]
+    boundary_penalty: Option<f64>,
     /// Evaluation period in steps.
     #[arg(long, default_value_t = 10_000)]
     eval_every: u64,
@@ -168,13 +185,20 @@ fn train(args: TrainArgs) -> Result<()> {
             bail!("--algo and --out are required for a new run");
         };
         // Absolute, so that --resume works from any directory.
-        let eval_config = if args.eval_tiny.is_some() {
-            args.eval_config.clone()
-        } else {
-            std::fs::canonicalize(&args.eval_config)
-                .with_context(|| format!("evaluation scenarios {}: cannot open", args.eval_config.display()))?
+        let absolute = |path: &Path, what: &str| {
+            std::fs::canonicalize(path).with_context(|| format!("{what} {}: cannot open", path.display()))
         };
-        let mut config = TrainConfig::spec(algo, args.seed, args.steps, eval_config);
+        let eval_set = match (&args.eval_config, args.eval_tiny) {
+            (Some(path), _) => EvalSet::File { path: absolute(path, "evaluation scenarios")? },
+            (None, Some(count)) => EvalSet::Tiny { count, seed: 1_000_003 },
+            (None, None) => EvalSet::Generated { seed: DEFAULT_EVAL_SEED },
+        };
+        let mut config = TrainConfig::spec(algo, args.seed, args.steps, eval_set);
+        config.boundary_penalty = args.boundary_penalty;
+        if !args.validate.is_empty() {
+            let files = args.validate.iter().map(|f| absolute(f, "validation scenarios")).collect::<Result<_>>()?;
+            config.validation = Some(Validation { files, every: args.validate_every, from: args.validate_from });
+        }
         config.curriculum = args.curriculum;
         config.learn.target_rule = args.target_rule;
         config.eval_every = args.eval_every;
@@ -182,9 +206,6 @@ fn train(args: TrainArgs) -> Result<()> {
         config.learning_starts = args.learning_starts;
         config.buffer_size = args.buffer_size;
         config.target_update = args.target_update;
-        if let Some(count) = args.eval_tiny {
-            config.eval_set = EvalSet::Tiny { count, seed: 1_000_003 };
-        }
         Trainer::start(out, config)?
     };
     trainer.run(&options)

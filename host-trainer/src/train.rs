@@ -28,8 +28,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::checkpoint;
 use crate::convert::pytorch_default_init;
-use crate::env::{Curriculum, EpisodeCursor, Obs, TrainEnv, load_eval_scenarios, tiny_eval_scenarios};
+use crate::env::{
+    Boundary, Curriculum, EpisodeCursor, Obs, TrainEnv, default_eval_scenarios, load_eval_scenarios,
+    tiny_eval_scenarios,
+};
 use crate::eval::{EvalSummary, evaluate_dqn, evaluate_iqn};
+use crate::export::{encode, write_weight_file};
 use crate::learner::{DqnLearner, IqnLearner, LearnConfig, LearnerState, TargetRule, UpdateStats, first_argmax};
 use crate::replay::{Batch, ReplayBuffer};
 use crate::rng::TrainRng;
@@ -48,6 +52,12 @@ pub enum Algo {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase")]
 pub enum EvalSet {
+    /// The default: 30 scenarios generated from `seed`, shaped like the authors'
+    /// `eval_config.json` ([`crate::env::default_eval_scenarios`]).
+    Generated {
+        /// Their seed.
+        seed: u64,
+    },
     /// A file in the authors' `eval_config.json` layout.
     File {
         /// Its path.
@@ -97,11 +107,111 @@ pub struct TrainConfig {
     pub eval_set: EvalSet,
     /// The learner's constants.
     pub learn: LearnConfig,
+    /// Leaving the map in training: `None` is the paper's open map (no boundary); a value
+    /// turns the boundary on, makes leaving it terminal and adds the value to that reward
+    /// ([`crate::env::Boundary`]).
+    #[serde(default)]
+    pub boundary_penalty: Option<f64>,
+    /// Validation during the run (scenarios drawn like the test, never the test's).
+    #[serde(default)]
+    pub validation: Option<Validation>,
+}
+
+/// The default seed of the generated training-evaluation set ([`EvalSet::Generated`]).
+pub const DEFAULT_EVAL_SEED: u64 = 348;
+
+/// Validation during training: at every `every` steps from `from` (and at the last step),
+/// the online network is written as `DIR/snapshots/step-NNNNNNNN.eddy` and evaluated on each
+/// file (IQN: adaptive phi and phi = 1, the paper's fixed taus; DQN: greedy), one line of
+/// `DIR/validation.jsonl` per validation ([`ValidationRecord`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Validation {
+    /// Scenario files (`eddy-sim scenarios` layout), absolute paths.
+    pub files: Vec<PathBuf>,
+    /// Validation period in steps.
+    pub every: u64,
+    /// First validated step.
+    pub from: u64,
+}
+
+impl Validation {
+    /// Is step `t` of a run of `total` steps validated?
+    pub fn due(&self, t: u64, total: u64) -> bool {
+        t == total || (t >= self.from && (t - self.from).is_multiple_of(self.every))
+    }
+}
+
+/// One validation set's results at one step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ValidationSet {
+    /// The file.
+    pub file: PathBuf,
+    /// Its scenarios' `test_case` field (TC1, TC2) when they all share one.
+    pub test_case: Option<String>,
+    /// Greedy (IQN: phi = 1).
+    pub greedy: EvalSummary,
+    /// Adaptive phi (IQN only).
+    pub adaptive: Option<EvalSummary>,
+}
+
+/// One line of `validation.jsonl`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ValidationRecord {
+    /// Environment steps done.
+    pub step: u64,
+    /// The snapshot evaluated, relative to the run directory.
+    pub snapshot: PathBuf,
+    /// SHA-256 of the snapshot.
+    pub sha256: String,
+    /// Seconds the validation took.
+    pub seconds: f64,
+    /// One entry per validation file, in the configuration's order.
+    pub sets: Vec<ValidationSet>,
+}
+
+/// The validation log of a run directory.
+pub fn validation_log_path(dir: &Path) -> PathBuf {
+    dir.join("validation.jsonl")
+}
+
+/// The snapshot of step `step` in a run directory, relative to it.
+pub fn snapshot_path(step: u64) -> PathBuf {
+    PathBuf::from("snapshots").join(format!("step-{step:08}.eddy"))
+}
+
+/// Reads a run's `validation.jsonl` (empty if the run has none).
+pub fn read_validation_log(dir: &Path) -> Result<Vec<ValidationRecord>> {
+    let path = validation_log_path(dir);
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let text = fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            serde_json::from_str(l)
+                .with_context(|| format!("{} line {}: not a validation record", path.display(), i + 1))
+        })
+        .collect()
+}
+
+/// A validation file's scenarios and their common `test_case`.
+pub fn load_validation_set(path: &Path) -> Result<(Option<String>, Vec<Scenario>)> {
+    let set = eddy_sim::scenario_file::load_scenarios(path)
+        .with_context(|| format!("cannot load validation scenarios {}", path.display()))?;
+    if set.scenarios.is_empty() {
+        bail!("{}: no scenarios", path.display());
+    }
+    let case = |s: &Scenario| s.extra.get("test_case").and_then(|v| v.as_str()).map(str::to_owned);
+    let first = case(&set.scenarios[0]);
+    let common = set.scenarios.iter().all(|s| case(s) == first).then_some(first).flatten();
+    Ok((common, set.scenarios))
 }
 
 impl TrainConfig {
     /// The SPEC's configuration for `algo`.
-    pub fn spec(algo: Algo, seed: u64, total_steps: u64, eval_config: PathBuf) -> Self {
+    pub fn spec(algo: Algo, seed: u64, total_steps: u64, eval_set: EvalSet) -> Self {
         let (train_freq, max_grad_norm) = match algo {
             Algo::Iqn => (4, 0.5),
             Algo::Dqn => (1, 10.0),
@@ -121,7 +231,7 @@ impl TrainConfig {
             eps_fraction: 0.1,
             eval_every: 10_000,
             checkpoint_every: 100_000,
-            eval_set: EvalSet::File { path: eval_config },
+            eval_set,
             learn: LearnConfig {
                 gamma: 0.99,
                 learning_rate: 1e-4,
@@ -131,6 +241,8 @@ impl TrainConfig {
                 n_tau_target: 8,
                 target_rule: TargetRule::Paper,
             },
+            boundary_penalty: None,
+            validation: None,
         }
     }
 
@@ -163,6 +275,19 @@ impl TrainConfig {
         }
         if !(self.eps_fraction > 0.0 && self.eps_fraction <= 1.0) {
             bail!("epsilon fraction must be in (0, 1]");
+        }
+        if let Some(p) = self.boundary_penalty
+            && !(p.is_finite() && p.abs() <= crate::env::MAX_BOUNDARY_PENALTY)
+        {
+            bail!("boundary penalty {p} must be finite and at most {} in magnitude", crate::env::MAX_BOUNDARY_PENALTY);
+        }
+        if let Some(v) = &self.validation {
+            if v.every == 0 {
+                bail!("validation period must be positive");
+            }
+            if v.files.is_empty() {
+                bail!("validation needs at least one scenario file");
+            }
         }
         Ok(())
     }
@@ -301,6 +426,14 @@ impl Agent {
         }
     }
 
+    /// The online network as an `.eddy` file.
+    fn encoded(&self) -> Result<Vec<u8>> {
+        match self {
+            Agent::Iqn { weights, .. } => encode(weights.as_ref(), &mut Box::new(IqnWeights::zeroed())),
+            Agent::Dqn { weights, .. } => encode(weights.as_ref(), &mut Box::new(DqnWeights::zeroed())),
+        }
+    }
+
     fn evaluate(&self, scenarios: &[Scenario]) -> Result<(EvalSummary, Option<EvalSummary>)> {
         match self {
             Agent::Iqn { weights, .. } => Ok((
@@ -366,14 +499,27 @@ pub struct Trainer {
     wall_before: f64,
     started: Instant,
     scenarios: Vec<Scenario>,
+    validation_sets: Vec<(PathBuf, Option<String>, Vec<Scenario>)>,
     batch: Batch,
     last_eval: Option<EvalRecord>,
     last_stats: UpdateStats,
     git_revision: Option<String>,
 }
 
+fn validation_sets(config: &TrainConfig) -> Result<Vec<(PathBuf, Option<String>, Vec<Scenario>)>> {
+    let Some(v) = &config.validation else { return Ok(Vec::new()) };
+    v.files
+        .iter()
+        .map(|f| {
+            let (case, scenarios) = load_validation_set(f)?;
+            Ok((f.clone(), case, scenarios))
+        })
+        .collect()
+}
+
 fn eval_scenarios(set: &EvalSet) -> Result<Vec<Scenario>> {
     match set {
+        EvalSet::Generated { seed } => Ok(default_eval_scenarios(*seed)),
         EvalSet::File { path } => load_eval_scenarios(path),
         EvalSet::Tiny { count, seed } => Ok(tiny_eval_scenarios(*count, *seed)),
     }
@@ -391,13 +537,18 @@ impl Trainer {
         }
         fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         let scenarios = eval_scenarios(&config.eval_set)?;
+        let validation_sets = validation_sets(&config)?;
         let json = serde_json::to_vec_pretty(&config)?;
         checkpoint::write_atomic(&config_path(dir), |out| Ok(out.write_all(&json)?))?;
         fs::write(eval_log_path(dir), b"")
             .with_context(|| format!("cannot create {}", eval_log_path(dir).display()))?;
         Ok(Trainer {
             dir: dir.to_owned(),
-            env: TrainEnv::new(config.seed, config.curriculum)?,
+            env: TrainEnv::with_boundary(
+                config.seed,
+                config.curriculum,
+                Boundary::from_penalty(config.boundary_penalty),
+            )?,
             replay: ReplayBuffer::new(config.buffer_size),
             agent: Agent::new(&config)?,
             rng_act: TrainRng::new(config.seed, 1),
@@ -408,6 +559,7 @@ impl Trainer {
             wall_before: 0.0,
             started: Instant::now(),
             scenarios,
+            validation_sets,
             batch: Batch::default(),
             last_eval: None,
             last_stats: UpdateStats::default(),
@@ -438,7 +590,12 @@ impl Trainer {
             .read_from(&mut loaded.replay.as_slice())
             .with_context(|| format!("{}: replay section", ckpt.display()))?;
         let agent = Agent::from_state(&config, &loaded.learner)?;
-        let env = TrainEnv::restore(config.seed, config.curriculum, meta.cursor.clone())?;
+        let env = TrainEnv::restore(
+            config.seed,
+            config.curriculum,
+            Boundary::from_penalty(config.boundary_penalty),
+            meta.cursor.clone(),
+        )?;
         let log = eval_log_path(dir);
         let kept: Vec<EvalRecord> = if log.exists() {
             read_eval_log(dir)?.into_iter().filter(|r| r.step <= meta.step).collect()
@@ -451,9 +608,19 @@ impl Trainer {
             text.push(b'\n');
         }
         checkpoint::write_atomic(&log, |out| Ok(out.write_all(&text)?))?;
+        let vlog = validation_log_path(dir);
+        if vlog.exists() {
+            let mut text = Vec::new();
+            for r in read_validation_log(dir)?.into_iter().filter(|r| r.step <= meta.step) {
+                text.extend_from_slice(serde_json::to_string(&r)?.as_bytes());
+                text.push(b'\n');
+            }
+            checkpoint::write_atomic(&vlog, |out| Ok(out.write_all(&text)?))?;
+        }
         Ok(Trainer {
             dir: dir.to_owned(),
             scenarios: eval_scenarios(&config.eval_set)?,
+            validation_sets: validation_sets(&config)?,
             env,
             replay,
             agent,
@@ -532,6 +699,31 @@ impl Trainer {
         Ok(record)
     }
 
+    /// Writes the online network as a snapshot, evaluates it on every validation file and
+    /// appends the record to `validation.jsonl`.
+    pub fn validate(&mut self) -> Result<ValidationRecord> {
+        let began = Instant::now();
+        let rel = snapshot_path(self.step);
+        let bytes = self.agent.encoded()?;
+        let sha256 = write_weight_file(&self.dir.join(&rel), &bytes)?;
+        let mut sets = Vec::with_capacity(self.validation_sets.len());
+        for (file, test_case, scenarios) in &self.validation_sets {
+            let (greedy, adaptive) = self.agent.evaluate(scenarios)?;
+            sets.push(ValidationSet { file: file.clone(), test_case: test_case.clone(), greedy, adaptive });
+        }
+        let record =
+            ValidationRecord { step: self.step, snapshot: rel, sha256, seconds: began.elapsed().as_secs_f64(), sets };
+        let path = validation_log_path(&self.dir);
+        let mut file = OpenOptions::new()
+            .append(true)
+            .create(true)
+            .open(&path)
+            .with_context(|| format!("cannot open {}", path.display()))?;
+        writeln!(file, "{}", serde_json::to_string(&record)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        Ok(record)
+    }
+
     /// One environment step and whatever the schedule does after it.
     pub fn train_step(&mut self) -> Result<()> {
         let c = &self.config;
@@ -603,6 +795,29 @@ impl Trainer {
                         rate
                     );
                     window_start = (Instant::now(), t);
+                }
+            }
+            if self.config.validation.as_ref().is_some_and(|v| v.due(t, total)) {
+                let record = self.validate()?;
+                if log_lines {
+                    let parts: Vec<String> = record
+                        .sets
+                        .iter()
+                        .map(|s| {
+                            let name = s.test_case.clone().unwrap_or_else(|| s.file.display().to_string());
+                            match &s.adaptive {
+                                Some(a) => format!(
+                                    "{name} adaptive {:.3} (oob {:.3}) greedy {:.3}",
+                                    a.success_rate, a.out_of_bounds_rate, s.greedy.success_rate
+                                ),
+                                None => format!(
+                                    "{name} {:.3} (oob {:.3})",
+                                    s.greedy.success_rate, s.greedy.out_of_bounds_rate
+                                ),
+                            }
+                        })
+                        .collect();
+                    eprintln!("step {t} validation: {} ({:.1} s)", parts.join(", "), record.seconds);
                 }
             }
             let stop = options.stop_after.is_some_and(|s| t >= s);

@@ -28,7 +28,7 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn tiny(algo: Algo, seed: u64, steps: u64) -> TrainConfig {
-    let mut config = TrainConfig::spec(algo, seed, steps, PathBuf::new());
+    let mut config = TrainConfig::spec(algo, seed, steps, EvalSet::Tiny { count: EVAL_COUNT, seed: EVAL_SEED });
     config.curriculum = Curriculum::Tiny;
     config.eval_set = EvalSet::Tiny { count: EVAL_COUNT, seed: EVAL_SEED };
     config.learning_starts = 1_000;
