@@ -9,9 +9,9 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use eddy_core::Architecture;
 use eddy_sim::harness::LoopConfig;
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
-use eddy_sim::protocol::{evaluate, summarise, tables, to_json};
+use eddy_sim::protocol::{evaluate, summarise, table_ii_vs_paper, tables, to_json};
 use eddy_sim::scenario_file::{ScenarioSet, load_scenarios, write_scenario_list};
-use eddy_sim::{Mode, Scenario, Stream, TestCase, fw_link, render, replay, test_case_scenarios, weights_io};
+use eddy_sim::{Mode, Scenario, Stream, TestCase, fw_link, paper, render, replay, test_case_scenarios, weights_io};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the
@@ -405,20 +405,28 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
         }
     }
     let host_planners: Vec<LoadedPlanner> = host.iter().map(|(_, p)| p.clone()).collect();
-    let mut sets: Vec<(String, Vec<Scenario>)> = Vec::new();
+    // (title, scenarios, the paper's test case when these are the paper's own scenarios)
+    let mut sets: Vec<(String, Vec<Scenario>, Option<TestCase>)> = Vec::new();
     if let Some(path) = &args.scenarios {
-        sets.push((path.display().to_string(), load_scenarios(path)?.scenarios));
+        sets.push((path.display().to_string(), load_scenarios(path)?.scenarios, None));
     } else {
         for case in &args.cases {
-            let (name, _) = test_case(*case);
+            let (name, tc) = test_case(*case);
             let scenarios = generated(*case, args.episodes, args.source)?;
-            sets.push((format!("{name}, {} scenarios, {}", args.episodes, source_name(args.source)), scenarios));
+            let papers = args.source.stream == StreamArg::Paper
+                && args.source.seed == paper::PAPER_SEED
+                && args.episodes == paper::PAPER_EPISODES;
+            sets.push((
+                format!("{name}, {} scenarios, {}", args.episodes, source_name(args.source)),
+                scenarios,
+                papers.then_some(tc),
+            ));
         }
     }
     let config = LoopConfig { budget: Duration::from_secs_f64(args.budget_ms / 1e3), ..LoopConfig::default() };
     let mut all_json = Vec::new();
     let mut stdout = std::io::stdout().lock();
-    for (title, scenarios) in &sets {
+    for (title, scenarios, paper_case) in &sets {
         let bar = if args.quiet {
             ProgressBar::hidden()
         } else {
@@ -460,6 +468,17 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
             summary.board = board;
         }
         let mode_name = if mode == Mode::Compat { "compat" } else { "strict" };
+        if let Some(case) = paper_case {
+            let rows: Vec<_> = args
+                .planners
+                .iter()
+                .map(|e| match e {
+                    Entry::Host(spec) | Entry::Firmware { spec, .. } => paper::paper_row(*case, &spec.kind),
+                })
+                .collect();
+            let note = if mode == Mode::Compat { "" } else { " (the paper's numbers are compat-mode ones)" };
+            writeln!(stdout, "{}", table_ii_vs_paper(&format!("{title}, {mode_name} mode{note}"), &summaries, &rows))?;
+        }
         writeln!(stdout, "{}", tables(&format!("{title}, {mode_name} mode"), &summaries))?;
         all_json
             .push((title.clone(), to_json(&labels, &results, &summaries, (sets.len() > 1).then_some(title.as_str()))));

@@ -9,8 +9,8 @@ use std::sync::Arc;
 
 use eddy_core::quant::{QuantIqnPlanner, QuantIqnWeights};
 use eddy_core::{
-    ApfPlanner, BugPlanner, ConfigError, DqnPlanner, DqnWeights, IqnPlanner, IqnWeights, Planner, Risk, TauSource,
-    Xoshiro128pp,
+    ApfPlanner, BugPlanner, ConfigError, DqnPlanner, DqnWeights, EmbeddingTable, GRID_TAUS, IqnPlanner, IqnWeights,
+    PAPER_TAUS, Planner, Risk, TauSource, Xoshiro128pp,
 };
 
 use crate::weights_io::{self, WeightsError};
@@ -142,26 +142,49 @@ pub struct LoadedPlanner {
     iqn: Option<Arc<IqnWeights>>,
     dqn: Option<Arc<DqnWeights>>,
     quant: Option<Arc<QuantIqnWeights>>,
+    /// The cosine embedding of the fixed fractions at the planner's fixed phi (adaptive: at
+    /// phi = 1, for every decision without an obstacle in range), computed once at load: the
+    /// firmware's flash tables on the host (same bits, about half the work per decision).
+    table: Option<Arc<EmbeddingTable>>,
+}
+
+/// The embedding table an IQN planner with these settings can use, if any: fixed fractions
+/// (paper or grid) and a phi in (0, 1] (adaptive: phi = 1).
+fn embedding_table(weights: &IqnWeights, phi: Option<f32>, taus: TauSpec) -> Option<Arc<EmbeddingTable>> {
+    let fractions = match taus {
+        TauSpec::Paper => PAPER_TAUS,
+        TauSpec::Grid => GRID_TAUS,
+        TauSpec::Random(_) => return None,
+    };
+    let phi = phi.unwrap_or(1.0);
+    if !(phi > 0.0 && phi <= 1.0) {
+        return None;
+    }
+    let mut table = Box::new(EmbeddingTable::zeroed());
+    table.fill(weights, &fractions, phi);
+    Some(Arc::from(table))
 }
 
 impl LoadedPlanner {
     /// Loads the weights the specification names.
     pub fn load(spec: &PlannerSpec) -> Result<LoadedPlanner, WeightsError> {
-        let (mut iqn, mut dqn, mut quant) = (None, None, None);
+        let (mut iqn, mut dqn, mut quant, mut table) = (None, None, None, None);
         match &spec.kind {
-            PlannerKind::Iqn { weights, quant: q, .. } => {
+            PlannerKind::Iqn { weights, quant: q, phi, taus } => {
                 let w: Arc<IqnWeights> = Arc::from(weights_io::load_iqn(weights)?);
                 if *q {
                     let mut qw = Box::new(QuantIqnWeights::zeroed());
                     qw.quantize_from(&w);
                     quant = Some(Arc::from(qw));
+                } else {
+                    table = embedding_table(&w, *phi, *taus);
                 }
                 iqn = Some(w);
             }
             PlannerKind::Dqn { weights } => dqn = Some(Arc::from(weights_io::load_dqn(weights)?)),
             PlannerKind::Apf | PlannerKind::Bug => {}
         }
-        Ok(LoadedPlanner { spec: spec.clone(), iqn, dqn, quant })
+        Ok(LoadedPlanner { spec: spec.clone(), iqn, dqn, quant, table })
     }
 
     /// An IQN planner with weights already in memory (tests, the trainer).
@@ -170,19 +193,26 @@ impl LoadedPlanner {
             text: text.to_owned(),
             kind: PlannerKind::Iqn { weights: PathBuf::from("(memory)"), phi, taus, quant: false },
         };
-        LoadedPlanner { spec, iqn: Some(weights), dqn: None, quant: None }
+        let table = embedding_table(&weights, phi, taus);
+        LoadedPlanner { spec, iqn: Some(weights), dqn: None, quant: None, table }
     }
 
     /// A DQN planner with weights already in memory.
     pub fn from_dqn(text: &str, weights: Arc<DqnWeights>) -> LoadedPlanner {
         let spec = PlannerSpec { text: text.to_owned(), kind: PlannerKind::Dqn { weights: PathBuf::from("(memory)") } };
-        LoadedPlanner { spec, iqn: None, dqn: Some(weights), quant: None }
+        LoadedPlanner { spec, iqn: None, dqn: Some(weights), quant: None, table: None }
     }
 
     /// A classical planner (no weights).
     pub fn classic(kind: PlannerKind) -> LoadedPlanner {
         let text = if kind == PlannerKind::Apf { "apf" } else { "ba" };
-        LoadedPlanner { spec: PlannerSpec { text: text.to_owned(), kind }, iqn: None, dqn: None, quant: None }
+        LoadedPlanner {
+            spec: PlannerSpec { text: text.to_owned(), kind },
+            iqn: None,
+            dqn: None,
+            quant: None,
+            table: None,
+        }
     }
 
     /// The IQN weights, for IQN planners.
@@ -221,7 +251,15 @@ impl LoadedPlanner {
             return Err(ConfigError::PhiOutOfRange);
         };
         let risk = phi.map_or(Risk::Adaptive, Risk::Fixed);
-        IqnPlanner::new(weights, risk, tau_source(*taus, episode))
+        match &self.table {
+            Some(table) => IqnPlanner::with_embedding(weights, risk, tau_source(*taus, episode), table),
+            None => IqnPlanner::new(weights, risk, tau_source(*taus, episode)),
+        }
+    }
+
+    /// The embedding table the IQN planners of this specification read, if any.
+    pub fn embedding_table(&self) -> Option<&EmbeddingTable> {
+        self.table.as_deref()
     }
 }
 

@@ -270,6 +270,41 @@ pub fn tables(title: &str, summaries: &[Summary]) -> String {
     out
 }
 
+/// Table II with the paper's published numbers beside ours: per planner, success, out of
+/// bounds, time and energy as `ours | paper` column pairs, and the paper's agent name (`-`
+/// where the paper has no such row).
+pub fn table_ii_vs_paper(title: &str, summaries: &[Summary], paper: &[Option<&crate::paper::PaperRow>]) -> String {
+    let mut out = String::new();
+    let width = summaries.iter().map(|s| s.planner.len()).max().unwrap_or(7).max(7);
+    let _ = writeln!(out, "### Table II beside the paper's: {title}\n");
+    let _ = writeln!(
+        out,
+        "| {:width$} | paper's row | episodes | success | paper | out of bounds | paper | time (s) | paper | energy | paper |",
+        "planner"
+    );
+    let _ = writeln!(out, "|{}|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|", "-".repeat(width + 2));
+    for (i, s) in summaries.iter().enumerate() {
+        let p = paper.get(i).copied().flatten();
+        let f = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v:.2}"));
+        let _ = writeln!(
+            out,
+            "| {:width$} | {} | {} | {:.2} | {} | {:.2} | {} | {:.2} | {} | {:.2} | {} |",
+            s.planner,
+            p.map_or("-", |p| p.agent),
+            s.episodes,
+            s.success,
+            f(p.map(|p| p.success)),
+            s.out_of_bounds,
+            f(p.map(|p| p.out_of_bounds)),
+            s.time,
+            f(p.map(|p| p.time)),
+            s.energy,
+            f(p.map(|p| p.energy)),
+        );
+    }
+    out
+}
+
 /// The outcome's name in the JSON output.
 pub fn outcome_name(outcome: Outcome) -> &'static str {
     match outcome {

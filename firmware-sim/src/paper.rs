@@ -1,0 +1,83 @@
+//! The paper's Table II (Lin, McConnell and Englot, IROS 2023), as published, to print beside
+//! eddy's rows when eddy runs the paper's own scenarios (`--case tc1|tc2 --stream paper
+//! --seed 15`, 500 per case).
+//!
+//! With the authors' pretrained IQN (paper fixed taus) and DQN, eddy's rows equal these
+//! after rounding (RESULTS.md section 2). The paper's APF and BA time and energy come from
+//! code that differs from the published one (SPEC section 7): their success and out-of-bounds
+//! rates match within 0.01, their time and energy do not.
+
+use crate::planner_spec::{PlannerKind, TauSpec};
+use crate::scenario::TestCase;
+
+/// The seed of the paper's test scenarios.
+pub const PAPER_SEED: u64 = 15;
+/// Scenarios per test case in the paper.
+pub const PAPER_EPISODES: usize = 500;
+
+/// One row of the paper's Table II.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PaperRow {
+    /// The agent, as the paper names it.
+    pub agent: &'static str,
+    /// Success rate.
+    pub success: f64,
+    /// Out-of-bounds rate.
+    pub out_of_bounds: f64,
+    /// Average time of successful episodes, seconds.
+    pub time: f64,
+    /// Average energy of successful episodes.
+    pub energy: f64,
+}
+
+const fn row(agent: &'static str, success: f64, out_of_bounds: f64, time: f64, energy: f64) -> PaperRow {
+    PaperRow { agent, success, out_of_bounds, time, energy }
+}
+
+/// Table II, Test Case 1 (4 vortices, 6 obstacles).
+pub const TABLE_II_TC1: [PaperRow; 8] = [
+    row("IQN adaptive", 0.95, 0.01, 35.32, 85.34),
+    row("IQN phi = 0.25", 0.87, 0.11, 36.80, 86.46),
+    row("IQN phi = 0.50", 0.94, 0.02, 35.35, 83.62),
+    row("IQN phi = 0.75", 0.94, 0.02, 35.43, 83.14),
+    row("IQN phi = 1.0", 0.94, 0.01, 34.73, 82.80),
+    row("DQN", 0.88, 0.02, 35.58, 106.16),
+    row("APF", 0.90, 0.01, 44.58, 124.47),
+    row("BA", 0.66, 0.00, 42.31, 104.35),
+];
+
+/// Table II, Test Case 2 (8 vortices, 10 obstacles).
+pub const TABLE_II_TC2: [PaperRow; 8] = [
+    row("IQN adaptive", 0.81, 0.04, 36.76, 93.36),
+    row("IQN phi = 0.25", 0.60, 0.29, 39.38, 97.78),
+    row("IQN phi = 0.50", 0.76, 0.09, 37.39, 92.85),
+    row("IQN phi = 0.75", 0.78, 0.07, 35.90, 88.69),
+    row("IQN phi = 1.0", 0.76, 0.03, 35.42, 87.94),
+    row("DQN", 0.61, 0.04, 34.67, 106.19),
+    row("APF", 0.58, 0.07, 53.72, 165.03),
+    row("BA", 0.37, 0.01, 49.73, 133.15),
+];
+
+/// The paper's row for a planner of this kind: IQN with the paper's fixed fractions
+/// (adaptive, or phi 0.25, 0.5, 0.75, 1.0; not the quantised path), DQN, APF, BA.
+pub fn paper_row(case: TestCase, kind: &PlannerKind) -> Option<&'static PaperRow> {
+    let table = match case {
+        TestCase::Tc1 => &TABLE_II_TC1,
+        TestCase::Tc2 => &TABLE_II_TC2,
+    };
+    let index = match kind {
+        PlannerKind::Iqn { phi, taus: TauSpec::Paper, quant: false, .. } => match phi.map(f32::to_bits) {
+            None => 0,
+            Some(b) if b == 0.25f32.to_bits() => 1,
+            Some(b) if b == 0.5f32.to_bits() => 2,
+            Some(b) if b == 0.75f32.to_bits() => 3,
+            Some(b) if b == 1.0f32.to_bits() => 4,
+            Some(_) => return None,
+        },
+        PlannerKind::Iqn { .. } => return None,
+        PlannerKind::Dqn { .. } => 5,
+        PlannerKind::Apf => 6,
+        PlannerKind::Bug => 7,
+    };
+    table.get(index)
+}
