@@ -1,105 +1,219 @@
-//! Choosing the model to ship (issue 5): among the runs of one learner, the checkpoint whose
-//! training-time evaluation is best. Only the training evaluation is read (the 30 fixed
-//! training-evaluation scenarios of the run's config), never a test scenario.
+//! Choosing the model to ship (issue 13): among the validated snapshots of a learner's runs,
+//! the one with the best validation results. Only validation scenarios are read (drawn like
+//! the test at other seeds: `scripts/validation-sets.sh`), never a test scenario.
 //!
-//! Each candidate is a run's newest checkpoint (what `export` would write), judged by the
-//! evaluation made at that checkpoint's step (`last_eval` in its metadata). The key, best
-//! first: finished runs before unfinished ones; then the success rate (IQN: the mean of the
-//! greedy and the adaptive rate, both of which the paper reports; DQN: greedy); then the mean
-//! return (IQN: the mean of both); then the lower seed.
+//! Candidates are (run, snapshot) pairs, one per line of each run's `validation.jsonl`, and
+//! optionally, per run, the element-wise mean of its last K snapshots' weights
+//! ([`average_snapshots`]), validated here on the run's own validation files. The key, best
+//! first, of the policy that ships (IQN: adaptive phi; DQN: greedy):
+//! 1. the Test Case 2 validation success rate;
+//! 2. the Test Case 1 validation success rate;
+//! 3. the out-of-bounds rate over both (lower first);
+//! 4. the later step, then the run name.
 
 use std::cmp::Ordering;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail};
+use eddy_core::{DqnWeights, IqnWeights, NetworkWeights, Risk, decode_into};
+use serde::Serialize;
 
-use crate::checkpoint;
-use crate::eval::EvalSummary;
+use crate::env::load_validation_set;
+use crate::eval::{EvalSummary, evaluate_dqn, evaluate_iqn};
+use crate::export::{encode, sha256_hex, write_weight_file};
 use crate::learner::TargetRule;
-use crate::train::{Algo, Meta, read_eval_log};
+use crate::train::{Algo, TrainConfig, ValidationSet, config_path, read_validation_log};
 
-/// One run's newest checkpoint and its training-time evaluation.
-#[derive(Clone, Debug)]
+/// One validated network.
+#[derive(Clone, Debug, Serialize)]
 pub struct Candidate {
     /// The run directory.
     pub dir: PathBuf,
+    /// The run's name (its directory's).
+    pub run: String,
+    /// What the candidate is: `step N` or `mean of K snapshots, steps A-B`.
+    pub label: String,
     /// The learner.
     pub algo: Algo,
     /// The IQN target rule (None for DQN).
     pub target_rule: Option<TargetRule>,
+    /// The boundary penalty of boundary-aware training (None: the paper's open map).
+    pub boundary_penalty: Option<f64>,
     /// The run's seed.
     pub seed: u64,
-    /// Steps of the checkpoint.
+    /// Step of the snapshot (the last one for a mean).
     pub step: u64,
-    /// Steps the run is configured for.
-    pub total_steps: u64,
-    /// Greedy evaluation at the checkpoint.
-    pub greedy: EvalSummary,
-    /// Adaptive evaluation at the checkpoint (IQN).
-    pub adaptive: Option<EvalSummary>,
+    /// The `.eddy` file.
+    pub weights: PathBuf,
+    /// Its SHA-256.
+    pub sha256: String,
+    /// Validation results, one per file.
+    pub sets: Vec<ValidationSet>,
 }
 
 impl Candidate {
-    /// The run reached its configured step count.
-    pub fn finished(&self) -> bool {
-        self.step >= self.total_steps
+    /// The shipped policy's results on the validation set of `case` (`TC1`, `TC2`).
+    pub fn policy(&self, case: &str) -> Option<&EvalSummary> {
+        let set = self.sets.iter().find(|s| s.test_case.as_deref() == Some(case))?;
+        Some(set.adaptive.as_ref().unwrap_or(&set.greedy))
     }
 
-    /// The success rate the ranking uses.
-    pub fn success(&self) -> f64 {
-        match &self.adaptive {
-            Some(a) => 0.5 * (self.greedy.success_rate + a.success_rate),
-            None => self.greedy.success_rate,
-        }
+    fn success(&self, case: &str) -> f64 {
+        self.policy(case).map_or(-1.0, |p| p.success_rate)
     }
 
-    /// The mean return the ranking uses.
-    pub fn return_mean(&self) -> f64 {
-        match &self.adaptive {
-            Some(a) => 0.5 * (self.greedy.return_mean + a.return_mean),
-            None => self.greedy.return_mean,
-        }
+    fn out_of_bounds(&self) -> f64 {
+        ["TC1", "TC2"].iter().filter_map(|c| self.policy(c)).map(|p| p.out_of_bounds_rate).sum()
     }
 
     fn order(&self, other: &Candidate) -> Ordering {
         other
-            .finished()
-            .cmp(&self.finished())
-            .then(other.success().total_cmp(&self.success()))
-            .then(other.return_mean().total_cmp(&self.return_mean()))
-            .then(self.seed.cmp(&other.seed))
+            .success("TC2")
+            .total_cmp(&self.success("TC2"))
+            .then(other.success("TC1").total_cmp(&self.success("TC1")))
+            .then(self.out_of_bounds().total_cmp(&other.out_of_bounds()))
+            .then(other.step.cmp(&self.step))
+            .then(self.run.cmp(&other.run))
     }
 }
 
-/// Reads the candidate of one run directory.
-pub fn candidate(dir: &Path) -> Result<Candidate> {
-    let Some((loaded, _)) = checkpoint::load_latest(dir)? else {
-        bail!("{} holds no checkpoint", dir.display());
-    };
-    let meta: Meta = serde_json::from_slice(&loaded.meta_json)
-        .with_context(|| format!("{}: checkpoint metadata is not valid", dir.display()))?;
-    let record = match meta.last_eval.filter(|r| r.step == meta.step) {
-        Some(r) => r,
-        None => read_eval_log(dir)?.into_iter().find(|r| r.step == meta.step).with_context(|| {
-            format!("{}: no training evaluation at the checkpoint's step {}", dir.display(), meta.step)
-        })?,
-    };
-    let config = meta.config;
-    Ok(Candidate {
-        dir: dir.to_owned(),
-        algo: config.algo,
-        target_rule: (config.algo == Algo::Iqn).then_some(config.learn.target_rule),
-        seed: config.seed,
-        step: meta.step,
-        total_steps: config.total_steps,
-        greedy: record.greedy,
-        adaptive: record.adaptive,
-    })
+fn run_config(dir: &Path) -> Result<TrainConfig> {
+    let path = config_path(dir);
+    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not a training configuration", path.display()))
 }
 
-/// Ranks the runs in `dirs` (all of one learner), best first.
-pub fn rank(dirs: &[PathBuf]) -> Result<Vec<Candidate>> {
-    let mut all = dirs.iter().map(|d| candidate(d)).collect::<Result<Vec<_>>>()?;
+fn name(dir: &Path) -> String {
+    dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| dir.display().to_string())
+}
+
+/// The validated snapshots of one run.
+pub fn snapshots(dir: &Path) -> Result<Vec<Candidate>> {
+    let config = run_config(dir)?;
+    let log = read_validation_log(dir)?;
+    if log.is_empty() {
+        bail!(
+            "{} has no validation.jsonl records: train with --validate FILE... (scripts/validation-sets.sh)",
+            dir.display()
+        );
+    }
+    Ok(log
+        .into_iter()
+        .map(|r| Candidate {
+            dir: dir.to_owned(),
+            run: name(dir),
+            label: format!("step {}", r.step),
+            algo: config.algo,
+            target_rule: (config.algo == Algo::Iqn).then_some(config.learn.target_rule),
+            boundary_penalty: config.boundary_penalty,
+            seed: config.seed,
+            step: r.step,
+            weights: dir.join(&r.snapshot),
+            sha256: r.sha256,
+            sets: r.sets,
+        })
+        .collect())
+}
+
+fn read_weights<W: NetworkWeights>(path: &Path, zeroed: fn() -> W) -> Result<Box<W>> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut w = Box::new(zeroed());
+    decode_into(&bytes, w.as_mut()).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    Ok(w)
+}
+
+fn mean_of<W: NetworkWeights>(paths: &[PathBuf], zeroed: fn() -> W) -> Result<Vec<u8>> {
+    let mut sum = vec![0.0f64; W::PARAMS];
+    for path in paths {
+        let w = read_weights(path, zeroed)?;
+        let mut i = 0;
+        w.for_each_param(&mut |v| {
+            if let Some(s) = sum.get_mut(i) {
+                *s += f64::from(v);
+            }
+            i += 1;
+        });
+    }
+    let n = paths.len() as f64;
+    let flat: Vec<f32> = sum.iter().map(|s| (s / n) as f32).collect();
+    let mut out = Box::new(zeroed());
+    let mut offset = 0;
+    for t in W::TENSORS {
+        let values = flat.get(offset..offset + t.len()).context("parameter count")?;
+        out.set_tensor(t.name, values).map_err(|e| anyhow!("{}: {e}", t.name))?;
+        offset += t.len();
+    }
+    encode(out.as_ref(), &mut Box::new(zeroed()))
+}
+
+/// The element-wise mean (in f64, rounded to f32) of the weights of `paths`, encoded.
+pub fn average_snapshots(algo: Algo, paths: &[PathBuf]) -> Result<Vec<u8>> {
+    if paths.is_empty() {
+        bail!("nothing to average");
+    }
+    match algo {
+        Algo::Iqn => mean_of(paths, IqnWeights::zeroed),
+        Algo::Dqn => mean_of(paths, DqnWeights::zeroed),
+    }
+}
+
+/// Validates the `.eddy` file `weights` (of `algo`) on `files`: IQN adaptive and phi = 1
+/// with the paper's fixed fractions, DQN greedy.
+pub fn validate_file(algo: Algo, weights: &Path, files: &[PathBuf]) -> Result<Vec<ValidationSet>> {
+    let mut sets = Vec::new();
+    for file in files {
+        let (test_case, scenarios) = load_validation_set(file)?;
+        let (greedy, adaptive) = match algo {
+            Algo::Iqn => {
+                let w = read_weights(weights, IqnWeights::zeroed)?;
+                (evaluate_iqn(&w, Risk::Fixed(1.0), &scenarios)?, Some(evaluate_iqn(&w, Risk::Adaptive, &scenarios)?))
+            }
+            Algo::Dqn => (evaluate_dqn(&*read_weights(weights, DqnWeights::zeroed)?, &scenarios)?, None),
+        };
+        sets.push(ValidationSet { file: file.clone(), test_case, greedy, adaptive });
+    }
+    Ok(sets)
+}
+
+/// The mean of a run's last `k` snapshots as a candidate, written to
+/// `DIR/snapshots/mean-last-K.eddy` and validated on the run's validation files.
+pub fn averaged(dir: &Path, k: usize) -> Result<Option<Candidate>> {
+    let mut snaps = snapshots(dir)?;
+    snaps.sort_by_key(|c| c.step);
+    if snaps.len() < k || k < 2 {
+        return Ok(None);
+    }
+    let last = &snaps[snaps.len() - k..];
+    let paths: Vec<PathBuf> = last.iter().map(|c| c.weights.clone()).collect();
+    let first = &last[0];
+    let bytes = average_snapshots(first.algo, &paths)?;
+    let out = dir.join("snapshots").join(format!("mean-last-{k}.eddy"));
+    let sha256 = write_weight_file(&out, &bytes)?;
+    let files: Vec<PathBuf> = first.sets.iter().map(|s| s.file.clone()).collect();
+    let sets = validate_file(first.algo, &out, &files)?;
+    let end = &last[k - 1];
+    Ok(Some(Candidate {
+        label: format!("mean of {k} snapshots, steps {}-{}", first.step, end.step),
+        step: end.step,
+        weights: out,
+        sha256,
+        sets,
+        ..end.clone()
+    }))
+}
+
+/// Ranks the validated snapshots of `dirs` (all of one learner), best first; with
+/// `average = Some(k)`, each run's mean of its last k snapshots competes too.
+pub fn rank(dirs: &[PathBuf], average: Option<usize>) -> Result<Vec<Candidate>> {
+    let mut all = Vec::new();
+    for dir in dirs {
+        all.extend(snapshots(dir)?);
+        if let Some(k) = average
+            && let Some(c) = averaged(dir, k)?
+        {
+            all.push(c);
+        }
+    }
     let Some(first) = all.first() else { bail!("no run directories given") };
     if let Some(other) = all.iter().find(|c| c.algo != first.algo) {
         bail!("{} and {} hold different learners; choose per learner", first.dir.display(), other.dir.display());
@@ -108,29 +222,97 @@ pub fn rank(dirs: &[PathBuf]) -> Result<Vec<Candidate>> {
     Ok(all)
 }
 
-/// The ranking as a Markdown table.
-pub fn table(ranked: &[Candidate]) -> String {
-    let mut out = String::from(
-        "| rank | run | target rule | seed | checkpoint step | greedy success | adaptive success | greedy return | adaptive return |\n\
-         |---:|---|---|---:|---:|---:|---:|---:|---:|\n",
+fn cell(p: Option<&EvalSummary>) -> String {
+    p.map_or("-".to_owned(), |p| format!("{:.3} +- {:.3}", p.success_rate, p.success_se))
+}
+
+fn oob(p: Option<&EvalSummary>) -> String {
+    p.map_or("-".to_owned(), |p| format!("{:.3}", p.out_of_bounds_rate))
+}
+
+/// The ranking as a Markdown table (the first `top` rows, and each run's best).
+pub fn table(ranked: &[Candidate], top: usize) -> String {
+    let policy = if ranked.first().is_some_and(|c| c.algo == Algo::Iqn) { "adaptive" } else { "greedy" };
+    let mut out = format!(
+        "Validation success ({policy} policy; +- one standard error, sqrt(p (1 - p) / n)), best first.\n\n\
+         | rank | run | candidate | target rule | boundary | seed | TC2 success | TC2 out of bounds | TC1 success | TC1 out of bounds | TC2 greedy | TC1 greedy |\n\
+         |---:|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|\n"
     );
+    let mut seen = std::collections::BTreeSet::new();
     for (i, c) in ranked.iter().enumerate() {
-        let rule = c.target_rule.map_or("-".to_owned(), |r| format!("{r:?}").to_lowercase());
-        let adaptive = |f: fn(&EvalSummary) -> f64, digits: usize| {
-            c.adaptive.as_ref().map_or("-".to_owned(), |a| format!("{:.digits$}", f(a)))
+        let first_of_run = seen.insert(c.run.clone());
+        if i >= top && !first_of_run {
+            continue;
+        }
+        let greedy = |case: &str| {
+            let set = c.sets.iter().find(|s| s.test_case.as_deref() == Some(case));
+            match set {
+                Some(s) if s.adaptive.is_some() => format!("{:.3}", s.greedy.success_rate),
+                _ => "-".to_owned(),
+            }
         };
         out.push_str(&format!(
-            "| {} | {} | {rule} | {} | {}{} | {:.3} | {} | {:.1} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             i + 1,
-            c.dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+            c.run,
+            c.label,
+            c.target_rule.map_or("-".to_owned(), |r| format!("{r:?}").to_lowercase()),
+            c.boundary_penalty.map_or("open".to_owned(), |p| format!("terminal {p}")),
             c.seed,
-            c.step,
-            if c.finished() { "" } else { " (unfinished)" },
-            c.greedy.success_rate,
-            adaptive(|a| a.success_rate, 3),
-            c.greedy.return_mean,
-            adaptive(|a| a.return_mean, 1),
+            cell(c.policy("TC2")),
+            oob(c.policy("TC2")),
+            cell(c.policy("TC1")),
+            oob(c.policy("TC1")),
+            greedy("TC2"),
+            greedy("TC1"),
         ));
     }
     out
+}
+
+/// What `choose --out` writes next to the shipped `.eddy`.
+#[derive(Serialize)]
+pub struct ChosenMeta<'a> {
+    /// `iqn` or `dqn`.
+    pub architecture: Algo,
+    /// The weight file's name.
+    pub weights_file: String,
+    /// SHA-256 of the weight file.
+    pub sha256: String,
+    /// Its size in bytes.
+    pub bytes: usize,
+    /// The candidate (run, snapshot, validation results).
+    pub chosen: &'a Candidate,
+    /// The run's training configuration.
+    pub training_config: TrainConfig,
+    /// The rule that chose it.
+    pub rule: &'static str,
+    /// The exporting program.
+    pub exported_by: String,
+}
+
+/// The selection rule, as written into the metadata.
+pub const RULE: &str = "validation only (scripts/validation-sets.sh): TC2 success of the shipped policy, then TC1 \
+                        success, then out of bounds, then the later step";
+
+/// Copies the chosen candidate's weights to `out` and writes `out` with `.json`.
+pub fn export(c: &Candidate, out: &Path) -> Result<String> {
+    let bytes = std::fs::read(&c.weights).with_context(|| format!("cannot read {}", c.weights.display()))?;
+    if sha256_hex(&bytes) != c.sha256 {
+        bail!("{}: its SHA-256 is not the validated one (the file changed after validation)", c.weights.display());
+    }
+    let sha256 = write_weight_file(out, &bytes)?;
+    let meta = ChosenMeta {
+        architecture: c.algo,
+        weights_file: out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+        sha256: sha256.clone(),
+        bytes: bytes.len(),
+        chosen: c,
+        training_config: run_config(&c.dir)?,
+        rule: RULE,
+        exported_by: format!("eddy-trainer {}", env!("CARGO_PKG_VERSION")),
+    };
+    let json = serde_json::to_vec_pretty(&meta)?;
+    crate::checkpoint::write_atomic(&out.with_extension("json"), |w| Ok(w.write_all(&json)?))?;
+    Ok(sha256)
 }

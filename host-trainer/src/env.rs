@@ -274,3 +274,16 @@ pub fn default_eval_scenarios(seed: u64) -> Vec<Scenario> {
 pub fn tiny_eval_scenarios(count: u64, seed: u64) -> Vec<Scenario> {
     (0..count).map(|k| eddy_sim::generate_episode(&Curriculum::Tiny.params(0), seed, k)).collect()
 }
+
+/// A validation file's scenarios and their common `test_case`.
+pub fn load_validation_set(path: &Path) -> Result<(Option<String>, Vec<Scenario>)> {
+    let set = eddy_sim::scenario_file::load_scenarios(path)
+        .with_context(|| format!("cannot load validation scenarios {}", path.display()))?;
+    if set.scenarios.is_empty() {
+        bail!("{}: no scenarios", path.display());
+    }
+    let case = |s: &Scenario| s.extra.get("test_case").and_then(|v| v.as_str()).map(str::to_owned);
+    let first = case(&set.scenarios[0]);
+    let common = set.scenarios.iter().all(|s| case(s) == first).then_some(first).flatten();
+    Ok((common, set.scenarios))
+}

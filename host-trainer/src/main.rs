@@ -45,16 +45,37 @@ enum Command {
     },
     /// Train a learner (SPEC section 6), or continue a killed run with --resume.
     Train(TrainArgs),
-    /// Rank runs of one learner by their training-time evaluation (never the test
-    /// scenarios) and export the best run's newest checkpoint.
+    /// Rank the validated snapshots of runs of one learner by their validation results
+    /// (never the test scenarios): TC2 success, then TC1, then out of bounds. Export the best.
     Choose {
-        /// Run directories, all of one learner.
+        /// Run directories, all of one learner, trained with --validate.
         #[arg(required = true)]
         dirs: Vec<PathBuf>,
-        /// The .eddy file to write the chosen checkpoint to (NAME.json next to it); without
+        /// The .eddy file to write the chosen snapshot to (NAME.json next to it); without
         /// it, only the ranking is printed.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Also rank each run's element-wise mean of its last K snapshots (validated here).
+        #[arg(long, value_name = "K")]
+        average: Option<usize>,
+        /// Rows of the ranking to print (each run's best is printed as well).
+        #[arg(long, default_value_t = 10)]
+        top: usize,
+        /// Write every candidate's validation results as JSON.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+    },
+    /// Validate a weight file on validation scenario files (as training's --validate does).
+    Validate {
+        /// The .eddy file.
+        #[arg(long)]
+        weights: PathBuf,
+        /// Its learner.
+        #[arg(long, value_enum)]
+        algo: Algo,
+        /// Scenario files.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
     },
     /// Plot learning curves (mean and standard error over seeds) to PNG or SVG.
     Curves {
@@ -220,22 +241,33 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Train(args) => train(args),
-        Command::Choose { dirs, out } => {
-            let ranked = choose::rank(&dirs)?;
-            print!("{}", choose::table(&ranked));
+        Command::Choose { dirs, out, average, top, json } => {
+            let ranked = choose::rank(&dirs, average)?;
+            print!("{}", choose::table(&ranked, top));
             let Some(best) = ranked.first() else { bail!("no candidates") };
-            if !best.finished() {
-                eprintln!("warning: no run of this learner has finished; the best unfinished checkpoint is chosen");
+            if let Some(path) = json {
+                std::fs::write(&path, serde_json::to_vec_pretty(&ranked)?)
+                    .with_context(|| format!("cannot write {}", path.display()))?;
             }
             if let Some(out) = out {
-                let meta = export_checkpoint(&best.dir, &out)?;
+                let sha = choose::export(best, &out)?;
                 println!(
-                    "chose {} (step {}): {}, sha256 {}",
-                    best.dir.display(),
-                    meta.steps,
-                    out.display(),
-                    meta.sha256
+                    "chose {} {} ({}): {}, sha256 {sha}",
+                    best.run,
+                    best.label,
+                    best.weights.display(),
+                    out.display()
                 );
+            }
+            Ok(())
+        }
+        Command::Validate { weights, algo, files } => {
+            let files = files
+                .iter()
+                .map(|f| std::fs::canonicalize(f).with_context(|| format!("{}: cannot open", f.display())))
+                .collect::<Result<Vec<_>>>()?;
+            for set in choose::validate_file(algo, &weights, &files)? {
+                println!("{}", serde_json::to_string(&set)?);
             }
             Ok(())
         }

@@ -30,7 +30,7 @@ use crate::checkpoint;
 use crate::convert::pytorch_default_init;
 use crate::env::{
     Boundary, Curriculum, EpisodeCursor, Obs, TrainEnv, default_eval_scenarios, load_eval_scenarios,
-    tiny_eval_scenarios,
+    load_validation_set, tiny_eval_scenarios,
 };
 use crate::eval::{EvalSummary, evaluate_dqn, evaluate_iqn};
 use crate::export::{encode, write_weight_file};
@@ -194,19 +194,6 @@ pub fn read_validation_log(dir: &Path) -> Result<Vec<ValidationRecord>> {
                 .with_context(|| format!("{} line {}: not a validation record", path.display(), i + 1))
         })
         .collect()
-}
-
-/// A validation file's scenarios and their common `test_case`.
-pub fn load_validation_set(path: &Path) -> Result<(Option<String>, Vec<Scenario>)> {
-    let set = eddy_sim::scenario_file::load_scenarios(path)
-        .with_context(|| format!("cannot load validation scenarios {}", path.display()))?;
-    if set.scenarios.is_empty() {
-        bail!("{}: no scenarios", path.display());
-    }
-    let case = |s: &Scenario| s.extra.get("test_case").and_then(|v| v.as_str()).map(str::to_owned);
-    let first = case(&set.scenarios[0]);
-    let common = set.scenarios.iter().all(|s| case(s) == first).then_some(first).flatten();
-    Ok((common, set.scenarios))
 }
 
 impl TrainConfig {
