@@ -1,34 +1,39 @@
 #!/usr/bin/env bash
-# Runs the training jobs of a queue file two at a time (one core each), each resumable:
-# a run whose directory already holds a run continues with --resume, a finished run is skipped.
+# Runs the training jobs of a queue file, at most JOBS at a time (one core each), each
+# resumable: a run whose directory already holds a run continues with --resume, a finished
+# run is skipped. Jobs of the queue that are already running (started by an earlier runner)
+# are left alone and count against JOBS.
 #   scripts/train-queue.sh QUEUE RUNS_DIR [JOBS]
 # QUEUE: one job a line, "NAME TRAIN-ARGS..." (without --out); '#' starts a comment.
 # Logs: RUNS_DIR/NAME/train.log. Binary: RUNS_DIR/bin/eddy-train (copied once, so that a
 # rebuild of the tree cannot change a running job's program).
-set -euo pipefail
+set -uo pipefail
 queue=$1
 runs=$2
 jobs=${3:-2}
 mkdir -p "$runs/bin"
 if [ ! -x "$runs/bin/eddy-train" ]; then
-  cargo build --release -q -p eddy-trainer
+  cargo build --release -q -p eddy-trainer || exit 1
   cp target/release/eddy-train "$runs/bin/eddy-train"
   git rev-parse HEAD > "$runs/bin/REVISION"
 fi
-one() {
-  local name=$1; shift
-  local dir="$runs/$name"
+running() { pgrep -f "$runs/bin/eddy-train train" | wc -l; }
+is_running() { pgrep -f "eddy-train train.*(--out|--resume) $runs/$1( |\$)" >/dev/null; }
+finished() { grep -q "\"step\":$(sed -n 's/.*"total_steps": *\([0-9]*\).*/\1/p' "$runs/$1/config.json")," "$runs/$1/eval.jsonl" 2>/dev/null; }
+grep -v '^\s*#' "$queue" | grep -v '^\s*$' | while read -r name args; do
+  dir="$runs/$name"
+  if is_running "$name"; then echo "$(date -u +%T) $name: already running"; continue; fi
+  if [ -f "$dir/config.json" ] && finished "$name"; then echo "$(date -u +%T) $name: finished"; continue; fi
+  while [ "$(running)" -ge "$jobs" ]; do sleep 20; done
   mkdir -p "$dir"
   if [ -f "$dir/config.json" ]; then
-    if grep -q '"step":3000000' "$dir/eval.jsonl" 2>/dev/null; then echo "$name: finished"; return 0; fi
-    echo "$name: resuming"
-    "$runs/bin/eddy-train" train --resume "$dir" >> "$dir/train.log" 2>&1
+    echo "$(date -u +%T) $name: resuming"
+    nohup "$runs/bin/eddy-train" train --resume "$dir" >> "$dir/train.log" 2>&1 &
   else
-    echo "$name: starting"
-    "$runs/bin/eddy-train" train "$@" --out "$dir" >> "$dir/train.log" 2>&1
+    echo "$(date -u +%T) $name: starting"
+    # shellcheck disable=SC2086
+    nohup "$runs/bin/eddy-train" train $args --out "$dir" >> "$dir/train.log" 2>&1 &
   fi
-  echo "$name: done (rc $?)"
-}
-export -f one
-export runs
-grep -v '^\s*#' "$queue" | grep -v '^\s*$' | xargs -P "$jobs" -L 1 bash -c 'one "$@"' _
+  sleep 5
+done
+wait

@@ -11,11 +11,15 @@ use std::time::{Duration, Instant};
 
 use eddy_core::{DqnWeights, IqnWeights, NetworkWeights};
 use eddy_trainer::checkpoint;
+use eddy_trainer::choose;
 use eddy_trainer::env::{Curriculum, tiny_eval_scenarios};
 use eddy_trainer::eval::evaluate_random;
 use eddy_trainer::export::export_checkpoint;
 use eddy_trainer::learner::{DqnLearner, IqnLearner, TargetRule};
-use eddy_trainer::train::{Algo, EvalSet, Meta, RunOptions, TrainConfig, Trainer, read_eval_log};
+use eddy_trainer::train::{
+    Algo, EvalSet, Meta, RunOptions, TrainConfig, Trainer, Validation, ValidationRecord, read_eval_log,
+    read_validation_log,
+};
 
 /// The tiny test worlds' evaluation set: 30 scenarios (the size of the real set).
 const EVAL_COUNT: u64 = 30;
@@ -390,4 +394,112 @@ fn sweep_runs_seeds_in_parallel_and_curves_plots_them() {
         assert!(std::fs::metadata(&plot).unwrap().len() > 1000);
     }
     std::fs::remove_dir_all(&out).ok();
+}
+
+/// A small validation file drawn like the test (fresh numpy stream, Test Case 2).
+fn validation_file(dir: &Path) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let path = dir.join("val-tc2.json");
+    let set = eddy_sim::ScenarioSet {
+        description: Some("test validation set".into()),
+        scenarios: eddy_sim::test_case_scenarios(eddy_sim::TestCase::Tc2, eddy_sim::Stream::Fresh, 7, 12).unwrap(),
+    };
+    eddy_sim::scenario_file::write_scenario_list(&path, &set).unwrap();
+    path
+}
+
+fn validated(algo: Algo, file: &Path) -> TrainConfig {
+    let mut config = tiny(algo, 5, 4_000);
+    config.learning_starts = 500;
+    config.eval_set = EvalSet::Tiny { count: 3, seed: EVAL_SEED };
+    config.checkpoint_every = 2_000;
+    config.validation = Some(Validation { files: vec![file.to_owned()], every: 1_000, from: 2_000 });
+    config
+}
+
+fn without_seconds(records: &[ValidationRecord]) -> Vec<(u64, String, String)> {
+    records
+        .iter()
+        .map(|r| (r.step, r.snapshot.display().to_string(), serde_json::to_string(&r.sets).unwrap()))
+        .collect()
+}
+
+#[test]
+fn validation_writes_snapshots_survives_resume_and_chooses() {
+    let root = tmp("validation");
+    let file = validation_file(&root);
+    for algo in [Algo::Iqn, Algo::Dqn] {
+        let whole = root.join(format!("{algo:?}-whole"));
+        Trainer::start(&whole, validated(algo, &file))
+            .unwrap()
+            .run(&RunOptions { stop_after: None, quiet: true })
+            .unwrap();
+        let log = read_validation_log(&whole).unwrap();
+        assert_eq!(log.iter().map(|r| r.step).collect::<Vec<_>>(), [2_000, 3_000, 4_000]);
+        for r in &log {
+            let bytes = std::fs::read(whole.join(&r.snapshot)).unwrap();
+            assert_eq!(eddy_trainer::export::sha256_hex(&bytes), r.sha256, "snapshot {}", r.snapshot.display());
+            assert_eq!(r.sets.len(), 1);
+            assert_eq!(r.sets[0].test_case.as_deref(), Some("TC2"));
+            assert_eq!(r.sets[0].greedy.episodes, 12);
+            assert_eq!(r.sets[0].adaptive.is_some(), algo == Algo::Iqn);
+        }
+        // The last snapshot is the final network, bit for bit.
+        let exported = root.join(format!("{algo:?}-final.eddy"));
+        export_checkpoint(&whole, &exported).unwrap();
+        assert_eq!(std::fs::read(&exported).unwrap(), std::fs::read(whole.join(&log[2].snapshot)).unwrap());
+
+        // Stopped at 3,000 (checkpoint), with a validation line written after that checkpoint
+        // as a kill would leave it: resume drops it and ends with the same records.
+        let split = root.join(format!("{algo:?}-split"));
+        Trainer::start(&split, validated(algo, &file))
+            .unwrap()
+            .run(&RunOptions { stop_after: Some(3_000), quiet: true })
+            .unwrap();
+        let mut stale = read_validation_log(&split).unwrap().last().unwrap().clone();
+        stale.step = 3_500;
+        let mut text = std::fs::read_to_string(split.join("validation.jsonl")).unwrap();
+        text.push_str(&serde_json::to_string(&stale).unwrap());
+        text.push('\n');
+        std::fs::write(split.join("validation.jsonl"), text).unwrap();
+        Trainer::resume(&split).unwrap().run(&RunOptions { stop_after: None, quiet: true }).unwrap();
+        assert_eq!(without_seconds(&read_validation_log(&split).unwrap()), without_seconds(&log));
+
+        // choose: best first by TC2 success, and the export is the validated file.
+        let ranked = choose::rank(std::slice::from_ref(&whole), Some(2)).unwrap();
+        assert_eq!(ranked.len(), 4, "three snapshots and one mean");
+        let success = |c: &choose::Candidate| c.policy("TC2").unwrap().success_rate;
+        assert!(ranked.windows(2).all(|w| success(&w[0]) >= success(&w[1])));
+        let out = root.join(format!("{algo:?}-chosen.eddy"));
+        let sha = choose::export(&ranked[0], &out).unwrap();
+        assert_eq!(sha, ranked[0].sha256);
+        assert!(out.with_extension("json").exists());
+    }
+    std::fs::remove_dir_all(&root).ok();
+}
+
+#[test]
+fn the_mean_of_snapshots_is_elementwise() {
+    let root = tmp("mean");
+    std::fs::create_dir_all(&root).unwrap();
+    let mut a = Box::new(IqnWeights::zeroed());
+    let mut b = Box::new(IqnWeights::zeroed());
+    let mut rng = eddy_trainer::rng::TrainRng::new(1, 0);
+    eddy_trainer::convert::pytorch_default_init(a.as_mut(), &mut rng);
+    eddy_trainer::convert::pytorch_default_init(b.as_mut(), &mut rng);
+    let paths = [root.join("a.eddy"), root.join("b.eddy")];
+    for (w, p) in [(&a, &paths[0]), (&b, &paths[1])] {
+        let bytes = eddy_trainer::export::encode(w.as_ref(), &mut Box::new(IqnWeights::zeroed())).unwrap();
+        std::fs::write(p, bytes).unwrap();
+    }
+    let mean = choose::average_snapshots(Algo::Iqn, &paths).unwrap();
+    let mut m = Box::new(IqnWeights::zeroed());
+    eddy_core::decode_into(&mean, m.as_mut()).unwrap();
+    let (va, vb, vm) = (bits(a.as_ref()), bits(b.as_ref()), bits(m.as_ref()));
+    for i in 0..va.len() {
+        let want = ((f64::from(f32::from_bits(va[i])) + f64::from(f32::from_bits(vb[i]))) / 2.0) as f32;
+        assert_eq!(vm[i], want.to_bits(), "parameter {i}");
+    }
+    assert!(choose::average_snapshots(Algo::Iqn, &[]).is_err());
+    std::fs::remove_dir_all(&root).ok();
 }
