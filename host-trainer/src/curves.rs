@@ -17,7 +17,7 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 
 use crate::eval::EvalSummary;
-use crate::train::{Algo, EvalRecord, TrainConfig, config_path, read_eval_log};
+use crate::train::{Algo, EvalRecord, TrainConfig, ValidationRecord, config_path, read_eval_log, read_validation_log};
 
 /// One curve: label and, per step, the values of every seed.
 #[derive(Clone, Debug, PartialEq)]
@@ -28,6 +28,11 @@ pub struct Curve {
     pub returns: Vec<(u64, f64, f64)>,
     /// `(step, mean, standard error)` of the success rate.
     pub success: Vec<(u64, f64, f64)>,
+    /// `(step, mean, standard error)` of the Test Case 1 validation success rate (runs
+    /// trained with `--validate`; empty otherwise).
+    pub validation_tc1: Vec<(u64, f64, f64)>,
+    /// The same for Test Case 2.
+    pub validation_tc2: Vec<(u64, f64, f64)>,
     /// Seeds in the mean.
     pub seeds: usize,
 }
@@ -63,7 +68,36 @@ fn curve(label: String, runs: &[Vec<EvalRecord>], pick: fn(&EvalRecord) -> Optio
             })
             .collect()
     };
-    Some(Curve { label, returns: stat(|s| s.return_mean), success: stat(|s| s.success_rate), seeds: runs.len() })
+    Some(Curve {
+        label,
+        returns: stat(|s| s.return_mean),
+        success: stat(|s| s.success_rate),
+        validation_tc1: Vec::new(),
+        validation_tc2: Vec::new(),
+        seeds: runs.len(),
+    })
+}
+
+/// Mean and s.e. over runs of a validation success rate, at the steps every run validated.
+fn validation_curve(runs: &[Vec<ValidationRecord>], case: &str, adaptive: bool) -> Vec<(u64, f64, f64)> {
+    let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+    for run in runs {
+        for r in run {
+            let set = r.sets.iter().find(|s| s.test_case.as_deref() == Some(case));
+            let summary = set.and_then(|s| if adaptive { s.adaptive.as_ref() } else { Some(&s.greedy) });
+            if let Some(summary) = summary {
+                by_step.entry(r.step).or_default().push(summary.success_rate);
+            }
+        }
+    }
+    by_step
+        .into_iter()
+        .filter(|(_, v)| v.len() == runs.len())
+        .map(|(step, v)| {
+            let (m, se) = mean_se(&v);
+            (step, m, se)
+        })
+        .collect()
 }
 
 /// Run directories among `dirs`: each one holding a `config.json` is a run; one that does not
@@ -94,26 +128,41 @@ pub fn expand_runs(dirs: &[PathBuf]) -> Result<Vec<PathBuf>> {
 
 /// Reads the runs (see [`expand_runs`]) and builds the curves.
 pub fn load_curves(dirs: &[PathBuf]) -> Result<Vec<Curve>> {
-    let mut groups: BTreeMap<String, (Algo, Vec<Vec<EvalRecord>>)> = BTreeMap::new();
+    type Group = (Algo, Vec<Vec<EvalRecord>>, Vec<Vec<ValidationRecord>>);
+    let mut groups: BTreeMap<String, Group> = BTreeMap::new();
     for dir in &expand_runs(dirs)? {
         let path = config_path(dir);
         let text = std::fs::read_to_string(&path).with_context(|| format!("{}: not a run directory", dir.display()))?;
         let config: TrainConfig =
             serde_json::from_str(&text).with_context(|| format!("{}: not a training configuration", path.display()))?;
+        let boundary = config.boundary_penalty.map_or(String::new(), |p| format!(", boundary {p}"));
         let label = match config.algo {
-            Algo::Iqn => {
-                format!("IQN ({} target)", serde_json::to_value(config.learn.target_rule)?.as_str().unwrap_or("?"))
+            Algo::Iqn => format!(
+                "IQN ({} target{boundary})",
+                serde_json::to_value(config.learn.target_rule)?.as_str().unwrap_or("?")
+            ),
+            Algo::Dqn => {
+                format!("DQN{}", if boundary.is_empty() { String::new() } else { format!(" ({})", &boundary[2..]) })
             }
-            Algo::Dqn => "DQN".to_owned(),
         };
         let log = read_eval_log(dir)?;
-        groups.entry(label).or_insert((config.algo, Vec::new())).1.push(log);
+        let validation = read_validation_log(dir)?;
+        let group = groups.entry(label).or_insert((config.algo, Vec::new(), Vec::new()));
+        group.1.push(log);
+        group.2.push(validation);
     }
     let mut curves = Vec::new();
-    for (label, (algo, runs)) in groups {
-        curves.extend(curve(format!("{label}, greedy"), &runs, |r| Some(&r.greedy)));
+    for (label, (algo, runs, validation)) in groups {
+        let with_validation = |mut c: Curve, adaptive: bool| {
+            c.validation_tc1 = validation_curve(&validation, "TC1", adaptive);
+            c.validation_tc2 = validation_curve(&validation, "TC2", adaptive);
+            c
+        };
+        curves.extend(curve(format!("{label}, greedy"), &runs, |r| Some(&r.greedy)).map(|c| with_validation(c, false)));
         if algo == Algo::Iqn {
-            curves.extend(curve(format!("{label}, adaptive"), &runs, |r| r.adaptive.as_ref()));
+            curves.extend(
+                curve(format!("{label}, adaptive"), &runs, |r| r.adaptive.as_ref()).map(|c| with_validation(c, true)),
+            );
         }
     }
     if curves.is_empty() {
@@ -158,13 +207,15 @@ where
     DB::ErrorType: 'static,
 {
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing the plot: {e:?}");
-    let x_max = curves.iter().flat_map(|c| pick(c).iter()).map(|p| p.0).max().unwrap_or(1).max(1);
+    let x_max = curves.iter().flat_map(|c| c.success.iter()).map(|p| p.0).max().unwrap_or(1).max(1);
+    let x_min = curves.iter().flat_map(|c| pick(c).iter()).map(|p| p.0).min().unwrap_or(0).min(x_max - 1);
+    let x_min = if x_min * 20 < x_max { 0 } else { x_min };
     // The y range covers the curves after the first 5 % of the steps: the first evaluations
     // (an untrained network, returns down to -2,500) would otherwise flatten everything
     // that follows; they are clipped at the bottom.
     let (mut y_min, mut y_max) = (f64::INFINITY, f64::NEG_INFINITY);
     for &(s, m, se) in curves.iter().flat_map(|c| pick(c).iter()) {
-        if s * 20 >= x_max {
+        if s * 20 >= x_max || x_min > 0 {
             y_min = y_min.min(m - se);
             y_max = y_max.max(m + se);
         }
@@ -182,7 +233,7 @@ where
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(0f64..x_max as f64, (y_min - pad)..(y_max + pad))
+        .build_cartesian_2d(x_min as f64..x_max as f64, (y_min - pad)..(y_max + pad))
         .map_err(err)?;
     chart
         .configure_mesh()
@@ -195,6 +246,9 @@ where
         let (r, g, b) = COLORS[i % COLORS.len()];
         let color = RGBColor(r, g, b).to_rgba();
         let series = pick(c);
+        if series.is_empty() {
+            continue;
+        }
         let mut band: Vec<(f64, f64)> = series.iter().map(|&(s, m, se)| (s as f64, m + se)).collect();
         band.extend(series.iter().rev().map(|&(s, m, se)| (s as f64, m - se)));
         chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.2).filled()))).map_err(err)?;
@@ -219,16 +273,29 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE).map_err(|e| anyhow!("drawing the plot: {e:?}"))?;
-    let (left, right) = root.split_horizontally(root.dim_in_pixel().0 / 2);
+    let validated = curves.iter().any(|c| !c.validation_tc2.is_empty());
+    let (top, bottom) = if validated {
+        let (t, b) = root.split_vertically(root.dim_in_pixel().1 / 2);
+        (t, Some(b))
+    } else {
+        (root.clone(), None)
+    };
+    let (left, right) = top.split_horizontally(top.dim_in_pixel().0 / 2);
     panel(&left, curves, "evaluation return (mean +- s.e. over seeds)", "return", |c| &c.returns)?;
     panel(&right, curves, "success rate (mean +- s.e. over seeds)", "success rate", |c| &c.success)?;
+    if let Some(bottom) = bottom {
+        let (left, right) = bottom.split_horizontally(bottom.dim_in_pixel().0 / 2);
+        panel(&left, curves, "validation success, Test Case 1 (mean +- s.e.)", "success rate", |c| &c.validation_tc1)?;
+        panel(&right, curves, "validation success, Test Case 2 (mean +- s.e.)", "success rate", |c| &c.validation_tc2)?;
+    }
     root.present().map_err(|e| anyhow!("writing the plot: {e:?}"))
 }
 
 /// Plots `curves` to `out` (`.png` or `.svg`).
 pub fn plot(curves: &[Curve], out: &Path) -> Result<()> {
     register_font()?;
-    let size = (1400, 520);
+    let validated = curves.iter().any(|c| !c.validation_tc2.is_empty());
+    let size = if validated { (1400, 1040) } else { (1400, 520) };
     match out.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
         Some("png") => draw(BitMapBackend::new(out, size).into_drawing_area(), curves),
         Some("svg") => draw(SVGBackend::new(out, size).into_drawing_area(), curves),
