@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Finds a decision where adaptive and greedy (phi = 1) IQN choose differently, for the
-# paper's Fig. 5: walks the first Test Case 2 scenarios (generator seed 15) and the decisions
+# paper's Fig. 5: walks the paper's first Test Case 2 scenarios (paper stream, seed 15) and the decisions
 # of adaptive IQN in each, and prints the first hit's --index and --distribution values.
 # Usage: scripts/find-fig5-state.sh WEIGHTS.eddy [MAX_SCENARIOS] [MAX_STEPS]
 set -euo pipefail

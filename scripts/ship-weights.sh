@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# Ships trained weights (issue 5): ranks the runs of each learner by their training-time
-# evaluation only (`eddy-train choose`), exports the best checkpoint of each to
+# Ships trained weights (issue 13): ranks the validated snapshots of each learner's runs by
+# validation only (`eddy-train choose`: TC2 success of the shipped policy, then TC1, then out
+# of bounds; each run's mean of its last 5 snapshots competes too), copies the best to
 # weights/iqn.eddy + iqn.json and weights/dqn.eddy + dqn.json, saves the rankings, every
-# run's evaluation log (gzip) and the learning curves (the paper's Fig. 4), then draws the
-# paper's Fig. 1 and Fig. 5 with the shipped weights into docs/.
-# Usage: scripts/ship-weights.sh RUNS_DIR   (RUNS_DIR holds iqn-seed*, iqn-authors-seed*, dqn-seed*)
+# run's evaluation and validation logs (gzip) and configuration, the learning curves (the
+# paper's Fig. 4, with the validation curves), then draws the paper's Fig. 1 and Fig. 5 with
+# the shipped weights into docs/ (the paper's own Test Case 2 scenarios, seed 15).
+# Usage: scripts/ship-weights.sh RUNS_DIR   (RUNS_DIR holds iqn-* and dqn-* run directories)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 runs=${1:?usage: scripts/ship-weights.sh RUNS_DIR}
@@ -12,16 +14,22 @@ cargo build --release -q -p eddy-trainer -p eddy-sim
 train=target/release/eddy-train
 sim=target/release/eddy-sim
 mkdir -p weights/runs docs
-iqn_runs=$(ls -d "$runs"/iqn-*seed* | sort)
-dqn_runs=$(ls -d "$runs"/dqn-seed* | sort)
-"$train" choose $iqn_runs --out weights/iqn.eddy | tee weights/runs/choose-iqn.md
-"$train" choose $dqn_runs --out weights/dqn.eddy | tee weights/runs/choose-dqn.md
+validated() { for r in "$runs"/$1-*; do [ -s "$r/validation.jsonl" ] && echo "$r"; done | sort; }
+iqn_runs=$(validated iqn)
+dqn_runs=$(validated dqn)
+"$train" choose $iqn_runs --average 5 --top 15 --json weights/runs/choose-iqn.json --out weights/iqn.eddy \
+  | tee weights/runs/choose-iqn.md
+"$train" choose $dqn_runs --average 5 --top 10 --json weights/runs/choose-dqn.json --out weights/dqn.eddy \
+  | tee weights/runs/choose-dqn.md
+gzip -9 -f weights/runs/choose-iqn.json weights/runs/choose-dqn.json
 for r in $iqn_runs $dqn_runs; do
-  gzip -9 -c "$r/eval.jsonl" > "weights/runs/$(basename "$r")-eval.jsonl.gz"
-  cp "$r/config.json" "weights/runs/$(basename "$r")-config.json"
+  n=$(basename "$r")
+  gzip -9 -c "$r/eval.jsonl" > "weights/runs/$n-eval.jsonl.gz"
+  gzip -9 -c "$r/validation.jsonl" > "weights/runs/$n-validation.jsonl.gz"
+  cp "$r/config.json" "weights/runs/$n-config.json"
 done
 "$train" curves $iqn_runs $dqn_runs --out weights/curves.png
-# Fig. 1: the first Test Case 2 scenario (generator seed 15), every planner of the paper.
+# Fig. 1: the paper's first Test Case 2 scenario (paper stream, seed 15), every planner of the paper.
 w=weights/iqn.eddy
 "$sim" render --case tc2 --seed 15 --index 0 --out docs/fig1-tc2-trajectories.png \
   --planner "iqn:$w,phi=adaptive" --planner "iqn:$w,phi=0.25" --planner "iqn:$w,phi=0.5" \
