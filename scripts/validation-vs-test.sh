@@ -39,6 +39,7 @@ def ranks(xs):
         i = j + 1
     return r
 def spearman(a, b):
+    if not a: return float("nan")
     ra, rb = ranks(a), ranks(b); n = len(a)
     ma, mb = sum(ra) / n, sum(rb) / n
     cov = sum((x - ma) * (y - mb) for x, y in zip(ra, rb))
@@ -68,7 +69,8 @@ for run in runs:
 with open(out, "w") as o:
     o.write("| run | final step | TC1 validation | TC1 test success | TC1 test out of bounds | TC2 validation | TC2 test success | TC2 test out of bounds |\n|---|---:|---:|---:|---:|---:|---:|---:|\n")
     for n, f, v1, t1, v2, t2 in rows:
-        o.write(f"| {n} | {f} | {v1:.3f} | {t1[0]:.3f} | {t1[1]:.3f} | {v2:.3f} | {t2[0]:.3f} | {t2[1]:.3f} |\n")
+        v = lambda x: "-" if x is None else f"{x:.3f}"
+        o.write(f"| {n} | {f} | {v(v1)} | {t1[0]:.3f} | {t1[1]:.3f} | {v(v2)} | {t2[0]:.3f} | {t2[1]:.3f} |\n")
     o.write("\n")
     for c in ("TC1", "TC2"):
         a = [p[0] for p in pairs[c]]; b = [p[1] for p in pairs[c]]
