@@ -6,7 +6,7 @@ eddy-sim reimplements the draws it makes (eddy_sim::numpy_rng). This script asks
 so that the Rust test compares against the real thing, every double as its IEEE-754 bits.
 
     python3 -m venv /tmp/np && /tmp/np/bin/pip install numpy
-    /tmp/np/bin/python scripts/numpy-stream-vectors.py > firmware-sim/tests/data/numpy_stream.json
+    /tmp/np/bin/python scripts/numpy-stream-vectors.py > firmware-sim/cli/tests/data/numpy_stream.json
 """
 import json
 import struct

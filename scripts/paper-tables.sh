@@ -12,7 +12,7 @@
 # Extra arguments go to `eddy-sim eval` (e.g. --mode strict, --json out.json).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release -q -p eddy-sim
+cargo build --release -q -p eddy-sim-cli
 sim=target/release/eddy-sim
 ref=../shared/reference
 iqn_rows() { local w=$1; echo "--planner iqn:$w,phi=adaptive --planner iqn:$w,phi=0.25 --planner iqn:$w,phi=0.5 --planner iqn:$w,phi=0.75 --planner iqn:$w,phi=1.0"; }

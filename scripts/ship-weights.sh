@@ -10,7 +10,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 runs=${1:?usage: scripts/ship-weights.sh RUNS_DIR}
-cargo build --release -q -p eddy-trainer -p eddy-sim
+cargo build --release -q -p eddy-trainer -p eddy-sim-cli
 train=target/release/eddy-train
 sim=target/release/eddy-sim
 mkdir -p weights/runs docs

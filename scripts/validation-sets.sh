@@ -12,7 +12,7 @@ if [ "$seed" = 15 ] || [ "$seed" = 2026 ]; then
   echo "seed $seed is a test seed; validation must use another" >&2
   exit 1
 fi
-cargo build --release -q -p eddy-sim
+cargo build --release -q -p eddy-sim-cli
 mkdir -p "$out"
 for case in tc1 tc2; do
   target/release/eddy-sim scenarios --case "$case" --stream paper --seed "$seed" --episodes 500 \

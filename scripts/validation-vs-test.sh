@@ -8,7 +8,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=$1; every=$2; shift 2
-cargo build --release -q -p eddy-sim
+cargo build --release -q -p eddy-sim-cli
 sim=target/release/eddy-sim
 work=$(mktemp -d)
 for run in "$@"; do

@@ -36,13 +36,11 @@
 //! ```
 
 pub mod action;
-pub mod fw_link;
 pub mod harness;
 pub mod numpy_rng;
 pub mod paper;
 pub mod planner_spec;
 pub mod protocol;
-pub mod render;
 pub mod replay;
 pub mod rng;
 pub mod scenario;

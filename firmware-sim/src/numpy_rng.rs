@@ -14,7 +14,7 @@
 //!   `n p <= 30` consumes exactly one double and returns 1 iff it exceeds `(1 - p)^n = 0.5`.
 //!
 //! `scripts/numpy-stream-vectors.py` writes reference sequences from numpy itself
-//! (`firmware-sim/tests/data/numpy_stream.json`); `tests/paper_stream.rs` compares them bit
+//! (`firmware-sim/cli/tests/data/numpy_stream.json`); `firmware-sim/cli/tests/paper_stream.rs` compares them bit
 //! for bit.
 
 use rand_mt::Mt;

@@ -16,7 +16,7 @@ use serde_json::Value;
 
 fn protocol_dir() -> PathBuf {
     std::env::var("EDDY_PAPER_PROTOCOL").map(PathBuf::from).unwrap_or_else(|_| {
-        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference/paper_protocol"))
+        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/reference/paper_protocol"))
     })
 }
 

@@ -37,11 +37,11 @@ use eddy_link::{
     Parser, PlannerConfig, PlannerKind, RiskConfig, Stats, TauConfig, WeightsState, WeightsStatus, kind,
 };
 
-use crate::harness::{EpisodeRecord, LoopConfig, run_episode};
-use crate::planner_spec::{self, PlannerSpec, SpecError, TauSpec};
-use crate::protocol::EpisodeResult;
-use crate::scenario::Scenario;
-use crate::world::{Mode, World};
+use eddy_sim::harness::{EpisodeRecord, LoopConfig, run_episode};
+use eddy_sim::planner_spec::{self, PlannerSpec, SpecError, TauSpec};
+use eddy_sim::protocol::EpisodeResult;
+use eddy_sim::scenario::Scenario;
+use eddy_sim::world::{Mode, World};
 
 /// The prefix that sends a planner into the firmware: `fw:SPEC`.
 pub const FW_PREFIX: &str = "fw:";
@@ -145,7 +145,7 @@ fn io(context: impl Into<String>) -> impl FnOnce(std::io::Error) -> FwError {
 pub fn firmware_dir() -> PathBuf {
     std::env::var_os("EDDY_FW_DIR")
         .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("firmware"))
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join("firmware"))
 }
 
 /// Where images are built and cached: `EDDY_FW_TARGET_DIR`, else `$CARGO_TARGET_DIR/firmware`,
@@ -156,7 +156,7 @@ pub fn firmware_target_dir() -> PathBuf {
     }
     match std::env::var_os("CARGO_TARGET_DIR") {
         Some(dir) => PathBuf::from(dir).join("firmware"),
-        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("target").join("firmware"),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join("target").join("firmware"),
     }
 }
 

@@ -11,7 +11,8 @@ use eddy_sim::harness::LoopConfig;
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::protocol::{evaluate, summarise, table_ii_vs_paper, tables, to_json};
 use eddy_sim::scenario_file::{ScenarioSet, load_scenarios, write_scenario_list};
-use eddy_sim::{Mode, Scenario, Stream, TestCase, fw_link, paper, render, replay, test_case_scenarios, weights_io};
+use eddy_sim::{Mode, Scenario, Stream, TestCase, paper, replay, test_case_scenarios, weights_io};
+use eddy_sim_cli::{fw_link, render};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the

@@ -8,12 +8,12 @@ use eddy_core::{IqnPlanner, N_ACTIONS, Observation as CoreObservation, Planner};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::action::ActionIndex;
-use crate::harness::{EpisodeRecord, LoopConfig, run_episode};
-use crate::planner_spec::LoadedPlanner;
-use crate::protocol::outcome_name;
-use crate::scenario::Scenario;
-use crate::world::{Mode, World};
+use eddy_sim::action::ActionIndex;
+use eddy_sim::harness::{EpisodeRecord, LoopConfig, run_episode};
+use eddy_sim::planner_spec::LoadedPlanner;
+use eddy_sim::protocol::outcome_name;
+use eddy_sim::scenario::Scenario;
+use eddy_sim::world::{Mode, World};
 
 /// A picture that could not be drawn.
 #[derive(Debug)]

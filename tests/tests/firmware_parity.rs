@@ -6,7 +6,7 @@
 //! `EDDY_IQN_WEIGHTS_JSON`, `EDDY_DQN_WEIGHTS_JSON` and `EDDY_PARITY_SCENARIOS` point the
 //! tests at other files of the same formats, `EDDY_PARITY_EPISODES` changes the count.
 //!
-//! `cargo test --release -p eddy-sim --test firmware_parity -- --ignored --nocapture
+//! `cargo test --release -p eddy-tests --test firmware_parity -- --ignored --nocapture
 //! instruction_budget_report` prints the per-planner instruction table of the firmware
 //! README (20 episodes per planner, a few minutes).
 
@@ -18,16 +18,16 @@ use eddy_link::{
     ConfigRejection, CostUnit, ErrorCode, FallbackReason, MAX_FRAME, Message, PlannerConfig, PlannerKind, RiskConfig,
     TauConfig, WeightsFault, WeightsState, encode_frame, kind,
 };
-use eddy_sim::fw_link::{
-    BUDGET_CYCLES, Board, CostSummary, FirmwarePlanner, FwError, QemuOptions, build_image, check_weights, evaluate_fw,
-    firmware_target_dir, planner_config,
-};
 use eddy_sim::harness::{LoopConfig, run_episode};
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::scenario::Scenario;
 use eddy_sim::scenario_file::load_scenario_list;
 use eddy_sim::weights_io;
 use eddy_sim::world::{Mode, World};
+use eddy_sim_cli::fw_link::{
+    BUDGET_CYCLES, Board, CostSummary, FirmwarePlanner, FwError, QemuOptions, build_image, check_weights, evaluate_fw,
+    firmware_target_dir, planner_config,
+};
 
 /// The tolerance on Q values (relative); the board is in fact bit-identical.
 const Q_RELATIVE_TOLERANCE: f64 = 1e-6;

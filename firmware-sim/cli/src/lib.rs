@@ -1,0 +1,17 @@
+//! # eddy-sim-cli: the tooling around eddy's simulated world
+//!
+//! The `eddy-sim` command line (`src/main.rs`), and the two parts of it that are more than
+//! argument parsing:
+//!
+//! - [`fw_link`]: builds the firmware image (`cargo build` in `../firmware`), starts QEMU
+//!   (`mps2-an386`), and wraps the board as an `eddy_core::Planner` that answers over the
+//!   eddy-link UART protocol; whole evaluations inside the emulated Cortex-M4.
+//! - [`render`]: the paper's Fig. 1 (trajectories over the flow field) and Fig. 5 (return
+//!   distributions at one IQN decision) with plotters.
+//!
+//! The world itself (flow, vessel, sonar, scenarios, the simulated firmware loop, the
+//! protocol) is the `eddy-sim` library, which depends on none of clap, plotters, indicatif or
+//! process spawning; the trainer depends on that library only.
+
+pub mod fw_link;
+pub mod render;
