@@ -10,27 +10,28 @@
 //! instruction_budget_report` prints the per-planner instruction table of the firmware
 //! README (20 episodes per planner, a few minutes).
 
+mod common;
+
 use std::path::{Path, PathBuf};
+
+use common::{Parity, parity};
 use std::sync::OnceLock;
 
-use eddy_core::{Action, Architecture, Decision, Observation, Planner};
+use eddy_core::{Action, Architecture, Observation};
 use eddy_link::{
     ConfigRejection, CostUnit, ErrorCode, FallbackReason, MAX_FRAME, Message, PlannerConfig, PlannerKind, RiskConfig,
     TauConfig, WeightsFault, WeightsState, encode_frame, kind,
 };
-use eddy_sim::harness::{LoopConfig, run_episode};
-use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
+use eddy_sim::harness::LoopConfig;
+use eddy_sim::planner_spec::PlannerSpec;
 use eddy_sim::scenario::Scenario;
 use eddy_sim::scenario_file::load_scenario_list;
 use eddy_sim::weights_io;
-use eddy_sim::world::{Mode, World};
+use eddy_sim::world::Mode;
 use eddy_sim_cli::fw_link::{
-    BUDGET_CYCLES, Board, CostSummary, FirmwarePlanner, FwError, QemuOptions, build_image, check_weights, evaluate_fw,
-    firmware_target_dir, planner_config,
+    BUDGET_CYCLES, Board, CostSummary, FwError, QemuOptions, build_image, check_weights, evaluate_fw,
+    firmware_target_dir,
 };
-
-/// The tolerance on Q values (relative); the board is in fact bit-identical.
-const Q_RELATIVE_TOLERANCE: f64 = 1e-6;
 
 fn reference(var: &str, file: &str) -> PathBuf {
     std::env::var_os(var)
@@ -65,84 +66,6 @@ fn scenarios() -> Vec<Scenario> {
     let set = load_scenario_list(&path).unwrap_or_else(|e| panic!("{e}"));
     let n = std::env::var("EDDY_PARITY_EPISODES").ok().and_then(|v| v.parse().ok()).unwrap_or(20);
     set.scenarios.into_iter().take(n).collect()
-}
-
-/// Runs the host planner next to the board's on every observation and records differences.
-struct Lockstep<'a> {
-    board: &'a mut FirmwarePlanner,
-    host: Box<dyn Planner + 'a>,
-    decisions: u64,
-    max_relative_q: f64,
-    mismatches: Vec<String>,
-}
-
-fn relative(a: f32, b: f32) -> f64 {
-    let (a, b) = (f64::from(a), f64::from(b));
-    if a == b { 0.0 } else { (a - b).abs() / a.abs().max(b.abs()) }
-}
-
-impl Planner for Lockstep<'_> {
-    fn decide(&mut self, obs: &Observation) -> Decision {
-        let host = self.host.decide(obs);
-        let board = self.board.decide(obs);
-        self.decisions += 1;
-        let mut differs = host.action != board.action || host.fallback != board.fallback;
-        differs |= host.phi.map(f32::to_bits) != board.phi.map(f32::to_bits);
-        match (host.q_values, board.q_values) {
-            (Some(h), Some(b)) => {
-                for (x, y) in h.iter().zip(b.iter()) {
-                    let r = relative(*x, *y);
-                    self.max_relative_q = self.max_relative_q.max(r);
-                    differs |= r > Q_RELATIVE_TOLERANCE;
-                }
-            }
-            (None, None) => {}
-            _ => differs = true,
-        }
-        if differs && self.mismatches.len() < 10 {
-            self.mismatches.push(format!("decision {}: host {host:?}, board {board:?}", self.decisions));
-        }
-        board
-    }
-}
-
-struct Parity {
-    decisions: u64,
-    max_relative_q: f64,
-    costs: Vec<u32>,
-}
-
-/// Every episode of `scenarios` with `spec` decided on the board, the host's planner
-/// checked against it at every step.
-fn parity(spec_text: &str, scenarios: &[Scenario]) -> Parity {
-    let spec: PlannerSpec = spec_text.parse().unwrap_or_else(|e| panic!("{e}"));
-    let loaded = LoadedPlanner::load(&spec).unwrap_or_else(|e| panic!("{e}"));
-    let mut board = FirmwarePlanner::for_spec(&spec, &QemuOptions::default()).unwrap_or_else(|e| panic!("{e}"));
-    let config = LoopConfig::default();
-    let mut result = Parity { decisions: 0, max_relative_q: 0.0, costs: Vec::new() };
-    for (index, scenario) in scenarios.iter().enumerate() {
-        board.configure(planner_config(&spec, index as u64)).unwrap_or_else(|e| panic!("{e}"));
-        let host = loaded.instantiate(index as u64).expect("host planner");
-        let mut world = World::from_scenario(scenario, Mode::Compat).expect("scenario");
-        let mut lockstep =
-            Lockstep { board: &mut board, host, decisions: 0, max_relative_q: 0.0, mismatches: Vec::new() };
-        let record = run_episode(&mut world, &mut lockstep, &config);
-        let (decisions, max_rel) = (lockstep.decisions, lockstep.max_relative_q);
-        let mismatches = std::mem::take(&mut lockstep.mismatches);
-        drop(lockstep);
-        if let Some(e) = board.take_error() {
-            panic!("{spec_text}, episode {index}: link failure: {e}");
-        }
-        assert!(mismatches.is_empty(), "{spec_text}, episode {index}:\n{}", mismatches.join("\n"));
-        assert_eq!(record.fallbacks, 0, "{spec_text}, episode {index}");
-        result.decisions += decisions;
-        result.max_relative_q = result.max_relative_q.max(max_rel);
-        result.costs.extend(board.take_costs());
-    }
-    let stats = board.board().stats().expect("stats");
-    assert_eq!(u64::from(stats.decisions), result.decisions);
-    board.into_board().shutdown().expect("shutdown");
-    result
 }
 
 fn report(spec: &str, p: &Parity, episodes: usize) {
