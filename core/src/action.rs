@@ -18,6 +18,10 @@ impl Action {
     /// (a = -0.4 m/s^2) and keep the heading (w = 0). Index 1.
     pub const SAFE: Action = Action(1);
 
+    /// All 9 actions in index order.
+    pub const ALL: [Action; N_ACTIONS] =
+        [Action(0), Action(1), Action(2), Action(3), Action(4), Action(5), Action(6), Action(7), Action(8)];
+
     /// The action with this index, or `None` if `index >= 9`.
     pub const fn from_index(index: usize) -> Option<Action> {
         if index < N_ACTIONS { Some(Action(index as u8)) } else { None }
@@ -69,7 +73,7 @@ impl Action {
 
 /// Index of the first maximum of `values` (first max wins, like `numpy.argmax`).
 /// `None` if any value is NaN, so a caller can never act on a NaN comparison.
-pub(crate) fn argmax_first(values: &[f32; N_ACTIONS]) -> Option<Action> {
+pub fn argmax_first(values: &[f32; N_ACTIONS]) -> Option<Action> {
     let mut best = 0usize;
     let mut best_value = f32::NEG_INFINITY;
     for (index, &value) in values.iter().enumerate() {

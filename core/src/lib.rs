@@ -70,7 +70,7 @@ pub mod quant;
 pub mod rng;
 pub mod weights;
 
-pub use action::{Action, N_ACTIONS};
+pub use action::{ACCELERATIONS, Action, N_ACTIONS, TURN_RATES, argmax_first};
 pub use classic::{ApfPlanner, BugPlanner};
 pub use dqn::{DqnPlanner, DqnWeights};
 pub use iqn::{

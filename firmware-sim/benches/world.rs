@@ -12,7 +12,7 @@ use std::hint::black_box;
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use eddy_sim::scenario_file::load_scenario_list;
-use eddy_sim::{ActionIndex, GenerationParams, Mode, Scenario, TestCase, World, generate_episode};
+use eddy_sim::{Action, GenerationParams, Mode, Scenario, TestCase, World, generate_episode};
 
 const TC2: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference/paper_protocol/scenarios_tc2.json");
 
@@ -42,7 +42,7 @@ fn busy_poses(scenario: &Scenario) -> Vec<[f64; 3]> {
                 if w.sonar_scan().iter().flatten().count() < 6 {
                     continue;
                 }
-                let safe = ActionIndex::ALL.iter().all(|&a| {
+                let safe = Action::ALL.iter().all(|&a| {
                     [&compat, &strict].iter().all(|base| {
                         let mut w = (*base).clone();
                         w.set_vessel_state(pose[0], pose[1], pose[2], 1.0).expect("finite pose");
@@ -59,8 +59,8 @@ fn busy_poses(scenario: &Scenario) -> Vec<[f64; 3]> {
 }
 
 /// Actions cycling through all 9, so that speed and heading vary.
-fn action(i: usize) -> ActionIndex {
-    ActionIndex::ALL[(i * 7 + 3) % 9]
+fn action(i: usize) -> Action {
+    Action::ALL[(i * 7 + 3) % 9]
 }
 
 fn bench_world(c: &mut Criterion) {

@@ -2,7 +2,7 @@
 //!
 //! One tick = one action: world truth -> sensors (velocity, goal, sonar, as the world's
 //! f64 observation) -> [`eddy_core::Observation`] (f32, what the autopilot board gets) ->
-//! `planner.decide` -> actuator command ([`ActionIndex`]) -> world. Every decision's compute
+//! `planner.decide` -> actuator command ([`Action`]) -> world. Every decision's compute
 //! time is measured on the host's monotonic clock against a budget.
 //!
 //! **Architecture invariant**: the planner receives nothing but the observation; the world
@@ -12,7 +12,6 @@ use std::time::{Duration, Instant};
 
 use eddy_core::{Observation as CoreObservation, Planner};
 
-use crate::action::ActionIndex;
 use crate::world::{MAX_EPISODE_STEPS, Outcome, World};
 
 /// Settings of the loop.
@@ -145,7 +144,7 @@ pub fn run_episode(world: &mut World, planner: &mut dyn Planner, config: &LoopCo
             record.fallbacks += 1;
         }
         // eddy-core's actions are 0..9 by construction, so this conversion always succeeds.
-        let Ok(command) = ActionIndex::new(decision.action.index()) else { break };
+        let Ok(command) = crate::action::action(decision.action.index()) else { break };
         let step = world.step(command);
         record.steps += 1;
         record.actions.push(decision.action.index() as u8);

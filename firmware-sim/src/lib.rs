@@ -12,7 +12,7 @@
 //! ## The data flow, module by module
 //!
 //! 1. [`action`]: the 9 discrete actions, `index = a_index * 3 + w_index`, checked once at
-//!    the API boundary ([`ActionIndex::new`]).
+//!    the API boundary ([`Action::new`]).
 //! 2. [`rng`]: the seeded generator all randomness comes from (xoshiro256++ via SplitMix64,
 //!    per-episode streams for thread-count-independent evaluation).
 //! 3. [`scenario`]: what a world is made of ([`Scenario`]), the authors' placement rules and
@@ -24,13 +24,13 @@
 //!    termination checks ([`World::step`]).
 //!
 //! ```
-//! use eddy_sim::{ActionIndex, GenerationParams, Mode, TestCase, World, generate_episode};
+//! use eddy_sim::{Action, GenerationParams, Mode, TestCase, World, generate_episode};
 //!
 //! let scenario = generate_episode(&GenerationParams::paper_test(TestCase::Tc2), 15, 0);
 //! let mut world = World::from_scenario(&scenario, Mode::Compat)?;
 //! let first = world.reset();
 //! assert_eq!(first.len(), 26);
-//! let step = world.step(ActionIndex::new(7)?); // +0.4 m/s^2, no turn
+//! let step = world.step(crate::action::action(7)?); // +0.4 m/s^2, no turn
 //! assert!(step.reward.is_finite());
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
@@ -48,7 +48,7 @@ pub mod scenario_file;
 pub mod weights_io;
 pub mod world;
 
-pub use action::{ActionIndex, InvalidAction, N_ACTIONS};
+pub use action::{Action, InvalidAction, N_ACTIONS, action};
 pub use numpy_rng::RandomState;
 pub use rng::Rng;
 pub use scenario::{

@@ -5,7 +5,6 @@ use std::time::Instant;
 
 use eddy_core::Observation as CoreObservation;
 
-use crate::action::ActionIndex;
 use crate::harness::{Timing, TimingSummary};
 use crate::planner_spec::LoadedPlanner;
 use crate::protocol::EvalError;
@@ -31,7 +30,7 @@ pub fn record_observations(
             let sensed = CoreObservation::from_f64(&obs);
             observations.push(sensed);
             let action = planner.decide(&sensed).action.index();
-            let Ok(command) = ActionIndex::new(action) else { break };
+            let Ok(command) = crate::action::action(action) else { break };
             let step = world.step(command);
             if step.done() {
                 break;

@@ -4,7 +4,7 @@
 //! The file is read at run time: `EDDY_GOLDEN_ENV` if set, else
 //! `../shared/reference/golden_env.json` relative to the workspace root. A missing file fails.
 
-use eddy_sim::{ActionIndex, Mode, Scenario, Step, World};
+use eddy_sim::{Mode, Scenario, Step, World};
 use serde_json::Value;
 
 const TOLERANCE: f64 = 1e-9;
@@ -140,7 +140,7 @@ fn replay_episodes(golden: &Value, report: &mut Report, tamper: &dyn Fn(&mut Sce
         let mut last: Option<Step> = None;
         for (k, (action, golden_step)) in actions.iter().zip(steps).enumerate() {
             let sctx = format!("{ctx} step {}", k + 1);
-            let action = ActionIndex::new(*action as usize).expect("golden action in 0..9");
+            let action = eddy_sim::action::action(*action as usize).expect("golden action in 0..9");
             report.same("t", &sctx, golden_step["t"].as_u64(), Some(k as u64 + 1));
             report.same("action", &sctx, golden_step["action"].as_u64(), Some(action.index() as u64));
             let step = world.step(action);
@@ -149,12 +149,7 @@ fn replay_episodes(golden: &Value, report: &mut Report, tamper: &dyn Fn(&mut Sce
             report.close("reward", &sctx, step.reward, num(&golden_step["reward"], "reward"));
             report.same("done", &sctx, Some(step.done()), golden_step["done"].as_bool());
             report.same("info_state", &sctx, Some(step.info_state()), golden_step["info_state"].as_str());
-            report.same(
-                "energy_cost",
-                &sctx,
-                Some(f64::from(action.energy_cost())),
-                golden_step["energy_cost"].as_f64(),
-            );
+            report.same("energy_cost", &sctx, Some(f64::from(action.energy())), golden_step["energy_cost"].as_f64());
             report.same("step_count", &sctx, world.step_count() as usize, k + 1);
             let traj = world.last_action_trajectory();
             report.same("sub-steps run", &sctx, traj.len(), n as usize);

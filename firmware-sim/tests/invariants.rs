@@ -13,7 +13,7 @@ use std::f64::consts::{FRAC_PI_2, FRAC_PI_6, PI, TAU};
 
 use eddy_sim::scenario::MAX_SUBSTEPS;
 use eddy_sim::scenario_file::{load_scenario_list, parse_scenarios, scenario_list_to_string};
-use eddy_sim::{ActionIndex, Core, Mode, N_BEAMS, Obstacle, Scenario, ScenarioSet, World, flow_at};
+use eddy_sim::{Action, Core, Mode, N_BEAMS, Obstacle, Scenario, ScenarioSet, World, flow_at};
 use proptest::prelude::*;
 
 const REFERENCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference");
@@ -31,7 +31,7 @@ fn protocol(n: u32) -> &'static [Scenario] {
 }
 
 /// Every invariant of the state after an action.
-fn check_after_step(world: &World, step: &eddy_sim::Step, action: ActionIndex) -> Result<(), TestCaseError> {
+fn check_after_step(world: &World, step: &eddy_sim::Step, action: Action) -> Result<(), TestCaseError> {
     let max_speed = world.robot().max_speed;
     prop_assert_eq!(max_speed, 2.0);
     let speed = world.speed();
@@ -41,7 +41,7 @@ fn check_after_step(world: &World, step: &eddy_sim::Step, action: ActionIndex) -
     prop_assert!(step.observation.iter().all(|v| v.is_finite()), "observation {:?}", step.observation);
     prop_assert!(world.velocity().iter().all(|v| v.is_finite()));
     prop_assert!(step.reward.is_finite());
-    prop_assert!([0, 1, 2].contains(&action.energy_cost()));
+    prop_assert!([0, 1, 2].contains(&action.energy()));
     let range = world.robot().sonar.range;
     prop_assert_eq!(range, 10.0);
     for hit in world.sonar_scan().iter().flatten() {
@@ -59,7 +59,7 @@ fn check_after_step(world: &World, step: &eddy_sim::Step, action: ActionIndex) -
 
 fn run_actions(world: &mut World, actions: &[usize]) -> Result<(), TestCaseError> {
     for &a in actions {
-        let action = ActionIndex::new(a).unwrap();
+        let action = eddy_sim::action::action(a).unwrap();
         let step = world.step(action);
         check_after_step(world, &step, action)?;
     }
@@ -209,8 +209,8 @@ proptest! {
 #[test]
 fn energy_of_every_action_is_0_1_or_2_and_agrees_with_eddy_core() {
     let robot = Scenario::default().robot;
-    for action in ActionIndex::ALL {
-        let energy = action.energy_cost();
+    for action in Action::ALL {
+        let energy = action.energy();
         assert!([0, 1, 2].contains(&energy));
         let a = robot.a[action.a_index()];
         let w = robot.w[action.w_index()];
@@ -221,7 +221,7 @@ fn energy_of_every_action_is_0_1_or_2_and_agrees_with_eddy_core() {
         assert_eq!(core.acceleration(), action.acceleration());
         assert_eq!(core.turn_rate(), action.turn_rate());
     }
-    let total: u32 = ActionIndex::ALL.iter().map(|a| u32::from(a.energy_cost())).sum();
+    let total: u32 = Action::ALL.iter().map(|a| u32::from(a.energy())).sum();
     assert_eq!(total, 12, "four corner actions cost 2, four edge actions 1, the centre 0");
 }
 
@@ -242,7 +242,7 @@ fn regression_huge_initial_heading_steps_in_bounded_time() {
         for mode in [Mode::Compat, Mode::Strict] {
             let mut world = World::from_scenario(&s, mode).unwrap();
             for a in [0, 4, 8] {
-                let step = world.step(ActionIndex::new(a).unwrap());
+                let step = world.step(eddy_sim::action::action(a).unwrap());
                 assert!((0.0..TAU).contains(&world.heading()), "init_theta {theta}: heading {}", world.heading());
                 assert!(step.observation.iter().all(|v| v.is_finite()), "init_theta {theta}");
             }
@@ -262,7 +262,7 @@ fn regression_huge_turn_rate_steps_in_bounded_time() {
             continue;
         }
         let mut world = World::from_scenario(&s, Mode::Compat).unwrap();
-        for a in ActionIndex::ALL {
+        for a in Action::ALL {
             world.step(a);
             assert!((0.0..TAU).contains(&world.heading()), "w {w}: heading {}", world.heading());
         }
@@ -288,7 +288,7 @@ fn regression_four_billion_substeps_are_refused_at_load() {
     }
     s.robot.n_substeps = MAX_SUBSTEPS;
     let mut world = World::from_scenario(&s, Mode::Strict).unwrap();
-    world.step(ActionIndex::new(7).unwrap());
+    world.step(eddy_sim::action::action(7).unwrap());
     assert!(world.last_action_trajectory().len() <= MAX_SUBSTEPS as usize);
 }
 
@@ -332,7 +332,7 @@ fn absurd_scenarios_are_refused_and_extreme_valid_ones_stay_finite() {
     for mode in [Mode::Compat, Mode::Strict] {
         let mut world = World::from_scenario(&s, mode).unwrap();
         for action in [8, 0, 4, 8, 6, 2, 8, 8] {
-            let step = world.step(ActionIndex::new(action).unwrap());
+            let step = world.step(eddy_sim::action::action(action).unwrap());
             assert!(step.observation.iter().all(|v| v.is_finite()), "{mode:?}: {:?}", step.observation);
             assert!(step.reward.is_finite());
         }

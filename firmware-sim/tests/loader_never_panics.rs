@@ -8,7 +8,7 @@
 //! arbitrary text.
 
 use eddy_sim::scenario_file::{parse_eval_config, parse_scenario_list, parse_scenarios, scenario_list_to_string};
-use eddy_sim::{ActionIndex, Mode, World};
+use eddy_sim::{Mode, World};
 use proptest::prelude::*;
 use serde_json::{Map, Value};
 
@@ -194,7 +194,7 @@ fn load_and_run(text: &str) -> Result<usize, TestCaseError> {
                     for mode in [Mode::Compat, Mode::Strict] {
                         let mut world = World::from_scenario(s, mode).unwrap();
                         for a in [8, 0, 4] {
-                            world.step(ActionIndex::new(a).unwrap());
+                            world.step(eddy_sim::action::action(a).unwrap());
                         }
                     }
                 }

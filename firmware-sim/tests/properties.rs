@@ -2,9 +2,7 @@
 
 use std::f64::consts::TAU;
 
-use eddy_sim::{
-    ActionIndex, Core, GenerationParams, InitialState, Mode, N_BEAMS, StartGoal, World, flow_at, generate_episode,
-};
+use eddy_sim::{Core, GenerationParams, InitialState, Mode, N_BEAMS, StartGoal, World, flow_at, generate_episode};
 use proptest::prelude::*;
 
 /// A random problem: what to generate, which mode, which actions.
@@ -76,8 +74,8 @@ proptest! {
         let first = world.reset();
         prop_assert!(first.iter().all(|v| v.is_finite()));
         for &a in &p.actions {
-            let action = ActionIndex::new(a).unwrap();
-            prop_assert!([0u8, 1, 2].contains(&action.energy_cost()));
+            let action = eddy_sim::action::action(a).unwrap();
+            prop_assert!([0u8, 1, 2].contains(&action.energy()));
             let step = world.step(action);
             let speed = world.speed();
             prop_assert!((0.0..=2.0).contains(&speed), "speed {}", speed);

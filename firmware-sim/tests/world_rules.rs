@@ -1,7 +1,7 @@
 //! Hand-made situations for the rules the golden episodes do not separate: termination order,
 //! the time limit, strict per-sub-step contact, the vessel inside a circle, bad inputs.
 
-use eddy_sim::{ActionIndex, Mode, Obstacle, Outcome, Scenario, World};
+use eddy_sim::{Action, Mode, Obstacle, Outcome, Scenario, World};
 
 /// No current, given obstacles and goal, start (5, 5), standing still.
 fn scenario(obstacles: &[(f64, f64, f64)], goal: [f64; 2], boundary: bool) -> Scenario {
@@ -12,7 +12,7 @@ fn scenario(obstacles: &[(f64, f64, f64)], goal: [f64; 2], boundary: bool) -> Sc
     s
 }
 
-const HOLD: ActionIndex = ActionIndex::ALL[4]; // a = 0, w = 0
+const HOLD: Action = Action::ALL[4]; // a = 0, w = 0
 
 #[test]
 fn timeout_comes_with_the_1001st_action() {
@@ -126,7 +126,7 @@ fn vessel_inside_a_circle() {
 
 #[test]
 fn bad_inputs_are_errors() {
-    assert_eq!(ActionIndex::new(9).unwrap_err().to_string(), "action index 9 is out of range (expected 0..9)");
+    assert_eq!(eddy_sim::action::action(9).unwrap_err().to_string(), "action index 9 is out of range (expected 0..9)");
     let s = scenario(&[], [45.0, 45.0], false);
     let mut world = World::from_scenario(&s, Mode::Compat).unwrap();
     let err = world.set_vessel_state(f64::NAN, 1.0, 0.0, 0.0).unwrap_err();
@@ -149,7 +149,7 @@ fn reset_restores_the_initial_state() {
     let first = world.observation();
     let start = (world.position(), world.heading(), world.speed(), world.velocity());
     for a in [8, 8, 2, 5] {
-        world.step(ActionIndex::new(a).unwrap());
+        world.step(eddy_sim::action::action(a).unwrap());
     }
     assert_eq!(world.reset(), first);
     assert_eq!((world.position(), world.heading(), world.speed(), world.velocity()), start);

@@ -22,7 +22,7 @@ use std::path::Path;
 use burn::tensor::Device;
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
 use eddy_core::{
-    EmbeddingTable, IqnPlanner, IqnWeights, N_ACTIONS, Observation, PAPER_TAUS, Planner, Risk, TauSource, adaptive_phi,
+    EmbeddingTable, IqnPlanner, IqnWeights, Observation, PAPER_TAUS, Planner, Risk, TauSource, adaptive_phi,
 };
 use eddy_trainer::convert::{iqn_from_core, pytorch_default_init};
 use eddy_trainer::import::import_iqn;
@@ -57,15 +57,7 @@ fn observations() -> [(&'static str, Observation); 2] {
     [("obstacle_phi_0.41", obstacle), ("open_water_phi_1", open_water)]
 }
 
-fn first_argmax(q: &[f32; N_ACTIONS]) -> usize {
-    let mut best = 0;
-    for (a, &v) in q.iter().enumerate() {
-        if v > q[best] {
-            best = a;
-        }
-    }
-    best
-}
+use eddy_trainer::learner::first_argmax;
 
 fn decision_vs_burn(c: &mut Criterion) {
     let w = weights();

@@ -11,7 +11,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use eddy_sim::scenario_file::load_eval_config;
-use eddy_sim::{ActionIndex, GenerationParams, MAX_EPISODE_STEPS, Mode, Outcome, Scenario, StartGoal, World};
+use eddy_sim::{Action, GenerationParams, MAX_EPISODE_STEPS, Mode, Outcome, Scenario, StartGoal, World};
 use serde::{Deserialize, Serialize};
 
 /// Observation as the networks see it (the f64 observation rounded to f32, as
@@ -56,9 +56,9 @@ fn to_f32(obs: &eddy_sim::Observation) -> Obs {
     out
 }
 
-fn action_index(action: usize) -> ActionIndex {
+fn action_index(action: usize) -> Action {
     // Actions come from `0..9` by construction (argmax over 9 values or a draw below 9).
-    ActionIndex::new(action.min(eddy_sim::N_ACTIONS - 1)).unwrap_or(ActionIndex::ALL[0])
+    eddy_sim::action::action(action.min(eddy_sim::N_ACTIONS - 1)).unwrap_or(Action::ALL[0])
 }
 
 /// One transition's outcome.
@@ -234,7 +234,7 @@ pub fn run_episode(scenario: &Scenario, policy: &mut dyn FnMut(&Obs) -> usize) -
         let step = world.step(action);
         result.episode_return += step.reward;
         result.steps += 1;
-        result.energy += f64::from(action.energy_cost());
+        result.energy += f64::from(action.energy());
         obs = to_f32(&step.observation);
         if step.done() {
             result.success = step.outcome == Some(Outcome::Goal);

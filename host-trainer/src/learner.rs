@@ -297,15 +297,10 @@ impl IqnLearner {
     }
 }
 
-/// Index of the first maximum.
-pub fn first_argmax(values: &[f32]) -> usize {
-    let mut best = 0;
-    for (i, &v) in values.iter().enumerate() {
-        if v > values[best] {
-            best = i;
-        }
-    }
-    best
+/// Index of the first maximum: eddy-core's argmax (what the vessel runs), and its answer to a
+/// NaN: the safe action (`eddy_core::Action::SAFE`), never an arbitrary index.
+pub fn first_argmax(values: &[f32; N_ACTIONS]) -> usize {
+    eddy_core::argmax_first(values).map_or(eddy_core::Action::SAFE.index(), eddy_core::Action::index)
 }
 
 /// The DQN learner (SB3's DQN as the authors ran it).

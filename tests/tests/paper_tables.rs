@@ -17,7 +17,7 @@ use eddy_sim::paper::{PAPER_EPISODES, PAPER_SEED, paper_row};
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerKind, TauSpec};
 use eddy_sim::protocol::{evaluate, summarise};
 use eddy_sim::weights_io::from_state_dict_json;
-use eddy_sim::{ActionIndex, MAX_EPISODE_STEPS, Mode, Stream, TestCase, World, test_case_scenarios};
+use eddy_sim::{MAX_EPISODE_STEPS, Mode, Stream, TestCase, World, test_case_scenarios};
 
 fn reference() -> PathBuf {
     std::env::var("EDDY_REFERENCE")
@@ -109,7 +109,7 @@ fn embedding_tables_change_no_bit_of_an_episode() {
                     plain.quantiles().map(|r| r.map(f32::to_bits))
                 );
                 decisions += 1;
-                let step = world.step(ActionIndex::new(a.action.index()).unwrap());
+                let step = world.step(eddy_sim::action::action(a.action.index()).unwrap());
                 obs = step.observation;
                 if step.done() {
                     break;

@@ -8,7 +8,6 @@ use eddy_core::{IqnPlanner, N_ACTIONS, Observation as CoreObservation, Planner};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use eddy_sim::action::ActionIndex;
 use eddy_sim::harness::{EpisodeRecord, LoopConfig, run_episode};
 use eddy_sim::planner_spec::LoadedPlanner;
 use eddy_sim::protocol::outcome_name;
@@ -284,7 +283,7 @@ pub fn render_distribution(
     let mut observation = world.reset();
     for k in 0..step {
         let decision = iqn.decide(&CoreObservation::from_f64(&observation));
-        let result = world.step(ActionIndex::new(decision.action.index()).map_err(err)?);
+        let result = world.step(eddy_sim::action::action(decision.action.index()).map_err(err)?);
         if result.done() {
             return Err(RenderError(format!("the episode ended after {} actions, before decision {step}", k + 1)));
         }

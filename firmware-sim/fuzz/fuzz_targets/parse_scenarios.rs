@@ -9,7 +9,7 @@
 #![no_main]
 
 use eddy_sim::scenario_file::{parse_eval_config, parse_scenario_list, parse_scenarios, scenario_list_to_string};
-use eddy_sim::{ActionIndex, Mode, World};
+use eddy_sim::{Action, Mode, World};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
@@ -30,7 +30,7 @@ fuzz_target!(|data: &[u8]| {
             for mode in [Mode::Compat, Mode::Strict] {
                 let mut world = World::from_scenario(scenario, mode).expect("a validated scenario builds a world");
                 for a in [8, 0, 4] {
-                    let _ = world.step(ActionIndex::new(a).expect("in range"));
+                    let _ = world.step(eddy_sim::action::action(a).expect("in range"));
                 }
             }
         }

@@ -11,7 +11,7 @@ use core::fmt;
 pub use flow::flow_at;
 pub use sonar::{SonarHit, VERTICAL_TOLERANCE};
 
-use crate::action::ActionIndex;
+use crate::action::Action;
 use crate::scenario::{Core, EnvConfig, InvalidScenario, N_BEAMS, Obstacle, RobotConfig, Scenario};
 use sonar::Pose;
 
@@ -359,7 +359,7 @@ impl World {
     /// [`MAX_EPISODE_STEPS`] and counts a timeout itself.
     ///
     /// Stepping after the episode ended keeps simulating, as the authors' env does.
-    pub fn step(&mut self, action: ActionIndex) -> Step {
+    pub fn step(&mut self, action: Action) -> Step {
         let a = self.robot.a[action.a_index()];
         let w = self.robot.w[action.w_index()];
         let d_before = self.distance_to_goal();
