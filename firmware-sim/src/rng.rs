@@ -5,9 +5,10 @@
 //! bits on every platform (the generator uses only integer arithmetic, and the conversion to
 //! `f64` is exact).
 //!
-//! The authors' Python code draws from numpy's MT19937 (`RandomState(seed)`); their random
-//! streams are not reproduced here. Their scenarios are reproduced by loading them from files
-//! ([`crate::scenario_file`]) instead.
+//! It is also the trainer's generator (acting, learning, initialisation): its state is public
+//! through [`Rng::state`] / [`Rng::from_state`] and serialises as `{"state": [u64; 4]}`, so a
+//! checkpoint can save and resume a stream. The authors' numpy stream (MT19937), needed only to
+//! reproduce their scenarios, is [`crate::numpy_rng::RandomState`].
 
 /// SplitMix64's increment (the golden ratio in 64-bit fixed point).
 const SPLITMIX_GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
@@ -49,28 +50,48 @@ impl SplitMix64 {
 ///   (parallel evaluation gives the same scenarios for any thread count).
 /// - [`Rng::next_f64`]: the top 53 bits scaled by 2^-53, a uniform draw from `[0, 1)` on the
 ///   grid of multiples of 2^-53.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Rng {
-    s: [u64; 4],
+    /// The 256-bit state (never all zero when seeded by this type's constructors).
+    state: [u64; 4],
 }
 
 impl Rng {
     /// A generator whose state is the first four SplitMix64 outputs of `seed`.
     pub fn seed_from_u64(seed: u64) -> Self {
         let mut sm = SplitMix64::new(seed);
-        Rng { s: [sm.next_u64(), sm.next_u64(), sm.next_u64(), sm.next_u64()] }
+        Rng { state: [sm.next_u64(), sm.next_u64(), sm.next_u64(), sm.next_u64()] }
     }
 
     /// The generator of episode `episode` of the run seeded with `seed` (see the type's docs).
     pub fn for_episode(seed: u64, episode: u64) -> Self {
         let mut from_seed = SplitMix64::new(seed);
         let mut from_episode = SplitMix64::new(episode ^ EPISODE_DOMAIN);
-        Rng { s: [from_seed.next_u64(), from_seed.next_u64(), from_episode.next_u64(), from_episode.next_u64()] }
+        Rng { state: [from_seed.next_u64(), from_seed.next_u64(), from_episode.next_u64(), from_episode.next_u64()] }
+    }
+
+    /// Stream `stream` of the run seeded with `seed` (the trainer's acting, learning and
+    /// initialisation streams: changing one never shifts another): the state is four
+    /// SplitMix64 outputs of `seed ^ stream * 0xD1B54A32D192ED03`, so stream 0 is
+    /// [`Rng::seed_from_u64`].
+    pub fn for_stream(seed: u64, stream: u64) -> Self {
+        Self::seed_from_u64(seed ^ stream.wrapping_mul(EPISODE_DOMAIN))
+    }
+
+    /// The generator with this state (as [`Rng::state`] gave it). An all-zero state would
+    /// only ever give zeros; it is replaced by `seed_from_u64(0)`'s.
+    pub fn from_state(state: [u64; 4]) -> Self {
+        if state == [0; 4] { Self::seed_from_u64(0) } else { Rng { state } }
+    }
+
+    /// The current state.
+    pub fn state(&self) -> [u64; 4] {
+        self.state
     }
 
     /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
-        let [s0, s1, s2, s3] = self.s;
+        let [s0, s1, s2, s3] = self.state;
         let result = s0.wrapping_add(s3).rotate_left(23).wrapping_add(s0);
         let t = s1 << 17;
         let mut s = [s0, s1, s2 ^ s0, s3 ^ s1];
@@ -78,8 +99,26 @@ impl Rng {
         s[0] ^= s[3];
         s[2] ^= t;
         s[3] = s[3].rotate_left(45);
-        self.s = s;
+        self.state = s;
         result
+    }
+
+    /// Uniform in `[0, 1)` with 24 random bits (every value an exact f32), like `torch.rand`.
+    pub fn next_f32(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 * (1.0 / 16_777_216.0)
+    }
+
+    /// Uniform integer in `0..n` (Lemire's multiply-shift with rejection: no bias); `n = 0` is
+    /// taken as 1.
+    pub fn below(&mut self, n: u64) -> u64 {
+        let n = n.max(1);
+        loop {
+            let m = u128::from(self.next_u64()) * u128::from(n);
+            let low = m as u64;
+            if low >= n.wrapping_neg() % n {
+                return (m >> 64) as u64;
+            }
+        }
     }
 
     /// A uniform draw from `[0, 1)` with 53 random bits.
@@ -106,7 +145,7 @@ mod tests {
     /// transcription of Vigna's `xoshiro256plusplus.c` (the first output is rotl(5, 23) + 1).
     #[test]
     fn xoshiro256pp_reference_vector() {
-        let mut rng = Rng { s: [1, 2, 3, 4] };
+        let mut rng = Rng::from_state([1, 2, 3, 4]);
         let expected = [41_943_041u64, 58_720_359, 3_588_806_011_781_223, 3_591_011_842_654_386];
         for e in expected {
             assert_eq!(rng.next_u64(), e);
@@ -122,6 +161,39 @@ mod tests {
         for e in expected {
             assert_eq!(sm.next_u64(), e);
         }
+    }
+
+    /// The trainer's streams, pinned (checkpoints of earlier runs hold them): the values the
+    /// trainer's own generator gave before it became this one.
+    #[test]
+    fn stream_reference_vectors_and_state_format() {
+        let mut a = Rng::for_stream(3, 1);
+        let v: Vec<u64> = (0..3).map(|_| a.next_u64()).collect();
+        assert_eq!(v, [8_549_854_154_096_676_224, 4_210_271_029_086_184_426, 7_321_370_070_524_069_612]);
+        let json = serde_json::to_string(&a).unwrap();
+        assert_eq!(
+            json,
+            r#"{"state":[7108693144882679398,3033104271196941131,175944750104596706,13179040773333381087]}"#
+        );
+        let back: Rng = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, a);
+        let mut b = Rng::for_stream(7, 0);
+        assert_eq!(b.next_f32().to_bits(), 1_029_882_272);
+        assert_eq!(b.below(9), 1);
+        assert_eq!(Rng::for_stream(11, 0), Rng::seed_from_u64(11));
+        assert_eq!(Rng::from_state([0; 4]), Rng::seed_from_u64(0));
+    }
+
+    #[test]
+    fn below_is_in_range_and_covers_it() {
+        let mut r = Rng::for_stream(1, 2);
+        let mut seen = [0u32; 9];
+        for _ in 0..9000 {
+            let f = r.next_f32();
+            assert!((0.0..1.0).contains(&f));
+            seen[r.below(9) as usize] += 1;
+        }
+        assert!(seen.iter().all(|&n| n > 800), "{seen:?}");
     }
 
     #[test]

@@ -39,7 +39,7 @@ fn weights() -> Box<IqnWeights> {
         Err(e) => {
             eprintln!("weights: PyTorch-default initialisation ({e})");
             let mut w = Box::new(IqnWeights::zeroed());
-            pytorch_default_init(w.as_mut(), &mut TrainRng::new(3, 0));
+            pytorch_default_init(w.as_mut(), &mut TrainRng::for_stream(3, 0));
             w
         }
     }

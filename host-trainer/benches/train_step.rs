@@ -33,7 +33,7 @@ fn config(max_grad_norm: f32) -> LearnConfig {
 fn filled_replay() -> ReplayBuffer {
     let mut replay = ReplayBuffer::new(20_000);
     let mut env = TrainEnv::new(3, Curriculum::Paper).unwrap();
-    let mut rng = TrainRng::new(3, 1);
+    let mut rng = TrainRng::for_stream(3, 1);
     for step in 0..20_000u64 {
         let obs = *env.obs();
         let action = rng.below(9) as usize;
@@ -48,7 +48,7 @@ fn filled_replay() -> ReplayBuffer {
 
 fn gradient_steps(c: &mut Criterion) {
     let replay = filled_replay();
-    let mut rng = TrainRng::new(0, 0);
+    let mut rng = TrainRng::for_stream(0, 0);
     let mut batch = Batch::default();
 
     let mut iqn_init = Box::new(IqnWeights::zeroed());
@@ -77,7 +77,7 @@ fn gradient_steps(c: &mut Criterion) {
 }
 
 fn env_steps(c: &mut Criterion) {
-    let mut rng = TrainRng::new(1, 1);
+    let mut rng = TrainRng::for_stream(1, 1);
     let mut iqn = Box::new(IqnWeights::zeroed());
     pytorch_default_init(iqn.as_mut(), &mut rng);
     let mut dqn = Box::new(DqnWeights::zeroed());

@@ -12,7 +12,7 @@ fn main() -> anyhow::Result<()> {
     let dir = std::env::args().nth(1).unwrap_or_else(|| std::env::temp_dir().display().to_string());
     let path = std::path::Path::new(&dir).join("checkpoint-cost.bin");
     let mut replay = ReplayBuffer::new(1_000_000);
-    let mut rng = TrainRng::new(0, 0);
+    let mut rng = TrainRng::for_stream(0, 0);
     let mut obs = [0.0f32; 26];
     for k in 0..1_000_000usize {
         obs.iter_mut().for_each(|v| *v = rng.next_f32());

@@ -87,7 +87,7 @@ pub fn evaluate_dqn(weights: &DqnWeights, scenarios: &[Scenario]) -> Result<Eval
 
 /// Runs a uniformly random policy (the baseline the learning tests compare against).
 pub fn evaluate_random(scenarios: &[Scenario], seed: u64) -> Result<EvalSummary> {
-    let mut rng = crate::rng::TrainRng::new(seed, 99);
+    let mut rng = crate::rng::TrainRng::for_stream(seed, 99);
     let mut results = Vec::with_capacity(scenarios.len());
     for scenario in scenarios {
         results.push(run_episode(scenario, &mut |_| rng.below(9) as usize)?);

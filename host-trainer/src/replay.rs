@@ -202,7 +202,7 @@ mod tests {
         assert_eq!(copy.dones, buffer.dones);
         assert_eq!(copy.next, buffer.next);
         let mut batch = Batch::default();
-        copy.sample(8, &mut TrainRng::new(0, 0), &mut batch);
+        copy.sample(8, &mut TrainRng::for_stream(0, 0), &mut batch);
         assert_eq!(batch.len(), 8);
         assert!(batch.rewards.iter().all(|&r| (2.0..=4.0).contains(&r)));
         assert!(ReplayBuffer::new(4).read_from(&mut bytes.as_slice()).is_err());

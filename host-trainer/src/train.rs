@@ -333,7 +333,7 @@ enum Agent {
 
 impl Agent {
     fn new(config: &TrainConfig) -> Result<Self> {
-        let mut rng = TrainRng::new(config.seed, 0);
+        let mut rng = TrainRng::for_stream(config.seed, 0);
         Ok(match config.algo {
             Algo::Iqn => {
                 let mut weights = Box::new(IqnWeights::zeroed());
@@ -538,8 +538,8 @@ impl Trainer {
             )?,
             replay: ReplayBuffer::new(config.buffer_size),
             agent: Agent::new(&config)?,
-            rng_act: TrainRng::new(config.seed, 1),
-            rng_learn: TrainRng::new(config.seed, 2),
+            rng_act: TrainRng::for_stream(config.seed, 1),
+            rng_learn: TrainRng::for_stream(config.seed, 2),
             step: 0,
             updates: 0,
             episodes: 0,

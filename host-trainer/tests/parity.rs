@@ -66,7 +66,7 @@ fn iqn_max_err(weights: &IqnWeights, cases: &[([f32; 26], [f32; K], f32)]) -> (f
 
 #[test]
 fn iqn_random_weights() {
-    let mut rng = TrainRng::new(42, 7);
+    let mut rng = TrainRng::for_stream(42, 7);
     let mut worst = (0.0f32, 0.0f32);
     for _ in 0..4 {
         let mut w = Box::new(IqnWeights::zeroed());
@@ -108,7 +108,7 @@ fn dqn_max_err(weights: &DqnWeights, observations: &[[f32; 26]]) -> (f32, f32) {
 
 #[test]
 fn dqn_random_and_authors_weights() {
-    let mut rng = TrainRng::new(5, 7);
+    let mut rng = TrainRng::for_stream(5, 7);
     let observations: Vec<[f32; 26]> = (0..64).map(|_| random_obs(&mut rng)).collect();
     let mut worst_random = (0.0f32, 0.0f32);
     for _ in 0..4 {

@@ -484,7 +484,7 @@ fn the_mean_of_snapshots_is_elementwise() {
     std::fs::create_dir_all(&root).unwrap();
     let mut a = Box::new(IqnWeights::zeroed());
     let mut b = Box::new(IqnWeights::zeroed());
-    let mut rng = eddy_trainer::rng::TrainRng::new(1, 0);
+    let mut rng = eddy_trainer::rng::TrainRng::for_stream(1, 0);
     eddy_trainer::convert::pytorch_default_init(a.as_mut(), &mut rng);
     eddy_trainer::convert::pytorch_default_init(b.as_mut(), &mut rng);
     let paths = [root.join("a.eddy"), root.join("b.eddy")];
