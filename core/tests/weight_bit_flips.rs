@@ -1,14 +1,20 @@
 //! Every single-bit flip of a real weight file's header, and of a sample of its payload, is
 //! refused; the destination stays untouched.
 //!
-//! "Real" = the encoder's output for seeded random weights of a trained network's scale
-//! (the authors' weights are not committed; set `EDDY_FLIP_FILE=/path/file.eddy` to run the
-//! same checks on any other weight file, e.g. one converted from `shared/reference`).
+//! Three files: the encoder's output for seeded random weights of a trained network's scale
+//! (IQN and DQN), and the authors' trained IQN and DQN, converted at test time from their
+//! JSON state dicts in `../shared/reference/` (`EDDY_IQN_WEIGHTS_JSON`,
+//! `EDDY_DQN_WEIGHTS_JSON` override the paths; the weights are never committed). Set
+//! `EDDY_FLIP_FILE=/path/file.eddy` to run the same checks on any other weight file instead
+//! of the authors'.
 //! The header is everything before the payload's first byte: magic, version, architecture,
 //! shapes, payload length, CRC-32, and the payload's length prefix.
 
 use eddy_core::weights::{DecodeError, NetworkWeights, decode_into, encode_into, inspect};
 use eddy_core::{Architecture, DqnWeights, IqnWeights, Xoshiro128pp};
+
+#[allow(dead_code)]
+mod reference;
 
 /// Payload bits sampled per file (distinct positions, seeded).
 const PAYLOAD_SAMPLES: usize = 1500;
@@ -80,6 +86,10 @@ fn flip_all<W: NetworkWeights + PartialEq + Clone>(file: &[u8], zeroed: fn() -> 
         bad[bit / 8] ^= 1 << (bit % 8);
     }
     assert_eq!(bad, file);
+    // What was flipped follows from the file: every header bit, the sample of payload bits.
+    assert_eq!(tally.header_bits, 8 * payload_start);
+    assert_eq!(tally.payload_bits, PAYLOAD_SAMPLES.min(payload_bits));
+    assert_eq!(tally.by_error.values().sum::<usize>(), tally.header_bits + tally.payload_bits + 2);
     tally
 }
 
@@ -100,18 +110,27 @@ fn every_header_bit_and_sampled_payload_bits_of_a_dqn_file_are_refused() {
     println!("DQN file of {} bytes: {tally:?}", file.len());
 }
 
-/// The same on a file given at run time (e.g. the authors' weights converted with
-/// `eddy-sim weights import-json`); skipped when `EDDY_FLIP_FILE` is unset.
-#[test]
-fn every_header_bit_of_a_given_file_is_refused() {
-    let Some(path) = std::env::var_os("EDDY_FLIP_FILE") else {
-        return;
-    };
-    let file = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.to_string_lossy()));
-    let tally = match inspect(&file).unwrap().architecture {
-        Some(Architecture::Iqn) => flip_all(&file, IqnWeights::zeroed, 3),
-        Some(Architecture::Dqn) => flip_all(&file, DqnWeights::zeroed, 4),
+fn flip_any(file: &[u8]) -> Tally {
+    match inspect(file).expect("a weight file").architecture {
+        Some(Architecture::Iqn) => flip_all(file, IqnWeights::zeroed, 3),
+        Some(Architecture::Dqn) => flip_all(file, DqnWeights::zeroed, 4),
         other => panic!("{other:?}"),
-    };
-    println!("{}: {tally:?}", path.to_string_lossy());
+    }
+}
+
+/// The same on trained weights: the authors' IQN and DQN, converted and encoded here (what
+/// `eddy-sim weights import-json` writes), or the file in `EDDY_FLIP_FILE` instead.
+#[test]
+fn every_header_bit_of_the_authors_files_or_a_given_file_is_refused() {
+    if let Some(path) = std::env::var_os("EDDY_FLIP_FILE") {
+        let file = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.to_string_lossy()));
+        println!("{}: {:?}", path.to_string_lossy(), flip_any(&file));
+        return;
+    }
+    for (name, file) in [
+        ("authors' IQN", encoded(reference::authors_iqn().as_ref())),
+        ("authors' DQN", encoded(reference::authors_dqn().as_ref())),
+    ] {
+        println!("{name}, {} bytes: {:?}", file.len(), flip_any(&file));
+    }
 }
