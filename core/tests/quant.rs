@@ -1,34 +1,19 @@
 //! The quantised IQN path (feature `quant`) against the f32 network on the authors' golden
 //! observations: how far its Q values move and whether the greedy action changes.
-#![cfg(feature = "quant")]
+//! Built only with `--features quant` (`required-features` in Cargo.toml).
 
 use eddy_core::quant::{QDense, QuantIqnPlanner, QuantIqnWeights};
 use eddy_core::{Fallback, dense::Dense};
-use eddy_core::{IqnPlanner, IqnWeights, NetworkWeights, Observation, Planner, Risk, TauSource};
-use serde_json::Value;
+use eddy_core::{IqnPlanner, IqnWeights, Observation, Planner, Risk, TauSource};
 
 // The observations of the benchmarks and of the firmware's `profile_decide`.
 #[allow(dead_code)]
 #[path = "../benches/support/mod.rs"]
 mod support;
 
-fn load(file: &str) -> Value {
-    let path = format!("{}/../../shared/reference/{file}", env!("CARGO_MANIFEST_DIR"));
-    serde_json::from_str(&std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"))).unwrap()
-}
-
-fn f32s(v: &Value) -> Vec<f32> {
-    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect()
-}
-
-fn authors_iqn() -> Box<IqnWeights> {
-    let json = load("iqn_seed3/iqn_seed3_weights.json");
-    let mut w = Box::new(IqnWeights::zeroed());
-    for spec in IqnWeights::TENSORS {
-        w.set_tensor(spec.name, &f32s(&json[spec.name]["data"])).unwrap();
-    }
-    w
-}
+#[allow(dead_code)]
+mod reference;
+use reference::{authors_iqn, f32s, load_json, load_json_at, load_state_dict};
 
 /// Measured on the 40 golden observations x 4 risk settings: max |dQ| 0.2436 (Q up to about
 /// 110), rounded up; every first-max action the same.
@@ -39,9 +24,11 @@ fn quantised_planner_stays_close_to_the_f32_network() {
     let w = authors_iqn();
     let mut q = Box::new(QuantIqnWeights::zeroed());
     q.quantize_from(&w);
-    let golden = load("golden_forward.json");
+    let golden = load_json("EDDY_GOLDEN_FORWARD", "golden_forward.json");
+    let observations = golden["observations"].as_array().expect("observations");
+    assert!(!observations.is_empty(), "a golden file without observations checks nothing");
     let (mut cases, mut same, mut max_dq) = (0, 0, 0.0f32);
-    for o in golden["observations"].as_array().unwrap() {
+    for o in observations {
         let v = f32s(&o["obs_float32"]);
         let obs = Observation::from_array(&v.try_into().unwrap());
         for risk in [Risk::Adaptive, Risk::Fixed(1.0), Risk::Fixed(0.5), Risk::Fixed(0.25)] {
@@ -107,7 +94,11 @@ fn quantised_planner_answers_bad_input_like_the_f32_one() {
 /// values are pinned here, so a change of the quantised arithmetic shows.
 #[test]
 fn quantised_bits_for_the_board_comparison() {
-    let w = authors_iqn();
+    // The board's bits belong to the authors' seed-3 IQN: read it at its public place,
+    // whatever EDDY_IQN_WEIGHTS_JSON points the other tests at.
+    let path = format!("{}/../../shared/reference/{}", env!("CARGO_MANIFEST_DIR"), reference::IQN_WEIGHTS.1);
+    let mut w = Box::new(IqnWeights::zeroed());
+    load_state_dict(&load_json_at(&path, ""), w.as_mut());
     let mut q = Box::new(QuantIqnWeights::zeroed());
     q.quantize_from(&w);
     let (obstacle, open) = (support::obstacle_observation(), support::open_water_observation());
