@@ -13,8 +13,6 @@
 
 use eddy_core::crc32::Crc32;
 
-use crate::cobs;
-
 /// The sync byte: it ends every frame and never occurs inside one.
 pub const DELIMITER: u8 = 0x00;
 /// Largest payload of any message.
@@ -26,7 +24,7 @@ pub const CRC_LEN: usize = 4;
 /// Largest body (header, payload, CRC) before encoding.
 pub const MAX_BODY: usize = HEADER_LEN + MAX_PAYLOAD + CRC_LEN;
 /// Largest frame on the wire, delimiter included. A buffer of this size holds any frame.
-pub const MAX_FRAME: usize = cobs::max_encoded_len(MAX_BODY) + 1;
+pub const MAX_FRAME: usize = cobs::max_encoding_length(MAX_BODY) + 1;
 
 /// A frame that passed every check: its payload is exactly what was sent.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -49,7 +47,7 @@ pub enum FrameError {
     /// Too short for a header and CRC, the length field disagrees with the bytes received,
     /// or more bytes than any frame has arrived before a delimiter.
     BadLength,
-    /// Not valid COBS (a code byte points past the end).
+    /// Not valid COBS (a code byte points past the end of the frame).
     BadEncoding,
 }
 
@@ -73,7 +71,7 @@ pub fn encode_frame(kind: u8, seq: u16, payload: &[u8], out: &mut [u8]) -> Resul
     let mut crc = Crc32::new();
     crc.update(body.get(..n).ok_or(FrameTooLong)?);
     body.get_mut(n..n + CRC_LEN).ok_or(FrameTooLong)?.copy_from_slice(&crc.finish().to_le_bytes());
-    let encoded = cobs::encode(body.get(..n + CRC_LEN).ok_or(FrameTooLong)?, out).ok_or(FrameTooLong)?;
+    let encoded = cobs::try_encode(body.get(..n + CRC_LEN).ok_or(FrameTooLong)?, out).map_err(|_| FrameTooLong)?;
     *out.get_mut(encoded).ok_or(FrameTooLong)? = DELIMITER;
     Ok(encoded + 1)
 }
@@ -137,10 +135,14 @@ impl Parser {
             return None;
         }
         let raw = self.raw.get(..len).unwrap_or(&[]);
+        // `raw` is never empty and holds no zero byte, so the crate's decoder reads all of it
+        // (it would stop early only at a zero) and ends it as if a delimiter followed.
         let decoded = match cobs::decode(raw, &mut self.body) {
             Ok(n) => n,
-            Err(cobs::CobsError::Overflow) => return Some(Err(FrameError::BadLength)),
-            Err(cobs::CobsError::Invalid) => return Some(Err(FrameError::BadEncoding)),
+            Err(cobs::DecodeError::TargetBufTooSmall) => return Some(Err(FrameError::BadLength)),
+            Err(cobs::DecodeError::InvalidFrame { .. } | cobs::DecodeError::EmptyFrame) => {
+                return Some(Err(FrameError::BadEncoding));
+            }
         };
         Some(parse_body(self.body.get(..decoded).unwrap_or(&[])))
     }
@@ -268,6 +270,48 @@ mod tests {
         }
         assert_eq!(feed(&mut parser, &[0]), Some(Err(FrameError::BadLength)));
         assert_eq!(parser.push(0), None, "empty frames are ignored");
+    }
+
+    /// What the link relies on from the `cobs` crate (0.3), for every body size a frame has:
+    /// no zero in the encoding, within `MAX_FRAME`, decoded back exactly; a code byte that
+    /// points past the end is an error; a body larger than `MAX_BODY` is refused.
+    #[test]
+    fn cobs_crate_contract() {
+        let mut encoded = [0u8; MAX_FRAME];
+        let mut decoded = [0u8; MAX_BODY];
+        for n in HEADER_LEN + CRC_LEN..=MAX_BODY {
+            for pattern in [0u8, 1, 0xFF] {
+                let body: [u8; MAX_BODY] = core::array::from_fn(|i| if pattern == 1 { (i % 7) as u8 } else { pattern });
+                let len = cobs::try_encode(&body[..n], &mut encoded).unwrap();
+                assert!(len < MAX_FRAME && !encoded[..len].contains(&0), "body of {n}");
+                assert_eq!(cobs::decode(&encoded[..len], &mut decoded), Ok(n));
+                assert_eq!(&decoded[..n], &body[..n]);
+            }
+        }
+        let mut out = [0u8; 8];
+        assert_eq!(cobs::try_encode(&[0x11, 0x22, 0x00, 0x33], &mut out), Ok(5));
+        assert_eq!(&out[..5], &[3, 0x11, 0x22, 2, 0x33]);
+        assert!(cobs::try_encode(&[1, 2, 3], &mut out[..3]).is_err());
+        assert!(matches!(cobs::decode(&[5, 1, 2], &mut out), Err(cobs::DecodeError::InvalidFrame { .. })));
+        assert!(matches!(cobs::decode(&[0xFF; 3], &mut out), Err(cobs::DecodeError::InvalidFrame { .. })));
+        assert_eq!(
+            cobs::decode(&[9, 1, 2, 3, 4, 5, 6, 7, 8], &mut out[..4]),
+            Err(cobs::DecodeError::TargetBufTooSmall)
+        );
+        // Through the parser: a truncated code is a bad encoding; the longest raw frame the
+        // parser holds (MAX_FRAME bytes, one code byte) decodes to one byte more than
+        // MAX_BODY: a bad length.
+        let mut parser = Parser::new();
+        assert_eq!(feed(&mut parser, &[5, 1, 2, 0]), Some(Err(FrameError::BadEncoding)));
+        let mut wire = [0x55u8; MAX_FRAME + 1];
+        wire[0] = MAX_FRAME as u8;
+        wire[MAX_FRAME] = DELIMITER;
+        assert_eq!(cobs::decode(&wire[..MAX_FRAME], &mut decoded), Err(cobs::DecodeError::TargetBufTooSmall));
+        assert_eq!(feed(&mut parser, &wire), Some(Err(FrameError::BadLength)));
+        // Too long and truncated at once (code 0xFF, 130 bytes): the crate runs out of room
+        // first, so a bad length.
+        wire[0] = 0xFF;
+        assert_eq!(feed(&mut parser, &wire), Some(Err(FrameError::BadLength)));
     }
 
     #[test]

@@ -3,8 +3,9 @@
 //! `#![no_std]`, no allocator, no `unsafe`, no panics on any input: the same code runs in the
 //! firmware and on the host. Layers, in the order the bytes flow:
 //!
-//! 1. [`cobs`]: byte stuffing, so that `0x00` ([`DELIMITER`]) only ever ends a frame. A
-//!    receiver joining mid-stream, or hit by garbage, is back in step at the next delimiter.
+//! 1. COBS byte stuffing (the [`cobs`] crate, the one postcard uses), so that `0x00`
+//!    ([`DELIMITER`]) only ever ends a frame. A receiver joining mid-stream, or hit by
+//!    garbage, is back in step at the next delimiter.
 //! 2. [`frame`]: a body of type, sequence number, length, payload and CRC-32
 //!    ([`encode_frame`], [`parse_body`]); [`Parser`], the streaming receiver that turns any
 //!    byte sequence into frames or [`FrameError`]s; [`SeqCheck`] for lost frames.
@@ -37,7 +38,6 @@
 #![forbid(unsafe_code)]
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing))]
 
-pub mod cobs;
 pub mod frame;
 pub mod message;
 
