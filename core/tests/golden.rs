@@ -10,10 +10,12 @@ use eddy_core::{
 };
 use serde_json::Value;
 
-/// Q values (IQN and DQN): the 1e-4 absolute. Measured: IQN 3.1e-5, DQN 1.26e-4.
+/// Q values (IQN): the 1e-4 absolute. Measured: 3.1e-5 with libm's `cosf`, 4.6e-5
+/// with eddy-core's Cephes cosine (2026-12-15).
 const Q_TOLERANCE: f32 = 1e-4;
 /// Per-quantile values of the IQN, and the DQN's Q values: 1.25e-4 / 1.5e-4 absolute, the
-/// measured maxima (1.07e-4 / 1.26e-4 on values up to 217) rounded up. torch's float32
+/// measured maxima (1.07e-4 / 1.26e-4 on values up to 217) rounded up; on 2026-12-15, with the
+/// Cephes cosine and the compensated DQN sums, 1.20e-4 / 1.37e-4. torch's float32
 /// kernels round differently from any fixed order; the authors' README measures 2.3e-4
 /// between torch and an exact float64 port. No summation order without FMA got the DQN
 /// under 1e-4 (figures in the eddy-core closing note).
