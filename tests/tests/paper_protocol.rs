@@ -3,38 +3,45 @@
 //! weights converted to eddy-core's format at test time, compat mode.
 //!
 //! - Deterministic planners (DQN, APF, BA, IQN with the paper's fixed taus at adaptive phi and
-//!   phi 0.25, 0.5, 0.75, 1.0): per scenario the same outcome and step count in >= 98 % of
-//!   the episodes of each planner; differing scenarios are listed.
+//!   phi 0.25, 0.5, 0.75, 1.0): every episode ends with the authors' outcome after the
+//!   authors' number of actions, and takes the authors' action sequence, except where the
+//!   sequences part at an exact f32 tie of eddy-core's Q values (the first maximum wins in
+//!   eddy-core; torch's other rounding may break the tie the other way). Such ties are found
+//!   in the data (the decision where the sequences first differ is replayed and its Q values
+//!   compared), never listed by scenario.
 //! - IQN with random taus: success rates agree statistically, |p_ours - p_authors| <=
 //!   3 sqrt(p (1 - p) (1/n_ours + 1/n_authors)), with p_ours pooled over RANDOM_SEEDS seeds.
 //!
-//! `EDDY_PAPER_PROTOCOL` overrides the folder; `EDDY_FIDELITY_REPORT=FILE` writes the
-//! side-by-side table (RESULTS.md is made from it).
+//! `EDDY_PAPER_PROTOCOL` overrides the scenario and results folder, `EDDY_REFERENCE` the folder
+//! of the authors' weights; `EDDY_FIDELITY_REPORT=FILE` writes the side-by-side table
+//! (RESULTS.md is made from it).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use eddy_core::{DqnWeights, IqnWeights};
+use eddy_core::{DqnWeights, IqnWeights, Observation};
 use eddy_sim::harness::LoopConfig;
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerKind, TauSpec};
 use eddy_sim::protocol::{EpisodeResult, evaluate};
 use eddy_sim::scenario_file::load_scenarios;
 use eddy_sim::weights_io::from_state_dict_json;
-use eddy_sim::{Mode, Outcome};
+use eddy_sim::{Mode, Outcome, World};
 use serde_json::Value;
 
 const RANDOM_SEEDS: u64 = 4;
 
 fn reference() -> PathBuf {
-    std::env::var("EDDY_PAPER_PROTOCOL")
+    std::env::var("EDDY_REFERENCE")
         .map(PathBuf::from)
         .unwrap_or_else(|_| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference")))
 }
 
 fn protocol_dir() -> PathBuf {
-    std::env::var("EDDY_PAPER_PROTOCOL").map(PathBuf::from).unwrap_or_else(|_| reference().join("paper_protocol"))
+    std::env::var("EDDY_PAPER_PROTOCOL").map(PathBuf::from).unwrap_or_else(|_| {
+        PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference/paper_protocol"))
+    })
 }
 
 fn read(path: PathBuf) -> String {
@@ -92,6 +99,29 @@ fn run(planners: &[LoadedPlanner], case: &str) -> Vec<EpisodeResult> {
     evaluate(planners, &set.scenarios, Mode::Compat, &LoopConfig::default(), 2, &|_| {}).unwrap()
 }
 
+/// Where our action sequence first differs from the authors', replays our episode up to that
+/// decision and returns the Q gap between our action and theirs (None: no Q values, or the
+/// sequences do not part).
+fn gap_where_sequences_part(
+    planner: &LoadedPlanner,
+    case: &str,
+    scenario: usize,
+    ours: &[u8],
+    theirs: &[u8],
+) -> Option<f32> {
+    let k = ours.iter().zip(theirs).position(|(a, b)| a != b)?;
+    let set = load_scenarios(protocol_dir().join(format!("scenarios_{case}.json"))).unwrap();
+    let mut world = World::from_scenario(&set.scenarios[scenario], Mode::Compat).unwrap();
+    let mut instance = planner.instantiate(scenario as u64).unwrap();
+    let mut obs = world.reset();
+    for &a in &ours[..k] {
+        instance.decide(&Observation::from_f64(&obs));
+        obs = world.step(eddy_sim::action(usize::from(a)).unwrap()).observation;
+    }
+    let q = instance.decide(&Observation::from_f64(&obs)).q_values?;
+    Some(q[usize::from(ours[k])] - q[usize::from(theirs[k])])
+}
+
 fn success(map: &BTreeMap<usize, (Outcome, u32)>) -> (usize, usize) {
     (map.values().filter(|(o, _)| *o == Outcome::Goal).count(), map.len())
 }
@@ -118,6 +148,7 @@ fn deterministic_planners_match_the_authors_episode_by_episode() {
     let loaded: Vec<LoadedPlanner> = planners.iter().map(|(p, _)| p.clone()).collect();
     let mut report = String::new();
     let mut failures = Vec::new();
+    let mut ties = Vec::new();
     let _ = writeln!(
         report,
         "| case | planner | episodes | same outcome and steps | same action sequence | success ours / authors | differing scenarios |"
@@ -133,8 +164,19 @@ fn deterministic_planners_match_the_authors_episode_by_episode() {
             let mut same_actions = 0;
             for r in &mine {
                 let (o, s) = theirs[&r.scenario];
-                if authors.actions[*key].get(&r.scenario) == Some(&r.record.actions) {
+                let their_actions = &authors.actions[*key][&r.scenario];
+                if their_actions == &r.record.actions {
                     same_actions += 1;
+                } else {
+                    match gap_where_sequences_part(planner, case, r.scenario, &r.record.actions, their_actions) {
+                        Some(gap) if gap == 0.0 => {
+                            ties.push(format!("{case} {} scenario {}", planner.spec.text, r.scenario))
+                        }
+                        gap => failures.push(format!(
+                            "{case} {} scenario {}: another action sequence, not at an f32 tie (Q gap {gap:?})",
+                            planner.spec.text, r.scenario
+                        )),
+                    }
                 }
                 if (r.record.outcome, r.record.steps) != (o, s) {
                     differing.push(format!(
@@ -156,8 +198,13 @@ fn deterministic_planners_match_the_authors_episode_by_episode() {
                 their_success as f64 / n as f64,
                 if differing.is_empty() { "-".to_owned() } else { differing.join("; ") }
             );
-            if (agree as f64) < 0.98 * mine.len() as f64 {
-                failures.push(format!("{case} {}: {agree}/{} agree", planner.spec.text, mine.len()));
+            if agree != mine.len() || mine.len() != theirs.len() {
+                failures.push(format!(
+                    "{case} {}: {agree} of {} episodes ({} in the authors' file) agree",
+                    planner.spec.text,
+                    mine.len(),
+                    theirs.len()
+                ));
             }
         }
     }
@@ -165,7 +212,8 @@ fn deterministic_planners_match_the_authors_episode_by_episode() {
     if let Ok(path) = std::env::var("EDDY_FIDELITY_REPORT") {
         std::fs::write(&path, &report).unwrap();
     }
-    assert!(failures.is_empty(), "below 98 % agreement: {failures:?}\n{report}");
+    eprintln!("action sequences that part at an exact f32 tie of Q: {ties:?}");
+    assert!(failures.is_empty(), "episodes that differ from the authors': {failures:#?}\n{report}");
 }
 
 #[test]
