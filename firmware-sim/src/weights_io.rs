@@ -25,6 +25,8 @@ pub enum WeightsError {
         /// Why.
         source: DecodeError,
     },
+    /// Encoded weights did not decode to the same bits ([`encode_verified`]).
+    RoundTrip,
     /// The JSON state dict is not what the architecture needs.
     StateDict {
         /// The file.
@@ -43,6 +45,9 @@ impl fmt::Display for WeightsError {
             WeightsError::Decode { path, source } => write!(f, "{path}: {source}"),
             WeightsError::StateDict { path, tensor, expected } => {
                 write!(f, "{path}: tensor `{tensor}`: expected {expected}")
+            }
+            WeightsError::RoundTrip => {
+                write!(f, "the encoded weights decode to other values (eddy-core's encoder and decoder disagree)")
             }
         }
     }
@@ -130,28 +135,62 @@ pub fn import_json(path: &Path, arch: Architecture) -> Result<Vec<u8>, WeightsEr
         .map_err(|source| WeightsError::Io { path: path.display().to_string(), source })?;
     let name = path.display().to_string();
     match arch {
-        Architecture::Dqn => Ok(encode(from_state_dict_json(&text, &name, DqnWeights::zeroed)?.as_ref())),
-        _ => Ok(encode(from_state_dict_json(&text, &name, IqnWeights::zeroed)?.as_ref())),
+        Architecture::Dqn => encode_verified(
+            from_state_dict_json(&text, &name, DqnWeights::zeroed)?.as_ref(),
+            &mut Box::new(DqnWeights::zeroed()),
+        ),
+        _ => encode_verified(
+            from_state_dict_json(&text, &name, IqnWeights::zeroed)?.as_ref(),
+            &mut Box::new(IqnWeights::zeroed()),
+        ),
     }
 }
 
-/// The `.eddy` bytes of some weights.
-pub fn encode<W: NetworkWeights>(weights: &W) -> Vec<u8> {
+/// The `.eddy` bytes of some weights, checked by decoding them back into `scratch` and
+/// comparing every parameter's bits (what eddy-sim's importer and the trainer's exports
+/// write). Fails only if eddy-core's encoder and decoder disagree.
+pub fn encode_verified<W: NetworkWeights>(weights: &W, scratch: &mut W) -> Result<Vec<u8>, WeightsError> {
+    let fail = |source| WeightsError::Decode { path: "(encoded in memory)".to_owned(), source };
     let mut buf = vec![0u8; W::ENCODED_LEN_MAX];
-    // ENCODED_LEN_MAX always suffices, so this cannot fail; an empty result would be refused
-    // by every decoder anyway.
-    let len = encode_into(weights, &mut buf).unwrap_or(0);
+    // ENCODED_LEN_MAX always suffices (eddy-core's bound); a failure is a disagreement.
+    let len = encode_into(weights, &mut buf).map_err(|_| WeightsError::RoundTrip)?;
     buf.truncate(len);
-    buf
+    decode_into(&buf, scratch).map_err(fail)?;
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    weights.for_each_param(&mut |v| a.push(v.to_bits()));
+    scratch.for_each_param(&mut |v| b.push(v.to_bits()));
+    if a != b {
+        return Err(WeightsError::RoundTrip);
+    }
+    Ok(buf)
 }
 
-/// Writes bytes to `path` atomically (temporary file, fsync, rename).
+/// Writes `path` atomically: a temporary file next to it, filled by `write` and fsynced, renamed
+/// over `path`, then the directory fsynced (where the filesystem supports it) so that the
+/// rename survives a power cut. A reader sees the old file or the new one, never a part.
+pub fn write_atomic_with(
+    path: &Path,
+    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    use std::io::Write as _;
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp"));
+    let file = std::fs::File::create(&tmp)?;
+    let mut out = std::io::BufWriter::with_capacity(1 << 20, file);
+    write(&mut out)?;
+    out.flush()?;
+    let file = out.into_inner().map_err(|e| e.into_error())?;
+    file.sync_all()?;
+    std::fs::rename(&tmp, path)?;
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
+/// Writes bytes to `path` atomically ([`write_atomic_with`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WeightsError> {
-    use std::io::Write;
-    let io = |source| WeightsError::Io { path: path.display().to_string(), source };
-    let tmp = path.with_extension("tmp");
-    let mut file = std::fs::File::create(&tmp).map_err(io)?;
-    file.write_all(bytes).map_err(io)?;
-    file.sync_all().map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    write_atomic_with(path, |out| out.write_all(bytes))
+        .map_err(|source| WeightsError::Io { path: path.display().to_string(), source })
 }

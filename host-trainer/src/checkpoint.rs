@@ -60,18 +60,26 @@ fn section(out: &mut impl Write, bytes: &[u8]) -> std::io::Result<()> {
     out.write_all(bytes)
 }
 
-/// Writes `path` atomically (temp file, fsync, rename, fsync of the directory).
+/// Writes `path` atomically (temp file, fsync, rename, fsync of the directory): eddy-sim's
+/// `weights_io::write_atomic_with`, the one atomic writer of the workspace.
 pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp"));
-    write_synced(&tmp, write)?;
-    fs::rename(&tmp, path).with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
-    sync_dir(dir);
-    Ok(())
+    let mut failure = None;
+    let written = eddy_sim::weights_io::write_atomic_with(path, |out| {
+        write(out).map_err(|e| {
+            let message = format!("{e:#}");
+            failure = Some(e);
+            std::io::Error::other(message)
+        })
+    });
+    match (written, failure) {
+        (Ok(()), _) => Ok(()),
+        (Err(_), Some(e)) => Err(e.context(format!("writing {}", path.display()))),
+        (Err(e), None) => Err(anyhow::Error::new(e).context(format!("cannot write {}", path.display()))),
+    }
 }
 
-/// Creates `path`, fills it with `write` and fsyncs it.
+/// Creates `path`, fills it with `write` and fsyncs it (the first step of the rotation below,
+/// whose two renames `write_atomic` does not do).
 fn write_synced(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
     let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
     let mut out = BufWriter::with_capacity(1 << 20, file);

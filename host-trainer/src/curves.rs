@@ -14,9 +14,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, anyhow, bail};
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 
-use crate::eval::EvalSummary;
+use crate::eval::{EvalSummary, mean_se};
 use crate::train::{Algo, EvalRecord, TrainConfig, ValidationRecord, config_path, read_eval_log, read_validation_log};
 
 /// One curve: label and, per step, the values of every seed.
@@ -35,16 +34,6 @@ pub struct Curve {
     pub validation_tc2: Vec<(u64, f64, f64)>,
     /// Seeds in the mean.
     pub seeds: usize,
-}
-
-fn mean_se(values: &[f64]) -> (f64, f64) {
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    if values.len() < 2 {
-        return (mean, 0.0);
-    }
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
-    (mean, (var / n).sqrt())
 }
 
 fn curve(label: String, runs: &[Vec<EvalRecord>], pick: fn(&EvalRecord) -> Option<&EvalSummary>) -> Option<Curve> {
@@ -172,24 +161,7 @@ pub fn load_curves(dirs: &[PathBuf]) -> Result<Vec<Curve>> {
 }
 
 fn register_font() -> Result<()> {
-    let mut candidates: Vec<PathBuf> = std::env::var_os("EDDY_FONT").map(PathBuf::from).into_iter().collect();
-    for p in [
-        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-        "/usr/share/fonts/TTF/DejaVuSans.ttf",
-        "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-        "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
-    ] {
-        candidates.push(p.into());
-    }
-    for path in &candidates {
-        if let Ok(bytes) = std::fs::read(path) {
-            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-            plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
-                .map_err(|_| anyhow!("{}: not a usable TrueType font", path.display()))?;
-            return Ok(());
-        }
-    }
-    bail!("no TrueType font found for the plot's text (tried {candidates:?}); set EDDY_FONT to a .ttf file")
+    eddy_plot::register_font().map_err(|e| anyhow!(e))
 }
 
 /// Distinguishable line colours (the "tab10" palette).

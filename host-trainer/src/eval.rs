@@ -8,6 +8,18 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::{EpisodeResult, run_episode};
 
+/// Mean and standard error of the mean (sample standard deviation / sqrt(n); 0 for fewer
+/// than two values, NaN mean for none): the one such helper of the trainer.
+pub fn mean_se(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    if values.len() < 2 {
+        return (mean, 0.0);
+    }
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, (var / n).sqrt())
+}
+
 /// Summary of one policy over a scenario set.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EvalSummary {
@@ -38,11 +50,10 @@ impl EvalSummary {
     /// Summarises episode results.
     pub fn from_results(results: &[EpisodeResult]) -> Self {
         let n = results.len().max(1) as f64;
-        let mean = results.iter().map(|r| r.episode_return).sum::<f64>() / n;
-        let var = if results.len() > 1 {
-            results.iter().map(|r| (r.episode_return - mean).powi(2)).sum::<f64>() / (n - 1.0)
+        let (mean, return_se) = if results.is_empty() {
+            (0.0, 0.0)
         } else {
-            0.0
+            mean_se(&results.iter().map(|r| r.episode_return).collect::<Vec<_>>())
         };
         let wins: Vec<&EpisodeResult> = results.iter().filter(|r| r.success).collect();
         let over_wins = |f: fn(&EpisodeResult) -> f64| {
@@ -53,7 +64,7 @@ impl EvalSummary {
         EvalSummary {
             episodes: results.len(),
             return_mean: mean,
-            return_se: (var / n).sqrt(),
+            return_se,
             success_rate: success,
             success_se: (success * (1.0 - success) / n).sqrt(),
             out_of_bounds_rate: rate(Outcome::OutOfBounds),

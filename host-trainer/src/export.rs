@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow, bail};
-use eddy_core::{DqnWeights, IqnWeights, NetworkWeights, decode_into, encode_into};
+use eddy_core::{DqnWeights, IqnWeights, NetworkWeights};
 use serde::Serialize;
 use sha2::{Digest, Sha256};
 
@@ -11,19 +11,10 @@ use crate::checkpoint::{self, write_atomic};
 use crate::learner::{DqnLearner, IqnLearner, TargetRule};
 use crate::train::{Algo, EvalRecord, Meta, TrainConfig};
 
-/// Encodes weights into eddy-core's format and checks that they decode to the same bits.
+/// Encodes weights into eddy-core's format and checks that they decode to the same bits
+/// (eddy-sim's `weights_io::encode_verified`, the one encoder of the workspace).
 pub fn encode<W: NetworkWeights>(weights: &W, decoded: &mut W) -> Result<Vec<u8>> {
-    let mut buf = vec![0u8; W::ENCODED_LEN_MAX];
-    let len = encode_into(weights, &mut buf).map_err(|e| anyhow!("encoding weights: {e}"))?;
-    buf.truncate(len);
-    decode_into(&buf, decoded).map_err(|e| anyhow!("the encoded weights do not decode: {e}"))?;
-    let (mut a, mut b) = (Vec::new(), Vec::new());
-    weights.for_each_param(&mut |v| a.push(v.to_bits()));
-    decoded.for_each_param(&mut |v| b.push(v.to_bits()));
-    if a != b {
-        bail!("the encoded weights decode to different values");
-    }
-    Ok(buf)
+    eddy_sim::weights_io::encode_verified(weights, decoded).map_err(|e| anyhow!("{e}"))
 }
 
 /// Writes encoded weights to `path` atomically and returns their SHA-256 (hex).
@@ -31,7 +22,7 @@ pub fn write_weight_file(path: &Path, bytes: &[u8]) -> Result<String> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    write_atomic(path, |out| Ok(out.write_all(bytes)?))?;
+    eddy_sim::weights_io::write_atomic(path, bytes).map_err(|e| anyhow!("{e}"))?;
     Ok(sha256_hex(bytes))
 }
 

@@ -30,29 +30,9 @@ fn err(e: impl std::fmt::Display) -> RenderError {
     RenderError(e.to_string())
 }
 
-/// Registers a TrueType font as plotters' "sans-serif" (plotters' ab_glyph backend has no
-/// system font lookup). Looks in `EDDY_FONT`, then the usual DejaVu and Liberation paths.
+/// Registers the pictures' font ([`eddy_plot::register_font`]).
 pub fn register_font() -> Result<(), RenderError> {
-    static DONE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
-    DONE.get_or_init(|| {
-        let candidates = [
-            std::env::var("EDDY_FONT").unwrap_or_default(),
-            "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf".into(),
-            "/usr/share/fonts/TTF/DejaVuSans.ttf".into(),
-            "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf".into(),
-        ];
-        for path in candidates.iter().filter(|p| !p.is_empty()) {
-            if let Ok(bytes) = std::fs::read(path) {
-                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
-                    return Ok(());
-                }
-            }
-        }
-        Err("no TrueType font found: install fonts-dejavu-core or set EDDY_FONT=/path/to/font.ttf".into())
-    })
-    .clone()
-    .map_err(RenderError)
+    eddy_plot::register_font().map_err(RenderError)
 }
 
 /// A perceptually ordered colour map (viridis, 5 anchors, linear in between).
