@@ -27,6 +27,15 @@ pub enum WeightsError {
     },
     /// Encoded weights did not decode to the same bits ([`encode_verified`]).
     RoundTrip,
+    /// The file holds another network than the one asked for.
+    Architecture {
+        /// The file.
+        path: String,
+        /// What was asked for.
+        expected: Architecture,
+        /// What the file holds.
+        found: Architecture,
+    },
     /// The JSON state dict is not what the architecture needs.
     StateDict {
         /// The file.
@@ -46,10 +55,24 @@ impl fmt::Display for WeightsError {
             WeightsError::StateDict { path, tensor, expected } => {
                 write!(f, "{path}: tensor `{tensor}`: expected {expected}")
             }
+            WeightsError::Architecture { path, expected, found } => write!(
+                f,
+                "{path}: this is {} weight file, not {} one (check the planner kind: iqn: or dqn:)",
+                article(*found),
+                article(*expected)
+            ),
             WeightsError::RoundTrip => {
                 write!(f, "the encoded weights decode to other values (eddy-core's encoder and decoder disagree)")
             }
         }
+    }
+}
+
+fn article(a: Architecture) -> &'static str {
+    match a {
+        Architecture::Iqn => "an IQN",
+        Architecture::Dqn => "a DQN",
+        _ => "another network's",
     }
 }
 
@@ -77,6 +100,11 @@ pub fn file_architecture(path: &Path) -> Result<Option<Architecture>, WeightsErr
 /// Decodes a `.eddy` file into boxed weights of architecture `W`.
 pub fn load_eddy<W: NetworkWeights>(path: &Path, zeroed: fn() -> W) -> Result<Box<W>, WeightsError> {
     let bytes = read(path)?;
+    if let Ok(Some(found)) = inspect(&bytes).map(|info| info.architecture)
+        && found != W::ARCH
+    {
+        return Err(WeightsError::Architecture { path: path.display().to_string(), expected: W::ARCH, found });
+    }
     let mut weights = Box::new(zeroed());
     decode_into(&bytes, weights.as_mut())
         .map_err(|source| WeightsError::Decode { path: path.display().to_string(), source })?;

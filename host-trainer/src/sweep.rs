@@ -4,7 +4,6 @@
 //! directory already holds a run, so a sweep that was stopped continues), with its output in
 //! `OUT/seed_S.log`; at most `jobs` run at once.
 
-use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
@@ -47,7 +46,12 @@ pub struct Sweep {
 fn spawn(exe: &Path, sweep: &Sweep, seed: u64) -> Result<Child> {
     let dir = sweep.out.join(format!("seed_{seed}"));
     let log = sweep.out.join(format!("seed_{seed}.log"));
-    let log_file = File::create(&log).with_context(|| format!("cannot create {}", log.display()))?;
+    // Appended to, never truncated: a resumed seed keeps the log of its earlier sessions.
+    let log_file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log)
+        .with_context(|| format!("cannot open {}", log.display()))?;
     let mut cmd = Command::new(exe);
     cmd.arg("train");
     if config_path(&dir).exists() {

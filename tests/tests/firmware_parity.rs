@@ -275,8 +275,9 @@ fn instruction_budget_report() {
     eprintln!("|---|---|---|---|---|---|---|---|");
     for (spec, name) in specs.iter().zip(names) {
         let spec: PlannerSpec = spec.parse().expect("spec");
-        let eval = evaluate_fw(&spec, &scenarios, Mode::Compat, &LoopConfig::default(), 2, &QemuOptions::default())
-            .unwrap_or_else(|e| panic!("{e}"));
+        let eval =
+            evaluate_fw(&spec, &scenarios, Mode::Compat, &LoopConfig::default(), 2, &QemuOptions::default(), &|_| {})
+                .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(eval.cost_unit, CostUnit::Instructions);
         let s = eval.summary();
         assert_eq!(eval.results(0).len(), scenarios.len());

@@ -844,8 +844,10 @@ pub fn evaluate_fw(
     config: &LoopConfig,
     threads: usize,
     options: &QemuOptions,
+    progress: &(dyn Fn(usize) + Sync),
 ) -> Result<FwEvaluation, FwError> {
     let (iqn, dqn) = spec_weights(spec);
+    let done = std::sync::atomic::AtomicUsize::new(0);
     let image = build_image(iqn, dqn)?;
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results: Mutex<Vec<Option<FwEpisode>>> = Mutex::new(vec![None; scenarios.len()]);
@@ -882,6 +884,7 @@ pub fn evaluate_fw(
                         {
                             *slot = Some(FwEpisode { scenario: index, record, costs });
                         }
+                        progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                     }
                     let stats = planner.board().stats()?;
                     if let Ok(mut o) = outcome.lock() {

@@ -182,8 +182,9 @@ enum ModeArg {
 
 #[derive(Args, Debug)]
 struct EvalArgs {
-    /// A planner: apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED];
-    /// prefix fw: to run it inside the firmware on an emulated Cortex-M4 (QEMU). Repeat for several.
+    /// A planner: apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED][,quant]
+    /// (`,quant`: eddy-core's 12-bit integer IQN); prefix fw: to run it inside the firmware on an
+    /// emulated Cortex-M4 (QEMU). Repeat for several.
     #[arg(long = "planner", required = true, value_name = "SPEC", value_parser = parse_entry)]
     planners: Vec<Entry>,
     /// Test case(s): tc1 (4 cores, 6 obstacles), tc2 (8 cores, 10 obstacles); scenarios from
@@ -208,7 +209,7 @@ struct EvalArgs {
     #[arg(long, default_value_t = default_threads())]
     threads: usize,
     /// Decision budget in milliseconds; slower decisions are counted as overruns.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, value_parser = parse_budget)]
     budget_ms: f64,
     /// No progress bar.
     #[arg(long)]
@@ -226,6 +227,16 @@ fn parse_entry(text: &str) -> Result<Entry, String> {
     match fw_link::parse_fw_spec(text) {
         Some(inner) => Ok(Entry::Firmware { text: text.to_owned(), spec: inner.map_err(|e| e.to_string())? }),
         None => text.parse().map(Entry::Host).map_err(|e: eddy_sim::planner_spec::SpecError| e.to_string()),
+    }
+}
+
+/// A decision budget: a finite number of milliseconds above 0 (at most a day).
+fn parse_budget(text: &str) -> Result<f64, String> {
+    let ms: f64 = text.parse().map_err(|_| format!("`{text}` is not a number of milliseconds"))?;
+    if ms.is_finite() && ms > 0.0 && ms <= 86_400_000.0 {
+        Ok(ms)
+    } else {
+        Err(format!("the budget must be a finite number of milliseconds in (0, 86400000], not {text}"))
     }
 }
 
@@ -300,8 +311,16 @@ fn bench(args: BenchArgs) -> Result<(), Failure> {
     writeln!(out, "| {:width$} | decisions | median (ns) | p99 (ns) | max (ns) |", "planner")?;
     writeln!(out, "|{}|---:|---:|---:|---:|", "-".repeat(width + 2))?;
     let mut rows = Vec::new();
+    let bar = ProgressBar::new(planners.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("timing [{bar:30}] {pos}/{len} planners: {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
     for planner in &planners {
+        bar.set_message(planner.spec.text.clone());
         let t = replay::time_planner(planner, &observations, 200)?;
+        bar.inc(1);
         writeln!(
             out,
             "| {:width$} | {} | {} | {} | {} |",
@@ -312,6 +331,7 @@ fn bench(args: BenchArgs) -> Result<(), Failure> {
             "median_ns": t.median_ns, "p99_ns": t.p99_ns, "max_ns": t.max_ns,
         }));
     }
+    bar.finish_and_clear();
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&serde_json::json!({ "planners": rows }))?)
             .map_err(|e| format!("{}: {e}", path.display()))?;
@@ -448,9 +468,13 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
         let mut boards = vec![None; labels.len()];
         for (position, entry) in args.planners.iter().enumerate() {
             if let Entry::Firmware { text, spec } = entry {
-                if !args.quiet {
-                    eprintln!("{text}: running {} episodes inside QEMU ...", scenarios.len());
-                }
+                let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(scenarios.len() as u64) };
+                bar.set_style(
+                    ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes in QEMU, {per_sec}, eta {eta}")
+                        .unwrap_or_else(|_| ProgressStyle::default_bar())
+                        .progress_chars("=> "),
+                );
+                bar.set_message(text.clone());
                 let fw = fw_link::evaluate_fw(
                     spec,
                     scenarios,
@@ -458,7 +482,9 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
                     &config,
                     args.threads,
                     &fw_link::QemuOptions::default(),
+                    &|done| bar.set_position(done as u64),
                 )?;
+                bar.finish_and_clear();
                 results.extend(fw.results(position));
                 boards[position] = Some(fw.cost_json());
             }
