@@ -14,17 +14,17 @@ pub struct DqnWeights {
     /// `q_net.features_extractor.{velocity,goal,sensor}_encoder`.
     pub encoders: Encoders,
     /// `q_net.features_extractor.hidden_layer`, 208 -> 64, ReLU.
-    pub hidden_layer: Dense<N_FEAT, N_HIDDEN>,
+    pub hidden_layer: crate::iqn::Hidden,
     /// `q_net.features_extractor.hidden_layer_2`, 64 -> 64, ReLU.
-    pub hidden_layer_2: Dense<N_HIDDEN, N_HIDDEN>,
+    pub hidden_layer_2: crate::iqn::Hidden2,
     /// `q_net.features_extractor.output_layer`, 64 -> 9, no activation.
-    pub output_layer: Dense<N_HIDDEN, N_ACTIONS>,
+    pub output_layer: crate::iqn::Output,
     /// `q_net.q_net.0`, 9 -> 64, ReLU.
-    pub head_0: Dense<N_ACTIONS, N_HIDDEN>,
+    pub head_0: crate::iqn::Head0,
     /// `q_net.q_net.2`, 64 -> 64, ReLU.
-    pub head_2: Dense<N_HIDDEN, N_HIDDEN>,
+    pub head_2: crate::iqn::Hidden2,
     /// `q_net.q_net.4`, 64 -> 9: the Q values.
-    pub head_4: Dense<N_HIDDEN, N_ACTIONS>,
+    pub head_4: crate::iqn::Output,
 }
 
 impl DqnWeights {

@@ -14,6 +14,12 @@ pub const N_COS: usize = 64;
 pub const N_HIDDEN: usize = 64;
 /// Quantile fractions per decision.
 pub const K: usize = 32;
+/// Velocity inputs (the observation's first two values).
+pub const N_VEL_IN: usize = 2;
+/// Goal inputs (the observation's next two values).
+pub const N_GOAL_IN: usize = 2;
+/// Sonar inputs (two per beam, the rest of the observation).
+pub const N_SONAR_IN: usize = 2 * N_BEAMS;
 /// Velocity encoder width.
 pub const N_VEL_FEAT: usize = 16;
 /// Goal encoder width.
@@ -85,12 +91,32 @@ fn fill_cosines<const B: usize>(t: &[f32; B], cosines: &mut Lanes<N_COS, B>) {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Encoders {
     /// `velocity_encoder`, 2 -> 16.
-    pub velocity_encoder: Dense<2, N_VEL_FEAT>,
+    pub velocity_encoder: VelocityEncoder,
     /// `goal_encoder`, 2 -> 16.
-    pub goal_encoder: Dense<2, N_GOAL_FEAT>,
+    pub goal_encoder: GoalEncoder,
     /// `sensor_encoder`, 22 -> 176.
-    pub sensor_encoder: Dense<{ 2 * N_BEAMS }, N_SONAR_FEAT>,
+    pub sensor_encoder: SensorEncoder,
 }
+
+// The layer types, named once: the structs below, the weight file's shape table
+// (`weights.rs`) and the trainer's burn mirror all take their shapes from these, so a shape
+// change is a compile error where they disagree, not a decode error at run time.
+/// `velocity_encoder`.
+pub type VelocityEncoder = Dense<N_VEL_IN, N_VEL_FEAT>;
+/// `goal_encoder`.
+pub type GoalEncoder = Dense<N_GOAL_IN, N_GOAL_FEAT>;
+/// `sensor_encoder`.
+pub type SensorEncoder = Dense<N_SONAR_IN, N_SONAR_FEAT>;
+/// `cos_embedding`.
+pub type CosEmbedding = Dense<N_COS, N_FEAT>;
+/// `hidden_layer` (IQN and DQN).
+pub type Hidden = Dense<N_FEAT, N_HIDDEN>;
+/// `hidden_layer_2` (IQN and DQN), and the DQN head's middle layer.
+pub type Hidden2 = Dense<N_HIDDEN, N_HIDDEN>;
+/// `output_layer` (IQN and DQN), and the DQN head's last layer.
+pub type Output = Dense<N_HIDDEN, N_ACTIONS>;
+/// The DQN head's first layer, `q_net.q_net.0`.
+pub type Head0 = Dense<N_ACTIONS, N_HIDDEN>;
 
 impl Encoders {
     /// All parameters zero.
@@ -137,13 +163,13 @@ pub struct IqnWeights {
     /// Observation encoders.
     pub encoders: Encoders,
     /// `cos_embedding`, 64 -> 208, followed by ReLU.
-    pub cos_embedding: Dense<N_COS, N_FEAT>,
+    pub cos_embedding: CosEmbedding,
     /// `hidden_layer`, 208 -> 64, ReLU.
-    pub hidden_layer: Dense<N_FEAT, N_HIDDEN>,
+    pub hidden_layer: Hidden,
     /// `hidden_layer_2`, 64 -> 64, ReLU.
-    pub hidden_layer_2: Dense<N_HIDDEN, N_HIDDEN>,
+    pub hidden_layer_2: Hidden2,
     /// `output_layer`, 64 -> 9: one quantile value per action.
-    pub output_layer: Dense<N_HIDDEN, N_ACTIONS>,
+    pub output_layer: Output,
 }
 
 impl IqnWeights {

@@ -277,23 +277,46 @@ const fn bias(name: &'static str, rows: u32) -> TensorSpec {
     TensorSpec { name, rows, cols: 0 }
 }
 
+/// The `[out, in]` weight tensor of layer type `L`.
+const fn weight_of<L: Shape2>(name: &'static str) -> TensorSpec {
+    weight(name, L::OUT, L::IN)
+}
+
+/// The `[out]` bias tensor of layer type `L`.
+const fn bias_of<L: Shape2>(name: &'static str) -> TensorSpec {
+    bias(name, L::OUT)
+}
+
+/// A layer's shape as the weight file stores it.
+trait Shape2 {
+    const IN: u32;
+    const OUT: u32;
+}
+
+impl<const IN: usize, const OUT: usize> Shape2 for crate::dense::Dense<IN, OUT> {
+    const IN: u32 = IN as u32;
+    const OUT: u32 = OUT as u32;
+}
+
+use crate::iqn::{CosEmbedding, GoalEncoder, Head0, Hidden, Hidden2, Output, SensorEncoder, VelocityEncoder};
+
 impl NetworkWeights for IqnWeights {
     const ARCH: Architecture = Architecture::Iqn;
     const TENSORS: &'static [TensorSpec] = &[
-        weight("velocity_encoder.weight", 16, 2),
-        bias("velocity_encoder.bias", 16),
-        weight("goal_encoder.weight", 16, 2),
-        bias("goal_encoder.bias", 16),
-        weight("sensor_encoder.weight", 176, 22),
-        bias("sensor_encoder.bias", 176),
-        weight("cos_embedding.weight", 208, 64),
-        bias("cos_embedding.bias", 208),
-        weight("hidden_layer.weight", 64, 208),
-        bias("hidden_layer.bias", 64),
-        weight("hidden_layer_2.weight", 64, 64),
-        bias("hidden_layer_2.bias", 64),
-        weight("output_layer.weight", 9, 64),
-        bias("output_layer.bias", 9),
+        weight_of::<VelocityEncoder>("velocity_encoder.weight"),
+        bias_of::<VelocityEncoder>("velocity_encoder.bias"),
+        weight_of::<GoalEncoder>("goal_encoder.weight"),
+        bias_of::<GoalEncoder>("goal_encoder.bias"),
+        weight_of::<SensorEncoder>("sensor_encoder.weight"),
+        bias_of::<SensorEncoder>("sensor_encoder.bias"),
+        weight_of::<CosEmbedding>("cos_embedding.weight"),
+        bias_of::<CosEmbedding>("cos_embedding.bias"),
+        weight_of::<Hidden>("hidden_layer.weight"),
+        bias_of::<Hidden>("hidden_layer.bias"),
+        weight_of::<Hidden2>("hidden_layer_2.weight"),
+        bias_of::<Hidden2>("hidden_layer_2.bias"),
+        weight_of::<Output>("output_layer.weight"),
+        bias_of::<Output>("output_layer.bias"),
     ];
 
     fn layer(&self, index: usize) -> Option<&dyn LayerParams> {
@@ -326,24 +349,24 @@ impl NetworkWeights for IqnWeights {
 impl NetworkWeights for DqnWeights {
     const ARCH: Architecture = Architecture::Dqn;
     const TENSORS: &'static [TensorSpec] = &[
-        weight("q_net.features_extractor.velocity_encoder.weight", 16, 2),
-        bias("q_net.features_extractor.velocity_encoder.bias", 16),
-        weight("q_net.features_extractor.goal_encoder.weight", 16, 2),
-        bias("q_net.features_extractor.goal_encoder.bias", 16),
-        weight("q_net.features_extractor.sensor_encoder.weight", 176, 22),
-        bias("q_net.features_extractor.sensor_encoder.bias", 176),
-        weight("q_net.features_extractor.hidden_layer.weight", 64, 208),
-        bias("q_net.features_extractor.hidden_layer.bias", 64),
-        weight("q_net.features_extractor.hidden_layer_2.weight", 64, 64),
-        bias("q_net.features_extractor.hidden_layer_2.bias", 64),
-        weight("q_net.features_extractor.output_layer.weight", 9, 64),
-        bias("q_net.features_extractor.output_layer.bias", 9),
-        weight("q_net.q_net.0.weight", 64, 9),
-        bias("q_net.q_net.0.bias", 64),
-        weight("q_net.q_net.2.weight", 64, 64),
-        bias("q_net.q_net.2.bias", 64),
-        weight("q_net.q_net.4.weight", 9, 64),
-        bias("q_net.q_net.4.bias", 9),
+        weight_of::<VelocityEncoder>("q_net.features_extractor.velocity_encoder.weight"),
+        bias_of::<VelocityEncoder>("q_net.features_extractor.velocity_encoder.bias"),
+        weight_of::<GoalEncoder>("q_net.features_extractor.goal_encoder.weight"),
+        bias_of::<GoalEncoder>("q_net.features_extractor.goal_encoder.bias"),
+        weight_of::<SensorEncoder>("q_net.features_extractor.sensor_encoder.weight"),
+        bias_of::<SensorEncoder>("q_net.features_extractor.sensor_encoder.bias"),
+        weight_of::<Hidden>("q_net.features_extractor.hidden_layer.weight"),
+        bias_of::<Hidden>("q_net.features_extractor.hidden_layer.bias"),
+        weight_of::<Hidden2>("q_net.features_extractor.hidden_layer_2.weight"),
+        bias_of::<Hidden2>("q_net.features_extractor.hidden_layer_2.bias"),
+        weight_of::<Output>("q_net.features_extractor.output_layer.weight"),
+        bias_of::<Output>("q_net.features_extractor.output_layer.bias"),
+        weight_of::<Head0>("q_net.q_net.0.weight"),
+        bias_of::<Head0>("q_net.q_net.0.bias"),
+        weight_of::<Hidden2>("q_net.q_net.2.weight"),
+        bias_of::<Hidden2>("q_net.q_net.2.bias"),
+        weight_of::<Output>("q_net.q_net.4.weight"),
+        bias_of::<Output>("q_net.q_net.4.bias"),
     ];
 
     fn layer(&self, index: usize) -> Option<&dyn LayerParams> {

@@ -18,12 +18,17 @@ use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
-use eddy_core::{IqnWeights, K, N_ACTIONS, N_COS, N_FEAT, N_HIDDEN, N_OBS};
+use eddy_core::{
+    IqnWeights, K, N_ACTIONS, N_COS, N_FEAT, N_GOAL_FEAT, N_GOAL_IN, N_HIDDEN, N_OBS, N_SONAR_FEAT, N_SONAR_IN,
+    N_VEL_FEAT, N_VEL_IN,
+};
 
-/// Velocity, goal and sonar slices of the observation: `(start, len)`.
-const VELOCITY: (usize, usize) = (0, 2);
-const GOAL: (usize, usize) = (2, 2);
-const SONAR: (usize, usize) = (4, 22);
+/// Velocity, goal and sonar slices of the observation: `(start, len)` (eddy-core's widths).
+const VELOCITY: (usize, usize) = (0, N_VEL_IN);
+const GOAL: (usize, usize) = (N_VEL_IN, N_GOAL_IN);
+const SONAR: (usize, usize) = (N_VEL_IN + N_GOAL_IN, N_SONAR_IN);
+const _: () = assert!(N_VEL_IN + N_GOAL_IN + N_SONAR_IN == N_OBS);
+const _: () = assert!(N_VEL_FEAT + N_GOAL_FEAT + N_SONAR_FEAT == N_FEAT);
 
 /// The authors' IQN `ObsEncoder` (35,785 parameters).
 #[derive(Module, Debug)]
@@ -61,9 +66,9 @@ impl IqnNet {
     /// seeded generator, see [`crate::convert::iqn_from_core`]).
     pub fn new(device: &Device) -> Self {
         IqnNet {
-            velocity_encoder: linear(2, 16, device),
-            goal_encoder: linear(2, 16, device),
-            sensor_encoder: linear(22, 176, device),
+            velocity_encoder: linear(N_VEL_IN, N_VEL_FEAT, device),
+            goal_encoder: linear(N_GOAL_IN, N_GOAL_FEAT, device),
+            sensor_encoder: linear(N_SONAR_IN, N_SONAR_FEAT, device),
             cos_embedding: linear(N_COS, N_FEAT, device),
             hidden_layer: linear(N_FEAT, N_HIDDEN, device),
             hidden_layer_2: linear(N_HIDDEN, N_HIDDEN, device),
@@ -136,9 +141,9 @@ impl DqnNet {
         DqnNet {
             q_net: DqnQNetwork {
                 features_extractor: DqnFeatures {
-                    velocity_encoder: linear(2, 16, device),
-                    goal_encoder: linear(2, 16, device),
-                    sensor_encoder: linear(22, 176, device),
+                    velocity_encoder: linear(N_VEL_IN, N_VEL_FEAT, device),
+                    goal_encoder: linear(N_GOAL_IN, N_GOAL_FEAT, device),
+                    sensor_encoder: linear(N_SONAR_IN, N_SONAR_FEAT, device),
                     hidden_layer: linear(N_FEAT, N_HIDDEN, device),
                     hidden_layer_2: linear(N_HIDDEN, N_HIDDEN, device),
                     output_layer: linear(N_HIDDEN, N_ACTIONS, device),
