@@ -185,14 +185,16 @@ pub fn read_validation_log(dir: &Path) -> Result<Vec<ValidationRecord>> {
     if !path.exists() {
         return Ok(Vec::new());
     }
-    let text = fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    read_jsonl(&path, "a validation record")
+}
+
+/// The records of a JSON-lines file (blank lines skipped), with the line of a bad one.
+fn read_jsonl<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<Vec<T>> {
+    let text = fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     text.lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| {
-            serde_json::from_str(l)
-                .with_context(|| format!("{} line {}: not a validation record", path.display(), i + 1))
-        })
+        .map(|(i, l)| serde_json::from_str(l).with_context(|| format!("{} line {}: not {what}", path.display(), i + 1)))
         .collect()
 }
 
@@ -450,16 +452,7 @@ pub fn eval_log_path(dir: &Path) -> PathBuf {
 
 /// Reads a run's `eval.jsonl`.
 pub fn read_eval_log(dir: &Path) -> Result<Vec<EvalRecord>> {
-    let path = eval_log_path(dir);
-    let text = fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    text.lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| {
-            serde_json::from_str(l)
-                .with_context(|| format!("{} line {}: not an evaluation record", path.display(), i + 1))
-        })
-        .collect()
+    read_jsonl(&eval_log_path(dir), "an evaluation record")
 }
 
 /// Options that do not change what is learned.

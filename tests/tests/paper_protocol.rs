@@ -16,6 +16,8 @@
 //! of the authors' weights; `EDDY_FIDELITY_REPORT=FILE` writes the side-by-side table
 //! (RESULTS.md is made from it).
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -26,17 +28,10 @@ use eddy_sim::harness::LoopConfig;
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerKind, TauSpec};
 use eddy_sim::protocol::{EpisodeResult, evaluate};
 use eddy_sim::scenario_file::load_scenarios;
-use eddy_sim::weights_io::from_state_dict_json;
 use eddy_sim::{Mode, Outcome, World};
 use serde_json::Value;
 
 const RANDOM_SEEDS: u64 = 4;
-
-fn reference() -> PathBuf {
-    std::env::var("EDDY_REFERENCE")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference")))
-}
 
 fn protocol_dir() -> PathBuf {
     std::env::var("EDDY_PAPER_PROTOCOL").map(PathBuf::from).unwrap_or_else(|_| {
@@ -84,13 +79,7 @@ fn load_authors(files: &[&str]) -> Authors {
 }
 
 fn weights() -> (Arc<IqnWeights>, Arc<DqnWeights>) {
-    let iqn_path = reference().join("iqn_seed3/iqn_seed3_weights.json");
-    let dqn_path = reference().join("dqn_seed3/dqn_seed3_weights.json");
-    let iqn =
-        from_state_dict_json(&read(iqn_path.clone()), &iqn_path.display().to_string(), IqnWeights::zeroed).unwrap();
-    let dqn =
-        from_state_dict_json(&read(dqn_path.clone()), &dqn_path.display().to_string(), DqnWeights::zeroed).unwrap();
-    (Arc::from(iqn), Arc::from(dqn))
+    common::authors_weights()
 }
 
 fn run(planners: &[LoadedPlanner], case: &str) -> Vec<EpisodeResult> {

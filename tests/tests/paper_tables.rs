@@ -8,7 +8,8 @@
 //! Also: the host's embedding tables (fixed phi, and adaptive decisions at phi = 1) change no
 //! bit of any episode.
 
-use std::path::PathBuf;
+mod common;
+
 use std::sync::Arc;
 
 use eddy_core::{DqnWeights, IqnPlanner, IqnWeights, Observation, Planner, Risk, TauSource};
@@ -16,27 +17,10 @@ use eddy_sim::harness::LoopConfig;
 use eddy_sim::paper::{PAPER_EPISODES, PAPER_SEED, paper_row};
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerKind, TauSpec};
 use eddy_sim::protocol::{evaluate, summarise};
-use eddy_sim::weights_io::from_state_dict_json;
 use eddy_sim::{MAX_EPISODE_STEPS, Mode, Stream, TestCase, World, test_case_scenarios};
 
-fn reference() -> PathBuf {
-    std::env::var("EDDY_REFERENCE")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference")))
-}
-
-fn read(path: PathBuf) -> String {
-    std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("reference file {} cannot be read: {e}", path.display()))
-}
-
 fn authors() -> (Arc<IqnWeights>, Arc<DqnWeights>) {
-    let iqn_path = reference().join("iqn_seed3/iqn_seed3_weights.json");
-    let dqn_path = reference().join("dqn_seed3/dqn_seed3_weights.json");
-    let iqn =
-        from_state_dict_json(&read(iqn_path.clone()), &iqn_path.display().to_string(), IqnWeights::zeroed).unwrap();
-    let dqn =
-        from_state_dict_json(&read(dqn_path.clone()), &dqn_path.display().to_string(), DqnWeights::zeroed).unwrap();
-    (Arc::from(iqn), Arc::from(dqn))
+    common::authors_weights()
 }
 
 fn two(v: f64) -> String {

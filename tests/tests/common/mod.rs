@@ -1,4 +1,6 @@
-//! Shared by the firmware tests: the host and the board deciding in lockstep.
+#![allow(dead_code)] // each test binary uses part of this module
+//! Shared by the workspace tests: the authors' weights, and the host and the board deciding
+//! in lockstep.
 
 use eddy_core::{Decision, Observation, Planner};
 use eddy_sim::harness::{LoopConfig, run_episode};
@@ -87,4 +89,28 @@ pub fn parity(spec_text: &str, scenarios: &[Scenario]) -> Parity {
     assert_eq!(u64::from(stats.decisions), result.decisions);
     board.into_board().shutdown().expect("shutdown");
     result
+}
+
+/// The folder of the authors' reference data: `EDDY_REFERENCE`, else `../shared/reference`.
+pub fn reference() -> std::path::PathBuf {
+    std::env::var("EDDY_REFERENCE")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|_| std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference")))
+}
+
+/// The authors' pretrained IQN and DQN, from their JSON state dicts in [`reference`].
+pub fn authors_weights() -> (std::sync::Arc<eddy_core::IqnWeights>, std::sync::Arc<eddy_core::DqnWeights>) {
+    use eddy_sim::weights_io::from_state_dict_json;
+    let read = |p: std::path::PathBuf| {
+        let text = std::fs::read_to_string(&p)
+            .unwrap_or_else(|e| panic!("reference file {} cannot be read: {e}", p.display()));
+        (text, p.display().to_string())
+    };
+    let (iqn_text, iqn_name) = read(reference().join("iqn_seed3/iqn_seed3_weights.json"));
+    let (dqn_text, dqn_name) = read(reference().join("dqn_seed3/dqn_seed3_weights.json"));
+    let iqn =
+        from_state_dict_json(&iqn_text, &iqn_name, eddy_core::IqnWeights::zeroed).unwrap_or_else(|e| panic!("{e}"));
+    let dqn =
+        from_state_dict_json(&dqn_text, &dqn_name, eddy_core::DqnWeights::zeroed).unwrap_or_else(|e| panic!("{e}"));
+    (std::sync::Arc::from(iqn), std::sync::Arc::from(dqn))
 }
