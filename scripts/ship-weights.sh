@@ -14,21 +14,26 @@ cargo build --release -q -p eddy-trainer -p eddy-sim-cli
 train=target/release/eddy-train
 sim=target/release/eddy-sim
 mkdir -p weights/runs docs
-validated() { for r in "$runs"/$1-*; do [ -s "$r/validation.jsonl" ] && echo "$r"; done | sort; }
+validated() { for r in "$runs"/$1-*; do if [ -s "$r/validation.jsonl" ]; then echo "$r"; fi; done | sort; }
 iqn_runs=$(validated iqn)
 dqn_runs=$(validated dqn)
 "$train" choose $iqn_runs --average 5 --top 15 --json weights/runs/choose-iqn.json --out weights/iqn.eddy \
   | tee weights/runs/choose-iqn.md
-"$train" choose $dqn_runs --average 5 --top 10 --json weights/runs/choose-dqn.json --out weights/dqn.eddy \
-  | tee weights/runs/choose-dqn.md
-gzip -9 -f weights/runs/choose-iqn.json weights/runs/choose-dqn.json
+if [ -n "$dqn_runs" ]; then
+  "$train" choose $dqn_runs --average 5 --top 10 --json weights/runs/choose-dqn.json --out weights/dqn.eddy \
+    | tee weights/runs/choose-dqn.md
+  gzip -9 -f weights/runs/choose-dqn.json
+else
+  echo "no validated DQN run in $runs: weights/dqn.eddy stays as it is" >&2
+fi
+gzip -9 -f weights/runs/choose-iqn.json
 for r in $iqn_runs $dqn_runs; do
   n=$(basename "$r")
   gzip -9 -c "$r/eval.jsonl" > "weights/runs/$n-eval.jsonl.gz"
   gzip -9 -c "$r/validation.jsonl" > "weights/runs/$n-validation.jsonl.gz"
   cp "$r/config.json" "weights/runs/$n-config.json"
 done
-"$train" curves $iqn_runs $dqn_runs --out weights/curves.png
+"$train" curves $iqn_runs ${dqn_runs:+$dqn_runs} --out weights/curves.png
 # Fig. 1: the paper's first Test Case 2 scenario (paper stream, seed 15), every planner of the paper.
 w=weights/iqn.eddy
 "$sim" render --case tc2 --seed 15 --index 0 --out docs/fig1-tc2-trajectories.png \
