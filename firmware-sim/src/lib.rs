@@ -24,13 +24,13 @@
 //!    termination checks ([`World::step`]).
 //!
 //! ```
-//! use eddy_sim::{Action, GenerationParams, Mode, TestCase, World, generate_episode};
+//! use eddy_sim::{GenerationParams, Mode, TestCase, World, action, generate_episode};
 //!
 //! let scenario = generate_episode(&GenerationParams::paper_test(TestCase::Tc2), 15, 0);
 //! let mut world = World::from_scenario(&scenario, Mode::Compat)?;
 //! let first = world.reset();
 //! assert_eq!(first.len(), 26);
-//! let step = world.step(crate::action::action(7)?); // +0.4 m/s^2, no turn
+//! let step = world.step(action(7)?); // +0.4 m/s^2, no turn
 //! assert!(step.reward.is_finite());
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```

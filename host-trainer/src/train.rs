@@ -479,14 +479,17 @@ pub struct Trainer {
     wall_before: f64,
     started: Instant,
     scenarios: Vec<Scenario>,
-    validation_sets: Vec<(PathBuf, Option<String>, Vec<Scenario>)>,
+    validation_sets: Vec<LoadedValidation>,
     batch: Batch,
     last_eval: Option<EvalRecord>,
     last_stats: UpdateStats,
     git_revision: Option<String>,
 }
 
-fn validation_sets(config: &TrainConfig) -> Result<Vec<(PathBuf, Option<String>, Vec<Scenario>)>> {
+/// A validation file, its common test case and its scenarios.
+type LoadedValidation = (PathBuf, Option<String>, Vec<Scenario>);
+
+fn validation_sets(config: &TrainConfig) -> Result<Vec<LoadedValidation>> {
     let Some(v) = &config.validation else { return Ok(Vec::new()) };
     v.files
         .iter()
