@@ -10,7 +10,7 @@
 # path (cargo test --release -p eddy-core --features quant --test quant).
 #
 # The golden and fidelity tests read ../shared/reference (the authors' reference data),
-# next to the repository, as CI lays it out.
+# next to the repository, as CI lays it out. `scripts/test.sh --setup-only` installs and stops.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 say() { echo "== test.sh: $*" >&2; }
@@ -27,6 +27,10 @@ if ! command -v qemu-system-arm >/dev/null 2>&1; then
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq qemu-system-arm >/dev/null
 fi
 qemu-system-arm --version | head -n 1 >&2
+if [ "${1:-}" = "--setup-only" ]; then
+  say "set-up done"
+  exit 0
+fi
 
 say "cargo test --workspace --release"
 cargo test --workspace --release "$@"
