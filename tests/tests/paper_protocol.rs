@@ -158,9 +158,7 @@ fn deterministic_planners_match_the_authors_episode_by_episode() {
                     same_actions += 1;
                 } else {
                     match gap_where_sequences_part(planner, case, r.scenario, &r.record.actions, their_actions) {
-                        Some(0.0) => {
-                            ties.push(format!("{case} {} scenario {}", planner.spec.text, r.scenario))
-                        }
+                        Some(0.0) => ties.push(format!("{case} {} scenario {}", planner.spec.text, r.scenario)),
                         gap => failures.push(format!(
                             "{case} {} scenario {}: another action sequence, not at an f32 tie (Q gap {gap:?})",
                             planner.spec.text, r.scenario
