@@ -160,25 +160,31 @@ pub fn average_snapshots(algo: Algo, paths: &[PathBuf]) -> Result<Vec<u8>> {
 /// Validates the `.eddy` file `weights` (of `algo`) on `files`: IQN adaptive and phi = 1
 /// with the paper's fixed fractions, DQN greedy.
 pub fn validate_file(algo: Algo, weights: &Path, files: &[PathBuf]) -> Result<Vec<ValidationSet>> {
+    // Decoded once, run on every file.
+    let (iqn, dqn) = match algo {
+        Algo::Iqn => (Some(read_weights(weights, IqnWeights::zeroed)?), None),
+        Algo::Dqn => (None, Some(read_weights(weights, DqnWeights::zeroed)?)),
+    };
     let mut sets = Vec::new();
     for file in files {
         let (test_case, scenarios) = load_validation_set(file)?;
-        let (greedy, adaptive) = match algo {
-            Algo::Iqn => {
-                let w = read_weights(weights, IqnWeights::zeroed)?;
-                (evaluate_iqn(&w, Risk::Fixed(1.0), &scenarios)?, Some(evaluate_iqn(&w, Risk::Adaptive, &scenarios)?))
+        let (greedy, adaptive) = match (&iqn, &dqn) {
+            (Some(w), _) => {
+                (evaluate_iqn(w, Risk::Fixed(1.0), &scenarios)?, Some(evaluate_iqn(w, Risk::Adaptive, &scenarios)?))
             }
-            Algo::Dqn => (evaluate_dqn(&*read_weights(weights, DqnWeights::zeroed)?, &scenarios)?, None),
+            (None, Some(w)) => (evaluate_dqn(w, &scenarios)?, None),
+            (None, None) => bail!("no weights"),
         };
         sets.push(ValidationSet { file: file.clone(), test_case, greedy, adaptive });
     }
     Ok(sets)
 }
 
-/// The mean of a run's last `k` snapshots as a candidate, written to
-/// `DIR/snapshots/mean-last-K.eddy` and validated on the run's validation files.
-pub fn averaged(dir: &Path, k: usize) -> Result<Option<Candidate>> {
-    let mut snaps = snapshots(dir)?;
+/// The mean of the last `k` of a run's validated snapshots (`snaps`, as [`snapshots`] read
+/// them) as a candidate, written to `DIR/snapshots/mean-last-K.eddy` and validated on the
+/// run's validation files.
+pub fn averaged(dir: &Path, snaps: &[Candidate], k: usize) -> Result<Option<Candidate>> {
+    let mut snaps = snaps.to_vec();
     snaps.sort_by_key(|c| c.step);
     if snaps.len() < k || k < 2 {
         return Ok(None);
@@ -207,12 +213,13 @@ pub fn averaged(dir: &Path, k: usize) -> Result<Option<Candidate>> {
 pub fn rank(dirs: &[PathBuf], average: Option<usize>) -> Result<Vec<Candidate>> {
     let mut all = Vec::new();
     for dir in dirs {
-        all.extend(snapshots(dir)?);
-        if let Some(k) = average
-            && let Some(c) = averaged(dir, k)?
-        {
-            all.push(c);
-        }
+        let snaps = snapshots(dir)?;
+        let mean = match average {
+            Some(k) => averaged(dir, &snaps, k)?,
+            None => None,
+        };
+        all.extend(snaps);
+        all.extend(mean);
     }
     let Some(first) = all.first() else { bail!("no run directories given") };
     if let Some(other) = all.iter().find(|c| c.algo != first.algo) {
