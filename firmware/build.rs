@@ -3,40 +3,45 @@
 //! 1. Picks the memory map (`memory-mps2.x`, or `memory-stm32f4.x` with `--features stm32f4`)
 //!    and links with cortex-m-rt's `link.x`.
 //! 2. Embeds the weight files named by `EDDY_FW_IQN` / `EDDY_FW_DQN` (paths to `.eddy`
-//!    files; unset = none): the raw bytes go into `$OUT_DIR/{iqn,dqn}.eddy` for
-//!    `include_bytes!`, and eddy-core's decoder, run here on the host, turns each valid file
-//!    into a Rust constant (`$OUT_DIR/weights.rs`), so that the decoded weights are a plain
-//!    `static` in flash: no RAM, no `static mut`, no `unsafe`. A file the decoder refuses
-//!    still builds (with zero weights and a warning): the firmware's own boot check refuses
-//!    it again and reports why over the link, which is what a corrupt-blob test needs.
-//! 3. From valid IQN weights, the cosine-embedding tables of the paper's and the grid
-//!    fractions at phi = 1 (eddy-core's `EmbeddingTable::fill`, run here), also as flash
-//!    statics: with them an IQN decision without an obstacle in sonar range skips the
-//!    embedding (about half its work). The board recomputes each table from its weights
-//!    before a planner uses it (`IqnPlanner::with_embedding`), so a table can never change
-//!    an answer, and the host's and the board's f32 arithmetic give the same bits.
+//!    files; unset = none) once each: eddy-core's decoder, run here on the host, turns each
+//!    file into a Rust constant in the planner's layout (`$OUT_DIR/weights.rs`: a plain
+//!    flash `static`, no RAM, no `static mut`, no `unsafe`), and the file's bytes before its
+//!    payload (header and payload length, about 60 bytes) go next to it. At boot the
+//!    firmware checks the two together in place (`eddy_core::weights::check_in_place`:
+//!    magic, version, architecture, shapes, length, the header's CRC-32 over the static's
+//!    values, finiteness) and reports the file's length and CRC-32 recomputed from them. A
+//!    file the decoder refuses is a build error; the test-only feature `refused-weights`
+//!    builds it anyway (its payload as it stands, or zeros if the header is broken), so
+//!    that the board's own refusal can be tested.
+//!
+//! The cosine-embedding tables at phi = 1 are no longer built here: the board computes them
+//! at boot into RAM from the checked weights (`boot::tables`), 53.5 KB less flash.
 
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use eddy_core::dense::Dense;
 use eddy_core::iqn::Encoders;
-use eddy_core::weights::{NetworkWeights, decode_into, encode_into};
-use eddy_core::{DqnWeights, EmbeddingTable, GRID_TAUS, IqnWeights, PAPER_TAUS};
+use eddy_core::weights::{NetworkWeights, decode_into, encode_into, payload_offset};
+use eddy_core::{DqnWeights, IqnWeights};
+
+/// An f32 literal with exactly these bits (NaN payloads included, which `{:?}` would lose).
+fn bits(v: f32) -> String {
+    format!("f32::from_bits({:#010x})", v.to_bits())
+}
 
 fn dense<const IN: usize, const OUT: usize>(layer: &Dense<IN, OUT>, out: &mut String) {
     out.push_str("Dense { weight_t: [");
     for row in layer.weight_t.iter() {
         out.push('[');
         for w in row {
-            // `{:?}` prints the shortest decimal that reads back to the same bits.
-            let _ = write!(out, "{w:?},");
+            let _ = write!(out, "{},", bits(*w));
         }
         out.push_str("],");
     }
     out.push_str("], bias: [");
     for b in layer.bias.iter() {
-        let _ = write!(out, "{b:?},");
+        let _ = write!(out, "{},", bits(*b));
     }
     out.push_str("] }");
 }
@@ -67,26 +72,6 @@ fn iqn_literal(w: &IqnWeights) -> String {
     out
 }
 
-/// `EmbeddingTable::from_parts(..)` of `taus` at phi = 1, computed from `w`.
-fn embedding_literal(w: &IqnWeights, taus: &[f32; eddy_core::K]) -> String {
-    let mut table = Box::new(EmbeddingTable::zeroed());
-    table.fill(w, taus, 1.0);
-    let mut out = String::from("EmbeddingTable::from_parts([");
-    for t in table.taus() {
-        let _ = write!(out, "{t:?},");
-    }
-    let _ = write!(out, "], {:?}, [", table.phi());
-    for row in table.rows() {
-        out.push('[');
-        for v in row {
-            let _ = write!(out, "{v:?},");
-        }
-        out.push_str("],");
-    }
-    out.push_str("])");
-    out
-}
-
 fn dqn_literal(w: &DqnWeights) -> String {
     let mut out = String::from("DqnWeights { encoders: ");
     encoders(&w.encoders, &mut out);
@@ -106,10 +91,27 @@ fn dqn_literal(w: &DqnWeights) -> String {
     out
 }
 
-/// Reads the blob named by `var`, or an empty one; decodes it on the host. The value
-/// `zeros` stands for a valid file of all-zero weights (for size snapshots and CI builds
-/// without trained weights: the layout, and so every size, is the same).
-fn embed<W: NetworkWeights>(var: &str, file: &str, zeroed: fn() -> W, out_dir: &Path) -> Option<Box<W>> {
+/// One embedded network: the decoded weights (the planner's layout) and the file's bytes
+/// before its payload.
+struct Embedded<W> {
+    weights: Box<W>,
+    prefix: Vec<u8>,
+}
+
+/// The payload's values as they stand, unchecked (`refused-weights` only).
+fn raw_payload<W: NetworkWeights>(payload: &[u8], out: &mut W) {
+    let (words, _) = payload.as_chunks::<4>();
+    let mut values = words.iter().map(|w| f32::from_le_bytes(*w));
+    for spec in W::TENSORS {
+        let tensor: Vec<f32> = values.by_ref().take(spec.len()).collect();
+        let _ = out.set_tensor(spec.name, &tensor);
+    }
+}
+
+/// Reads the file named by `var` (none if unset or empty) and decodes it on the host. The
+/// value `zeros` stands for a valid file of all-zero weights (for size snapshots and CI
+/// builds without trained weights: the layout, and so every size, is the same).
+fn embed<W: NetworkWeights>(var: &str, zeroed: fn() -> W) -> Option<Embedded<W>> {
     println!("cargo:rerun-if-env-changed={var}");
     let blob = match std::env::var_os(var).filter(|p| !p.is_empty()) {
         Some(value) if value == "zeros" => {
@@ -123,20 +125,40 @@ fn embed<W: NetworkWeights>(var: &str, file: &str, zeroed: fn() -> W, out_dir: &
             println!("cargo:rerun-if-changed={}", PathBuf::from(&path).display());
             std::fs::read(&path).unwrap_or_else(|e| panic!("{var}={}: {e}", PathBuf::from(&path).display()))
         }
-        None => Vec::new(),
+        None => return None,
     };
-    std::fs::write(out_dir.join(file), &blob).unwrap_or_else(|e| panic!("writing {file}: {e}"));
-    if blob.is_empty() {
-        return None;
-    }
     let mut weights = Box::new(zeroed());
     match decode_into(&blob, weights.as_mut()) {
-        Ok(()) => Some(weights),
-        Err(e) => {
-            println!("cargo:warning={var}: {e}; the image embeds the blob as is and will refuse it at boot");
-            None
+        Ok(()) => {
+            let offset = payload_offset(&blob).expect("a decoded file has a header");
+            Some(Embedded { weights, prefix: blob[..offset].to_vec() })
         }
+        Err(e) if std::env::var_os("CARGO_FEATURE_REFUSED_WEIGHTS").is_some() => {
+            println!("cargo:warning={var}: {e}; feature refused-weights: embedded as is, the board will refuse it");
+            let prefix = match payload_offset(&blob) {
+                Ok(offset) if blob.len() - offset == 4 * W::PARAMS => {
+                    raw_payload(&blob[offset..], weights.as_mut());
+                    blob[..offset].to_vec()
+                }
+                Ok(offset) => blob[..offset].to_vec(),
+                Err(_) => blob.clone(),
+            };
+            Some(Embedded { weights, prefix })
+        }
+        Err(e) => panic!(
+            "{var}: the weight file is refused ({e}); an image must not embed weights its own decoder refuses \
+             (the test-only feature refused-weights builds it anyway)"
+        ),
     }
+}
+
+fn prefix_literal(prefix: &[u8]) -> String {
+    let mut out = String::from("&[");
+    for b in prefix {
+        let _ = write!(out, "{b},");
+    }
+    out.push(']');
+    out
 }
 
 fn main() {
@@ -151,40 +173,44 @@ fn main() {
         println!("cargo:rustc-link-arg-{kind}=-Tlink.x");
     }
 
-    let iqn = embed("EDDY_FW_IQN", "iqn.eddy", IqnWeights::zeroed, &out_dir);
-    let dqn = embed("EDDY_FW_DQN", "dqn.eddy", DqnWeights::zeroed, &out_dir);
+    let iqn = embed("EDDY_FW_IQN", IqnWeights::zeroed);
+    let dqn = embed("EDDY_FW_DQN", DqnWeights::zeroed);
     let mut code = String::from(
-        "// Generated by build.rs from EDDY_FW_IQN / EDDY_FW_DQN: the decoded weights, in flash.\n\
+        "// Generated by build.rs from EDDY_FW_IQN / EDDY_FW_DQN: each network once, in flash.\n\
          use eddy_core::dense::Dense;\nuse eddy_core::iqn::Encoders;\n\
-         use eddy_core::{DqnWeights, EmbeddingTable, IqnWeights};\n",
+         use eddy_core::{DqnWeights, IqnWeights};\n",
     );
-    let iqn_value = iqn.as_deref().map_or_else(|| "IqnWeights::zeroed()".to_owned(), iqn_literal);
-    let dqn_value = dqn.as_deref().map_or_else(|| "DqnWeights::zeroed()".to_owned(), dqn_literal);
-    let _ = writeln!(code, "/// The IQN weights decoded from `iqn.eddy` (zero if absent or refused).");
-    let _ = writeln!(code, "pub static IQN: IqnWeights = {iqn_value};");
-    for (name, taus, what) in
-        [("PAPER", &PAPER_TAUS, "the paper's fractions"), ("GRID", &GRID_TAUS, "the grid fractions")]
-    {
-        let _ =
-            writeln!(code, "/// The cosine embedding of {what} at phi = 1 from [`IQN`] (none without IQN weights).");
-        match iqn.as_deref() {
-            Some(w) => {
-                let _ = writeln!(
-                    code,
-                    "static IQN_EMBEDDING_{name}_TABLE: EmbeddingTable = {};",
-                    embedding_literal(w, taus)
-                );
-                let _ = writeln!(
-                    code,
-                    "pub static IQN_EMBEDDING_{name}: Option<&EmbeddingTable> = Some(&IQN_EMBEDDING_{name}_TABLE);"
-                );
-            }
-            None => {
-                let _ = writeln!(code, "pub static IQN_EMBEDDING_{name}: Option<&EmbeddingTable> = None;");
-            }
+    let _ = writeln!(code, "/// The IQN weights decoded from `EDDY_FW_IQN` (none if unset).");
+    match &iqn {
+        Some(e) => {
+            let _ = writeln!(code, "static IQN_WEIGHTS: IqnWeights = {};", iqn_literal(&e.weights));
+            let _ = writeln!(code, "pub static IQN: Option<&IqnWeights> = Some(&IQN_WEIGHTS);");
+        }
+        None => {
+            let _ = writeln!(code, "pub static IQN: Option<&IqnWeights> = None;");
         }
     }
-    let _ = writeln!(code, "/// The DQN weights decoded from `dqn.eddy` (zero if absent or refused).");
-    let _ = writeln!(code, "pub static DQN: DqnWeights = {dqn_value};");
+    let _ = writeln!(code, "/// The IQN file's bytes before its payload (empty if none).");
+    let _ = writeln!(
+        code,
+        "pub static IQN_PREFIX: &[u8] = {};",
+        prefix_literal(iqn.as_ref().map_or(&[][..], |e| &e.prefix))
+    );
+    let _ = writeln!(code, "/// The DQN weights decoded from `EDDY_FW_DQN` (none if unset).");
+    match &dqn {
+        Some(e) => {
+            let _ = writeln!(code, "static DQN_WEIGHTS: DqnWeights = {};", dqn_literal(&e.weights));
+            let _ = writeln!(code, "pub static DQN: Option<&DqnWeights> = Some(&DQN_WEIGHTS);");
+        }
+        None => {
+            let _ = writeln!(code, "pub static DQN: Option<&DqnWeights> = None;");
+        }
+    }
+    let _ = writeln!(code, "/// The DQN file's bytes before its payload (empty if none).");
+    let _ = writeln!(
+        code,
+        "pub static DQN_PREFIX: &[u8] = {};",
+        prefix_literal(dqn.as_ref().map_or(&[][..], |e| &e.prefix))
+    );
     std::fs::write(out_dir.join("weights.rs"), code).unwrap_or_else(|e| panic!("writing weights.rs: {e}"));
 }

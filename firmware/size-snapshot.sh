@@ -19,17 +19,20 @@ out=SIZES.txt.partial
   echo "# flash = .vector_table + .text + .rodata + .data; static RAM = .data + .bss + .uninit"
   echo "# (the stack comes on top: high-water mark in README.md, measured by painting the stack)"
   printf '%-34s %8s %8s %8s %6s %6s %8s %10s\n' variant vector text rodata data bss flash static_ram
-  for variant in "mps2-an386 no-weights::" "mps2-an386 iqn+dqn::zeros" "stm32f4 no-weights:--features=stm32f4:" "stm32f4 iqn+dqn:--features=stm32f4:zeros"; do
-    name=${variant%%:*}; rest=${variant#*:}; features=${rest%%:*}; weights=${rest#*:}
+  # variant:features:IQN:DQN
+  for variant in "mps2-an386 no-weights:::" "mps2-an386 iqn::zeros:" "mps2-an386 iqn+dqn::zeros:zeros" \
+    "stm32f4 no-weights:--features=stm32f4::" "stm32f4 iqn:--features=stm32f4:zeros:" \
+    "stm32f4 iqn+dqn:--features=stm32f4:zeros:zeros"; do
+    name=${variant%%:*}; rest=${variant#*:}; features=${rest%%:*}; rest=${rest#*:}; iqn=${rest%%:*}; dqn=${rest#*:}
     # shellcheck disable=SC2086
-    EDDY_FW_IQN=$weights EDDY_FW_DQN=$weights cargo build --release --quiet $features
+    EDDY_FW_IQN=$iqn EDDY_FW_DQN=$dqn cargo build --release --quiet $features
     "$size_tool" -A "$elf" | awk -v name="$name" '
       $1 == ".vector_table" { v = $2 } $1 == ".text" { t = $2 } $1 == ".rodata" { r = $2 }
       $1 == ".data" { d = $2 } $1 == ".bss" { b = $2 } $1 == ".uninit" { u = $2 }
       END { printf "%-34s %8d %8d %8d %6d %6d %8d %10d\n", name, v, t, r, d, b, v + t + r + d, d + b + u }'
   done
-  echo "# of which the weights (two copies each: the .eddy blob and the decoded static):"
-  echo "#   IQN 35,785 params = 143,140 B per copy; DQN 27,650 params = 110,600 B per copy"
+  echo "# of which the weights (one copy each, read in place, and the file's header before its payload):"
+  echo "#   IQN 35,785 params = 143,140 B; DQN 27,650 params = 110,600 B"
   echo "# and, with IQN weights, two cosine-embedding tables (paper and grid fractions at phi = 1):"
   echo "#   2 x 26,756 B (EmbeddingTable: 32 x 208 f32 + the 32 fractions + phi)"
 } > "$out"

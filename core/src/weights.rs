@@ -445,6 +445,22 @@ fn read_header(bytes: &[u8]) -> Result<(Header, &[u8]), DecodeError> {
     Ok((header, rest))
 }
 
+/// The header's architecture and shapes against `W`'s.
+fn check_layout<W: NetworkWeights>(header: &Header) -> Result<(), DecodeError> {
+    if header.architecture != W::ARCH.id() {
+        return Err(DecodeError::WrongArchitecture { expected: W::ARCH.id(), found: header.architecture });
+    }
+    for (k, spec) in W::TENSORS.iter().enumerate() {
+        if !header.shapes.get(k).is_some_and(|shape| spec.matches(shape)) {
+            return Err(DecodeError::ShapeMismatch { tensor: k as u8 });
+        }
+    }
+    if header.shapes.len() != W::TENSORS.len() {
+        return Err(DecodeError::ShapeMismatch { tensor: W::TENSORS.len() as u8 });
+    }
+    Ok(())
+}
+
 /// Reads a file's header without decoding the payload (to pick the network type).
 pub fn inspect(bytes: &[u8]) -> Result<FileInfo, DecodeError> {
     let (header, _) = read_header(bytes)?;
@@ -460,17 +476,7 @@ pub fn inspect(bytes: &[u8]) -> Result<FileInfo, DecodeError> {
 /// `out` is left as it was.
 pub fn decode_into<W: NetworkWeights>(bytes: &[u8], out: &mut W) -> Result<(), DecodeError> {
     let (header, rest) = read_header(bytes)?;
-    if header.architecture != W::ARCH.id() {
-        return Err(DecodeError::WrongArchitecture { expected: W::ARCH.id(), found: header.architecture });
-    }
-    for (k, spec) in W::TENSORS.iter().enumerate() {
-        if !header.shapes.get(k).is_some_and(|shape| spec.matches(shape)) {
-            return Err(DecodeError::ShapeMismatch { tensor: k as u8 });
-        }
-    }
-    if header.shapes.len() != W::TENSORS.len() {
-        return Err(DecodeError::ShapeMismatch { tensor: W::TENSORS.len() as u8 });
-    }
+    check_layout::<W>(&header)?;
     let (payload, trailing) = postcard::take_from_bytes::<&[u8]>(rest).map_err(postcard_error)?;
     if payload.len() != 4 * W::PARAMS || header.payload_len as usize != payload.len() {
         return Err(DecodeError::Malformed);
@@ -509,6 +515,74 @@ pub fn decode_into<W: NetworkWeights>(bytes: &[u8], out: &mut W) -> Result<(), D
         );
     }
     Ok(())
+}
+
+/// A weight file's identity: its length and CRC-32 (IEEE, over every byte).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FileId {
+    /// Bytes in the file.
+    pub len: u32,
+    /// CRC-32 of the whole file.
+    pub crc32: u32,
+}
+
+/// Where a file's payload starts: the length of its header and the payload's length prefix.
+/// The payload is the file's tail, so `bytes[..payload_offset(bytes)?]` is the part
+/// [`check_in_place`] needs besides the weights. Checks magic, header syntax and version.
+pub fn payload_offset(bytes: &[u8]) -> Result<usize, DecodeError> {
+    let (_, rest) = read_header(bytes)?;
+    let (_, after) = postcard::take_from_bytes::<u32>(rest).map_err(postcard_error)?;
+    Ok(bytes.len() - after.len())
+}
+
+/// The identity of the file that `prefix` (a file's bytes before its payload) followed by
+/// `weights` as a payload makes up, without building it: what [`check_in_place`] proves
+/// equal to a valid file. Any prefix, valid or not.
+pub fn in_place_id<W: NetworkWeights>(prefix: &[u8], weights: &W) -> FileId {
+    let mut crc = Crc32::new();
+    crc.update(prefix);
+    weights.for_each_param(&mut |v| crc.update(&v.to_le_bytes()));
+    FileId { len: (prefix.len() + 4 * W::PARAMS) as u32, crc32: crc.finish() }
+}
+
+/// Checks weights that are already where they will be read (a flash `static` built from a
+/// file) together with that file's `prefix` (its bytes before the payload,
+/// [`payload_offset`]), as [`decode_into`] would check the whole file, in the same order and
+/// with the same errors: magic, header syntax, version, architecture, shapes, payload length
+/// (and nothing after the length prefix), checksum (the header's CRC-32 against the
+/// weights' values as little-endian f32 in PyTorch order), finiteness. On success the
+/// weights are, value for value, a payload the header vouches for; the file's identity is
+/// [`in_place_id`]. Nothing is copied, nothing is written; no allocation, no panic.
+pub fn check_in_place<W: NetworkWeights>(prefix: &[u8], weights: &W) -> Result<(), DecodeError> {
+    let (header, rest) = read_header(prefix)?;
+    check_layout::<W>(&header)?;
+    let (len, after) = postcard::take_from_bytes::<u32>(rest).map_err(postcard_error)?;
+    if len as usize != 4 * W::PARAMS || header.payload_len != len {
+        return Err(DecodeError::Malformed);
+    }
+    if !after.is_empty() {
+        return Err(DecodeError::Malformed);
+    }
+    let mut crc = Crc32::new();
+    // The first non-finite value: (tensor, element), found in the same pass as the CRC.
+    let mut non_finite = None;
+    let (mut tensor, mut index) = (0usize, 0u32);
+    weights.for_each_param(&mut |v| {
+        crc.update(&v.to_le_bytes());
+        while W::TENSORS.get(tensor).is_some_and(|spec| index as usize >= spec.len()) {
+            tensor += 1;
+            index = 0;
+        }
+        if non_finite.is_none() && !v.is_finite() {
+            non_finite = Some(DecodeError::NonFinite { tensor: tensor as u8, index });
+        }
+        index += 1;
+    });
+    let found = crc.finish();
+    if found != header.payload_crc32 {
+        return Err(DecodeError::Checksum { expected: header.payload_crc32, found });
+    }
+    non_finite.map_or(Ok(()), Err)
 }
 
 /// Encodes `weights` into `buf` and returns the number of bytes written. A buffer of

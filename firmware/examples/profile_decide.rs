@@ -16,6 +16,10 @@ mod weights {
     include!(concat!(env!("OUT_DIR"), "/weights.rs"));
 }
 
+/// Stand-ins when the image has no weights (the counts do not depend on the values).
+static ZERO_IQN: eddy_core::IqnWeights = eddy_core::IqnWeights::zeroed();
+static ZERO_DQN: eddy_core::DqnWeights = eddy_core::DqnWeights::zeroed();
+
 use core::hint::black_box;
 
 use cortex_m::peripheral::SYST;
@@ -58,7 +62,7 @@ fn main() -> ! {
     let mut open = obstacle;
     open.sonar = [[0.0; 2]; 11];
 
-    let w = &weights::IQN;
+    let w: &eddy_core::IqnWeights = weights::IQN.unwrap_or(&ZERO_IQN);
     let mut table = EmbeddingTable::zeroed();
     let fill = instructions(&mut || table.fill(w, &PAPER_TAUS, 1.0));
     hprintln!("instructions per decision (resolution 40); table fill {}", fill);
@@ -85,7 +89,7 @@ fn main() -> ! {
     }
     quant(w, &obstacle, &open);
     stages(w, &obstacle);
-    report("dqn", &mut DqnPlanner::new(&weights::DQN), &obstacle);
+    report("dqn", &mut DqnPlanner::new(weights::DQN.unwrap_or(&ZERO_DQN)), &obstacle);
     report("apf", &mut ApfPlanner::new(), &obstacle);
     report("bug", &mut BugPlanner::new(), &obstacle);
     debug::exit(debug::EXIT_SUCCESS);

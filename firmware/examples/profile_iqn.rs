@@ -14,6 +14,10 @@ mod weights {
     include!(concat!(env!("OUT_DIR"), "/weights.rs"));
 }
 
+/// Stand-ins when the image has no weights (the counts do not depend on the values).
+static ZERO_IQN: eddy_core::IqnWeights = eddy_core::IqnWeights::zeroed();
+static ZERO_DQN: eddy_core::DqnWeights = eddy_core::DqnWeights::zeroed();
+
 use core::hint::black_box;
 
 use cortex_m::peripheral::SYST;
@@ -84,7 +88,7 @@ fn main() -> ! {
     obs.sonar[4] = [4.0, -0.9];
     obs.sonar[5] = [4.3, 0.0];
     obs.sonar[6] = [4.9, 1.1];
-    let w: &IqnWeights = &weights::IQN;
+    let w: &IqnWeights = weights::IQN.unwrap_or(&ZERO_IQN);
     let phi = adaptive_phi(&obs);
 
     hprintln!("stage: instructions (resolution 40)");
@@ -163,7 +167,7 @@ fn main() -> ! {
             instructions(&mut || _ = black_box(planner.decide(black_box(&obs))))
         );
     }
-    let mut dqn = DqnPlanner::new(&weights::DQN);
+    let mut dqn = DqnPlanner::new(weights::DQN.unwrap_or(&ZERO_DQN));
     hprintln!("DqnPlanner::decide: {}", instructions(&mut || _ = black_box(dqn.decide(black_box(&obs)))));
     hprintln!("ApfPlanner::decide: {}", instructions(&mut || _ = black_box(ApfPlanner.decide(black_box(&obs)))));
     hprintln!("BugPlanner::decide: {}", instructions(&mut || _ = black_box(BugPlanner.decide(black_box(&obs)))));

@@ -1,113 +1,54 @@
 //! The boot check of the embedded weights.
 //!
-//! Each `.eddy` blob is in flash twice: as the file's bytes (`include_bytes!`) and as the
-//! `static` that build.rs decoded from the same bytes on the host. At boot eddy-core's own
-//! decoder runs over the bytes (magic, version, architecture, shapes, length, CRC-32,
-//! finiteness) with a destination that writes nothing and instead compares every value with
-//! the `static`. So the planner runs from a flash-resident layout that this very image has
-//! proven equal to a valid file, without 143 KB of RAM and without `unsafe`.
+//! Each network is in flash once: as the `static` that build.rs decoded from the `.eddy` file
+//! on the host (the planner's layout, read in place), next to the file's bytes before its
+//! payload (header and payload length). At boot eddy-core checks the two together as its
+//! decoder checks a file (`check_in_place`: magic, version, architecture, shapes, payload
+//! length, the header's CRC-32 over the static's values in file order, finiteness), and
+//! recomputes the file's length and CRC-32 from them for HELLO (`in_place_id`), which the
+//! host compares with the file it means. So the planner runs from flash that this very
+//! image has proven to be, value for value, a valid file: no RAM for weights, no second
+//! copy, no `unsafe`.
 
-use eddy_core::crc32::crc32;
-use eddy_core::weights::{LayerParams, NetworkWeights, TensorSpec, decode_into, inspect};
-use eddy_core::{Architecture, DqnWeights, IqnWeights};
+use eddy_core::weights::{NetworkWeights, check_in_place, in_place_id, inspect};
+use eddy_core::{Architecture, EmbeddingTable, GRID_TAUS, PAPER_TAUS};
 use eddy_link::{WeightsFault, WeightsState, WeightsStatus};
 
+use crate::service::Tables;
 use crate::weights;
 
-/// The IQN file as embedded (empty if the image was built without `EDDY_FW_IQN`).
-pub static IQN_BLOB: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/iqn.eddy"));
-/// The DQN file as embedded (empty if the image was built without `EDDY_FW_DQN`).
-pub static DQN_BLOB: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/dqn.eddy"));
-
-/// Most layers of any network (the DQN has 9).
-const MAX_LAYERS: usize = 9;
-
-/// One layer's comparison: every value the decoder would write must equal the reference's.
-#[derive(Clone, Copy)]
-struct Compare {
-    reference: Option<&'static dyn LayerParams>,
-    differs: bool,
-}
-
-impl LayerParams for Compare {
-    fn shape(&self) -> (usize, usize) {
-        self.reference.map_or((0, 0), |r| r.shape())
-    }
-
-    fn load(&mut self, weight: &mut dyn Iterator<Item = f32>, bias: &mut dyn Iterator<Item = f32>) {
-        let Some(reference) = self.reference else {
-            self.differs = true;
-            return;
-        };
-        // `for_each` visits weights `[out, in]` row-major, then biases: the order of `load`.
-        let mut incoming = weight.chain(bias);
-        let mut differs = false;
-        reference.for_each(&mut |r| differs |= incoming.next().map(f32::to_bits) != Some(r.to_bits()));
-        differs |= incoming.next().is_some();
-        self.differs |= differs;
-    }
-
-    fn for_each(&self, f: &mut dyn FnMut(f32)) {
-        if let Some(r) = self.reference {
-            r.for_each(f);
-        }
-    }
-}
-
-/// A decoding destination that compares instead of writing (see the module docs).
-struct Verify<W: 'static> {
-    layers: [Compare; MAX_LAYERS],
-    _network: core::marker::PhantomData<&'static W>,
-}
-
-impl<W: NetworkWeights> Verify<W> {
-    fn new(reference: &'static W) -> Self {
-        Verify {
-            layers: core::array::from_fn(|i| Compare { reference: reference.layer(i), differs: false }),
-            _network: core::marker::PhantomData,
-        }
-    }
-
-    fn differs(&self) -> bool {
-        self.layers.iter().any(|l| l.differs)
-    }
-}
-
-impl<W: NetworkWeights> NetworkWeights for Verify<W> {
-    const ARCH: Architecture = W::ARCH;
-    const TENSORS: &'static [TensorSpec] = W::TENSORS;
-
-    fn layer(&self, index: usize) -> Option<&dyn LayerParams> {
-        self.layers.get(index).filter(|l| l.reference.is_some()).map(|l| l as &dyn LayerParams)
-    }
-
-    fn layer_mut(&mut self, index: usize) -> Option<&mut dyn LayerParams> {
-        self.layers.get_mut(index).filter(|l| l.reference.is_some()).map(|l| l as &mut dyn LayerParams)
-    }
-}
-
-fn check<W: NetworkWeights>(blob: &[u8], decoded: &'static W) -> WeightsStatus {
-    let len = blob.len() as u32;
-    let crc32 = crc32(blob);
-    let architecture = inspect(blob).map_or(0, |info| info.architecture.map_or(0xFF, Architecture::id));
-    if blob.is_empty() {
-        return WeightsStatus { len, crc32, architecture, state: WeightsState::Absent };
-    }
-    let mut verify = Verify::new(decoded);
-    let state = match decode_into(blob, &mut verify) {
+fn check<W: NetworkWeights>(prefix: &[u8], decoded: Option<&'static W>) -> WeightsStatus {
+    let Some(decoded) = decoded else {
+        return WeightsStatus { len: 0, crc32: 0, architecture: 0, state: WeightsState::Absent };
+    };
+    let id = in_place_id(prefix, decoded);
+    let architecture = inspect(prefix).map_or(0, |info| info.architecture.map_or(0xFF, Architecture::id));
+    let state = match check_in_place(prefix, decoded) {
         Err(e) => WeightsState::Invalid(WeightsFault::Decode(e)),
-        Ok(()) if verify.differs() => WeightsState::Invalid(WeightsFault::LayoutMismatch),
         Ok(()) => WeightsState::Valid,
     };
-    WeightsStatus { len, crc32, architecture, state }
+    WeightsStatus { len: id.len, crc32: id.crc32, architecture, state }
 }
 
-/// Checks the IQN blob.
+/// Checks the IQN weights.
 pub fn check_iqn() -> WeightsStatus {
-    check::<IqnWeights>(IQN_BLOB, &weights::IQN)
+    check(weights::IQN_PREFIX, weights::IQN)
 }
 
-/// Checks the DQN blob.
+/// Checks the DQN weights.
 pub fn check_dqn() -> WeightsStatus {
-    check::<DqnWeights>(DQN_BLOB, &weights::DQN)
+    check(weights::DQN_PREFIX, weights::DQN)
+}
+
+/// Fills the cosine-embedding tables of the paper's and the grid fractions at phi = 1 from
+/// the IQN weights, if the boot check accepted them (about 0.9 M instructions each, once).
+/// They live in RAM (the caller's frame): 2 x 26,756 B that an image with IQN weights
+/// would otherwise keep in flash.
+pub fn tables<'t>(iqn: &WeightsStatus, paper: &'t mut EmbeddingTable, grid: &'t mut EmbeddingTable) -> Tables<'t> {
+    let Some(weights) = weights::IQN.filter(|_| iqn.state == WeightsState::Valid) else {
+        return Tables::default();
+    };
+    paper.fill(weights, &PAPER_TAUS, 1.0);
+    grid.fill(weights, &GRID_TAUS, 1.0);
+    Tables { paper: Some(paper), grid: Some(grid) }
 }

@@ -4,8 +4,11 @@
 //! host's frames forever ([`service`]): CONFIG selects a planner, each OBSERVATION gets a
 //! DECISION with its cost measured on the board, STATS reports overruns and the stack
 //! high-water mark. Bad frames get ERROR frames; missing or corrupt weights make the board
-//! refuse that planner and hold [`eddy_core::Action::SAFE`]. It never allocates, and the
-//! only `unsafe` is in [`hw`] (device registers, the stack scan, the fault handler).
+//! refuse that planner and hold [`eddy_core::Action::SAFE`]. The service loop feeds a
+//! watchdog; a panic, a hard fault or a watchdog expiry resets the board, which says why in
+//! its next HELLO and holds the safe action until CONFIG. It never allocates, and the only
+//! `unsafe` is in [`hw`] (device registers, the stack scan, the fault handlers, the reset
+//! record).
 //!
 //! Images: QEMU `mps2-an386` (default) and an STM32F4 board (`--features stm32f4`). See
 //! `firmware/README.md`.
@@ -31,12 +34,22 @@ fn main() -> ! {
     #[cfg(feature = "stm32f4")]
     hw::board::init(peripherals.DCB, peripherals.DWT);
 
-    let mut service = service::Service::new(boot::check_iqn(), boot::check_dqn());
+    let reset = hw::take_reset_info();
+    hw::board::watchdog_start();
+    let iqn = boot::check_iqn();
+    // In RAM, in this frame (it lives as long as the board runs).
+    let (mut paper, mut grid) = (eddy_core::EmbeddingTable::zeroed(), eddy_core::EmbeddingTable::zeroed());
+    let tables = boot::tables(&iqn, &mut paper, &mut grid);
+    let mut service = service::Service::new(iqn, boot::check_dqn(), tables, reset);
     service.announce();
     let mut parser = Parser::new();
+    // The service loop: it alone feeds the watchdog, so a decision or a handler that never
+    // returns resets the board.
     loop {
-        let byte = hw::board::read_byte();
-        if let Some(frame) = parser.push(byte) {
+        hw::board::watchdog_feed();
+        if let Some(byte) = hw::board::try_read_byte()
+            && let Some(frame) = parser.push(byte)
+        {
             service.handle(frame);
         }
     }

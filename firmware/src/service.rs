@@ -1,10 +1,12 @@
 //! The board's side of the protocol: one reply per frame, and the planner in between.
 
-use eddy_core::{ApfPlanner, BugPlanner, DqnPlanner, IqnPlanner, Observation, Planner, Risk, TauSource, Xoshiro128pp};
+use eddy_core::{
+    ApfPlanner, BugPlanner, DqnPlanner, EmbeddingTable, IqnPlanner, Observation, Planner, Risk, TauSource, Xoshiro128pp,
+};
 use eddy_link::{
-    BUDGET_CYCLES, BootStatus, ConfigRejection, DecisionReport, ErrorCode, ErrorReport, FallbackReason, Frame,
-    FrameError, MAX_FRAME, Message, MessageError, PROTOCOL_VERSION, PlannerConfig, PlannerKind, RiskConfig, SeqCheck,
-    Stats, TauConfig, WeightsState, kind,
+    BUDGET_CYCLES, BootStatus, ConfigRejection, DecisionReport, ErrorCode, ErrorReport, FallbackReason, FaultKind,
+    Frame, FrameError, MAX_FRAME, Message, MessageError, PROTOCOL_VERSION, PlannerConfig, PlannerKind, ResetCause,
+    ResetInfo, RiskConfig, SeqCheck, Stats, TauConfig, WeightsState, kind,
 };
 
 use crate::hw::{self, Stopwatch, board};
@@ -17,16 +19,16 @@ const UNSOLICITED: u16 = 0xFFFF;
 // One instance lives in `Service` and there is no allocator to box the IQN's 1.4 KB of
 // scratch into: the size difference is the point.
 #[allow(clippy::large_enum_variant)]
-enum Active {
+enum Active<'t> {
     /// No usable planner: every decision is the safe action, for this reason.
     Hold(FallbackReason),
-    Iqn(IqnPlanner<'static>),
-    Dqn(DqnPlanner<'static>),
+    Iqn(IqnPlanner<'t>),
+    Dqn(DqnPlanner<'t>),
     Apf(ApfPlanner),
     Bug(BugPlanner),
 }
 
-impl Active {
+impl Active<'_> {
     fn decide(&mut self, obs: &Observation) -> DecisionReport {
         let decision = match self {
             Active::Hold(reason) => return DecisionReport::hold(*reason, 0),
@@ -39,19 +41,37 @@ impl Active {
     }
 }
 
+/// The cosine-embedding tables of the paper's and the grid fractions at phi = 1, computed
+/// at boot from the checked IQN weights (none without valid IQN weights).
+#[derive(Clone, Copy, Default)]
+pub struct Tables<'t> {
+    /// For `TauConfig::Paper`.
+    pub paper: Option<&'t EmbeddingTable>,
+    /// For `TauConfig::Grid`.
+    pub grid: Option<&'t EmbeddingTable>,
+}
+
 /// The protocol state.
-pub struct Service {
+pub struct Service<'t> {
+    tables: Tables<'t>,
     boot: BootStatus,
     config: Option<PlannerConfig>,
-    planner: Active,
+    planner: Active<'t>,
     seq: SeqCheck,
     stats: Stats,
     wire: [u8; MAX_FRAME],
+    /// Armed by INJECT_FAULT (feature `fault-inject`): happens inside the next decision.
+    fault: Option<FaultKind>,
 }
 
-impl Service {
+impl<'t> Service<'t> {
     /// The service after the boot check.
-    pub fn new(iqn: eddy_link::WeightsStatus, dqn: eddy_link::WeightsStatus) -> Self {
+    pub fn new(
+        iqn: eddy_link::WeightsStatus,
+        dqn: eddy_link::WeightsStatus,
+        tables: Tables<'t>,
+        reset: ResetInfo,
+    ) -> Self {
         let boot = BootStatus {
             protocol: PROTOCOL_VERSION,
             target: board::TARGET,
@@ -59,11 +79,16 @@ impl Service {
             budget: BUDGET_CYCLES,
             iqn,
             dqn,
+            reset,
         };
+        let hold =
+            if reset.cause == ResetCause::PowerOn { FallbackReason::NotConfigured } else { FallbackReason::AfterReset };
         Service {
+            tables,
             boot,
             config: None,
-            planner: Active::Hold(FallbackReason::NotConfigured),
+            planner: Active::Hold(hold),
+            fault: None,
             seq: SeqCheck::new(),
             stats: Stats::default(),
             wire: [0; MAX_FRAME],
@@ -143,11 +168,20 @@ impl Service {
                 let stats = Message::Stats(self.stats);
                 self.send(seq, &stats);
             }
+            Message::InjectFault(kind) if cfg!(feature = "fault-inject") => {
+                self.fault = Some(kind);
+                self.send(seq, &Message::Ack(kind::INJECT_FAULT));
+            }
             Message::Shutdown => {
                 self.send(seq, &Message::Ack(kind::SHUTDOWN));
                 board::halt(0);
             }
-            Message::Hello(_) | Message::Ack(_) | Message::Decision(_) | Message::Stats(_) | Message::Error(_) => {
+            Message::Hello(_)
+            | Message::Ack(_)
+            | Message::Decision(_)
+            | Message::Stats(_)
+            | Message::Error(_)
+            | Message::InjectFault(_) => {
                 self.stats.frames_ok = self.stats.frames_ok.saturating_sub(1);
                 self.error(seq, ErrorCode::Unexpected, u32::from(frame.kind));
             }
@@ -157,6 +191,9 @@ impl Service {
     /// One decision, timed: only the planner's `decide` is between the two counter reads.
     fn decide(&mut self, obs: &Observation) -> DecisionReport {
         let stopwatch = Stopwatch::start();
+        if let Some(fault) = self.fault.take() {
+            inject(fault);
+        }
         let mut report = self.planner.decide(obs);
         let cost = stopwatch.cost();
         report.cost = cost;
@@ -169,7 +206,7 @@ impl Service {
         report
     }
 
-    fn build(&self, config: &PlannerConfig) -> Result<Active, ConfigRejection> {
+    fn build(&self, config: &PlannerConfig) -> Result<Active<'t>, ConfigRejection> {
         let usable = |state: WeightsState| match state {
             WeightsState::Valid => Ok(()),
             WeightsState::Absent => Err(ConfigRejection::WeightsAbsent),
@@ -178,13 +215,14 @@ impl Service {
         Ok(match config.planner {
             PlannerKind::Iqn => {
                 usable(self.boot.iqn.state)?;
+                let weights = weights::IQN.ok_or(ConfigRejection::WeightsAbsent)?;
                 let risk = match config.risk {
                     RiskConfig::Adaptive => Risk::Adaptive,
                     RiskConfig::Fixed(phi) => Risk::Fixed(phi),
                 };
                 let (taus, table) = match config.taus {
-                    TauConfig::Paper => (TauSource::Paper, weights::IQN_EMBEDDING_PAPER),
-                    TauConfig::Grid => (TauSource::Grid, weights::IQN_EMBEDDING_GRID),
+                    TauConfig::Paper => (TauSource::Paper, self.tables.paper),
+                    TauConfig::Grid => (TauSource::Grid, self.tables.grid),
                     TauConfig::Random { seed } => (TauSource::Random(Xoshiro128pp::seed_from_u64(seed)), None),
                 };
                 // The flash tables are at phi = 1: for adaptive risk (open water) and phi = 1.
@@ -192,18 +230,32 @@ impl Service {
                 let planner = match table {
                     // Refused only if the table is not this image's (it is checked against
                     // the weights here, once): then the planner runs without it.
-                    Some(table) => IqnPlanner::with_embedding(&weights::IQN, risk, taus.clone(), table)
-                        .or_else(|_| IqnPlanner::new(&weights::IQN, risk, taus)),
-                    None => IqnPlanner::new(&weights::IQN, risk, taus),
+                    Some(table) => IqnPlanner::with_embedding(weights, risk, taus.clone(), table)
+                        .or_else(|_| IqnPlanner::new(weights, risk, taus)),
+                    None => IqnPlanner::new(weights, risk, taus),
                 };
                 Active::Iqn(planner.map_err(|_| ConfigRejection::PhiOutOfRange)?)
             }
             PlannerKind::Dqn => {
                 usable(self.boot.dqn.state)?;
-                Active::Dqn(DqnPlanner::new(&weights::DQN))
+                Active::Dqn(DqnPlanner::new(weights::DQN.ok_or(ConfigRejection::WeightsAbsent)?))
             }
             PlannerKind::Apf => Active::Apf(ApfPlanner::new()),
             PlannerKind::Bug => Active::Bug(BugPlanner::new()),
         })
+    }
+}
+
+/// An injected fault (tests only: INJECT_FAULT is refused without the `fault-inject` feature).
+#[inline(never)]
+fn inject(fault: FaultKind) {
+    match fault {
+        FaultKind::Panic => panic!("injected fault"),
+        FaultKind::HardFault => cortex_m::asm::udf(),
+        // NOPs rather than `spin_loop` (YIELD, which QEMU turns into an exit to its main loop
+        // per instruction: the watchdog's 100 ms would take minutes of host time).
+        FaultKind::Hang => loop {
+            cortex_m::asm::nop();
+        },
     }
 }

@@ -110,7 +110,7 @@ enum Command {
 #[derive(clap::Args)]
 struct TrainArgs {
     /// Continue the run in this directory from its last checkpoint (every other option is
-    /// taken from the run, except --stop-after and --quiet).
+    /// taken from the run, except --stop-after, --extend-to and --quiet).
     #[arg(long, conflicts_with_all = ["algo", "out"])]
     resume: Option<PathBuf>,
     /// The learner.
@@ -169,6 +169,10 @@ struct TrainArgs {
     /// Hard target copy period in steps.
     #[arg(long, default_value_t = 10_000)]
     target_update: u64,
+    /// With --resume: lengthen the run to this many steps in total (a longer last curriculum
+    /// stage, at the final epsilon). Copy the run directory first to keep the shorter run.
+    #[arg(long, value_name = "STEPS")]
+    extend_to: Option<u64>,
     /// Stop (with a checkpoint) after this many steps; --resume continues.
     #[arg(long)]
     stop_after: Option<u64>,
@@ -196,12 +200,18 @@ fn import(pytorch: &Path, arch: Algo, out: &Path) -> Result<()> {
 fn train(args: TrainArgs) -> Result<()> {
     let options = RunOptions { stop_after: args.stop_after, quiet: args.quiet };
     let mut trainer = if let Some(dir) = &args.resume {
-        let trainer = Trainer::resume(dir)?;
+        let mut trainer = Trainer::resume(dir)?;
+        if let Some(total) = args.extend_to {
+            trainer.extend_to(total)?;
+        }
         if !args.quiet {
-            eprintln!("resuming {} at step {}", dir.display(), trainer.step());
+            eprintln!("resuming {} at step {} of {}", dir.display(), trainer.step(), trainer.config().total_steps);
         }
         trainer
     } else {
+        if args.extend_to.is_some() {
+            bail!("--extend-to lengthens an existing run: use it with --resume DIR");
+        }
         let (Some(algo), Some(out)) = (args.algo, &args.out) else {
             bail!("--algo and --out are required for a new run");
         };

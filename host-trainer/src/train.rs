@@ -622,6 +622,28 @@ impl Trainer {
         })
     }
 
+    /// Lengthens a run to `total` steps (more than it was set to run): the run goes on in its
+    /// last curriculum stage (stages are chosen by steps done) at the final epsilon (the decay
+    /// ends at `eps_fraction` of the old total, which the new total only moves later, and a
+    /// resumed run is past both). `config.json` is rewritten with the new total.
+    pub fn extend_to(&mut self, total: u64) -> Result<()> {
+        let old = self.config.total_steps;
+        if total <= old {
+            bail!("--extend-to {total}: the run is already set to {old} steps; give more");
+        }
+        if (self.step as f64) < self.config.eps_fraction * total as f64 {
+            bail!(
+                "--extend-to {total}: step {} is inside the epsilon decay of a {total}-step run; \
+                 a run can only be lengthened past its exploration phase",
+                self.step
+            );
+        }
+        self.config.total_steps = total;
+        let json = serde_json::to_vec_pretty(&self.config)?;
+        checkpoint::write_atomic(&config_path(&self.dir), |out| Ok(out.write_all(&json)?))?;
+        Ok(())
+    }
+
     /// Steps done.
     pub fn step(&self) -> u64 {
         self.step

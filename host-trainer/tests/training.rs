@@ -503,3 +503,46 @@ fn the_mean_of_snapshots_is_elementwise() {
     assert!(choose::average_snapshots(Algo::Iqn, &[]).is_err());
     std::fs::remove_dir_all(&root).ok();
 }
+
+/// `--resume DIR --extend-to N`: a finished run goes on to N steps; its first steps are the
+/// shorter run's, bit for bit; totals that are not longer, or that would put the run back
+/// inside its epsilon decay, are refused.
+#[test]
+fn a_finished_run_can_be_lengthened() {
+    let short: Vec<&str> = RUN.iter().map(|a| if *a == "8000" { "4000" } else { a }).collect::<Vec<_>>();
+    assert_ne!(short, RUN, "RUN has no 8000-step total to shorten");
+    let base = tmp("extend-base");
+    assert!(train_cli(&short, &base).status().unwrap().success());
+    let base_log = eval_log(&base);
+    assert_eq!(base_log.len(), 4);
+
+    let long = tmp("extend-long");
+    std::fs::create_dir_all(&long).unwrap();
+    for entry in std::fs::read_dir(&base).unwrap() {
+        let path = entry.unwrap().path();
+        std::fs::copy(&path, long.join(path.file_name().unwrap())).unwrap();
+    }
+    let dir = long.to_str().unwrap();
+    for (total, why) in [("4000", "already set to 4000"), ("100000", "epsilon decay")] {
+        let out = train_cli(&["--resume", dir, "--extend-to", total], &long).output().unwrap();
+        assert!(!out.status.success(), "--extend-to {total} was taken");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(why), "--extend-to {total}: {stderr}");
+    }
+    assert!(train_cli(&["--resume", dir, "--extend-to", "6000"], &long).status().unwrap().success());
+    let log = eval_log(&long);
+    assert_eq!(log.len(), 6);
+    assert_eq!(log[..4], base_log[..]);
+    let steps: Vec<u64> = read_eval_log(&long).unwrap().iter().map(|r| r.step).collect();
+    assert_eq!(steps.last(), Some(&6000));
+    let config: serde_json::Value = serde_json::from_slice(&std::fs::read(long.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["total_steps"], 6000);
+    assert_ne!(final_weights(&long), final_weights(&base));
+    // Without --resume the flag is refused.
+    let out = train_cli(&["--algo", "iqn", "--extend-to", "6000"], &tmp("extend-none")).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("with --resume"));
+    for d in [base, long] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}

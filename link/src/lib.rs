@@ -47,8 +47,8 @@ pub use frame::{
 };
 pub use message::{
     BUDGET_CYCLES, BootStatus, ConfigRejection, CostUnit, DecisionReport, ErrorCode, ErrorReport, FallbackReason,
-    Message, MessageError, PROTOCOL_VERSION, PlannerConfig, PlannerKind, RiskConfig, Stats, Target, TauConfig,
-    WeightsFault, WeightsState, WeightsStatus, kind,
+    FaultKind, Message, MessageError, PROTOCOL_VERSION, PlannerConfig, PlannerKind, ResetCause, ResetInfo, RiskConfig,
+    Stats, Target, TauConfig, WeightsFault, WeightsState, WeightsStatus, kind,
 };
 
 impl From<FrameError> for ErrorCode {

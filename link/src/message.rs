@@ -1,7 +1,8 @@
 //! The messages: what each frame type carries, as fixed little-endian layouts.
 //!
 //! Host to board: [`Message::HelloRequest`], [`Message::Config`], [`Message::Observation`],
-//! [`Message::Reset`], [`Message::StatsRequest`], [`Message::Shutdown`].
+//! [`Message::Reset`], [`Message::StatsRequest`], [`Message::Shutdown`],
+//! [`Message::InjectFault`] (test images).
 //! Board to host: [`Message::Hello`] (at boot, and in answer to a request),
 //! [`Message::Ack`], [`Message::Decision`], [`Message::Stats`], [`Message::Error`].
 //! Every request gets exactly one reply, whose sequence number is the request's.
@@ -24,6 +25,8 @@ pub mod kind {
     pub const STATS_REQUEST: u8 = 0x05;
     /// [`super::Message::Shutdown`].
     pub const SHUTDOWN: u8 = 0x06;
+    /// [`super::Message::InjectFault`] (test images only).
+    pub const INJECT_FAULT: u8 = 0x07;
     /// [`super::Message::Hello`].
     pub const HELLO: u8 = 0x81;
     /// [`super::Message::Ack`].
@@ -37,7 +40,7 @@ pub mod kind {
 }
 
 /// Version of this protocol, sent in [`BootStatus::protocol`].
-pub const PROTOCOL_VERSION: u8 = 1;
+pub const PROTOCOL_VERSION: u8 = 2;
 
 /// The firmware's budget per decision: 20 ms at 168 MHz.
 pub const BUDGET_CYCLES: u32 = 3_360_000;
@@ -154,7 +157,49 @@ pub struct WeightsStatus {
     pub state: WeightsState,
 }
 
-/// HELLO: the boot report (45 bytes).
+/// Why the board last started.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ResetCause {
+    /// Power on (no record of an earlier run survives).
+    PowerOn = 0,
+    /// The independent watchdog: the service loop stopped feeding it.
+    Watchdog = 1,
+    /// A panic; detail = its source line.
+    Panic = 2,
+    /// A hard fault; detail = the faulting program counter.
+    Fault = 3,
+    /// A reset the firmware did not record (reset pin, debugger, software reset).
+    Other = 4,
+}
+
+/// The reset before this boot, in HELLO.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ResetInfo {
+    /// Why.
+    pub cause: ResetCause,
+    /// Cause-specific detail ([`ResetCause`]).
+    pub detail: u32,
+    /// Resets since power on (0 after power on).
+    pub resets: u32,
+}
+
+impl ResetInfo {
+    /// A board fresh from power on.
+    pub const POWER_ON: ResetInfo = ResetInfo { cause: ResetCause::PowerOn, detail: 0, resets: 0 };
+}
+
+/// What [`Message::InjectFault`] makes the board do in its next decision (test images only).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FaultKind {
+    /// `panic!` inside the decision.
+    Panic = 1,
+    /// An undefined instruction inside the decision (a UsageFault, escalated to HardFault).
+    HardFault = 2,
+    /// Spin forever inside the decision, without feeding the watchdog.
+    Hang = 3,
+}
+
+/// HELLO: the boot report (54 bytes).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct BootStatus {
     /// [`PROTOCOL_VERSION`] of the firmware.
@@ -169,6 +214,9 @@ pub struct BootStatus {
     pub iqn: WeightsStatus,
     /// The DQN blob.
     pub dqn: WeightsStatus,
+    /// Why the board last started: after any cause but power on it holds
+    /// [`FallbackReason::AfterReset`] until the host sends CONFIG again.
+    pub reset: ResetInfo,
 }
 
 /// Why the board answered with the safe action.
@@ -182,6 +230,8 @@ pub enum FallbackReason {
     NotConfigured = 3,
     /// The configured planner's weights were refused at boot.
     WeightsInvalid = 4,
+    /// The board reset (watchdog, panic, fault; see HELLO) and has not been configured since.
+    AfterReset = 5,
 }
 
 /// DECISION: the planner's answer to one observation, and what it cost.
@@ -241,9 +291,9 @@ pub enum ErrorCode {
     Unexpected = 7,
     /// CONFIG refused; detail = [`ConfigRejection`] code. The board holds the safe action.
     ConfigRejected = 8,
-    /// The firmware panicked; detail = source line. It halts after this frame.
+    /// The firmware panicked; detail = source line. It resets after this frame.
     Panic = 9,
-    /// A hard fault; the firmware halts after this frame.
+    /// A hard fault; detail = the faulting program counter. It resets after this frame.
     Fault = 10,
 }
 
@@ -283,6 +333,10 @@ pub enum Message {
     StatsRequest,
     /// Host: the board acknowledges, then stops (QEMU exits; a real board idles).
     Shutdown,
+    /// Host, tests only: fault inside the next decision. A test image (feature
+    /// `fault-inject`) acknowledges and arms it; any other image refuses it
+    /// ([`ErrorCode::Unexpected`]).
+    InjectFault(FaultKind),
     /// Board: boot report.
     Hello(BootStatus),
     /// Board: the request of this type was carried out.
@@ -438,6 +492,7 @@ impl FallbackReason {
             2 => Some(FallbackReason::NonFiniteOutput),
             3 => Some(FallbackReason::NotConfigured),
             4 => Some(FallbackReason::WeightsInvalid),
+            5 => Some(FallbackReason::AfterReset),
             _ => return None,
         })
     }
@@ -469,7 +524,8 @@ impl DecisionReport {
     }
 
     /// The eddy-core decision this report carries. `None` for the board-only reasons
-    /// ([`FallbackReason::NotConfigured`], [`FallbackReason::WeightsInvalid`]), which a host
+    /// ([`FallbackReason::NotConfigured`], [`FallbackReason::WeightsInvalid`],
+    /// [`FallbackReason::AfterReset`]), which a host
     /// must treat as a link-level failure. Also `None` for a report that breaks eddy-core's
     /// `Decision` contract (a Q value that is NaN or infinite, a phi outside (0, 1]): the
     /// board's eddy-core never sends one, so it can only come from a fault, and the host
@@ -484,7 +540,9 @@ impl DecisionReport {
             None => None,
             Some(FallbackReason::NonFiniteObservation) => Some(Fallback::NonFiniteObservation),
             Some(FallbackReason::NonFiniteOutput) => Some(Fallback::NonFiniteOutput),
-            Some(FallbackReason::NotConfigured | FallbackReason::WeightsInvalid) => return None,
+            Some(FallbackReason::NotConfigured | FallbackReason::WeightsInvalid | FallbackReason::AfterReset) => {
+                return None;
+            }
         };
         Some(Decision {
             action: Action::from_index(usize::from(self.action))?,
@@ -523,6 +581,7 @@ impl Message {
             Message::Reset => kind::RESET,
             Message::StatsRequest => kind::STATS_REQUEST,
             Message::Shutdown => kind::SHUTDOWN,
+            Message::InjectFault(_) => kind::INJECT_FAULT,
             Message::Hello(_) => kind::HELLO,
             Message::Ack(_) => kind::ACK,
             Message::Decision(_) => kind::DECISION,
@@ -562,6 +621,7 @@ impl Message {
                 w.u64(seed);
             }
             Message::Observation(values) => values.iter().for_each(|v| w.f32(*v)),
+            Message::InjectFault(fault) => w.u8(fault as u8),
             Message::Hello(boot) => {
                 w.u8(boot.protocol);
                 w.u8(boot.target as u8);
@@ -569,6 +629,9 @@ impl Message {
                 w.u32(boot.budget);
                 boot.iqn.write(&mut w);
                 boot.dqn.write(&mut w);
+                w.u8(boot.reset.cause as u8);
+                w.u32(boot.reset.detail);
+                w.u32(boot.reset.resets);
             }
             Message::Ack(of) => w.u8(of),
             Message::Decision(d) => {
@@ -608,6 +671,12 @@ impl Message {
             kind::RESET => Message::Reset,
             kind::STATS_REQUEST => Message::StatsRequest,
             kind::SHUTDOWN => Message::Shutdown,
+            kind::INJECT_FAULT => Message::InjectFault(match r.u8()? {
+                1 => FaultKind::Panic,
+                2 => FaultKind::HardFault,
+                3 => FaultKind::Hang,
+                _ => return Err(bad),
+            }),
             kind::CONFIG => {
                 let planner = match r.u8()? {
                     1 => PlannerKind::Iqn,
@@ -652,7 +721,16 @@ impl Message {
                 let budget = r.u32()?;
                 let iqn = WeightsStatus::read(&mut r)?;
                 let dqn = WeightsStatus::read(&mut r)?;
-                Message::Hello(BootStatus { protocol, target, cost_unit, budget, iqn, dqn })
+                let cause = match r.u8()? {
+                    0 => ResetCause::PowerOn,
+                    1 => ResetCause::Watchdog,
+                    2 => ResetCause::Panic,
+                    3 => ResetCause::Fault,
+                    4 => ResetCause::Other,
+                    _ => return Err(bad),
+                };
+                let reset = ResetInfo { cause, detail: r.u32()?, resets: r.u32()? };
+                Message::Hello(BootStatus { protocol, target, cost_unit, budget, iqn, dqn, reset })
             }
             kind::ACK => Message::Ack(r.u8()?),
             kind::DECISION => {
@@ -729,6 +807,7 @@ mod tests {
                 budget: BUDGET_CYCLES,
                 iqn: status,
                 dqn: status,
+                reset: ResetInfo { cause: ResetCause::Watchdog, detail: u32::MAX, resets: u32::MAX },
             }),
             Message::Decision(DecisionReport {
                 action: 8,

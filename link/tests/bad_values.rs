@@ -88,7 +88,7 @@ fn decisions_the_host_cannot_act_on_are_refused() {
         ("action 9", decision_payload(9, 0b011, 0, 0.5, q)),
         ("action 255", decision_payload(255, 0b011, 0, 0.5, q)),
         ("unknown flag", decision_payload(1, 0b1011, 0, 0.5, q)),
-        ("unknown fallback", decision_payload(1, 0, 5, 0.0, [0.0; N_ACTIONS])),
+        ("unknown fallback", decision_payload(1, 0, 6, 0.0, [0.0; N_ACTIONS])),
         ("Q without its flag", decision_payload(1, 0b010, 0, 0.5, q)),
         ("phi without its flag", decision_payload(1, 0b001, 0, 0.5, q)),
     ] {
@@ -98,6 +98,7 @@ fn decisions_the_host_cannot_act_on_are_refused() {
     let hold = DecisionReport::hold(FallbackReason::WeightsInvalid, 0);
     assert_eq!(hold.to_decision(), None);
     assert_eq!(DecisionReport::hold(FallbackReason::NotConfigured, 0).to_decision(), None);
+    assert_eq!(DecisionReport::hold(FallbackReason::AfterReset, 0).to_decision(), None);
     let mut out = [0u8; MAX_PAYLOAD];
     let n = Message::Decision(hold).encode_payload(&mut out);
     let Ok(Message::Decision(back)) = Message::decode(kind::DECISION, &out[..n]) else { panic!() };

@@ -9,9 +9,9 @@ use std::path::PathBuf;
 
 use eddy_core::DecodeError;
 use eddy_link::{
-    BUDGET_CYCLES, BootStatus, CostUnit, DecisionReport, ErrorCode, ErrorReport, FallbackReason, MAX_FRAME,
-    MAX_PAYLOAD, Message, PROTOCOL_VERSION, Parser, PlannerConfig, PlannerKind, RiskConfig, Stats, Target, TauConfig,
-    WeightsFault, WeightsState, WeightsStatus, kind,
+    BUDGET_CYCLES, BootStatus, CostUnit, DecisionReport, ErrorCode, ErrorReport, FallbackReason, FaultKind, MAX_FRAME,
+    MAX_PAYLOAD, Message, PROTOCOL_VERSION, Parser, PlannerConfig, PlannerKind, ResetCause, ResetInfo, RiskConfig,
+    Stats, Target, TauConfig, WeightsFault, WeightsState, WeightsStatus, kind,
 };
 
 fn messages() -> Vec<(&'static str, Message)> {
@@ -53,6 +53,7 @@ fn messages() -> Vec<(&'static str, Message)> {
         ("reset", Message::Reset),
         ("stats_request", Message::StatsRequest),
         ("shutdown", Message::Shutdown),
+        ("inject_fault_hang", Message::InjectFault(FaultKind::Hang)),
         (
             "hello",
             Message::Hello(BootStatus {
@@ -62,6 +63,7 @@ fn messages() -> Vec<(&'static str, Message)> {
                 budget: BUDGET_CYCLES,
                 iqn: valid,
                 dqn: refused,
+                reset: ResetInfo { cause: ResetCause::Fault, detail: 0x0000_1a2b, resets: 3 },
             }),
         ),
         ("ack", Message::Ack(kind::CONFIG)),
@@ -77,6 +79,7 @@ fn messages() -> Vec<(&'static str, Message)> {
             }),
         ),
         ("decision_hold", Message::Decision(DecisionReport::hold(FallbackReason::NotConfigured, 0))),
+        ("decision_after_reset", Message::Decision(DecisionReport::hold(FallbackReason::AfterReset, 0))),
         (
             "stats",
             Message::Stats(Stats {

@@ -4,9 +4,9 @@
 
 use eddy_core::DecodeError;
 use eddy_link::{
-    BootStatus, CostUnit, DecisionReport, ErrorCode, ErrorReport, FallbackReason, Frame, FrameError, MAX_FRAME,
-    MAX_PAYLOAD, Message, Parser, PlannerConfig, PlannerKind, RiskConfig, Stats, Target, TauConfig, WeightsFault,
-    WeightsState, WeightsStatus,
+    BootStatus, CostUnit, DecisionReport, ErrorCode, ErrorReport, FallbackReason, FaultKind, Frame, FrameError,
+    MAX_FRAME, MAX_PAYLOAD, Message, Parser, PlannerConfig, PlannerKind, ResetCause, ResetInfo, RiskConfig, Stats,
+    Target, TauConfig, WeightsFault, WeightsState, WeightsStatus,
 };
 use proptest::prelude::*;
 
@@ -59,9 +59,21 @@ fn message() -> impl Strategy<Value = Message> {
         any::<u32>(),
         weights_status(),
         weights_status(),
+        (
+            prop_oneof![
+                Just(ResetCause::PowerOn),
+                Just(ResetCause::Watchdog),
+                Just(ResetCause::Panic),
+                Just(ResetCause::Fault),
+                Just(ResetCause::Other),
+            ],
+            any::<u32>(),
+            any::<u32>(),
+        ),
     )
-        .prop_map(|(protocol, target, cost_unit, budget, iqn, dqn)| {
-            Message::Hello(BootStatus { protocol, target, cost_unit, budget, iqn, dqn })
+        .prop_map(|(protocol, target, cost_unit, budget, iqn, dqn, (cause, detail, resets))| {
+            let reset = ResetInfo { cause, detail, resets };
+            Message::Hello(BootStatus { protocol, target, cost_unit, budget, iqn, dqn, reset })
         });
     let fallback = prop_oneof![
         Just(None),
@@ -69,6 +81,7 @@ fn message() -> impl Strategy<Value = Message> {
         Just(Some(FallbackReason::NonFiniteOutput)),
         Just(Some(FallbackReason::NotConfigured)),
         Just(Some(FallbackReason::WeightsInvalid)),
+        Just(Some(FallbackReason::AfterReset)),
     ];
     let decision = (
         0u8..9,
@@ -113,6 +126,8 @@ fn message() -> impl Strategy<Value = Message> {
         Just(Message::Reset),
         Just(Message::StatsRequest),
         Just(Message::Shutdown),
+        prop_oneof![Just(FaultKind::Panic), Just(FaultKind::HardFault), Just(FaultKind::Hang)]
+            .prop_map(Message::InjectFault),
         any::<u8>().prop_map(Message::Ack),
         proptest::array::uniform26(any_f32()).prop_map(Message::Observation),
         config,

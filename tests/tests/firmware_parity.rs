@@ -15,7 +15,6 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use common::{Parity, parity};
-use std::sync::OnceLock;
 
 use eddy_core::{Action, Architecture, Observation};
 use eddy_link::{
@@ -29,8 +28,8 @@ use eddy_sim::scenario_file::load_scenario_list;
 use eddy_sim::weights_io;
 use eddy_sim::world::Mode;
 use eddy_sim_cli::fw_link::{
-    BUDGET_CYCLES, Board, CostSummary, FwError, QemuOptions, build_image, check_weights, evaluate_fw,
-    firmware_target_dir,
+    BUDGET_CYCLES, Board, CostSummary, FwError, QemuOptions, build_image, build_image_refused_weights, check_weights,
+    evaluate_fw, firmware_target_dir,
 };
 
 fn reference(var: &str, file: &str) -> PathBuf {
@@ -39,26 +38,8 @@ fn reference(var: &str, file: &str) -> PathBuf {
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/reference").join(file))
 }
 
-/// The authors' weights as `.eddy` files, converted once per test binary.
 fn weight_files() -> &'static (PathBuf, PathBuf) {
-    static FILES: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
-    FILES.get_or_init(|| {
-        let dir = firmware_target_dir().join("test-weights");
-        std::fs::create_dir_all(&dir).expect("weights directory");
-        let convert = |var: &str, json: &str, arch: Architecture, name: &str| {
-            let source = reference(var, json);
-            let bytes = weights_io::import_json(&source, arch).unwrap_or_else(|e| panic!("{e}"));
-            let path = dir.join(name);
-            if std::fs::read(&path).ok().as_deref() != Some(bytes.as_slice()) {
-                weights_io::write_atomic(&path, &bytes).unwrap_or_else(|e| panic!("{e}"));
-            }
-            path
-        };
-        (
-            convert("EDDY_IQN_WEIGHTS_JSON", "iqn_seed3/iqn_seed3_weights.json", Architecture::Iqn, "iqn_seed3.eddy"),
-            convert("EDDY_DQN_WEIGHTS_JSON", "dqn_seed3/dqn_seed3_weights.json", Architecture::Dqn, "dqn_seed3.eddy"),
-        )
-    })
+    common::authors_weight_files()
 }
 
 fn scenarios() -> Vec<Scenario> {
@@ -129,7 +110,12 @@ fn corrupt_weights_are_reported_and_the_board_holds_the_safe_action() {
     bytes[last] ^= 0x40; // one payload bit: only the CRC can tell
     let corrupt = firmware_target_dir().join("test-weights").join("iqn_corrupt.eddy");
     weights_io::write_atomic(&corrupt, &bytes).expect("write");
-    let mut board = boot(Some(&corrupt), None);
+    // An image must not embed weights its decoder refuses...
+    let refused = build_image(Some(&corrupt), None).expect_err("a refused weight file built an image").to_string();
+    assert!(refused.contains("refused"), "{refused}");
+    // ...except with the test-only feature, so that the board's own check can be seen.
+    let image = build_image_refused_weights(Some(&corrupt), None).unwrap_or_else(|e| panic!("{e}"));
+    let mut board = Board::spawn_qemu(&image, &QemuOptions::default()).unwrap_or_else(|e| panic!("{e}"));
 
     let status = board.boot_status().iqn;
     assert!(

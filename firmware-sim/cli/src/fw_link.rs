@@ -88,6 +88,8 @@ pub enum FwError {
     },
     /// A frame from the board failed its checks (the host never accepts it).
     Frame(FrameError),
+    /// The board reset (watchdog, panic, fault) and sent a new HELLO instead of the reply.
+    BoardReset(Box<BootStatus>),
     /// A reply that makes no sense for the request.
     Protocol(String),
     /// The image's embedded weights are not the files the SPEC names.
@@ -117,6 +119,11 @@ impl fmt::Display for FwError {
                 )
             }
             FwError::Frame(e) => write!(f, "a frame from the board was refused: {e:?}"),
+            FwError::BoardReset(boot) => write!(
+                f,
+                "the board reset ({:?}, detail {:#x}, {} resets since power on)",
+                boot.reset.cause, boot.reset.detail, boot.reset.resets
+            ),
             FwError::Protocol(why) => write!(f, "protocol: {why}"),
             FwError::WeightsMismatch(why) => write!(f, "{why}"),
             FwError::Spec(why) => write!(f, "{why}"),
@@ -214,6 +221,19 @@ static BUILD_LOCK: Mutex<()> = Mutex::new(());
 /// `cargo build --release` in `firmware/` (its own workspace and target directory, so it
 /// never waits on the host build).
 pub fn build_image(iqn: Option<&Path>, dqn: Option<&Path>) -> Result<PathBuf, FwError> {
+    build_image_features(iqn, dqn, &[])
+}
+
+/// [`build_image`] with the firmware's test-only feature `refused-weights`: a weight file
+/// its decoder refuses (a build error otherwise) is embedded as it stands, so that a test
+/// can watch the board refuse it at boot.
+pub fn build_image_refused_weights(iqn: Option<&Path>, dqn: Option<&Path>) -> Result<PathBuf, FwError> {
+    build_image_features(iqn, dqn, &["refused-weights"])
+}
+
+/// [`build_image`] with firmware features (`refused-weights`, `fault-inject`: test-only);
+/// each set of features is its own cached image.
+pub fn build_image_features(iqn: Option<&Path>, dqn: Option<&Path>, features: &[&str]) -> Result<PathBuf, FwError> {
     let tag = |p: Option<&Path>| -> Result<String, FwError> {
         Ok(match p {
             Some(p) => format!("{:08x}", file_crc32(p)?.0),
@@ -222,7 +242,9 @@ pub fn build_image(iqn: Option<&Path>, dqn: Option<&Path>) -> Result<PathBuf, Fw
     };
     let target_dir = firmware_target_dir();
     let images = target_dir.join("images");
-    let image = images.join(format!("eddy-fw-{:08x}-iqn-{}-dqn-{}.elf", source_fingerprint()?, tag(iqn)?, tag(dqn)?));
+    let variant: String = features.iter().map(|f| format!("-{f}")).collect();
+    let image =
+        images.join(format!("eddy-fw-{:08x}-iqn-{}-dqn-{}{variant}.elf", source_fingerprint()?, tag(iqn)?, tag(dqn)?));
     let _one_build = BUILD_LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     if image.is_file() {
         return Ok(image);
@@ -233,6 +255,7 @@ pub fn build_image(iqn: Option<&Path>, dqn: Option<&Path>) -> Result<PathBuf, Fw
     command
         .current_dir(firmware_dir())
         .args(["build", "--release", "--quiet", "--target", "thumbv7em-none-eabihf"])
+        .args(features.iter().flat_map(|f| ["--features", f]))
         .env("CARGO_TARGET_DIR", &target_dir)
         .env("EDDY_FW_IQN", iqn.map(absolute).transpose()?.unwrap_or_default())
         .env("EDDY_FW_DQN", dqn.map(absolute).transpose()?.unwrap_or_default())
@@ -430,6 +453,7 @@ impl Board {
                 budget: 0,
                 iqn: placeholder,
                 dqn: placeholder,
+                reset: eddy_link::ResetInfo::POWER_ON,
             },
             timeout,
             stderr,
@@ -518,6 +542,11 @@ impl Board {
                 Message::Error(error) if got == UNSOLICITED => {
                     return Err(FwError::Device { request: message.kind(), error });
                 }
+                // A HELLO nobody asked for: the board has reset.
+                Message::Hello(boot) if got == UNSOLICITED => {
+                    self.boot = boot;
+                    return Err(FwError::BoardReset(Box::new(boot)));
+                }
                 reply if got == seq => return Ok(reply),
                 _ => self.stray_frames += 1,
             }
@@ -558,6 +587,25 @@ impl Board {
             Message::Stats(stats) => Ok(stats),
             Message::Error(error) => Err(FwError::Device { request: kind::STATS_REQUEST, error }),
             other => Err(FwError::Protocol(format!("expected STATS, got {other:?}"))),
+        }
+    }
+
+    /// Arms a fault inside the board's next decision (test images built with the firmware's
+    /// `fault-inject` feature, [`build_image_features`]; others refuse it).
+    pub fn inject_fault(&mut self, fault: eddy_link::FaultKind) -> Result<(), FwError> {
+        self.expect_ack(&Message::InjectFault(fault))
+    }
+
+    /// After a fatal ERROR frame: waits for the HELLO of the board's restart.
+    pub fn wait_for_restart(&mut self) -> Result<BootStatus, FwError> {
+        loop {
+            match self.next_frame("the HELLO after a reset")? {
+                (UNSOLICITED, Message::Hello(boot)) => {
+                    self.boot = boot;
+                    return Ok(boot);
+                }
+                _ => self.stray_frames += 1,
+            }
         }
     }
 
@@ -640,12 +688,39 @@ pub struct FirmwarePlanner {
     reports: Vec<DecisionReport>,
     keep_reports: bool,
     error: Option<FwError>,
+    config: Option<PlannerConfig>,
+    recoveries: Vec<Recovery>,
+}
+
+/// Board resets one decision may survive before the link counts as failed.
+pub const MAX_RESETS_PER_DECISION: u32 = 2;
+
+/// A decision the board answered only after it reset (watchdog, panic, fault) and the host
+/// configured it again ([`FirmwarePlanner`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Recovery {
+    /// Why the board reset, from its HELLO.
+    pub cause: eddy_link::ResetCause,
+    /// The cause's detail (a panic's line, a fault's program counter).
+    pub detail: u32,
+    /// Resets since power on, from its HELLO.
+    pub resets: u32,
+    /// Host wall time from sending the observation to the good decision that answered it.
+    pub seconds: f64,
 }
 
 impl FirmwarePlanner {
     /// Wraps a booted board (configure it with [`FirmwarePlanner::configure`]).
     pub fn new(board: Board) -> Self {
-        FirmwarePlanner { board, costs: Vec::new(), reports: Vec::new(), keep_reports: false, error: None }
+        FirmwarePlanner {
+            board,
+            costs: Vec::new(),
+            reports: Vec::new(),
+            keep_reports: false,
+            error: None,
+            config: None,
+            recoveries: Vec::new(),
+        }
     }
 
     /// Boots the image for `spec` (building it if needed), checks its weights and
@@ -667,7 +742,55 @@ impl FirmwarePlanner {
 
     /// Selects and restarts the board's planner (once per episode).
     pub fn configure(&mut self, config: PlannerConfig) -> Result<(), FwError> {
+        self.board.configure(config)?;
+        self.config = Some(config);
+        Ok(())
+    }
+
+    /// The decisions that needed a board reset and a new CONFIG, since the last call.
+    pub fn take_recoveries(&mut self) -> Vec<Recovery> {
+        std::mem::take(&mut self.recoveries)
+    }
+
+    /// After a reset: the board holds the safe action until it is configured again. A
+    /// planner with random fractions starts its generator again, so from here on its
+    /// fractions are not the host planner's.
+    fn reconfigure(&mut self, boot: &BootStatus) -> Result<(), FwError> {
+        let Some(config) = self.config else {
+            return Err(FwError::BoardReset(Box::new(*boot)));
+        };
         self.board.configure(config)
+    }
+
+    fn decide_on_board(&mut self, obs: &CoreObservation) -> Result<DecisionReport, FwError> {
+        let started = Instant::now();
+        let mut resets = 0;
+        loop {
+            let boot = match self.board.decide(obs) {
+                Ok(report) => {
+                    if resets > 0 {
+                        let reset = self.board.boot.reset;
+                        self.recoveries.push(Recovery {
+                            cause: reset.cause,
+                            detail: reset.detail,
+                            resets: reset.resets,
+                            seconds: started.elapsed().as_secs_f64(),
+                        });
+                    }
+                    return Ok(report);
+                }
+                Err(FwError::BoardReset(boot)) if resets < MAX_RESETS_PER_DECISION => *boot,
+                Err(FwError::Device { error, .. })
+                    if matches!(error.code, ErrorCode::Panic | ErrorCode::Fault)
+                        && resets < MAX_RESETS_PER_DECISION =>
+                {
+                    self.board.wait_for_restart()?
+                }
+                Err(e) => return Err(e),
+            };
+            resets += 1;
+            self.reconfigure(&boot)?;
+        }
     }
 
     /// The board.
@@ -701,7 +824,7 @@ impl Planner for FirmwarePlanner {
         if self.error.is_some() {
             return Decision::fallback(Fallback::NonFiniteOutput);
         }
-        match self.board.decide(obs) {
+        match self.decide_on_board(obs) {
             Ok(report) => {
                 self.costs.push(report.cost);
                 if self.keep_reports {

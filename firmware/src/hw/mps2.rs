@@ -1,5 +1,5 @@
 //! QEMU `mps2-an386`: CMSDK APB UART0 at 0x4000_4000 for the link, SysTick for counting,
-//! semihosting to exit.
+//! the CMSDK APB watchdog at 0x4000_8000, semihosting to exit.
 
 use cortex_m::peripheral::SYST;
 use cortex_m::peripheral::syst::SystClkSource;
@@ -21,6 +21,21 @@ const UART_STATE: Reg = unsafe { Reg::at(0x4000_4004) };
 const UART_CTRL: Reg = unsafe { Reg::at(0x4000_4008) };
 const UART_BAUDDIV: Reg = unsafe { Reg::at(0x4000_4010) };
 
+// SAFETY (all five): CMSDK APB watchdog registers (ARM DDI 0479C section 4.7), at 0x4000_8000
+// on AN385/AN386, clocked by the 25 MHz system clock.
+const WDOG_LOAD: Reg = unsafe { Reg::at(0x4000_8000) };
+const WDOG_CONTROL: Reg = unsafe { Reg::at(0x4000_8008) };
+const WDOG_INTCLR: Reg = unsafe { Reg::at(0x4000_800C) };
+const WDOG_LOCK: Reg = unsafe { Reg::at(0x4000_8C00) };
+const WDOG_UNLOCK_KEY: u32 = 0x1ACC_E551;
+const WDOG_INTEN: u32 = 1 << 0;
+const WDOG_RESEN: u32 = 1 << 1;
+/// The watchdog's period: 100 ms of the 25 MHz clock (under `-icount shift=0`, 100 M executed
+/// instructions), five times the 20 ms budget of a decision. At the first expiry it raises
+/// its interrupt (wired to NMI: `hw::NonMaskableInt` records the cause and resets); if that is not
+/// served, the second expiry resets the chip.
+pub const WATCHDOG_TICKS: u32 = 2_500_000;
+
 const STATE_TX_FULL: u32 = 1 << 0;
 const STATE_RX_FULL: u32 = 1 << 1;
 const CTRL_TX_ENABLE: u32 = 1 << 0;
@@ -38,15 +53,35 @@ pub fn init(mut syst: SYST) {
     UART_CTRL.write(CTRL_TX_ENABLE | CTRL_RX_ENABLE);
 }
 
-/// Waits for and returns the next received byte. (Polls: QEMU delivers bytes only when the
-/// one-byte receive buffer is free, so none is ever lost.)
-pub fn read_byte() -> u8 {
-    loop {
-        if UART_STATE.read() & STATE_RX_FULL != 0 {
-            return UART_DATA.read() as u8;
-        }
-    }
+/// The next received byte, if one is waiting. (QEMU delivers bytes only when the one-byte
+/// receive buffer is free, so none is ever lost.)
+pub fn try_read_byte() -> Option<u8> {
+    (UART_STATE.read() & STATE_RX_FULL != 0).then(|| UART_DATA.read() as u8)
 }
+
+/// Starts the watchdog ([`WATCHDOG_TICKS`]).
+pub fn watchdog_start() {
+    WDOG_LOCK.write(WDOG_UNLOCK_KEY);
+    WDOG_LOAD.write(WATCHDOG_TICKS);
+    WDOG_CONTROL.write(WDOG_INTEN | WDOG_RESEN);
+    WDOG_LOCK.write(0);
+}
+
+/// Feeds the watchdog: clears its interrupt and restarts its count.
+#[inline]
+pub fn watchdog_feed() {
+    WDOG_LOCK.write(WDOG_UNLOCK_KEY);
+    WDOG_INTCLR.write(1);
+    WDOG_LOCK.write(0);
+}
+
+/// The chip's own record of the last reset's cause: mps2-an386 has none.
+pub fn take_reset_flags() -> Option<eddy_link::ResetCause> {
+    None
+}
+
+/// Waits until the last byte written has left (QEMU's UART sends at once).
+pub fn flush() {}
 
 /// Sends bytes, waiting while the transmit buffer is full.
 pub fn write_bytes(bytes: &[u8]) {

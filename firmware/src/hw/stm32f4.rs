@@ -27,6 +27,25 @@ const USART2_SR: Reg = unsafe { Reg::at(0x4000_4400) };
 const USART2_DR: Reg = unsafe { Reg::at(0x4000_4404) };
 const USART2_BRR: Reg = unsafe { Reg::at(0x4000_4408) };
 const USART2_CR1: Reg = unsafe { Reg::at(0x4000_440C) };
+// SAFETY (all five): IWDG (RM0090 section 19.4) and RCC_CSR (section 7.3.21).
+const IWDG_KR: Reg = unsafe { Reg::at(0x4000_3000) };
+const IWDG_PR: Reg = unsafe { Reg::at(0x4000_3004) };
+const IWDG_RLR: Reg = unsafe { Reg::at(0x4000_3008) };
+const IWDG_SR: Reg = unsafe { Reg::at(0x4000_300C) };
+const RCC_CSR: Reg = unsafe { Reg::at(0x4002_3874) };
+const IWDG_KEY_UNLOCK: u32 = 0x5555;
+const IWDG_KEY_FEED: u32 = 0xAAAA;
+const IWDG_KEY_START: u32 = 0xCCCC;
+/// LSI (32 kHz nominal, 17-47 kHz over the data sheet's range) / 4 = 8 kHz.
+const IWDG_PRESCALER_DIV4: u32 = 0;
+/// 800 ticks: 100 ms at the nominal LSI (68-188 ms over its range), five times the 20 ms
+/// budget of a decision.
+pub const WATCHDOG_TICKS: u32 = 800;
+const RCC_CSR_RMVF: u32 = 1 << 24;
+const RCC_CSR_BORRSTF: u32 = 1 << 25;
+const RCC_CSR_PORRSTF: u32 = 1 << 27;
+const RCC_CSR_IWDGRSTF: u32 = 1 << 29;
+const USART_SR_TC: u32 = 1 << 6;
 
 const RCC_CR_HSIRDY: u32 = 1 << 1;
 const RCC_CR_PLLON: u32 = 1 << 24;
@@ -70,15 +89,45 @@ pub fn init(mut dcb: DCB, mut dwt: DWT) {
     dwt.enable_cycle_counter();
 }
 
-/// Waits for and returns the next received byte. (The host sends a request only after the
+/// The next received byte, if one is waiting. (The host sends a request only after the
 /// previous reply, so the one-byte buffer cannot overrun during a decision.)
-pub fn read_byte() -> u8 {
-    loop {
-        // Reading SR then DR also clears an overrun flag.
-        if USART2_SR.read() & USART_SR_RXNE != 0 {
-            return USART2_DR.read() as u8;
-        }
+pub fn try_read_byte() -> Option<u8> {
+    // Reading SR then DR also clears an overrun flag.
+    (USART2_SR.read() & USART_SR_RXNE != 0).then(|| USART2_DR.read() as u8)
+}
+
+/// Starts the independent watchdog ([`WATCHDOG_TICKS`]); once started it cannot be stopped.
+pub fn watchdog_start() {
+    IWDG_KR.write(IWDG_KEY_START); // also starts the LSI
+    IWDG_KR.write(IWDG_KEY_UNLOCK);
+    IWDG_PR.write(IWDG_PRESCALER_DIV4);
+    IWDG_RLR.write(WATCHDOG_TICKS);
+    while IWDG_SR.read() & 0b11 != 0 {} // PR and RLR updates reach the LSI domain
+    IWDG_KR.write(IWDG_KEY_FEED);
+}
+
+/// Feeds the watchdog.
+#[inline]
+pub fn watchdog_feed() {
+    IWDG_KR.write(IWDG_KEY_FEED);
+}
+
+/// The chip's reset flags (RCC_CSR), then cleared: power on / brown-out, or the IWDG.
+pub fn take_reset_flags() -> Option<eddy_link::ResetCause> {
+    let csr = RCC_CSR.read();
+    RCC_CSR.modify(|v| v | RCC_CSR_RMVF);
+    if csr & (RCC_CSR_PORRSTF | RCC_CSR_BORRSTF) != 0 {
+        Some(eddy_link::ResetCause::PowerOn)
+    } else if csr & RCC_CSR_IWDGRSTF != 0 {
+        Some(eddy_link::ResetCause::Watchdog)
+    } else {
+        None
     }
+}
+
+/// Waits until the last byte written has left the shift register.
+pub fn flush() {
+    while USART2_SR.read() & USART_SR_TC == 0 {}
 }
 
 /// Sends bytes, waiting for the transmit register to empty.

@@ -114,3 +114,29 @@ pub fn authors_weights() -> (std::sync::Arc<eddy_core::IqnWeights>, std::sync::A
         from_state_dict_json(&dqn_text, &dqn_name, eddy_core::DqnWeights::zeroed).unwrap_or_else(|e| panic!("{e}"));
     (std::sync::Arc::from(iqn), std::sync::Arc::from(dqn))
 }
+
+/// The authors' pretrained IQN and DQN as `.eddy` files (`EDDY_IQN_WEIGHTS_JSON` /
+/// `EDDY_DQN_WEIGHTS_JSON` override the JSON sources), converted once per test binary into
+/// the firmware's target directory (never committed).
+pub fn authors_weight_files() -> &'static (std::path::PathBuf, std::path::PathBuf) {
+    use eddy_core::Architecture;
+    use eddy_sim::weights_io;
+    static FILES: std::sync::OnceLock<(std::path::PathBuf, std::path::PathBuf)> = std::sync::OnceLock::new();
+    FILES.get_or_init(|| {
+        let dir = eddy_sim_cli::fw_link::firmware_target_dir().join("test-weights");
+        std::fs::create_dir_all(&dir).expect("weights directory");
+        let convert = |var: &str, json: &str, arch: Architecture, name: &str| {
+            let source = std::env::var_os(var).map_or_else(|| reference().join(json), std::path::PathBuf::from);
+            let bytes = weights_io::import_json(&source, arch).unwrap_or_else(|e| panic!("{e}"));
+            let path = dir.join(name);
+            if std::fs::read(&path).ok().as_deref() != Some(bytes.as_slice()) {
+                weights_io::write_atomic(&path, &bytes).unwrap_or_else(|e| panic!("{e}"));
+            }
+            path
+        };
+        (
+            convert("EDDY_IQN_WEIGHTS_JSON", "iqn_seed3/iqn_seed3_weights.json", Architecture::Iqn, "iqn_seed3.eddy"),
+            convert("EDDY_DQN_WEIGHTS_JSON", "dqn_seed3/dqn_seed3_weights.json", Architecture::Dqn, "dqn_seed3.eddy"),
+        )
+    })
+}
