@@ -501,6 +501,27 @@ impl Board {
         }
     }
 
+    /// The board's next bytes exactly as they came, unparsed: bytes read earlier and not yet
+    /// parsed first, else the next chunk from the link, waiting up to the reply timeout.
+    /// The faulty wire ([`crate::faulty_wire`]) reads the board here.
+    pub fn read_raw(&mut self) -> Result<Vec<u8>, FwError> {
+        if !self.pending.is_empty() {
+            return Ok(self.pending.drain(..).collect());
+        }
+        match self.chunks.recv_timeout(self.timeout) {
+            Ok(chunk) => Ok(chunk),
+            Err(RecvTimeoutError::Timeout) => {
+                Err(FwError::Timeout { waiting_for: "bytes from the board".to_owned(), stderr: self.stderr_text() })
+            }
+            Err(RecvTimeoutError::Disconnected) => {
+                if let Some(child) = self.child.as_mut() {
+                    let _ = child.wait();
+                }
+                Err(FwError::Exited { stderr: self.stderr_text() })
+            }
+        }
+    }
+
     /// Sends one request and returns the board's reply (an ERROR reply included).
     pub fn request(&mut self, message: &Message) -> Result<Message, FwError> {
         self.seq = self.seq.wrapping_add(1);

@@ -6,6 +6,8 @@
 //! - [`fw_link`]: builds the firmware image (`cargo build` in `../firmware`), starts QEMU
 //!   (`mps2-an386`), and wraps the board as an `eddy_core::Planner` that answers over the
 //!   eddy-link UART protocol; whole evaluations inside the emulated Cortex-M4.
+//! - [`faulty_wire`]: a seeded fault-injecting proxy on that link (bytes dropped, flipped,
+//!   duplicated, delayed, silences) and the host's retry, deadline and fallback policy over it.
 //! - [`render`]: the paper's Fig. 1 (trajectories over the flow field) and Fig. 5 (return
 //!   distributions at one IQN decision) with plotters.
 //!
@@ -13,5 +15,6 @@
 //! protocol) is the `eddy-sim` library, which depends on none of clap, plotters, indicatif or
 //! process spawning; the trainer depends on that library only.
 
+pub mod faulty_wire;
 pub mod fw_link;
 pub mod render;
