@@ -12,7 +12,7 @@ use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::protocol::{evaluate, summarise, table_ii_vs_paper, tables, to_json};
 use eddy_sim::scenario_file::{ScenarioSet, load_scenarios, write_scenario_list};
 use eddy_sim::{Mode, Scenario, Stream, TestCase, paper, replay, test_case_scenarios, weights_io};
-use eddy_sim_cli::{fw_link, render};
+use eddy_sim_cli::{faulty_wire, fw_link, render};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the
@@ -214,6 +214,21 @@ struct EvalArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Put a faulty wire between eddy-sim and every fw: board: `none` or per-byte rates
+    /// drop=R,flip=R,dup=R,delay=R,silence=R[,silence-bytes=N][,delay-frames=N]
+    /// (RELIABILITY.md, section 9). Prints what the wire did and the host's fallbacks.
+    #[arg(long, value_name = "SPEC", value_parser = parse_faults)]
+    faults: Option<faulty_wire::FaultSpec>,
+    /// Seed of the faults (each episode's come from this seed and the episode's index).
+    #[arg(long, default_value_t = 1, requires = "faults")]
+    fault_seed: u64,
+    /// A decision's deadline over the faulty wire, in request frames (first + retransmissions).
+    #[arg(long, default_value_t = 3, requires = "faults", value_parser = clap::value_parser!(u32).range(1..=64))]
+    link_attempts: u32,
+}
+
+fn parse_faults(text: &str) -> Result<faulty_wire::FaultSpec, String> {
+    text.parse().map_err(|e: faulty_wire::FaultSpecError| e.to_string())
 }
 
 /// A planner on the command line: on the host, or inside the firmware (`fw:SPEC`).
@@ -410,6 +425,9 @@ fn render(args: RenderArgs) -> Result<(), Failure> {
 
 fn eval(args: EvalArgs) -> Result<(), Failure> {
     let mode = mode_of(args.mode);
+    if args.faults.is_some() && !args.planners.iter().any(|e| matches!(e, Entry::Firmware { .. })) {
+        return Err("--faults puts a faulty wire between eddy-sim and a board: it needs a fw:SPEC planner".into());
+    }
     let labels: Vec<String> = args
         .planners
         .iter()
@@ -475,18 +493,39 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
                         .progress_chars("=> "),
                 );
                 bar.set_message(text.clone());
-                let fw = fw_link::evaluate_fw(
-                    spec,
-                    scenarios,
-                    mode,
-                    &config,
-                    args.threads,
-                    &fw_link::QemuOptions::default(),
-                    &|done| bar.set_position(done as u64),
-                )?;
+                let progress = |done: usize| bar.set_position(done as u64);
+                let qemu = fw_link::QemuOptions::default();
+                let (fw, wire) = match args.faults {
+                    None => {
+                        (fw_link::evaluate_fw(spec, scenarios, mode, &config, args.threads, &qemu, &progress)?, None)
+                    }
+                    Some(faults) => {
+                        let options = faulty_wire::WireOptions {
+                            faults,
+                            seed: args.fault_seed,
+                            policy: faulty_wire::LinkPolicy { attempts: args.link_attempts },
+                        };
+                        let (fw, report) = faulty_wire::evaluate_over_wire(
+                            spec,
+                            scenarios,
+                            mode,
+                            &config,
+                            args.threads,
+                            &qemu,
+                            &options,
+                            &progress,
+                        )?;
+                        (fw, Some(report))
+                    }
+                };
                 bar.finish_and_clear();
                 results.extend(fw.results(position));
-                boards[position] = Some(fw.cost_json());
+                let mut board = fw.cost_json();
+                if let Some(report) = wire {
+                    writeln!(stdout, "{text}: {}", report.text())?;
+                    board["wire"] = report.json();
+                }
+                boards[position] = Some(board);
             }
         }
         results.sort_by_key(|r| (r.planner, r.scenario));
