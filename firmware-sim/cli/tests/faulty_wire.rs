@@ -232,6 +232,7 @@ impl<'w> SimBoard<'w> {
                     budget: BUDGET_CYCLES,
                     iqn: absent,
                     dqn: absent,
+                    reset: eddy_link::ResetInfo::POWER_ON,
                 };
                 self.reply(seq, &Message::Hello(boot));
             }
