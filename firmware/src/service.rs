@@ -154,11 +154,14 @@ impl Service {
         }
     }
 
-    /// One decision, timed: only the planner's `decide` is between the two counter reads.
+    /// One decision, timed: only the planner's `decide` is between the two counter reads; the
+    /// markers around them delimit the decision in QEMU's execution log (the cycle model).
     fn decide(&mut self, obs: &Observation) -> DecisionReport {
+        hw::eddy_decide_begin();
         let stopwatch = Stopwatch::start();
         let mut report = self.planner.decide(obs);
         let cost = stopwatch.cost();
+        hw::eddy_decide_end();
         report.cost = cost;
         report.overrun = cost > self.boot.budget;
         let s = &mut self.stats;

@@ -43,6 +43,8 @@ use eddy_sim::protocol::EpisodeResult;
 use eddy_sim::scenario::Scenario;
 use eddy_sim::world::{Mode, World};
 
+use crate::cycles::{CycleSummary, DecisionCycles, Markers, TraceParser};
+
 /// The prefix that sends a planner into the firmware: `fw:SPEC`.
 pub const FW_PREFIX: &str = "fw:";
 /// The firmware's budget per decision, in cycles (20 ms at 168 MHz).
@@ -287,12 +289,67 @@ pub struct QemuOptions {
     pub program: PathBuf,
     /// Reply timeout.
     pub timeout: Duration,
+    /// Estimate every decision's cycles ([`crate::cycles`]): QEMU logs what it executes
+    /// (`-d in_asm,exec,cpu,nochain`) into a FIFO that a host thread reads as it comes, so
+    /// no log is kept. About 5-10x slower emulation.
+    pub cycles: bool,
 }
 
 impl Default for QemuOptions {
     fn default() -> Self {
         let program = std::env::var_os("EDDY_QEMU").map_or_else(|| PathBuf::from("qemu-system-arm"), PathBuf::from);
-        QemuOptions { program, timeout: DEFAULT_TIMEOUT }
+        QemuOptions { program, timeout: DEFAULT_TIMEOUT, cycles: false }
+    }
+}
+
+/// QEMU's execution log, read from a FIFO by a thread that turns it into decisions' cycles.
+struct CycleTrace {
+    fifo: PathBuf,
+    decisions: Receiver<DecisionCycles>,
+}
+
+impl CycleTrace {
+    /// Creates the FIFO and starts its reader; `qemu_args` must then log into `fifo`.
+    fn start(image: &Path) -> Result<CycleTrace, FwError> {
+        static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        let elf = std::fs::read(image).map_err(io(format!("reading {}", image.display())))?;
+        let markers = Markers::from_elf(&elf).map_err(FwError::Spec)?;
+        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let fifo = std::env::temp_dir().join(format!("eddy-cycles-{}-{n}.fifo", std::process::id()));
+        let _ = std::fs::remove_file(&fifo);
+        let made = Command::new("mkfifo").arg(&fifo).status().map_err(io("running mkfifo"))?;
+        if !made.success() {
+            return Err(FwError::Protocol(format!("mkfifo {} failed", fifo.display())));
+        }
+        let (tx, decisions) = channel();
+        let path = fifo.clone();
+        std::thread::spawn(move || {
+            use std::io::BufRead;
+            // Blocks until QEMU opens the log; ends when QEMU closes it.
+            let Ok(file) = std::fs::File::open(&path) else { return };
+            let mut reader = std::io::BufReader::with_capacity(1 << 20, file);
+            let mut parser = TraceParser::new(markers);
+            let mut line = String::new();
+            loop {
+                line.clear();
+                match reader.read_line(&mut line) {
+                    Ok(0) | Err(_) => break,
+                    Ok(_) => parser.line(&line),
+                }
+                for d in parser.take_done() {
+                    if tx.send(d).is_err() {
+                        return;
+                    }
+                }
+            }
+        });
+        Ok(CycleTrace { fifo, decisions })
+    }
+}
+
+impl Drop for CycleTrace {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.fifo);
     }
 }
 
@@ -334,6 +391,7 @@ pub struct Board {
     boot: BootStatus,
     timeout: Duration,
     stderr: Arc<Mutex<Vec<u8>>>,
+    trace: Option<CycleTrace>,
     /// Frames from the board that were refused or answered nothing (kept for diagnosis).
     pub stray_frames: u32,
 }
@@ -365,8 +423,13 @@ fn spawn_reader(mut source: impl Read + Send + 'static) -> Receiver<Vec<u8>> {
 impl Board {
     /// Boots `image` in QEMU and waits for its HELLO.
     pub fn spawn_qemu(image: &Path, options: &QemuOptions) -> Result<Board, FwError> {
+        let trace = if options.cycles { Some(CycleTrace::start(image)?) } else { None };
+        let mut args = qemu_args(image);
+        if let Some(t) = &trace {
+            args.extend(["-d".into(), "in_asm,exec,cpu,nochain".into(), "-D".into(), t.fifo.clone().into_os_string()]);
+        }
         let mut child = Command::new(&options.program)
-            .args(qemu_args(image))
+            .args(args)
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -391,7 +454,22 @@ impl Board {
             }
         });
         let writer: Box<dyn Write + Send> = Box::new(stdin as ChildStdin);
-        Board::connect(Some(child), writer, spawn_reader(stdout), stderr, options.timeout, true)
+        let mut board = Board::connect(Some(child), writer, spawn_reader(stdout), stderr, options.timeout, true)?;
+        board.trace = trace;
+        Ok(board)
+    }
+
+    /// The cycle estimate of the next decision in the log (QEMU started with
+    /// [`QemuOptions::cycles`]; else `None`).
+    pub fn decision_cycles(&mut self) -> Result<Option<DecisionCycles>, FwError> {
+        let Some(trace) = self.trace.as_ref() else { return Ok(None) };
+        match trace.decisions.recv_timeout(self.timeout) {
+            Ok(d) => Ok(Some(d)),
+            Err(_) => Err(FwError::Timeout {
+                waiting_for: "the decision's end in QEMU's execution log".into(),
+                stderr: self.stderr_text(),
+            }),
+        }
     }
 
     /// Talks to a real board on a serial device (set it up first, e.g.
@@ -433,6 +511,7 @@ impl Board {
             },
             timeout,
             stderr,
+            trace: None,
             stray_frames: 0,
         };
         let hello = if wait_for_boot {
@@ -637,6 +716,7 @@ pub fn spec_weights(spec: &PlannerSpec) -> (Option<&Path>, Option<&Path>) {
 pub struct FirmwarePlanner {
     board: Board,
     costs: Vec<u32>,
+    cycles: Vec<DecisionCycles>,
     reports: Vec<DecisionReport>,
     keep_reports: bool,
     error: Option<FwError>,
@@ -645,7 +725,14 @@ pub struct FirmwarePlanner {
 impl FirmwarePlanner {
     /// Wraps a booted board (configure it with [`FirmwarePlanner::configure`]).
     pub fn new(board: Board) -> Self {
-        FirmwarePlanner { board, costs: Vec::new(), reports: Vec::new(), keep_reports: false, error: None }
+        FirmwarePlanner {
+            board,
+            costs: Vec::new(),
+            cycles: Vec::new(),
+            reports: Vec::new(),
+            keep_reports: false,
+            error: None,
+        }
     }
 
     /// Boots the image for `spec` (building it if needed), checks its weights and
@@ -685,6 +772,12 @@ impl FirmwarePlanner {
         std::mem::take(&mut self.costs)
     }
 
+    /// The cycle estimates of every decision since the last call (QEMU with
+    /// [`QemuOptions::cycles`]; else empty).
+    pub fn take_cycles(&mut self) -> Vec<DecisionCycles> {
+        std::mem::take(&mut self.cycles)
+    }
+
     /// The reports since the last call (if kept).
     pub fn take_reports(&mut self) -> Vec<DecisionReport> {
         std::mem::take(&mut self.reports)
@@ -704,6 +797,14 @@ impl Planner for FirmwarePlanner {
         match self.board.decide(obs) {
             Ok(report) => {
                 self.costs.push(report.cost);
+                match self.board.decision_cycles() {
+                    Ok(Some(c)) => self.cycles.push(c),
+                    Ok(None) => {}
+                    Err(e) => {
+                        self.error = Some(e);
+                        return Decision::fallback(Fallback::NonFiniteOutput);
+                    }
+                }
                 if self.keep_reports {
                     self.reports.push(report);
                 }
@@ -778,6 +879,8 @@ pub struct FwEpisode {
     pub record: EpisodeRecord,
     /// The board's cost of each decision, in [`FwEvaluation::cost_unit`].
     pub costs: Vec<u32>,
+    /// The cycle model's estimate of each decision (empty unless asked for).
+    pub cycles: Vec<DecisionCycles>,
 }
 
 /// The result of [`evaluate_fw`].
@@ -798,6 +901,12 @@ impl FwEvaluation {
     pub fn summary(&self) -> CostSummary {
         let all: Vec<u32> = self.episodes.iter().flat_map(|e| e.costs.iter().copied()).collect();
         CostSummary::of(&all)
+    }
+
+    /// The cycle model's summary over every decision, if the run estimated cycles.
+    pub fn cycle_summary(&self) -> Option<CycleSummary> {
+        let all: Vec<DecisionCycles> = self.episodes.iter().flat_map(|e| e.cycles.iter().copied()).collect();
+        (!all.is_empty()).then(|| CycleSummary::of(&all, u64::from(BUDGET_CYCLES)))
     }
 
     /// The episodes as `protocol::evaluate` returns them, for Tables II and III and the JSON
@@ -830,6 +939,20 @@ impl FwEvaluation {
             "margin_mean": s.margin_mean(),
             "margin_max": s.margin_max(),
             "stack_high_water_bytes": self.stack_used,
+            "cycles": self.cycle_summary().map(|c| serde_json::json!({
+                "model": "firmware/README.md, Counting cycles (TRM r0p1; STM32F407 at 168 MHz, 5 wait states, ART)",
+                "decisions": c.decisions,
+                "instructions_mean": c.instructions_mean,
+                "instructions_max": c.instructions_max,
+                "optimistic_mean": c.optimistic_mean,
+                "optimistic_max": c.optimistic_max,
+                "pessimistic_mean": c.pessimistic_mean,
+                "pessimistic_max": c.pessimistic_max,
+                "overruns_optimistic": c.overruns_optimistic,
+                "overruns_pessimistic": c.overruns_pessimistic,
+                "margin_max_pessimistic": 1.0 - c.pessimistic_max as f64 / f64::from(BUDGET_CYCLES),
+                "unresolved_loads": c.unresolved_loads,
+            })),
         })
     }
 }
@@ -879,10 +1002,11 @@ pub fn evaluate_fw(
                             return Err(e);
                         }
                         let costs = planner.take_costs();
+                        let cycles = planner.take_cycles();
                         if let Ok(mut slots) = results.lock()
                             && let Some(slot) = slots.get_mut(index)
                         {
-                            *slot = Some(FwEpisode { scenario: index, record, costs });
+                            *slot = Some(FwEpisode { scenario: index, record, costs, cycles });
                         }
                         progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                     }

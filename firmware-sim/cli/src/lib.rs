@@ -13,5 +13,6 @@
 //! protocol) is the `eddy-sim` library, which depends on none of clap, plotters, indicatif or
 //! process spawning; the trainer depends on that library only.
 
+pub mod cycles;
 pub mod fw_link;
 pub mod render;

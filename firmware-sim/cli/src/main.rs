@@ -214,6 +214,11 @@ struct EvalArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// For fw: planners, estimate every decision's Cortex-M4 cycles from QEMU's execution log
+    /// (optimistic and pessimistic models, firmware/README.md "Counting cycles") and print
+    /// Table III on the board in cycles; slower emulation.
+    #[arg(long)]
+    cycles: bool,
 }
 
 /// A planner on the command line: on the host, or inside the firmware (`fw:SPEC`).
@@ -289,6 +294,47 @@ fn test_case(case: CaseArg) -> (&'static str, TestCase) {
         CaseArg::Tc1 => ("Test Case 1 (4 cores, 6 obstacles)", TestCase::Tc1),
         CaseArg::Tc2 => ("Test Case 2 (8 cores, 10 obstacles)", TestCase::Tc2),
     }
+}
+
+/// Table III on the board, in cycles: per fw: planner, the board's instruction count and the
+/// cycle model's optimistic and pessimistic estimates, milliseconds at 168 MHz, the margin
+/// to the 20 ms budget and the overruns, judged in cycles.
+fn cycle_table(title: &str, rows: &[(String, fw_link::CostSummary, eddy_sim_cli::cycles::CycleSummary)]) -> String {
+    use std::fmt::Write as _;
+    let budget = f64::from(fw_link::BUDGET_CYCLES);
+    let ms = |c: f64| c / eddy_sim_cli::cycles::MCU_HZ * 1e3;
+    let mut out = format!(
+        "Table III on the board (cycles; STM32F407 at 168 MHz, budget {} cycles = 20 ms; model: firmware/README.md, \
+         Counting cycles): {title}\n\n",
+        fw_link::BUDGET_CYCLES
+    );
+    out.push_str(
+        "| planner | decisions | instr. mean / max (board) | instr. mean / max (log) | cycles optimistic mean / max \
+         | cycles pessimistic mean / max | ms at 168 MHz, pessimistic mean / max | margin at max (opt. / pess.) \
+         | over budget (opt. / pess.) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for (name, board, c) in rows {
+        let _ = writeln!(
+            out,
+            "| {name} | {} | {:.0} / {} | {:.0} / {} | {:.0} / {} | {:.0} / {} | {:.2} / {:.2} | {:+.0} % / {:+.0} % | {} / {} |",
+            c.decisions,
+            board.mean,
+            board.max,
+            c.instructions_mean,
+            c.instructions_max,
+            c.optimistic_mean,
+            c.optimistic_max,
+            c.pessimistic_mean,
+            c.pessimistic_max,
+            ms(c.pessimistic_mean),
+            ms(c.pessimistic_max as f64),
+            100.0 * (1.0 - c.optimistic_max as f64 / budget),
+            100.0 * (1.0 - c.pessimistic_max as f64 / budget),
+            c.overruns_optimistic,
+            c.overruns_pessimistic,
+        );
+    }
+    out
 }
 
 fn bench(args: BenchArgs) -> Result<(), Failure> {
@@ -466,6 +512,7 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
             r.planner = host[r.planner].0;
         }
         let mut boards = vec![None; labels.len()];
+        let mut cycle_rows = Vec::new();
         for (position, entry) in args.planners.iter().enumerate() {
             if let Entry::Firmware { text, spec } = entry {
                 let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(scenarios.len() as u64) };
@@ -481,12 +528,15 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
                     mode,
                     &config,
                     args.threads,
-                    &fw_link::QemuOptions::default(),
+                    &fw_link::QemuOptions { cycles: args.cycles, ..fw_link::QemuOptions::default() },
                     &|done| bar.set_position(done as u64),
                 )?;
                 bar.finish_and_clear();
                 results.extend(fw.results(position));
                 boards[position] = Some(fw.cost_json());
+                if let Some(c) = fw.cycle_summary() {
+                    cycle_rows.push((text.clone(), fw.summary(), c));
+                }
             }
         }
         results.sort_by_key(|r| (r.planner, r.scenario));
@@ -507,6 +557,9 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
             writeln!(stdout, "{}", table_ii_vs_paper(&format!("{title}, {mode_name} mode{note}"), &summaries, &rows))?;
         }
         writeln!(stdout, "{}", tables(&format!("{title}, {mode_name} mode"), &summaries))?;
+        if !cycle_rows.is_empty() {
+            writeln!(stdout, "{}", cycle_table(&format!("{title}, {mode_name} mode"), &cycle_rows))?;
+        }
         all_json
             .push((title.clone(), to_json(&labels, &results, &summaries, (sets.len() > 1).then_some(title.as_str()))));
     }

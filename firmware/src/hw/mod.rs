@@ -84,6 +84,23 @@ pub fn stack_high_water() -> (u32, u32) {
     ((top - address) as u32, (top - bottom) as u32)
 }
 
+/// Marks the start of a timed decision for the host's cycle model: an empty function at a
+/// symbol the host finds in the ELF (`eddy_sim_cli::cycles`), whose execution QEMU's
+/// `-d exec` log shows. Called just before the stopwatch starts; a few instructions, never
+/// inlined, never merged with [`eddy_decide_end`] (their bodies differ).
+#[unsafe(no_mangle)]
+#[inline(never)]
+pub extern "C" fn eddy_decide_begin() {
+    core::hint::black_box(0xB0u32);
+}
+
+/// Marks the end of a timed decision (just after the stopwatch stops); see [`eddy_decide_begin`].
+#[unsafe(no_mangle)]
+#[inline(never)]
+pub extern "C" fn eddy_decide_end() {
+    core::hint::black_box(0xE0u32);
+}
+
 /// Sends an ERROR frame with `code` and `detail` (sequence number 0xFFFF: not a reply),
 /// then halts the board.
 pub fn fatal(code: ErrorCode, detail: u32) -> ! {

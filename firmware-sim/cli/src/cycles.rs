@@ -1,0 +1,1176 @@
+//! A cycle estimate of every firmware decision, from what QEMU executed.
+//!
+//! QEMU counts instructions, not cycles. This module turns QEMU's execution log (`-d
+//! in_asm,exec,cpu,nochain`: every translated block's instructions, every block execution
+//! with the registers at its entry) into Cortex-M4 cycles on an STM32F407 at 168 MHz, under
+//! two sets of assumptions, [`OPTIMISTIC`] and [`PESSIMISTIC`], which bracket what the
+//! Cortex-M4 TRM (r0p1, tables 3-1 and 7-1) and the STM32F4 reference manual (RM0090,
+//! section 3.5, the ART accelerator) leave open. firmware/README.md ("Counting cycles")
+//! states every assumption; in short:
+//!
+//! - Integer: 1 cycle per data-processing instruction; MUL, SMLAD and the long multiplies 1,
+//!   MLA/MLS 2; SDIV/UDIV 2 (optimistic) or 12 (pessimistic); LDR/STR (single) 2, 1 when it
+//!   follows a load single and does not address through that load's result; LDRD/STRD 3;
+//!   LDM/STM/PUSH/POP 1 + N; a literal (PC-relative) load +1 (pessimistic: the TRM's
+//!   contention with the fetch unit).
+//! - Branches: 1 not taken; 1 + P taken (B, BL, BX, BLX, CBZ, POP/LDM/LDR/MOV/ADD to PC;
+//!   TBB/TBH 2 + P), P = 1 (optimistic) or 3 (pessimistic). Taken = the next executed block
+//!   does not start at the instruction after the branch.
+//! - FPU: VADD, VSUB, VMUL, VNMUL, VABS, VNEG, VCMP, VCVT, VMOV, VMRS 1 (VMOV of two core
+//!   registers 2); VMLA/VMLS/VNMLA/VNMLS/VFMA.. 3 (pessimistic: no forwarding of the
+//!   accumulator) or 1 (optimistic); VDIV/VSQRT 14; VLDR/VSTR 2 (optimistic: 1 when
+//!   pipelined after a load single); VLDM/VSTM/VPUSH/VPOP 1 + N (N words); pessimistic +1
+//!   when an instruction reads an FPU register the instruction just before it loaded.
+//! - Flash (5 wait states at 168 MHz, ART: 64 instruction lines and 8 data lines of 128
+//!   bits, prefetch on): optimistic, every access hits. Pessimistic, caches cold at the start
+//!   of each decision, fully associative with LRU replacement; an instruction fetch from a
+//!   line not in the instruction cache costs 5 cycles when reached by a taken branch and
+//!   `6 - (cycles spent in the previous line)` (at least 0) when reached sequentially (the
+//!   prefetch of the next line started when the previous one did); a data read from flash
+//!   (addresses below 0x2000_0000: weights, tables, literals) costs 5 cycles per 128-bit
+//!   line that misses the data cache. SRAM has no wait state.
+//!
+//! Data addresses come from the registers QEMU logs at the entry of each block, followed
+//! through the block's pointer arithmetic (moves, adds, subtracts, write-back); a load whose
+//! base register cannot be followed counts as SRAM and is counted in
+//! [`DecisionCycles::unresolved_loads`].
+//!
+//! A decision is what runs between the firmware's marker functions `eddy_decide_begin` and
+//! `eddy_decide_end` (around the timed `decide` call, `firmware/src/service.rs`), found in
+//! the ELF's symbol table ([`Markers::from_elf`]).
+
+use std::collections::HashMap;
+use std::rc::Rc;
+
+/// The assumptions of one cycle model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CycleParams {
+    /// Cycles of VMLA.F32 and the other multiply-accumulates.
+    pub vmla: u64,
+    /// Pipeline refill after a taken branch (the TRM's P, 1 to 3).
+    pub refill: u64,
+    /// SDIV/UDIV (the TRM: 2 to 12).
+    pub div: u64,
+    /// Whether VLDR/VSTR pipeline after a load single like LDR/STR.
+    pub fp_pipelined: bool,
+    /// Stall when an instruction reads an FPU register the previous instruction loaded.
+    pub fp_load_use: u64,
+    /// Extra cycle of a literal (PC-relative) load.
+    pub literal: u64,
+    /// Flash wait states (0: every access hits the ART caches).
+    pub flash_wait: u64,
+}
+
+/// Everything as fast as the TRM allows: forwarding into VMLA, P = 1, all flash accesses hit.
+pub const OPTIMISTIC: CycleParams =
+    CycleParams { vmla: 1, refill: 1, div: 2, fp_pipelined: true, fp_load_use: 0, literal: 0, flash_wait: 0 };
+
+/// The TRM's upper figures, and the ART caches simulated from cold at each decision.
+pub const PESSIMISTIC: CycleParams =
+    CycleParams { vmla: 3, refill: 3, div: 12, fp_pipelined: false, fp_load_use: 1, literal: 1, flash_wait: 5 };
+
+/// The STM32F407's core clock.
+pub const MCU_HZ: f64 = 168e6;
+/// Instruction-cache lines of the ART accelerator (128 bits each).
+pub const ICACHE_LINES: usize = 64;
+/// Data-cache lines of the ART accelerator (128 bits each).
+pub const DCACHE_LINES: usize = 8;
+/// Addresses below this are flash (the QEMU image's map: flash at 0, SRAM at 0x2000_0000).
+pub const FLASH_END: u32 = 0x2000_0000;
+
+/// The cost of one decision.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DecisionCycles {
+    /// Instructions executed between the markers.
+    pub instructions: u64,
+    /// Cycles, optimistic model.
+    pub optimistic: u64,
+    /// Cycles, pessimistic model.
+    pub pessimistic: u64,
+    /// Of the pessimistic cycles: flash wait states (instruction fetch and data).
+    pub flash_stall: u64,
+    /// Loads whose address could not be followed (counted as SRAM).
+    pub unresolved_loads: u64,
+}
+
+/// The addresses of the firmware's decision markers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Markers {
+    /// `eddy_decide_begin`.
+    pub begin: u32,
+    /// `eddy_decide_end`.
+    pub end: u32,
+}
+
+impl Markers {
+    /// Reads both markers from an ELF image's symbol table.
+    pub fn from_elf(bytes: &[u8]) -> Result<Markers, String> {
+        use object::{Object, ObjectSymbol};
+        let file = object::File::parse(bytes).map_err(|e| format!("not an ELF image: {e}"))?;
+        let find = |name: &str| {
+            file.symbols()
+                .find(|s| s.name() == Ok(name))
+                // Thumb: the symbol's address has bit 0 set.
+                .map(|s| (s.address() & !1) as u32)
+                .ok_or_else(|| format!("the image has no symbol `{name}` (built before the cycle markers?)"))
+        };
+        Ok(Markers { begin: find("eddy_decide_begin")?, end: find("eddy_decide_end")? })
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Instructions
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Kind {
+    /// Data processing, 1 cycle (writes to PC are branches).
+    Alu,
+    /// Compare/test: 1 cycle, no destination.
+    Compare,
+    /// IT: 1 cycle.
+    It,
+    Mul,
+    Mla,
+    Div,
+    /// LDR/LDRB/LDRH/LDRSB/LDRSH.
+    Load,
+    Store,
+    LoadDual,
+    StoreDual,
+    /// LDM/POP with N registers.
+    LoadMulti,
+    StoreMulti,
+    /// B, BL, BX, BLX, CBZ, CBNZ (conditional or not).
+    Branch,
+    /// TBB/TBH.
+    Table,
+    FpAlu,
+    /// VMOV of two core registers.
+    FpMove2,
+    FpMac,
+    FpDiv,
+    FpLoad,
+    FpStore,
+    FpLoadMulti,
+    FpStoreMulti,
+    /// Anything else: 1 cycle.
+    Other,
+}
+
+/// How an instruction addresses memory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Mem {
+    base: u8,
+    /// Immediate offset (pre-indexed) or register offset (`index`, shifted left).
+    offset: i64,
+    index: Option<(u8, u32)>,
+    /// Offset added to the base after the access (post-index), and write-back.
+    post: bool,
+    writeback: bool,
+    /// LDM/STM: decrement before.
+    decrement: bool,
+}
+
+/// An instruction as the cost model needs it, decoded once per translated block.
+#[derive(Clone, Debug, PartialEq)]
+struct Insn {
+    addr: u32,
+    size: u32,
+    kind: Kind,
+    /// Conditional branch (taken or not).
+    conditional: bool,
+    /// Writes the PC (a branch).
+    writes_pc: bool,
+    /// Words transferred (LDM/STM/VLDM/...: N).
+    words: u32,
+    mem: Option<Mem>,
+    /// Integer registers written (bit i = r_i), besides a write-back base.
+    int_dest: u16,
+    /// How the destination is computed, when it can be followed.
+    eval: Eval,
+    /// FPU registers mentioned (bit i = s_i), and those loaded.
+    fp_regs: u32,
+    fp_loaded: u32,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Eval {
+    None,
+    /// rd = imm
+    Const(u8, u32),
+    /// rd = rn + imm
+    AddImm(u8, u8, i64),
+    /// rd = rn + (rm << shift) (or minus)
+    AddReg(u8, u8, u8, u32, bool),
+    /// rd = (rd & 0xffff) | imm << 16
+    Movt(u8, u32),
+}
+
+fn int_reg(text: &str) -> Option<u8> {
+    let t = text.trim().trim_end_matches('!');
+    Some(match t {
+        "sb" => 9,
+        "sl" => 10,
+        "fp" => 11,
+        "ip" => 12,
+        "sp" => 13,
+        "lr" => 14,
+        "pc" => 15,
+        _ => {
+            let n: u8 = t.strip_prefix('r')?.parse().ok()?;
+            if n > 15 {
+                return None;
+            }
+            n
+        }
+    })
+}
+
+/// FPU register bits: s_i -> bit i, d_i -> bits 2i, 2i + 1.
+fn fp_reg(text: &str) -> Option<u32> {
+    let t = text.trim();
+    if let Some(n) = t.strip_prefix('s').and_then(|n| n.parse::<u32>().ok()) {
+        return (n < 32).then(|| 1u32 << n);
+    }
+    if let Some(n) = t.strip_prefix('d').and_then(|n| n.parse::<u32>().ok()) {
+        return (n < 16).then(|| 3u32 << (2 * n));
+    }
+    None
+}
+
+fn imm(text: &str) -> Option<i64> {
+    let t = text.trim().strip_prefix('#')?;
+    let (neg, t) = match t.strip_prefix('-') {
+        Some(rest) => (true, rest),
+        None => (false, t),
+    };
+    let v = match t.strip_prefix("0x") {
+        Some(hex) => i64::from_str_radix(hex, 16).ok()?,
+        None => t.parse::<i64>().ok()?,
+    };
+    Some(if neg { -v } else { v })
+}
+
+/// Splits operands at the commas outside brackets and braces.
+fn operands(text: &str) -> Vec<&str> {
+    let mut out = Vec::new();
+    let (mut depth, mut start) = (0i32, 0usize);
+    for (i, c) in text.char_indices() {
+        match c {
+            '[' | '{' => depth += 1,
+            ']' | '}' => depth -= 1,
+            ',' if depth == 0 => {
+                out.push(text[start..i].trim());
+                start = i + 1;
+            }
+            _ => {}
+        }
+    }
+    let last = text[start..].trim();
+    if !last.is_empty() {
+        out.push(last);
+    }
+    out
+}
+
+/// The registers of a list `{r4, r5, lr}` or `{s16-s19}`: (integer bits, FPU bits, words).
+fn reg_list(text: &str) -> (u16, u32, u32) {
+    let inner = text.trim().trim_start_matches('{').trim_end_matches('}');
+    let (mut ints, mut fps, mut words) = (0u16, 0u32, 0u32);
+    for item in inner.split(',') {
+        let item = item.trim();
+        let (lo, hi) = item.split_once('-').unwrap_or((item, item));
+        if let (Some(a), Some(b)) = (int_reg(lo), int_reg(hi)) {
+            for r in a..=b {
+                ints |= 1 << r;
+                words += 1;
+            }
+        } else if let (Some(a), Some(b)) = (fp_reg(lo), fp_reg(hi)) {
+            let (a, b) = (a.trailing_zeros(), 31 - b.leading_zeros());
+            for r in a..=b {
+                fps |= 1 << r;
+                words += 1;
+            }
+        }
+    }
+    (ints, fps, words)
+}
+
+const CONDITIONS: [&str; 16] =
+    ["eq", "ne", "cs", "hs", "cc", "lo", "mi", "pl", "vs", "vc", "hi", "ls", "ge", "lt", "gt", "le"];
+
+fn strip_condition(m: &str) -> Option<&str> {
+    let n = m.len().checked_sub(2)?;
+    CONDITIONS.contains(&m.get(n..)?).then(|| &m[..n])
+}
+
+fn kind_of(base: &str) -> Option<Kind> {
+    use Kind::*;
+    Some(match base {
+        "mov" | "mvn" | "add" | "adc" | "sub" | "sbc" | "rsb" | "and" | "orr" | "orn" | "eor" | "bic" | "lsl"
+        | "lsr" | "asr" | "ror" | "rrx" | "movw" | "movt" | "ubfx" | "sbfx" | "bfi" | "bfc" | "uxtb" | "uxth"
+        | "sxtb" | "sxth" | "uxtab" | "uxtah" | "sxtab" | "sxtah" | "uxtb16" | "sxtb16" | "clz" | "rbit" | "rev"
+        | "rev16" | "revsh" | "addw" | "subw" | "adr" | "neg" | "sel" | "usat" | "ssat" | "pkhbt" | "pkhtb"
+        | "qadd" | "qsub" | "uadd8" | "usub8" | "sadd16" | "ssub16" | "uadd16" | "usub16" | "mrs" | "msr" => Alu,
+        "cmp" | "cmn" | "tst" | "teq" => Compare,
+        "mul" | "umull" | "smull" | "umlal" | "smlal" | "smlad" | "smladx" | "smlsd" | "smlsdx" | "smuad"
+        | "smuadx" | "smusd" | "smlald" | "smlsld" | "smulbb" | "smulbt" | "smultb" | "smultt" | "smulwb"
+        | "smulwt" | "smlabb" | "smlabt" | "smlatb" | "smlatt" | "smlawb" | "smlawt" | "smmul" | "smmulr" | "smmla"
+        | "smmls" | "umaal" | "usad8" | "usada8" => Mul,
+        "mla" | "mls" => Mla,
+        "sdiv" | "udiv" => Div,
+        "ldr" | "ldrb" | "ldrh" | "ldrsb" | "ldrsh" | "ldrex" | "ldrexb" | "ldrexh" | "ldrt" => Load,
+        "str" | "strb" | "strh" | "strex" | "strexb" | "strexh" | "strt" => Store,
+        "ldrd" => LoadDual,
+        "strd" => StoreDual,
+        "ldm" | "ldmia" | "ldmdb" | "ldmfd" | "ldmea" | "pop" => LoadMulti,
+        "stm" | "stmia" | "stmdb" | "stmfd" | "stmea" | "push" => StoreMulti,
+        "b" | "bl" | "blx" | "bx" | "cbz" | "cbnz" => Branch,
+        "tbb" | "tbh" => Table,
+        "vadd" | "vsub" | "vmul" | "vnmul" | "vabs" | "vneg" | "vcmp" | "vcmpe" | "vcvt" | "vcvtr" | "vcvtt"
+        | "vcvtb" | "vmov" | "vmrs" | "vmsr" => FpAlu,
+        "vmla" | "vmls" | "vnmla" | "vnmls" | "vfma" | "vfms" | "vfnma" | "vfnms" => FpMac,
+        "vdiv" | "vsqrt" => FpDiv,
+        "vldr" => FpLoad,
+        "vstr" => FpStore,
+        "vldm" | "vldmia" | "vldmdb" | "vpop" => FpLoadMulti,
+        "vstm" | "vstmia" | "vstmdb" | "vpush" => FpStoreMulti,
+        "nop" | "cpsid" | "cpsie" | "dmb" | "dsb" | "isb" | "bkpt" | "svc" | "wfi" | "wfe" | "sev" | "yield" => Other,
+        _ => return None,
+    })
+}
+
+/// The kind of a mnemonic as the disassembler prints it (`adds`, `movne.w`, `vmla.f32`,
+/// `beq`, `itte`), and whether it is a conditional branch.
+fn classify(mnemonic: &str) -> (Kind, bool, &str) {
+    let m = mnemonic.trim_end_matches(".w").trim_end_matches(".n");
+    let base = m.split('.').next().unwrap_or(m);
+    if base.len() >= 2 && base.starts_with("it") && base[2..].chars().all(|c| c == 't' || c == 'e') {
+        return (Kind::It, false, "it");
+    }
+    if let Some(k) = kind_of(base) {
+        return (k, false, base);
+    }
+    // A conditional branch (`bne`, `bxeq`), then a condition and/or an `s` suffix.
+    if let Some(stem) = strip_condition(base)
+        && matches!(stem, "b" | "bx" | "blx" | "bl")
+    {
+        return (Kind::Branch, true, stem);
+    }
+    let candidates =
+        [strip_condition(base), base.strip_suffix('s'), strip_condition(base).and_then(|s| s.strip_suffix('s'))];
+    for stem in candidates.into_iter().flatten() {
+        if let Some(k) = kind_of(stem) {
+            return (k, false, stem);
+        }
+    }
+    (Kind::Other, false, base)
+}
+
+fn parse_mem(ops: &[&str]) -> Option<Mem> {
+    let (at, text) = ops.iter().enumerate().find(|(_, o)| o.starts_with('['))?;
+    let close = text.find(']')?;
+    let inner: Vec<&str> = text[1..close].split(',').map(str::trim).collect();
+    let base = int_reg(inner.first()?)?;
+    let mut mem = Mem { base, offset: 0, index: None, post: false, writeback: false, decrement: false };
+    if let Some(second) = inner.get(1) {
+        if let Some(v) = imm(second) {
+            mem.offset = v;
+        } else if let Some(r) = int_reg(second) {
+            let shift = inner.get(2).and_then(|s| s.strip_prefix("lsl")).and_then(imm).unwrap_or(0);
+            mem.index = Some((r, shift as u32));
+        }
+    }
+    if text[close + 1..].trim_start().starts_with('!') {
+        mem.writeback = true;
+    }
+    if let Some(v) = ops.get(at + 1).and_then(|o| imm(o)) {
+        mem.offset = v;
+        mem.post = true;
+        mem.writeback = true;
+    }
+    Some(mem)
+}
+
+impl Insn {
+    /// One line of QEMU's `in_asm` log: `0x00000404:  4812       ldr      r0, [pc, #0x48]`.
+    fn parse(line: &str) -> Option<Insn> {
+        let (addr, rest) = line.split_once(':')?;
+        let addr = u32::from_str_radix(addr.trim().strip_prefix("0x")?, 16).ok()?;
+        let (first, rest) = rest.trim_start().split_once(char::is_whitespace)?;
+        let half = u16::from_str_radix(first, 16).ok()?;
+        // A 32-bit Thumb-2 instruction starts with 0b11101, 0b11110 or 0b11111.
+        let (size, rest) =
+            if half >= 0xE800 { (4, rest.trim_start().split_once(char::is_whitespace)?.1) } else { (2, rest) };
+        let rest = rest.trim_start();
+        let (mnemonic, ops_text) = rest.split_once(char::is_whitespace).unwrap_or((rest, ""));
+        let ops_text = ops_text.trim();
+        let ops = operands(ops_text);
+        let (kind, conditional, base) = classify(mnemonic);
+        let mut insn = Insn {
+            addr,
+            size,
+            kind,
+            conditional,
+            writes_pc: false,
+            words: 0,
+            mem: None,
+            int_dest: 0,
+            eval: Eval::None,
+            fp_regs: 0,
+            fp_loaded: 0,
+        };
+        for op in &ops {
+            if let Some(bits) = fp_reg(op) {
+                insn.fp_regs |= bits;
+            }
+        }
+        let first_int = ops.first().and_then(|o| int_reg(o));
+        match kind {
+            Kind::LoadMulti | Kind::StoreMulti | Kind::FpLoadMulti | Kind::FpStoreMulti => {
+                let list = ops.iter().find(|o| o.starts_with('{')).copied().unwrap_or("{}");
+                let (ints, fps, n) = reg_list(list);
+                insn.words = n;
+                insn.fp_regs |= fps;
+                let push_pop = matches!(base, "push" | "pop" | "vpush" | "vpop");
+                let base_reg = if push_pop { Some(13) } else { first_int };
+                if let Some(b) = base_reg {
+                    insn.mem = Some(Mem {
+                        base: b,
+                        offset: 0,
+                        index: None,
+                        post: false,
+                        writeback: push_pop || ops.first().is_some_and(|o| o.ends_with('!')),
+                        decrement: matches!(
+                            base,
+                            "push" | "vpush" | "stmdb" | "stmfd" | "ldmdb" | "ldmea" | "vldmdb" | "vstmdb"
+                        ),
+                    });
+                }
+                if kind == Kind::LoadMulti {
+                    insn.int_dest = ints;
+                    insn.writes_pc = ints & (1 << 15) != 0;
+                }
+                if kind == Kind::FpLoadMulti {
+                    insn.fp_loaded = fps;
+                }
+            }
+            Kind::Load | Kind::Store | Kind::LoadDual | Kind::StoreDual | Kind::FpLoad | Kind::FpStore => {
+                insn.mem = parse_mem(&ops);
+                insn.words = match kind {
+                    Kind::LoadDual | Kind::StoreDual => 2,
+                    Kind::FpLoad | Kind::FpStore if insn.fp_regs.count_ones() == 2 => 2,
+                    _ => 1,
+                };
+                match kind {
+                    Kind::Load => {
+                        insn.int_dest = first_int.map_or(0, |r| 1 << r);
+                        insn.writes_pc = first_int == Some(15);
+                    }
+                    Kind::LoadDual => {
+                        for o in ops.iter().take(2) {
+                            insn.int_dest |= int_reg(o).map_or(0, |r| 1 << r);
+                        }
+                    }
+                    Kind::FpLoad => insn.fp_loaded = insn.fp_regs,
+                    _ => {}
+                }
+            }
+            Kind::Alu | Kind::Mul | Kind::Mla | Kind::Div | Kind::Other => {
+                insn.int_dest = first_int.map_or(0, |r| 1 << r);
+                if matches!(base, "umull" | "smull" | "umlal" | "smlal" | "smlald" | "smlsld" | "umaal") {
+                    insn.int_dest |= ops.get(1).and_then(|o| int_reg(o)).map_or(0, |r| 1 << r);
+                }
+                insn.writes_pc = first_int == Some(15);
+                insn.eval = evaluation(base, &ops, addr);
+            }
+            Kind::FpAlu => {
+                // VMOV to core registers writes them; two core registers cost 2.
+                let ints: Vec<u8> = ops.iter().filter_map(|o| int_reg(o)).collect();
+                if base == "vmov" && ints.len() >= 2 {
+                    insn.kind = Kind::FpMove2;
+                }
+                if base == "vmov" && first_int.is_some() {
+                    for r in &ints {
+                        insn.int_dest |= 1 << r;
+                    }
+                }
+            }
+            _ => {}
+        }
+        if insn.kind == Kind::Branch && matches!(base, "cbz" | "cbnz") {
+            insn.conditional = true;
+        }
+        Some(insn)
+    }
+
+    fn is_branch(&self) -> bool {
+        matches!(self.kind, Kind::Branch | Kind::Table) || self.writes_pc
+    }
+}
+
+fn evaluation(base: &str, ops: &[&str], addr: u32) -> Eval {
+    let reg = |i: usize| ops.get(i).and_then(|o| int_reg(o));
+    let value = |i: usize| ops.get(i).and_then(|o| imm(o));
+    let Some(rd) = reg(0) else { return Eval::None };
+    match (base, ops.len()) {
+        ("mov", 2) => match (reg(1), value(1)) {
+            (Some(rm), _) => Eval::AddImm(rd, rm, 0),
+            (_, Some(v)) => Eval::Const(rd, v as u32),
+            _ => Eval::None,
+        },
+        ("movw", 2) => value(1).map_or(Eval::None, |v| Eval::Const(rd, v as u32)),
+        ("movt", 2) => value(1).map_or(Eval::None, |v| Eval::Movt(rd, v as u32)),
+        ("adr", 2) => value(1).map_or(Eval::None, |v| Eval::Const(rd, ((addr + 4) & !3).wrapping_add(v as u32))),
+        ("add" | "addw" | "sub" | "subw", n) => {
+            let minus = base.starts_with("sub");
+            // `adds r6, #2` / `add r0, r1` (rd is also the first source) or three operands.
+            let (rn, src) = if n == 2 { (rd, 1) } else { (reg(1).unwrap_or(u8::MAX), 2) };
+            if rn == u8::MAX {
+                return Eval::None;
+            }
+            if let Some(v) = value(src) {
+                return Eval::AddImm(rd, rn, if minus { -v } else { v });
+            }
+            if let Some(rm) = reg(src) {
+                let shift = ops.get(src + 1).and_then(|s| s.strip_prefix("lsl")).and_then(imm).unwrap_or(0);
+                return Eval::AddReg(rd, rn, rm, shift as u32, minus);
+            }
+            Eval::None
+        }
+        _ => Eval::None,
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// The cost model
+
+/// A fully associative LRU cache of 128-bit lines.
+#[derive(Clone, Debug)]
+struct Lru {
+    lines: Vec<(u32, u64)>,
+    capacity: usize,
+    clock: u64,
+}
+
+impl Lru {
+    fn new(capacity: usize) -> Self {
+        Lru { lines: Vec::with_capacity(capacity), capacity, clock: 0 }
+    }
+
+    /// True on a hit; the line is the most recently used afterwards either way.
+    fn access(&mut self, line: u32) -> bool {
+        self.clock += 1;
+        if let Some(entry) = self.lines.iter_mut().find(|(l, _)| *l == line) {
+            entry.1 = self.clock;
+            return true;
+        }
+        if self.lines.len() < self.capacity {
+            self.lines.push((line, self.clock));
+        } else if let Some(victim) = self.lines.iter_mut().min_by_key(|(_, used)| *used) {
+            *victim = (line, self.clock);
+        }
+        false
+    }
+}
+
+/// One model's state while it runs through the executed instructions.
+#[derive(Clone, Debug)]
+struct Core {
+    p: CycleParams,
+    cycles: u64,
+    stall: u64,
+    icache: Lru,
+    dcache: Lru,
+    /// The instruction line being executed and the cycle count when it started.
+    line: Option<(u32, u64)>,
+    /// The previous instruction: a load single (its destinations), or a store single.
+    prev_load: Option<u16>,
+    prev_store: bool,
+    prev_fp_loaded: u32,
+    /// The last instruction was a taken branch.
+    branched: bool,
+}
+
+impl Core {
+    fn new(p: CycleParams) -> Self {
+        Core {
+            p,
+            cycles: 0,
+            stall: 0,
+            icache: Lru::new(ICACHE_LINES),
+            dcache: Lru::new(DCACHE_LINES),
+            line: None,
+            prev_load: None,
+            prev_store: false,
+            prev_fp_loaded: 0,
+            branched: false,
+        }
+    }
+
+    fn reset(&mut self) {
+        *self = Core::new(self.p);
+    }
+
+    fn fetch(&mut self, insn: &Insn) {
+        if self.p.flash_wait == 0 {
+            return;
+        }
+        for line in [insn.addr >> 4, (insn.addr + insn.size - 1) >> 4] {
+            if self.line.is_some_and(|(l, _)| l == line) {
+                continue;
+            }
+            let sequential = self.line.is_some_and(|(l, _)| l + 1 == line) && !self.branched;
+            let since = self.line.map_or(0, |(_, start)| self.cycles - start);
+            if !self.icache.access(line) {
+                let wait = if sequential { (self.p.flash_wait + 1).saturating_sub(since) } else { self.p.flash_wait };
+                self.cycles += wait;
+                self.stall += wait;
+            }
+            self.line = Some((line, self.cycles));
+        }
+    }
+
+    /// `access`: the data address and bytes, when known; `taken`: for a branch.
+    fn execute(&mut self, insn: &Insn, access: Option<(u32, u32)>, literal: bool, taken: bool) {
+        self.fetch(insn);
+        let p = self.p;
+        let refill = if taken { p.refill } else { 0 };
+        let pipelined = |fp: bool| {
+            let after_load = self.prev_load.is_some_and(|dest| insn.mem.is_none_or(|m| dest & (1 << m.base) == 0));
+            after_load && (!fp || p.fp_pipelined)
+        };
+        let mut cost = match insn.kind {
+            Kind::Alu | Kind::Compare | Kind::It | Kind::Other | Kind::Mul | Kind::FpAlu => 1,
+            Kind::Mla | Kind::FpMove2 => 2,
+            Kind::Div => p.div,
+            Kind::Load | Kind::Store => {
+                if pipelined(false) {
+                    1
+                } else {
+                    2
+                }
+            }
+            Kind::FpLoad | Kind::FpStore => {
+                if pipelined(true) {
+                    1
+                } else {
+                    2
+                }
+            }
+            Kind::LoadDual | Kind::StoreDual => 3,
+            Kind::LoadMulti | Kind::StoreMulti | Kind::FpLoadMulti | Kind::FpStoreMulti => 1 + u64::from(insn.words),
+            Kind::Branch => 1,
+            Kind::Table => 2,
+            Kind::FpMac => p.vmla,
+            Kind::FpDiv => 14,
+        };
+        cost += refill;
+        if literal {
+            cost += p.literal;
+        }
+        let reads_fp = !matches!(insn.kind, Kind::FpLoad | Kind::FpLoadMulti);
+        if reads_fp && insn.fp_regs & self.prev_fp_loaded != 0 {
+            cost += p.fp_load_use;
+        }
+        if p.flash_wait > 0
+            && let Some((addr, bytes)) = access
+            && addr < FLASH_END
+            && matches!(insn.kind, Kind::Load | Kind::LoadDual | Kind::LoadMulti | Kind::FpLoad | Kind::FpLoadMulti)
+        {
+            for line in (addr >> 4)..=((addr + bytes.max(1) - 1) >> 4) {
+                if !self.dcache.access(line) {
+                    cost += p.flash_wait;
+                    self.stall += p.flash_wait;
+                }
+            }
+        }
+        self.cycles += cost;
+        self.prev_load = matches!(insn.kind, Kind::Load | Kind::FpLoad).then_some(insn.int_dest);
+        self.prev_store = matches!(insn.kind, Kind::Store | Kind::FpStore);
+        if self.prev_store {
+            // Nothing pipelines after a store (TRM 3.3.2).
+            self.prev_load = None;
+        }
+        self.prev_fp_loaded = insn.fp_loaded;
+        self.branched = taken;
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// The log
+
+#[derive(Clone, Debug)]
+struct Exec {
+    block: Option<Rc<[Insn]>>,
+    pc: u32,
+    /// Instruction limit of an icount-limited block (0: none).
+    limit: usize,
+    regs: [Option<u32>; 16],
+}
+
+/// Reads QEMU's log line by line and yields one [`DecisionCycles`] per decision.
+#[derive(Debug)]
+pub struct TraceParser {
+    markers: Markers,
+    blocks: HashMap<u64, Rc<[Insn]>>,
+    building: Option<Vec<Insn>>,
+    translated: Option<Rc<[Insn]>>,
+    /// The block executing now (costed when the next one starts).
+    open: Option<Exec>,
+    in_decision: bool,
+    current: DecisionCycles,
+    models: [Core; 2],
+    done: Vec<DecisionCycles>,
+}
+
+impl TraceParser {
+    /// A parser that counts what runs between the two markers.
+    pub fn new(markers: Markers) -> Self {
+        TraceParser {
+            markers,
+            blocks: HashMap::new(),
+            building: None,
+            translated: None,
+            open: None,
+            in_decision: false,
+            current: DecisionCycles::default(),
+            models: [Core::new(OPTIMISTIC), Core::new(PESSIMISTIC)],
+            done: Vec::new(),
+        }
+    }
+
+    /// The decisions finished since the last call.
+    pub fn take_done(&mut self) -> Vec<DecisionCycles> {
+        std::mem::take(&mut self.done)
+    }
+
+    /// Feeds one line of the log.
+    pub fn line(&mut self, line: &str) {
+        let line = line.trim_end();
+        if let Some(rest) = line.strip_prefix("Trace ") {
+            self.end_block();
+            let Some((host, pc, limit)) = parse_trace(rest) else { return };
+            if let Some(block) = self.translated.take() {
+                self.blocks.insert(host, block);
+            }
+            self.advance(pc);
+            self.open = Some(Exec { block: self.blocks.get(&host).cloned(), pc, limit, regs: [None; 16] });
+        } else if line.starts_with("R0") || line.starts_with("R1") {
+            if let Some(open) = self.open.as_mut() {
+                for field in line.split_whitespace() {
+                    if let Some((name, value)) = field.split_once('=')
+                        && let (Some(r), Ok(v)) = (name.strip_prefix('R'), u32::from_str_radix(value, 16))
+                        && let Ok(r) = r.parse::<usize>()
+                        && let Some(slot) = open.regs.get_mut(r)
+                    {
+                        *slot = Some(v);
+                    }
+                }
+            }
+        } else if line.starts_with("cpu_io_recompile: rewound") {
+            // The block just logged was rewound to its start and will run again, shorter.
+            self.open = None;
+        } else if line.starts_with("----") {
+            self.end_block();
+            self.building = Some(Vec::new());
+        } else if line.starts_with("0x") {
+            if let (Some(block), Some(insn)) = (self.building.as_mut(), Insn::parse(line)) {
+                block.push(insn);
+            }
+        } else if line.is_empty() {
+            self.end_block();
+        }
+    }
+
+    fn end_block(&mut self) {
+        if let Some(block) = self.building.take()
+            && !block.is_empty()
+        {
+            self.translated = Some(block.into());
+        }
+    }
+
+    /// A block starts at `pc`: the one before it ends there (its last branch was taken
+    /// unless `pc` follows it), and the markers open or close a decision.
+    fn advance(&mut self, pc: u32) {
+        if let Some(prev) = self.open.take()
+            && self.in_decision
+            && prev.pc != self.markers.begin
+        {
+            self.cost(&prev, pc);
+        }
+        if pc == self.markers.end && self.in_decision {
+            self.current.optimistic = self.models[0].cycles;
+            self.current.pessimistic = self.models[1].cycles;
+            self.current.flash_stall = self.models[1].stall;
+            self.done.push(self.current);
+            self.in_decision = false;
+        }
+        if pc == self.markers.begin {
+            self.in_decision = true;
+            self.current = DecisionCycles::default();
+            self.models.iter_mut().for_each(Core::reset);
+        }
+    }
+
+    fn cost(&mut self, exec: &Exec, next_pc: u32) {
+        let Some(block) = exec.block.as_ref() else { return };
+        let n = if exec.limit > 0 { exec.limit.min(block.len()) } else { block.len() };
+        let mut regs = exec.regs;
+        for (i, insn) in block.iter().take(n).enumerate() {
+            let last = i + 1 == n;
+            let taken = insn.is_branch() && last && next_pc != insn.addr + insn.size;
+            let (access, literal) = self.address(insn, &mut regs);
+            for model in self.models.iter_mut() {
+                model.execute(insn, access, literal, taken);
+            }
+            self.current.instructions += 1;
+        }
+    }
+
+    /// The data address and size of `insn`, and whether it is a literal load; follows the
+    /// registers through the instruction.
+    fn address(&mut self, insn: &Insn, regs: &mut [Option<u32>; 16]) -> (Option<(u32, u32)>, bool) {
+        let get = |regs: &[Option<u32>; 16], r: u8| regs.get(usize::from(r)).copied().flatten();
+        let mut result = (None, false);
+        if let Some(m) = insn.mem {
+            let literal = m.base == 15;
+            let base = if literal { Some((insn.addr + 4) & !3) } else { get(regs, m.base) };
+            let bytes = 4 * insn.words.max(1);
+            let offset = match m.index {
+                Some((r, shift)) => get(regs, r).map(|v| i64::from(v) << shift),
+                None => Some(m.offset),
+            };
+            let multi =
+                matches!(insn.kind, Kind::LoadMulti | Kind::StoreMulti | Kind::FpLoadMulti | Kind::FpStoreMulti);
+            let (addr, after) = match (base, offset) {
+                (Some(b), _) if multi => {
+                    let start = if m.decrement { b.wrapping_sub(bytes) } else { b };
+                    (Some(start), Some(if m.decrement { start } else { b.wrapping_add(bytes) }))
+                }
+                (Some(b), Some(o)) => {
+                    let moved = (i64::from(b) + o) as u32;
+                    (Some(if m.post { b } else { moved }), Some(moved))
+                }
+                _ => (None, None),
+            };
+            let is_load =
+                matches!(insn.kind, Kind::Load | Kind::LoadDual | Kind::LoadMulti | Kind::FpLoad | Kind::FpLoadMulti);
+            if addr.is_none() && is_load {
+                self.current.unresolved_loads += 1;
+            }
+            if m.writeback
+                && let Some(slot) = regs.get_mut(usize::from(m.base))
+            {
+                *slot = after;
+            }
+            result = (addr.map(|a| (a, bytes)), literal);
+        }
+        let value = match insn.eval {
+            Eval::None => None,
+            Eval::Const(_, v) => Some(v),
+            Eval::AddImm(_, rn, v) => get(regs, rn).map(|b| (i64::from(b) + v) as u32),
+            Eval::AddReg(_, rn, rm, shift, minus) => match (get(regs, rn), get(regs, rm)) {
+                (Some(a), Some(b)) => {
+                    let b = b.wrapping_shl(shift);
+                    Some(if minus { a.wrapping_sub(b) } else { a.wrapping_add(b) })
+                }
+                _ => None,
+            },
+            Eval::Movt(rd, v) => get(regs, rd).map(|old| (old & 0xFFFF) | (v << 16)),
+        };
+        for r in 0..16u8 {
+            if insn.int_dest & (1 << r) != 0
+                && let Some(slot) = regs.get_mut(usize::from(r))
+            {
+                *slot = None;
+            }
+        }
+        if let (Eval::Const(rd, _) | Eval::AddImm(rd, ..) | Eval::AddReg(rd, ..) | Eval::Movt(rd, _), Some(v)) =
+            (insn.eval, value)
+            && let Some(slot) = regs.get_mut(usize::from(rd))
+        {
+            *slot = Some(v);
+        }
+        result
+    }
+}
+
+/// `0: 0x7f9c10000100 [00800408/00000400/00000110/ff020200] Reset` -> (host block, pc, limit).
+fn parse_trace(rest: &str) -> Option<(u64, u32, usize)> {
+    let mut parts = rest.split_whitespace();
+    parts.next()?;
+    let host = u64::from_str_radix(parts.next()?.strip_prefix("0x")?, 16).ok()?;
+    let fields = parts.next()?.strip_prefix('[')?.strip_suffix(']')?;
+    let mut f = fields.split('/');
+    f.next()?;
+    let pc = u32::from_str_radix(f.next()?, 16).ok()?;
+    f.next()?;
+    let cflags = u32::from_str_radix(f.next()?, 16).ok()?;
+    // CF_COUNT_MASK: a block limited to that many instructions (icount, I/O).
+    Some((host, pc, (cflags & 0x1FF) as usize))
+}
+
+// ---------------------------------------------------------------------------------------
+// Summaries
+
+/// Cycle figures over many decisions.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CycleSummary {
+    /// Decisions.
+    pub decisions: u64,
+    /// Instructions per decision, mean and max.
+    pub instructions_mean: f64,
+    /// Largest instruction count.
+    pub instructions_max: u64,
+    /// Optimistic cycles, mean and max.
+    pub optimistic_mean: f64,
+    /// Largest optimistic count.
+    pub optimistic_max: u64,
+    /// Pessimistic cycles, mean and max.
+    pub pessimistic_mean: f64,
+    /// Largest pessimistic count.
+    pub pessimistic_max: u64,
+    /// Decisions over the budget, optimistic model.
+    pub overruns_optimistic: u64,
+    /// Decisions over the budget, pessimistic model.
+    pub overruns_pessimistic: u64,
+    /// Loads whose address could not be followed, over all decisions.
+    pub unresolved_loads: u64,
+}
+
+impl CycleSummary {
+    /// Summary of `decisions` against `budget` cycles.
+    pub fn of(decisions: &[DecisionCycles], budget: u64) -> Self {
+        let n = decisions.len() as u64;
+        let mean = |f: fn(&DecisionCycles) -> u64| {
+            if n == 0 { 0.0 } else { decisions.iter().map(|d| f(d) as f64).sum::<f64>() / n as f64 }
+        };
+        let max = |f: fn(&DecisionCycles) -> u64| decisions.iter().map(f).max().unwrap_or(0);
+        CycleSummary {
+            decisions: n,
+            instructions_mean: mean(|d| d.instructions),
+            instructions_max: max(|d| d.instructions),
+            optimistic_mean: mean(|d| d.optimistic),
+            optimistic_max: max(|d| d.optimistic),
+            pessimistic_mean: mean(|d| d.pessimistic),
+            pessimistic_max: max(|d| d.pessimistic),
+            overruns_optimistic: decisions.iter().filter(|d| d.optimistic > budget).count() as u64,
+            overruns_pessimistic: decisions.iter().filter(|d| d.pessimistic > budget).count() as u64,
+            unresolved_loads: decisions.iter().map(|d| d.unresolved_loads).sum(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const M: Markers = Markers { begin: 0x100, end: 0x200 };
+
+    /// A log: blocks are (pc, host, instruction lines); `run` is the sequence of block
+    /// indices executed, with the registers at entry given as (reg, value) pairs.
+    fn log(blocks: &[(u32, &[&str])], run: &[(usize, &[(usize, u32)])]) -> Vec<DecisionCycles> {
+        let mut p = TraceParser::new(M);
+        let mut translated = vec![false; blocks.len()];
+        for &(i, regs) in run {
+            let (pc, lines) = blocks[i];
+            if !translated[i] {
+                translated[i] = true;
+                p.line("----------------");
+                p.line("IN: test");
+                for l in lines {
+                    p.line(l);
+                }
+                p.line("");
+            }
+            p.line(&format!("Trace 0: 0x{:x} [00800400/{pc:08x}/00000110/ff020200] test", 0x7000 + i * 0x100));
+            let mut r = [0u32; 16];
+            for &(k, v) in regs {
+                r[k] = v;
+            }
+            p.line(&format!("R00={:08x} R01={:08x} R02={:08x} R03={:08x}", r[0], r[1], r[2], r[3]));
+            p.line(&format!("R04={:08x} R05={:08x} R06={:08x} R07={:08x}", r[4], r[5], r[6], r[7]));
+            p.line(&format!("R08={:08x} R09={:08x} R10={:08x} R11={:08x}", r[8], r[9], r[10], r[11]));
+            p.line(&format!("R12={:08x} R13={:08x} R14={:08x} R15={pc:08x}", r[12], r[13], r[14]));
+            p.line("XPSR=41000000 -Z-- T priv-thread");
+        }
+        p.take_done()
+    }
+
+    const BEGIN: (u32, &[&str]) = (0x100, &["0x00000100:  4770       bx       lr"]);
+    const END: (u32, &[&str]) = (0x200, &["0x00000200:  4770       bx       lr"]);
+
+    #[test]
+    fn decodes_the_disassembler_lines() {
+        let i = Insn::parse("0x00000404:  4812       ldr      r0, [pc, #0x48]").unwrap();
+        assert_eq!((i.addr, i.size, i.kind), (0x404, 2, Kind::Load));
+        assert_eq!(i.mem.map(|m| (m.base, m.offset)), Some((15, 0x48)));
+        let i = Insn::parse("0x00000416:  f04f 32cc  mov.w    r2, #-0x33333334").unwrap();
+        assert_eq!((i.size, i.kind, i.eval), (4, Kind::Alu, Eval::Const(2, (-0x3333_3334i64) as u32)));
+        let i = Insn::parse("0x00004f54:  ee08 5a89  vmla.f32 s10, s17, s18").unwrap();
+        assert_eq!((i.kind, i.fp_regs), (Kind::FpMac, (1 << 10) | (1 << 17) | (1 << 18)));
+        let i = Insn::parse("0x00001000:  ecb0 8a04  vldmia   r0!, {s16, s17, s18, s19}").unwrap();
+        assert_eq!((i.kind, i.words, i.fp_loaded), (Kind::FpLoadMulti, 4, 0xF << 16));
+        assert!(i.mem.unwrap().writeback);
+        let i = Insn::parse("0x00001000:  e8bd 8ff0  pop.w    {r4, r5, r6, r7, r8, r9, sl, fp, pc}").unwrap();
+        assert_eq!((i.kind, i.words, i.writes_pc), (Kind::LoadMulti, 9, true));
+        assert_eq!(classify("bne").0, Kind::Branch);
+        assert!(classify("bls.w").1);
+        assert!(!classify("bl").1);
+        assert_eq!(classify("movne.w").0, Kind::Alu);
+        assert_eq!(classify("vmovpl.f32").0, Kind::FpAlu);
+        assert_eq!(classify("itte").0, Kind::It);
+        assert_eq!(classify("smlad").0, Kind::Mul);
+        assert_eq!(classify("mls").0, Kind::Mla);
+        assert_eq!(classify("subs").0, Kind::Alu);
+        assert_eq!(classify("teq").0, Kind::Compare);
+        let i = Insn::parse("0x00001000:  f851 3b04  ldr      r3, [r1], #4").unwrap();
+        assert_eq!(i.mem.map(|m| (m.post, m.writeback, m.offset)), Some((true, true, 4)));
+    }
+
+    /// A loop of `n` iterations: a block of FPU work ending in `subs; bne`, then the end.
+    fn fp_loop(body: &[&'static str], n: usize) -> Vec<DecisionCycles> {
+        let mut lines: Vec<&str> = body.to_vec();
+        lines.push("0x000001fc:  3a01       subs     r2, #1");
+        lines.push("0x000001fe:  d1f7       bne      #0x1f0");
+        let lines: &'static [&'static str] = Box::leak(lines.into_boxed_slice());
+        // The loop falls through into the end marker.
+        let blocks = [BEGIN, (0x1f0, lines), END];
+        let mut run: Vec<(usize, &[(usize, u32)])> = vec![(0, &[])];
+        for _ in 0..n {
+            run.push((1, &[(0, 0x2000_0000), (1, 0x2000_1000)]));
+        }
+        run.push((2, &[]));
+        log(&blocks, &run)
+    }
+
+    #[test]
+    fn vmla_is_three_cycles_pessimistic_and_one_optimistic() {
+        let body = [
+            "0x000001f0:  ee00 0a20  vmla.f32 s0, s0, s1",
+            "0x000001f4:  ee00 1a20  vmla.f32 s2, s0, s1",
+            "0x000001f8:  ee00 2a20  vmla.f32 s4, s0, s1",
+        ];
+        let d = fp_loop(&body, 10);
+        assert_eq!(d.len(), 1);
+        assert_eq!(d[0].instructions, 50);
+        // Per iteration: 3 VMLA + SUBS 1 + BNE; taken 9 times (1 + P), not taken once (1).
+        assert_eq!(d[0].optimistic, 10 * (3 + 1 + 1) + 9);
+        // Pessimistic: VMLA 3, P = 3, and the code in flash: the loop's line (0x1f0..0x1ff)
+        // fetched cold once (entered by the taken branch from BEGIN: 5).
+        assert_eq!(d[0].pessimistic, 10 * (9 + 1 + 1) + 9 * 3 + 5);
+        assert_eq!(d[0].flash_stall, 5);
+    }
+
+    #[test]
+    fn vmul_and_vadd_are_one_cycle_each() {
+        let body = [
+            "0x000001f0:  ee20 0a20  vmul.f32 s0, s0, s1",
+            "0x000001f4:  ee30 1a20  vadd.f32 s2, s0, s1",
+            "0x000001f8:  ee00 2a20  vmul.f32 s4, s0, s1",
+        ];
+        let d = fp_loop(&body, 4);
+        assert_eq!(d[0].optimistic, 4 * 5 + 3);
+        assert_eq!(d[0].pessimistic, 4 * 5 + 3 * 3 + 5);
+    }
+
+    #[test]
+    fn loads_pipeline_and_flash_data_misses_cost_wait_states() {
+        // Two LDRs in a row from flash (r1 = 0x1000), same 16-byte line; then one from SRAM.
+        let body = [
+            "0x00000300:  680b       ldr      r3, [r1]",
+            "0x00000302:  684c       ldr      r4, [r1, #4]",
+            "0x00000304:  6805       ldr      r5, [r0]",
+            "0x00000306:  bf00       nop",
+            "0x00000308:  bf00       nop",
+            "0x0000030a:  bf00       nop",
+        ];
+        let blocks = [BEGIN, (0x300, &body[..]), END];
+        let d = log(&blocks, &[(0, &[]), (1, &[(0, 0x2000_0000), (1, 0x1000)]), (2, &[])]);
+        // Optimistic: 2 + 1 + 1 (pipelined) + 3 nops; the block falls through to END: no branch.
+        assert_eq!(d[0].optimistic, 7);
+        // Pessimistic: the same, + 5 for the cold fetch (entered by a branch) + 5 for the data
+        // line 0x100 (the second load hits it).
+        assert_eq!(d[0].pessimistic, 7 + 5 + 5);
+        assert_eq!(d[0].unresolved_loads, 0);
+    }
+
+    #[test]
+    fn an_address_through_a_loaded_register_is_unresolved_and_does_not_pipeline() {
+        let body = ["0x00000300:  680b       ldr      r3, [r1]", "0x00000302:  681c       ldr      r4, [r3]"];
+        let blocks = [BEGIN, (0x300, &body[..]), END];
+        let d = log(&blocks, &[(0, &[]), (1, &[(1, 0x2000_0000)]), (2, &[])]);
+        assert_eq!(d[0].optimistic, 4);
+        assert_eq!(d[0].unresolved_loads, 1);
+    }
+
+    #[test]
+    fn pointer_arithmetic_is_followed_into_flash() {
+        // r2 = r1 + r0 (flash), then VLDM of 4 words at a 16-byte boundary + 8: two lines.
+        let body = [
+            "0x00000300:  eb01 0200  add.w    r2, r1, r0",
+            "0x00000304:  ec92 0a04  vldm     r2, {s0, s1, s2, s3}",
+            "0x00000308:  ee20 1a00  vmul.f32 s2, s0, s0",
+        ];
+        let blocks = [BEGIN, (0x300, &body[..]), END];
+        let d = log(&blocks, &[(0, &[]), (1, &[(0, 0x8), (1, 0x4000)]), (2, &[])]);
+        assert_eq!(d[0].optimistic, 1 + 5 + 1);
+        // + cold fetch 5, + two data lines 10, + load-use 1 (s0 read right after the VLDM).
+        assert_eq!(d[0].pessimistic, 7 + 5 + 10 + 1);
+    }
+
+    #[test]
+    fn a_rewound_block_is_not_counted_twice() {
+        let mut p = TraceParser::new(M);
+        for l in [
+            "----------------",
+            "0x00000100:  4770       bx       lr",
+            "",
+            "Trace 0: 0x1 [00800400/00000100/00000110/ff020200] b",
+            "----------------",
+            "0x00000300:  bf00       nop",
+            "0x00000302:  bf00       nop",
+            "0x00000304:  e7fc       b        #0x200",
+            "",
+            "Trace 0: 0x2 [00800400/00000300/00000110/ff020200] x",
+            "cpu_io_recompile: rewound execution of TB to 00000300",
+            "----------------",
+            "0x00000300:  bf00       nop",
+            "",
+            "Trace 0: 0x3 [00800400/00000300/00000110/ff038201] x",
+            "----------------",
+            "0x00000302:  bf00       nop",
+            "0x00000304:  e7fc       b        #0x200",
+            "",
+            "Trace 0: 0x5 [00800400/00000302/00000110/ff020200] x",
+            "----------------",
+            "0x00000200:  4770       bx       lr",
+            "",
+            "Trace 0: 0x4 [00800400/00000200/00000110/ff020200] e",
+        ] {
+            p.line(l);
+        }
+        let d = p.take_done();
+        // Without registers in the log: the rewound block is dropped, then the nop of the
+        // block limited to 1 instruction, then nop + B (taken: 1 + P).
+        assert_eq!(d.len(), 1);
+        assert_eq!(d[0].instructions, 3);
+        assert_eq!(d[0].optimistic, 2 + 2);
+    }
+
+    #[test]
+    fn summary_judges_the_budget_in_cycles() {
+        let d = [
+            DecisionCycles { instructions: 10, optimistic: 20, pessimistic: 40, ..Default::default() },
+            DecisionCycles { instructions: 30, optimistic: 25, pessimistic: 50, ..Default::default() },
+        ];
+        let s = CycleSummary::of(&d, 45);
+        assert_eq!((s.instructions_mean, s.instructions_max), (20.0, 30));
+        assert_eq!(
+            (s.pessimistic_mean, s.pessimistic_max, s.overruns_pessimistic, s.overruns_optimistic),
+            (45.0, 50, 1, 0)
+        );
+    }
+}
