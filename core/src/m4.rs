@@ -8,15 +8,17 @@
 //! host's; the firmware parity tests check it.
 //!
 //! Per input the loop is one `VLDM` of the 4 input values, one `VLDM` of the 4 weights, one
-//! `ADD` to the next weight row and 16 `VMLA`s, two inputs per iteration with one `SUBS` +
-//! `BNE`: 20 instructions for 16 multiply-adds, where the compiler's code needs 8 single
-//! loads and more loop arithmetic (BENCHMARKS.md has the counts).
+//! `ADD` to the next weight row and 16 `VMUL` + 16 `VADD` (or, with the feature `m4-vmla`,
+//! 16 `VMLA`s: fewer instructions, more cycles if the TRM's 3 cycles per VMLA hold), four
+//! inputs per iteration with one `SUBS` + `BNE` (BENCHMARKS.md and firmware/README.md have
+//! the instruction and cycle counts).
 
 use core::arch::asm;
 
 /// One input of the tile: its 4 values (`x`, post-incremented), the 4 weights of the row
 /// (`w`, then moved to the next row by `stride` bytes), and the 16 multiply-accumulates
-/// `s(4 b + k) += s(16 + b) * s(20 + k)`.
+/// `s(4 b + k) += s(16 + b) * s(20 + k)`, as `VMLA` (feature `m4-vmla`).
+#[cfg(feature = "m4-vmla")]
 macro_rules! one_input {
     () => {
         concat!(
@@ -43,6 +45,54 @@ macro_rules! one_input {
     };
 }
 
+/// The same input as `VMUL` into s24-s31 and `VADD` to the accumulators, 8 products at a
+/// time (the default): the M4's `VMLA.F32` rounds the product and then the sum, exactly as
+/// `VMUL` + `VADD` do, so the bits are the same; the TRM gives VMLA 3 cycles against 1 + 1
+/// (firmware/README.md, "Counting cycles"). The `ADD` between the weight load and the first
+/// multiply keeps the loaded registers out of the very next instruction (load/use).
+#[cfg(not(feature = "m4-vmla"))]
+macro_rules! one_input {
+    () => {
+        concat!(
+            "vldmia {x}!, {{s16-s19}}\n",
+            "vldm {w}, {{s20-s23}}\n",
+            "add {w}, {w}, {stride}\n",
+            "vmul.f32 s24, s16, s20\n",
+            "vmul.f32 s25, s16, s21\n",
+            "vmul.f32 s26, s16, s22\n",
+            "vmul.f32 s27, s16, s23\n",
+            "vmul.f32 s28, s17, s20\n",
+            "vmul.f32 s29, s17, s21\n",
+            "vmul.f32 s30, s17, s22\n",
+            "vmul.f32 s31, s17, s23\n",
+            "vadd.f32 s0, s0, s24\n",
+            "vadd.f32 s1, s1, s25\n",
+            "vadd.f32 s2, s2, s26\n",
+            "vadd.f32 s3, s3, s27\n",
+            "vadd.f32 s4, s4, s28\n",
+            "vadd.f32 s5, s5, s29\n",
+            "vadd.f32 s6, s6, s30\n",
+            "vadd.f32 s7, s7, s31\n",
+            "vmul.f32 s24, s18, s20\n",
+            "vmul.f32 s25, s18, s21\n",
+            "vmul.f32 s26, s18, s22\n",
+            "vmul.f32 s27, s18, s23\n",
+            "vmul.f32 s28, s19, s20\n",
+            "vmul.f32 s29, s19, s21\n",
+            "vmul.f32 s30, s19, s22\n",
+            "vmul.f32 s31, s19, s23\n",
+            "vadd.f32 s8, s8, s24\n",
+            "vadd.f32 s9, s9, s25\n",
+            "vadd.f32 s10, s10, s26\n",
+            "vadd.f32 s11, s11, s27\n",
+            "vadd.f32 s12, s12, s28\n",
+            "vadd.f32 s13, s13, s29\n",
+            "vadd.f32 s14, s14, s30\n",
+            "vadd.f32 s15, s15, s31",
+        )
+    };
+}
+
 /// `acc[b][k] = sum_i x[4 i + b] * w[i * out + o0 + k]` for `i` in `0..n` (input order, from
 /// +0.0): `w` is a `[n][out]` weight (transposed, flattened), `x` the `[n][4]` inputs of a
 /// block of 4 vectors. All zero if the shapes do not hold the tile (`n == 0`, `o0 + 4 >
@@ -63,33 +113,39 @@ pub(crate) fn tile4x4(w: &[f32], out: usize, x: &[f32], n: usize, o0: usize) -> 
     // (in bounds: x.len() >= 4 n) and the 16 bytes `w[i * out + o0 .. i * out + o0 + 4]` (in
     // bounds: (n - 1) * out + o0 + 4 <= w.len(), checked above), so every read is inside a
     // borrowed slice; the only write is the 64 bytes of `acc`, a local [[f32; 4]; 4]. The
-    // FPU registers it uses (s0-s23) are saved on the stack first and restored last (96
+    // FPU registers it uses (s0-s31) are saved on the stack first and restored last (128
     // bytes of stack), so the compiler's FPU state is untouched; stable Rust cannot name
     // them as operands on this target (they need the unstable `vfp2` feature). The flags
     // are clobbered (no `preserves_flags`).
     unsafe {
         asm!(
-            "vpush {{s0-s23}}",
+            "vpush {{s0-s31}}",
             "vldm {acc}, {{s0-s15}}",
-            // An odd input count: the first input alone, then pairs (still in input order).
-            "tst {n}, #1",
+            // The first n mod 4 inputs one at a time, then four per iteration (in input order).
+            "ands {r}, {n}, #3",
             "beq 3f",
+            "5:",
             one_input!(),
+            "subs {r}, {r}, #1",
+            "bne 5b",
             "3:",
-            "lsrs {n}, {n}, #1",
+            "lsrs {n}, {n}, #2",
             "beq 4f",
             "2:",
+            one_input!(),
+            one_input!(),
             one_input!(),
             one_input!(),
             "subs {n}, {n}, #1",
             "bne 2b",
             "4:",
             "vstm {acc}, {{s0-s15}}",
-            "vpop {{s0-s23}}",
+            "vpop {{s0-s31}}",
             acc = in(reg) acc.as_mut_ptr(),
             x = inout(reg) x.as_ptr() => _,
             w = inout(reg) w0.as_ptr() => _,
             n = inout(reg) n => _,
+            r = out(reg) _,
             stride = in(reg) stride,
         );
     }

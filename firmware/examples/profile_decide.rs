@@ -7,7 +7,10 @@
 //! The same cases as eddy-core's `benches/decide.rs` and `examples/count_decision.rs`
 //! (obstacle at 4.1 m so that adaptive phi = 0.41; open water so that phi = 1), each timed
 //! over one decision after one warm-up decision, in instructions (SysTick x 40 under
-//! `-icount shift=0`, resolution 40), printed over semihosting. QEMU only.
+//! `-icount shift=0`, resolution 40), printed over semihosting. QEMU only. Each timed
+//! decision sits between the cycle model's markers: `eddy-sim cycles IMAGE` (the image is
+//! `target/thumbv7em-none-eabihf/release/examples/profile_decide`) prints the output with the
+//! optimistic and pessimistic cycles of each decision.
 #![no_std]
 #![no_main]
 
@@ -34,9 +37,28 @@ fn instructions(f: &mut dyn FnMut()) -> u32 {
     (start.wrapping_sub(end) & 0x00FF_FFFF) * 40
 }
 
+/// The cycle model's markers (as in the firmware's `hw` module): `eddy-sim cycles IMAGE`
+/// estimates the cycles of what runs between them.
+#[allow(unsafe_code)]
+#[unsafe(no_mangle)]
+#[inline(never)]
+pub extern "C" fn eddy_decide_begin() {
+    black_box(0xB0u32);
+}
+
+/// See [`eddy_decide_begin`].
+#[allow(unsafe_code)]
+#[unsafe(no_mangle)]
+#[inline(never)]
+pub extern "C" fn eddy_decide_end() {
+    black_box(0xE0u32);
+}
+
 fn report(name: &str, planner: &mut dyn Planner, obs: &Observation) {
     let _ = black_box(planner.decide(black_box(obs)));
+    eddy_decide_begin();
     let cost = instructions(&mut || _ = black_box(planner.decide(black_box(obs))));
+    eddy_decide_end();
     hprintln!("{}: {}", name, cost);
 }
 

@@ -12,7 +12,13 @@
 /// zero and adds the bias last, as a GEMM kernel does (`C = A B`, then `+ bias`). The other
 /// orders tried (bias first, 8 and 16 partial sums, f64 accumulation) were further from
 /// torch's IQN outputs (figures in ARCHITECTURE.md, Numerics).
+///
+/// Aligned to 16 bytes: on the board the weights are in flash, read through the STM32F4's
+/// 128-bit flash lines, and a 4-weight group of a register tile (`o0` a multiple of 4, rows
+/// of 64 or 208 outputs) then falls in one line instead of straddling two three times in
+/// four (firmware/README.md, "Counting cycles").
 #[derive(Clone, Debug, PartialEq)]
+#[repr(C, align(16))]
 pub struct Dense<const IN: usize, const OUT: usize> {
     /// Transposed weight, `[IN][OUT]`.
     pub weight_t: [[f32; OUT]; IN],

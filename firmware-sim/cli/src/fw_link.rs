@@ -251,6 +251,28 @@ pub fn build_image(iqn: Option<&Path>, dqn: Option<&Path>) -> Result<PathBuf, Fw
     Ok(image)
 }
 
+/// Runs a semihosting image (e.g. `firmware/examples/profile_decide.rs`) under the cycle
+/// model until it exits: its output, and the cycles of every region between the markers.
+pub fn profile_cycles(image: &Path, options: &QemuOptions) -> Result<(String, Vec<DecisionCycles>), FwError> {
+    let trace = CycleTrace::start(image)?;
+    let mut args = qemu_args(image);
+    // No link: semihosting output on stdout.
+    if let Some(serial) = args.iter().position(|a| a == "-serial") {
+        args.drain(serial..serial + 2);
+    }
+    args.extend(["-d".into(), "in_asm,exec,cpu,nochain".into(), "-D".into(), trace.fifo.clone().into_os_string()]);
+    let output = Command::new(&options.program)
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .map_err(io(format!("starting {}", options.program.display())))?;
+    let mut decisions = Vec::new();
+    while let Ok(d) = trace.decisions.recv_timeout(Duration::from_secs(10)) {
+        decisions.push(d);
+    }
+    Ok((String::from_utf8_lossy(&output.stdout).into_owned(), decisions))
+}
+
 /// Checks that the image's weights are these files (CRC-32 and length) and that the board
 /// accepted them. The message names the file, both CRCs and the board's verdict.
 pub fn check_weights(boot: &BootStatus, iqn: Option<&Path>, dqn: Option<&Path>) -> Result<(), FwError> {

@@ -49,6 +49,13 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Run a semihosting firmware image (e.g. the profile_decide example) in QEMU under the
+    /// cycle model: its output, then the optimistic and pessimistic cycles of each region
+    /// between its `eddy_decide_begin` / `eddy_decide_end` markers.
+    Cycles {
+        /// The ELF image.
+        image: PathBuf,
+    },
     /// Weight file conversions.
     Weights {
         #[command(subcommand)]
@@ -257,6 +264,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => eval(args),
         Command::Render(args) => render(args),
         Command::Bench(args) => bench(args),
+        Command::Cycles { image } => cycles(&image),
         Command::Scenarios { case, episodes, source, out } => write_scenarios(case, episodes, source, &out),
         Command::Weights { command: WeightsCommand::ImportJson { arch, input, out } } => {
             import_json(arch, &input, &out)
@@ -335,6 +343,22 @@ fn cycle_table(title: &str, rows: &[(String, fw_link::CostSummary, eddy_sim_cli:
         );
     }
     out
+}
+
+fn cycles(image: &Path) -> Result<(), Failure> {
+    let (output, decisions) = fw_link::profile_cycles(image, &fw_link::QemuOptions::default())?;
+    print!("{output}");
+    println!(
+        "| region | instructions | cycles optimistic | cycles pessimistic | of which flash wait states | unresolved loads |"
+    );
+    println!("|---:|---:|---:|---:|---:|---:|");
+    for (i, d) in decisions.iter().enumerate() {
+        println!(
+            "| {i} | {} | {} | {} | {} | {} |",
+            d.instructions, d.optimistic, d.pessimistic, d.flash_stall, d.unresolved_loads
+        );
+    }
+    Ok(())
 }
 
 fn bench(args: BenchArgs) -> Result<(), Failure> {
