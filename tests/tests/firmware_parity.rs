@@ -297,3 +297,37 @@ fn instruction_budget_report() {
     }
     eprintln!("budget: {BUDGET_CYCLES} cycles per decision (20 ms at 168 MHz); instructions are not cycles");
 }
+
+/// The cycle model on the board's own decisions: QEMU's execution log (`QemuOptions::cycles`)
+/// gives every decision an instruction count that must agree with the board's SysTick count
+/// within 0.5 % (measured: 0.05-0.2 % more in the log, which also counts the two SysTick
+/// reads and the marker calls; SysTick's resolution is 40), and cycle estimates that must order as optimistic <= pessimistic, with the f32 tile's
+/// VMUL + VADD at least 2 cycles per multiply-add pessimistically (about 1.0 M per decision
+/// near an obstacle, 0.55 M in open water with the flash table).
+#[test]
+fn the_cycle_model_counts_the_boards_instructions() {
+    let (iqn, _) = weight_files();
+    let image = build_image(Some(iqn), None).unwrap_or_else(|e| panic!("{e}"));
+    let options = QemuOptions { cycles: true, ..QemuOptions::default() };
+    let mut board = Board::spawn_qemu(&image, &options).unwrap_or_else(|e| panic!("{e}"));
+    board
+        .configure(PlannerConfig { planner: PlannerKind::Iqn, risk: RiskConfig::Adaptive, taus: TauConfig::Paper })
+        .expect("config");
+    let mut open = Observation::ZERO;
+    open.velocity = [1.2, -0.3];
+    open.goal = [28.0, 9.5];
+    let mut obstacle = open;
+    obstacle.sonar[4] = [4.0, -0.9];
+    obstacle.sonar[5] = [4.3, 0.0];
+    for (obs, macs) in [(&open, 550_000u64), (&obstacle, 1_000_000), (&open, 550_000)] {
+        let report = board.decide(obs).expect("decision");
+        let c = board.decision_cycles().expect("log").expect("cycles");
+        eprintln!("board {} instructions; model {c:?}", report.cost);
+        let diff = c.instructions.abs_diff(u64::from(report.cost));
+        assert!(diff * 200 <= c.instructions, "model {} against board {} instructions", c.instructions, report.cost);
+        assert!(c.instructions <= c.optimistic && c.optimistic <= c.pessimistic, "{c:?}");
+        assert!(c.pessimistic >= 2 * macs, "{c:?}");
+        assert!(c.unresolved_loads < 1_000, "{c:?}");
+    }
+    board.shutdown().expect("shutdown");
+}
