@@ -49,6 +49,13 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Run a semihosting firmware image (e.g. the profile_decide example) in QEMU under the
+    /// cycle model: its output, then the optimistic and pessimistic cycles of each region
+    /// between its `eddy_decide_begin` / `eddy_decide_end` markers.
+    Cycles {
+        /// The ELF image.
+        image: PathBuf,
+    },
     /// Weight file conversions.
     Weights {
         #[command(subcommand)]
@@ -225,6 +232,11 @@ struct EvalArgs {
     /// A decision's deadline over the faulty wire, in request frames (first + retransmissions).
     #[arg(long, default_value_t = 3, requires = "faults", value_parser = clap::value_parser!(u32).range(1..=64))]
     link_attempts: u32,
+    /// For fw: planners, estimate every decision's Cortex-M4 cycles from QEMU's execution log
+    /// (optimistic and pessimistic models, firmware/README.md "Counting cycles") and print
+    /// Table III on the board in cycles; slower emulation.
+    #[arg(long)]
+    cycles: bool,
 }
 
 fn parse_faults(text: &str) -> Result<faulty_wire::FaultSpec, String> {
@@ -267,6 +279,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => eval(args),
         Command::Render(args) => render(args),
         Command::Bench(args) => bench(args),
+        Command::Cycles { image } => cycles(&image),
         Command::Scenarios { case, episodes, source, out } => write_scenarios(case, episodes, source, &out),
         Command::Weights { command: WeightsCommand::ImportJson { arch, input, out } } => {
             import_json(arch, &input, &out)
@@ -304,6 +317,63 @@ fn test_case(case: CaseArg) -> (&'static str, TestCase) {
         CaseArg::Tc1 => ("Test Case 1 (4 cores, 6 obstacles)", TestCase::Tc1),
         CaseArg::Tc2 => ("Test Case 2 (8 cores, 10 obstacles)", TestCase::Tc2),
     }
+}
+
+/// Table III on the board, in cycles: per fw: planner, the board's instruction count and the
+/// cycle model's optimistic and pessimistic estimates, milliseconds at 168 MHz, the margin
+/// to the 20 ms budget and the overruns, judged in cycles.
+fn cycle_table(title: &str, rows: &[(String, fw_link::CostSummary, eddy_sim_cli::cycles::CycleSummary)]) -> String {
+    use std::fmt::Write as _;
+    let budget = f64::from(fw_link::BUDGET_CYCLES);
+    let ms = |c: f64| c / eddy_sim_cli::cycles::MCU_HZ * 1e3;
+    let mut out = format!(
+        "Table III on the board (cycles; STM32F407 at 168 MHz, budget {} cycles = 20 ms; model: firmware/README.md, \
+         Counting cycles): {title}\n\n",
+        fw_link::BUDGET_CYCLES
+    );
+    out.push_str(
+        "| planner | decisions | instr. mean / max (board) | instr. mean / max (log) | cycles optimistic mean / max \
+         | cycles pessimistic mean / max | ms at 168 MHz, pessimistic mean / max | margin at max (opt. / pess.) \
+         | over budget (opt. / pess.) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for (name, board, c) in rows {
+        let _ = writeln!(
+            out,
+            "| {name} | {} | {:.0} / {} | {:.0} / {} | {:.0} / {} | {:.0} / {} | {:.2} / {:.2} | {:+.0} % / {:+.0} % | {} / {} |",
+            c.decisions,
+            board.mean,
+            board.max,
+            c.instructions_mean,
+            c.instructions_max,
+            c.optimistic_mean,
+            c.optimistic_max,
+            c.pessimistic_mean,
+            c.pessimistic_max,
+            ms(c.pessimistic_mean),
+            ms(c.pessimistic_max as f64),
+            100.0 * (1.0 - c.optimistic_max as f64 / budget),
+            100.0 * (1.0 - c.pessimistic_max as f64 / budget),
+            c.overruns_optimistic,
+            c.overruns_pessimistic,
+        );
+    }
+    out
+}
+
+fn cycles(image: &Path) -> Result<(), Failure> {
+    let (output, decisions) = fw_link::profile_cycles(image, &fw_link::QemuOptions::default())?;
+    print!("{output}");
+    println!(
+        "| region | instructions | cycles optimistic | cycles pessimistic | of which flash wait states | unresolved loads |"
+    );
+    println!("|---:|---:|---:|---:|---:|---:|");
+    for (i, d) in decisions.iter().enumerate() {
+        println!(
+            "| {i} | {} | {} | {} | {} | {} |",
+            d.instructions, d.optimistic, d.pessimistic, d.flash_stall, d.unresolved_loads
+        );
+    }
+    Ok(())
 }
 
 fn bench(args: BenchArgs) -> Result<(), Failure> {
@@ -484,6 +554,7 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
             r.planner = host[r.planner].0;
         }
         let mut boards = vec![None; labels.len()];
+        let mut cycle_rows = Vec::new();
         for (position, entry) in args.planners.iter().enumerate() {
             if let Entry::Firmware { text, spec } = entry {
                 let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(scenarios.len() as u64) };
@@ -494,7 +565,7 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
                 );
                 bar.set_message(text.clone());
                 let progress = |done: usize| bar.set_position(done as u64);
-                let qemu = fw_link::QemuOptions::default();
+                let qemu = fw_link::QemuOptions { cycles: args.cycles, ..fw_link::QemuOptions::default() };
                 let (fw, wire) = match args.faults {
                     None => {
                         (fw_link::evaluate_fw(spec, scenarios, mode, &config, args.threads, &qemu, &progress)?, None)
@@ -525,6 +596,9 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
                     writeln!(stdout, "{text}: {}", report.text())?;
                     board["wire"] = report.json();
                 }
+                if let Some(c) = fw.cycle_summary() {
+                    cycle_rows.push((text.clone(), fw.summary(), c));
+                }
                 boards[position] = Some(board);
             }
         }
@@ -546,6 +620,9 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
             writeln!(stdout, "{}", table_ii_vs_paper(&format!("{title}, {mode_name} mode{note}"), &summaries, &rows))?;
         }
         writeln!(stdout, "{}", tables(&format!("{title}, {mode_name} mode"), &summaries))?;
+        if !cycle_rows.is_empty() {
+            writeln!(stdout, "{}", cycle_table(&format!("{title}, {mode_name} mode"), &cycle_rows))?;
+        }
         all_json
             .push((title.clone(), to_json(&labels, &results, &summaries, (sets.len() > 1).then_some(title.as_str()))));
     }
