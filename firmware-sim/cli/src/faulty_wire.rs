@@ -1317,7 +1317,7 @@ pub fn evaluate_over_wire(
                         if let Ok(mut slots) = results.lock()
                             && let Some(slot) = slots.get_mut(index)
                         {
-                            *slot = Some((FwEpisode { scenario: index, record, costs }, lost));
+                            *slot = Some((FwEpisode { scenario: index, record, costs, cycles: Vec::new() }, lost));
                         }
                         progress(done.fetch_add(1, Ordering::Relaxed) + 1);
                     }
