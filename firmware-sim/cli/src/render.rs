@@ -75,20 +75,57 @@ pub fn render_scenario(
         records.push(run_episode(&mut world, instance.as_mut(), &config));
     }
     let world = World::from_scenario(scenario, mode).map_err(err)?;
+    let tracks: Vec<Track<'_>> = planners
+        .iter()
+        .zip(&records)
+        .map(|(planner, record)| Track {
+            label: track_label(&short_label(&planner.spec.text), Some(record.outcome), record.steps),
+            points: &record.trajectory,
+        })
+        .collect();
     match out.extension().and_then(|e| e.to_str()) {
-        Some("svg") => draw_field(&SVGBackend::new(out, (900, 800)).into_drawing_area(), &world, planners, &records),
-        Some("png") => draw_field(&BitMapBackend::new(out, (900, 800)).into_drawing_area(), &world, planners, &records),
+        Some("svg") => draw_field(&SVGBackend::new(out, FIELD_SIZE).into_drawing_area(), &world, &tracks),
+        Some("png") => draw_field(&BitMapBackend::new(out, FIELD_SIZE).into_drawing_area(), &world, &tracks),
         _ => return Err(RenderError(format!("{}: the picture must end in .png or .svg", out.display()))),
     }
     .map_err(|e| RenderError(format!("{}: {e}", out.display())))?;
     Ok(records)
 }
 
+/// Width and height of the Fig. 1 picture, pixels.
+pub const FIELD_SIZE: (u32, u32) = (900, 800);
+
+/// One trajectory of a Fig. 1 picture: its legend text and the vessel's positions.
+#[derive(Clone, Debug)]
+pub struct Track<'a> {
+    /// Legend text ([`track_label`]).
+    pub label: String,
+    /// Positions, the start first.
+    pub points: &'a [[f64; 2]],
+}
+
+/// The legend text `eddy-sim render` gives a trajectory: `NAME (OUTCOME, N actions)`, with
+/// `under way` for an episode that has not ended.
+pub fn track_label(name: &str, outcome: Option<eddy_sim::world::Outcome>, steps: u32) -> String {
+    format!("{name} ({}, {steps} actions)", outcome.map_or("under way", outcome_name))
+}
+
+/// Fig. 1 of `world` (its flow field, obstacles, start and goal) with `tracks`, as RGB bytes
+/// row by row from the top (`FIELD_SIZE`, 3 bytes a pixel): the pixels `eddy-sim render`
+/// writes to a PNG (the Python environment's `render()`).
+pub fn field_rgb(world: &World, tracks: &[Track<'_>]) -> Result<Vec<u8>, RenderError> {
+    register_font()?;
+    let (w, h) = FIELD_SIZE;
+    let mut buffer = vec![0u8; w as usize * h as usize * 3];
+    draw_field(&BitMapBackend::with_buffer(&mut buffer, FIELD_SIZE).into_drawing_area(), world, tracks)
+        .map_err(|e| RenderError(format!("drawing the picture: {e}")))?;
+    Ok(buffer)
+}
+
 fn draw_field<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     world: &World,
-    planners: &[LoadedPlanner],
-    records: &[EpisodeRecord],
+    tracks: &[Track<'_>],
 ) -> Result<(), Box<dyn std::error::Error>>
 where
     DB::ErrorType: 'static,
@@ -176,14 +213,12 @@ where
     let start = world.env().start;
     chart.draw_series(std::iter::once(Circle::new((start[0], start[1]), 6, BLACK.filled())))?;
     // Trajectories.
-    for (k, (planner, record)) in planners.iter().zip(records).enumerate() {
+    for (k, track) in tracks.iter().enumerate() {
         let colour = PLANNER_COLOURS[k % PLANNER_COLOURS.len()];
-        let pts: Vec<(f64, f64)> = record.trajectory.iter().map(|p| (p[0], p[1])).collect();
-        let label =
-            format!("{} ({}, {} actions)", short_label(&planner.spec.text), outcome_name(record.outcome), record.steps);
+        let pts: Vec<(f64, f64)> = track.points.iter().map(|p| (p[0], p[1])).collect();
         chart
             .draw_series(std::iter::once(PathElement::new(pts, colour.stroke_width(3))))?
-            .label(label)
+            .label(track.label.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3)));
     }
     chart

@@ -1,0 +1,363 @@
+"""eddy for Python: the authors' marine navigation world as a Gymnasium environment, and
+eddy's planners (IQN, DQN, APF, Bug), both running eddy's Rust code.
+
+>>> import eddy
+>>> env = eddy.MarineNavEnv(case="tc2", seed=15)       # the paper's Test Case 2 stream
+>>> obs, info = env.reset(seed=0)
+>>> planner = eddy.Planner("apf")
+>>> obs, reward, terminated, truncated, info = env.step(planner.decide(obs).action)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ._eddy import (
+    MAX_EPISODE_STEPS,
+    N_ACTIONS,
+    N_OBS,
+    OUTCOMES,
+    EnvCore,
+    PlannerCore,
+    VecEnvCore,
+    import_weights,
+)
+
+__all__ = [
+    "MarineNavEnv",
+    "MarineNavVectorEnv",
+    "Planner",
+    "Decision",
+    "import_weights",
+    "N_OBS",
+    "N_ACTIONS",
+    "MAX_EPISODE_STEPS",
+    "OUTCOMES",
+]
+
+# Observations: velocity (2) and goal (2) in the robot frame, 11 sonar points (22). Goal and
+# sonar are bounded by the map and the range; a vortex core can push the velocity far, so
+# the box is open.
+_OBS_BOUND = np.inf
+
+
+def _world_seed(rng: np.random.Generator) -> int:
+    """The world's 64-bit stream seed, drawn from the environment's ``np_random``."""
+    return int(rng.integers(0, 2**63, dtype=np.int64))
+
+
+def _core_kwargs(
+    mode: str,
+    N: int | None,
+    boundary: bool | None,
+    max_episode_steps: int,
+    case: str | None,
+    stream: str,
+    seed: int,
+    episodes: int | None,
+    scenarios: Any,
+    curriculum: bool,
+    total_steps: int,
+    num_cores: int | None,
+    num_obstacles: int | None,
+    dtype: Any,
+) -> dict[str, Any]:
+    path = text = None
+    if scenarios is not None:
+        if isinstance(scenarios, (str, os.PathLike)):
+            path = os.fspath(scenarios)
+        elif isinstance(scenarios, dict):
+            text = json.dumps(scenarios)
+        elif isinstance(scenarios, (list, tuple)):
+            text = json.dumps({"scenarios": list(scenarios)})
+        else:
+            raise TypeError("scenarios= takes a file path, one episode_data() dict, or a list of them")
+    dtype = np.dtype(dtype)
+    if dtype not in (np.float32, np.float64):
+        raise ValueError(f"dtype must be float32 (the board's view) or float64, got {dtype}")
+    return dict(
+        mode=mode,
+        n_substeps=None if N is None else int(N),
+        boundary=boundary,
+        max_steps=int(max_episode_steps),
+        case=case,
+        stream=stream,
+        seed=int(seed),
+        episodes=episodes,
+        scenarios_path=path,
+        scenarios_json=text,
+        curriculum=bool(curriculum),
+        total_steps=int(total_steps),
+        num_cores=num_cores,
+        num_obstacles=num_obstacles,
+        f64_obs=dtype == np.float64,
+    )
+
+
+def _check_action(action: Any) -> int:
+    if isinstance(action, (bool, np.bool_)):
+        raise TypeError(f"an action is an integer in 0..8, got {action!r}")
+    if isinstance(action, np.ndarray):
+        if action.shape not in ((), (1,)) or not np.issubdtype(action.dtype, np.integer):
+            raise TypeError(f"an action is an integer in 0..8, got an array of shape {action.shape}, {action.dtype}")
+        action = action.reshape(()).item()
+    if not isinstance(action, (int, np.integer)):
+        raise TypeError(f"an action is an integer in 0..8, got {type(action).__name__} {action!r}")
+    action = int(action)
+    if not 0 <= action < N_ACTIONS:
+        raise ValueError(f"action {action} is not one of 0..8 (index = a_index * 3 + w_index)")
+    return action
+
+
+class MarineNavEnv(gym.Env):
+    """The authors' marine navigation world (eddy-sim's `World`), Gymnasium style.
+
+    Observation: Box(26) float32 (the board's view; ``dtype=np.float64`` for the world's own
+    values): velocity and goal in the robot frame, then the 11 sonar points ((0, 0): no echo).
+    Actions: Discrete(9), index = a_index * 3 + w_index (a in -0.4, 0, 0.4; w in -pi/6, 0, pi/6).
+    Reward: -1 + progress to the goal, -50 on collision, +100 at the goal. ``terminated`` on
+    goal, collision or out of bounds; ``truncated`` after ``max_episode_steps`` (1000) actions.
+    ``info["outcome"]``: None while running, else "goal", "collision", "out_of_bounds" or
+    "timeout"; ``info["state"]``: the authors' info string.
+
+    Scenarios: generated (the default: the training setting, N = 10, no boundary, counts and
+    start-goal distance by the curriculum at ``total_steps`` plus the steps this env has taken;
+    ``curriculum=False`` keeps the stage of ``total_steps``; ``num_cores`` / ``num_obstacles``
+    override the counts); or the paper's test cases (``case="tc1"|"tc2"``, ``stream="paper"``
+    (the default), ``"fresh"`` or ``"eddy"``, ``seed`` the stream's seed (15: the paper's),
+    ``episodes`` how many); or ``scenarios=`` (a scenario file, one ``episode_data()`` dict or a
+    list of them). Lists are taken in order; ``reset(options={"index": i})`` picks one.
+    ``N`` (sub-steps per action) and ``boundary`` override every scenario's; ``mode`` is
+    "compat" (the authors' semantics) or "strict".
+
+    Seeding: ``reset(seed=s)`` seeds ``np_random``, from which the world's stream seed is drawn
+    (and a list starts again at its first scenario); later resets without a seed take the next
+    episode of that stream.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        *,
+        mode: str = "compat",
+        N: int | None = None,
+        boundary: bool | None = None,
+        max_episode_steps: int = MAX_EPISODE_STEPS,
+        case: str | None = None,
+        stream: str = "paper",
+        seed: int = 15,
+        episodes: int | None = None,
+        scenarios: Any = None,
+        curriculum: bool = True,
+        total_steps: int = 0,
+        num_cores: int | None = None,
+        num_obstacles: int | None = None,
+        dtype: Any = np.float32,
+        render_mode: str | None = None,
+        render_label: str = "agent",
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        kwargs = _core_kwargs(
+            mode, N, boundary, max_episode_steps, case, stream, seed, episodes, scenarios,
+            curriculum, total_steps, num_cores, num_obstacles, dtype,
+        )
+        self._core = EnvCore(**kwargs, record=render_mode is not None)
+        self._dtype = np.dtype(dtype)
+        self.render_mode = render_mode
+        self.render_label = render_label
+        self.observation_space = spaces.Box(-_OBS_BOUND, _OBS_BOUND, shape=(N_OBS,), dtype=self._dtype)
+        self.action_space = spaces.Discrete(N_ACTIONS)
+        self._seeded = False
+
+    def _info(self, outcome: str | None) -> dict[str, Any]:
+        core = self._core
+        return {
+            "outcome": outcome,
+            "state": core.info_state,
+            "steps": core.steps,
+            "episode_return": core.episode_return,
+            "energy": core.energy,
+            "scenario_index": core.scenario_index,
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is not None or not self._seeded:
+            self._core.seed(_world_seed(self.np_random))
+            self._seeded = True
+        index = None
+        if options:
+            unknown = set(options) - {"index"}
+            if unknown:
+                raise ValueError(f"unknown reset options {sorted(unknown)}; the one option is 'index'")
+            index = options.get("index")
+            if index is not None:
+                index = int(index)
+                if index < 0:
+                    raise ValueError(f"options['index'] must be >= 0, got {index}")
+        obs = self._core.reset(index)
+        return obs, self._info(None)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, outcome = self._core.step(_check_action(action))
+        return obs, float(reward), terminated, truncated, self._info(outcome)
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() without render_mode='rgb_array' draws no trajectory")
+        return self._core.render(self.render_label)
+
+    @property
+    def core(self) -> EnvCore:
+        """The native environment (vessel state, trajectory, counters)."""
+        return self._core
+
+
+class MarineNavVectorEnv(VectorEnv):
+    """``num_envs`` worlds stepped in one native call with the GIL released.
+
+    Takes the keyword arguments of :class:`MarineNavEnv` (not ``render_mode``) and
+    ``autoreset_mode`` (Gymnasium's ``AutoresetMode``; default next-step). Sub-environment
+    ``i`` behaves as a ``MarineNavEnv`` reset with seed ``seed + i``; with a scenario list it
+    takes scenarios i, i + num_envs, ... ``infos`` holds ``outcome`` (strings) with its mask
+    ``_outcome``, and ``episode_steps``, ``episode_return``, ``episode_energy`` of the episodes
+    a step ended; in same-step mode also ``final_obs`` (with ``_final_obs``).
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        *,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        dtype: Any = np.float32,
+        **kwargs: Any,
+    ):
+        mode = autoreset_mode if isinstance(autoreset_mode, AutoresetMode) else AutoresetMode(autoreset_mode)
+        self.metadata = {"autoreset_mode": mode}
+        self.num_envs = int(num_envs)
+        defaults = dict(
+            mode="compat", N=None, boundary=None, max_episode_steps=MAX_EPISODE_STEPS, case=None, stream="paper",
+            seed=15, episodes=None, scenarios=None, curriculum=True, total_steps=0, num_cores=None,
+            num_obstacles=None,
+        )
+        unknown = set(kwargs) - set(defaults)
+        if unknown:
+            raise TypeError(f"unknown arguments {sorted(unknown)}")
+        defaults.update(kwargs)
+        core_kwargs = _core_kwargs(**defaults, dtype=dtype)
+        self._core = VecEnvCore(self.num_envs, **core_kwargs, autoreset=mode.value)
+        self.autoreset_mode = mode
+        self.single_observation_space = spaces.Box(-_OBS_BOUND, _OBS_BOUND, shape=(N_OBS,), dtype=np.dtype(dtype))
+        self.single_action_space = spaces.Discrete(N_ACTIONS)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        if seed is None:
+            seeds = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"{len(seeds)} seeds for {self.num_envs} sub-environments")
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        index = options.pop("index", None)
+        if options:
+            raise ValueError(f"unknown reset options {sorted(options)}")
+        if mask is not None:
+            mask = np.asarray(mask)
+            if mask.dtype != np.bool_ or mask.shape != (self.num_envs,) or not mask.any():
+                raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},), not all False")
+            mask = [bool(m) for m in mask]
+        for i, s in enumerate(seeds):
+            if mask is not None and not mask[i]:
+                continue
+            if s is not None or self._rngs[i] is None:
+                self._rngs[i], _ = gym.utils.seeding.np_random(s)
+                self._core.seed(i, _world_seed(self._rngs[i]))
+        obs = self._core.reset(mask, None if index is None else int(index))
+        return obs, {}
+
+    def step(self, actions):
+        actions = np.asarray(actions)
+        if actions.shape != (self.num_envs,) or not np.issubdtype(actions.dtype, np.integer):
+            raise ValueError(f"actions must be {self.num_envs} integers in 0..8, got shape {actions.shape}, {actions.dtype}")
+        obs, rewards, terminated, truncated, codes, finals, ended, = self._core.step(actions.astype(np.int64))
+        infos: dict[str, Any] = {}
+        done = codes >= 0
+        if done.any():
+            names = np.array([None] * self.num_envs, dtype=object)
+            for i in np.flatnonzero(done):
+                names[i] = OUTCOMES[codes[i]]
+            infos["outcome"], infos["_outcome"] = names, done
+            for k, key in enumerate(("episode_steps", "episode_return", "episode_energy")):
+                infos[key], infos["_" + key] = ended[:, k].copy(), done.copy()
+        if finals is not None and finals[1].any():
+            infos["final_obs"], infos["_final_obs"] = finals
+        return obs, rewards, terminated, truncated, infos
+
+    @property
+    def core(self) -> VecEnvCore:
+        return self._core
+
+
+class Decision(NamedTuple):
+    """What a planner decided: the action, the 9 Q values (IQN, DQN), the risk level phi
+    (IQN), the quantile values [32 taus, 9 actions] (IQN), and the fallback reason if the
+    planner held its safe action."""
+
+    action: int
+    q: np.ndarray | None
+    phi: float | None
+    quantiles: np.ndarray | None
+    fallback: str | None = None
+
+
+class Planner:
+    """A planner from an ``eddy-sim`` specification: ``apf``, ``ba``, ``dqn:WEIGHTS``,
+    ``iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED][,quant]``. WEIGHTS is a
+    ``.eddy`` file or one of the authors' JSON state dicts (``*.json``). ``episode`` selects
+    the random-tau stream (``taus=random:SEED``) as ``eddy-sim eval`` does for its episode
+    ``episode``; :meth:`reset` moves to another."""
+
+    def __init__(self, spec: str, episode: int = 0):
+        self._core = PlannerCore(spec, episode)
+
+    @property
+    def spec(self) -> str:
+        return self._core.spec
+
+    def reset(self, episode: int = 0) -> None:
+        self._core.reset(episode)
+
+    def decide(self, obs) -> Decision:
+        array = np.asarray(obs, dtype=np.float64)
+        if array.shape != (N_OBS,):
+            raise ValueError(f"an observation has shape ({N_OBS},), got {array.shape}")
+        return Decision(*self._core.decide(np.ascontiguousarray(array)))
+
+    def __call__(self, obs) -> int:
+        return self.decide(obs).action
+
+    def taus(self):
+        """The quantile fractions of the last IQN decision (None for other planners)."""
+        return self._core.taus()
+
+    def __repr__(self) -> str:
+        return f"eddy.Planner({self.spec!r})"
+
+
+gym.register(id="eddy/MarineNav-v0", entry_point="eddy:MarineNavEnv", max_episode_steps=None)

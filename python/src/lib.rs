@@ -1,0 +1,893 @@
+//! # eddy for Python: the native module `eddy._eddy`
+//!
+//! The Python package `eddy` (`pysrc/eddy/`) wraps these classes in Gymnasium's API:
+//!
+//! - [`EnvCore`]: one world (eddy-sim's [`World`]) with its scenario source (generated with the
+//!   training curriculum, the paper's test cases and streams, or a scenario list), its
+//!   1000-action limit and its trajectory (for `render`);
+//! - [`VecEnvCore`]: many of them, stepped in one call with the GIL released, with Gymnasium
+//!   1.x's autoreset modes (next-step, same-step, disabled);
+//! - [`PlannerCore`]: any planner `eddy-sim` accepts (`apf`, `ba`, `dqn:W`, `iqn:W,...`), also
+//!   from the authors' JSON state dicts.
+//!
+//! Randomness: a generated scenario is `eddy_sim::generate_episode(params, base_seed,
+//! episode)`, where `base_seed` comes from the environment's Gymnasium `np_random` (drawn by
+//! the Python side at `reset(seed=...)`) and `episode` counts the resets since then: same seed,
+//! same bits, in a single environment or in any sub-environment of a vector one.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use numpy::ndarray::{Array2, Array3};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyFileNotFoundError, PyIndexError, PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+
+use eddy_core::{IqnPlanner, Observation as CoreObservation, Planner as CorePlanner};
+use eddy_sim::planner_spec::{LoadedPlanner, PlannerKind, PlannerSpec};
+use eddy_sim::scenario_file::{ScenarioFileError, load_scenarios, parse_scenarios};
+use eddy_sim::weights_io::{self, WeightsError};
+use eddy_sim::{GenerationParams, MAX_EPISODE_STEPS, Mode, N_OBS, Outcome, Scenario, Stream, TestCase, World};
+use eddy_sim_cli::render::{FIELD_SIZE, Track, field_rgb, track_label};
+
+type Obs = [f64; N_OBS];
+
+/// Where an environment's scenarios come from.
+#[derive(Clone, Debug)]
+enum Source {
+    /// Drawn per episode with eddy-sim's generator: the training setting (curriculum stage by
+    /// total steps), counts overridable.
+    Generated { curriculum: bool, total_steps: u64, num_cores: Option<usize>, num_obstacles: Option<usize> },
+    /// A fixed list (test case, scenario file), taken in order.
+    List(Arc<Vec<Scenario>>),
+}
+
+fn outcome_code(outcome: Option<Outcome>) -> i8 {
+    match outcome {
+        None => -1,
+        Some(Outcome::Goal) => 0,
+        Some(Outcome::Collision) => 1,
+        Some(Outcome::OutOfBounds) => 2,
+        Some(Outcome::Timeout) => 3,
+    }
+}
+
+fn outcome_str(outcome: Option<Outcome>) -> Option<&'static str> {
+    outcome.map(eddy_sim::protocol::outcome_name)
+}
+
+/// What one action did.
+#[derive(Clone, Copy, Debug)]
+struct StepOut {
+    obs: Obs,
+    reward: f64,
+    terminated: bool,
+    truncated: bool,
+    outcome: Option<Outcome>,
+}
+
+/// One environment: the source, the settings applied to every scenario, the episode state.
+#[derive(Clone, Debug)]
+struct EnvState {
+    source: Source,
+    mode: Mode,
+    n_substeps: Option<u32>,
+    boundary: Option<bool>,
+    max_steps: u32,
+    /// List sources: the first index and the step between episodes (a vector env's sub-env
+    /// `i` of `n` takes scenarios i, i + n, ...).
+    offset: usize,
+    stride: usize,
+    base_seed: u64,
+    episode: u64,
+    next_index: usize,
+    world: Option<World>,
+    scenario_index: Option<usize>,
+    steps: u32,
+    total_env_steps: u64,
+    done: bool,
+    episode_return: f64,
+    energy: f64,
+    outcome: Option<Outcome>,
+    last_obs: Obs,
+    record: bool,
+    trajectory: Vec<[f64; 2]>,
+}
+
+impl EnvState {
+    fn new(source: Source, mode: Mode, n_substeps: Option<u32>, boundary: Option<bool>, max_steps: u32) -> Self {
+        EnvState {
+            source,
+            mode,
+            n_substeps,
+            boundary,
+            max_steps,
+            offset: 0,
+            stride: 1,
+            base_seed: 0,
+            episode: 0,
+            next_index: 0,
+            world: None,
+            scenario_index: None,
+            steps: 0,
+            total_env_steps: 0,
+            done: false,
+            episode_return: 0.0,
+            energy: 0.0,
+            outcome: None,
+            last_obs: [0.0; N_OBS],
+            record: false,
+            trajectory: Vec::new(),
+        }
+    }
+
+    fn seed(&mut self, base_seed: u64) {
+        self.base_seed = base_seed;
+        self.episode = 0;
+        self.next_index = self.offset;
+    }
+
+    fn list_len(&self) -> Option<usize> {
+        match &self.source {
+            Source::List(list) => Some(list.len()),
+            Source::Generated { .. } => None,
+        }
+    }
+
+    /// The next episode's scenario (or scenario `index` of a list).
+    fn scenario(&mut self, index: Option<usize>) -> Result<Scenario, String> {
+        let scenario = match &self.source {
+            Source::Generated { curriculum, total_steps, num_cores, num_obstacles } => {
+                if index.is_some() {
+                    return Err("options['index'] needs a scenario list (case= or scenarios=)".into());
+                }
+                let at = if *curriculum { total_steps.saturating_add(self.total_env_steps) } else { *total_steps };
+                let mut params = GenerationParams::training(at);
+                if let Some(n) = num_cores {
+                    params.num_cores = *n;
+                }
+                if let Some(n) = num_obstacles {
+                    params.num_obstacles = *n;
+                }
+                self.scenario_index = None;
+                eddy_sim::generate_episode(&params, self.base_seed, self.episode)
+            }
+            Source::List(list) => {
+                let i = match index {
+                    Some(i) if i >= list.len() => {
+                        return Err(format!("scenario index {i} is out of range: the list has {}", list.len()));
+                    }
+                    Some(i) => i,
+                    None => self.next_index % list.len(),
+                };
+                self.next_index = (i + self.stride) % list.len();
+                self.scenario_index = Some(i);
+                list[i].clone()
+            }
+        };
+        Ok(scenario)
+    }
+
+    fn reset(&mut self, index: Option<usize>) -> Result<Obs, String> {
+        let mut scenario = self.scenario(index)?;
+        self.episode = self.episode.wrapping_add(1);
+        if let Some(n) = self.n_substeps {
+            scenario.robot.n_substeps = n;
+        }
+        if let Some(b) = self.boundary {
+            scenario.set_boundary = b;
+        }
+        let mut world = World::from_scenario(&scenario, self.mode).map_err(|e| format!("invalid scenario: {e}"))?;
+        let obs = world.reset();
+        self.trajectory.clear();
+        if self.record {
+            self.trajectory.push(world.position());
+        }
+        self.world = Some(world);
+        self.steps = 0;
+        self.done = false;
+        self.episode_return = 0.0;
+        self.energy = 0.0;
+        self.outcome = None;
+        self.last_obs = obs;
+        Ok(obs)
+    }
+
+    fn step(&mut self, action: usize) -> Result<StepOut, String> {
+        let command = eddy_sim::action::action(action).map_err(|e| format!("{e}"))?;
+        if self.done {
+            return Err("the episode has ended: call reset() first".into());
+        }
+        let world = self.world.as_mut().ok_or("call reset() before step()")?;
+        let step = world.step(command);
+        self.steps += 1;
+        self.total_env_steps += 1;
+        self.episode_return += step.reward;
+        self.energy += f64::from(command.energy());
+        if self.record {
+            self.trajectory.extend_from_slice(world.last_action_trajectory());
+        }
+        let terminated = step.terminated;
+        // The 1000-action limit of the paper's evaluation (the authors' loop stops there),
+        // never the world's own 1001st-action timeout.
+        let truncated = !terminated && (step.truncated || self.steps >= self.max_steps);
+        let outcome = if truncated { Some(Outcome::Timeout) } else { step.outcome };
+        self.done = terminated || truncated;
+        self.outcome = outcome;
+        self.last_obs = step.observation;
+        Ok(StepOut { obs: step.observation, reward: step.reward, terminated, truncated, outcome })
+    }
+
+    fn render(&self, label: &str) -> Result<Vec<u8>, String> {
+        let world = self.world.as_ref().ok_or("call reset() before render()")?;
+        let points = if self.record { &self.trajectory[..] } else { &[] };
+        let tracks = [Track { label: track_label(label, self.outcome, self.steps), points }];
+        field_rgb(world, &tracks).map_err(|e| e.to_string())
+    }
+}
+
+fn mode_of(mode: &str) -> PyResult<Mode> {
+    match mode {
+        "compat" => Ok(Mode::Compat),
+        "strict" => Ok(Mode::Strict),
+        other => Err(PyValueError::new_err(format!("mode must be 'compat' or 'strict', got {other:?}"))),
+    }
+}
+
+fn scenario_error(e: ScenarioFileError) -> PyErr {
+    if let eddy_sim::scenario_file::FileErrorKind::Io(io) = &e.kind
+        && io.kind() == std::io::ErrorKind::NotFound
+    {
+        return PyFileNotFoundError::new_err(e.to_string());
+    }
+    PyValueError::new_err(e.to_string())
+}
+
+/// Builds a source from the Python-side options (checked there for types).
+#[allow(clippy::too_many_arguments)]
+fn source_of(
+    case: Option<&str>,
+    stream: &str,
+    seed: u64,
+    episodes: Option<usize>,
+    scenarios_path: Option<&str>,
+    scenarios_json: Option<&str>,
+    curriculum: bool,
+    total_steps: u64,
+    num_cores: Option<usize>,
+    num_obstacles: Option<usize>,
+) -> PyResult<Source> {
+    let given = [case.is_some(), scenarios_path.is_some(), scenarios_json.is_some()];
+    if given.iter().filter(|&&g| g).count() > 1 {
+        return Err(PyValueError::new_err("give at most one of case= and scenarios="));
+    }
+    if let Some(case) = case {
+        let case = match case.to_ascii_lowercase().as_str() {
+            "tc1" => TestCase::Tc1,
+            "tc2" => TestCase::Tc2,
+            other => return Err(PyValueError::new_err(format!("case must be 'tc1' or 'tc2', got {other:?}"))),
+        };
+        let stream = match stream {
+            "paper" => Stream::Paper,
+            "fresh" => Stream::Fresh,
+            "eddy" => Stream::Eddy,
+            other => {
+                return Err(PyValueError::new_err(format!("stream must be 'paper', 'fresh' or 'eddy', got {other:?}")));
+            }
+        };
+        let n = episodes.unwrap_or(eddy_sim::scenario::PAPER_RESETS_PER_CASE);
+        if n == 0 {
+            return Err(PyValueError::new_err("episodes must be at least 1"));
+        }
+        let list =
+            eddy_sim::test_case_scenarios(case, stream, seed, n).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        return Ok(Source::List(Arc::new(list)));
+    }
+    let set = match (scenarios_path, scenarios_json) {
+        (Some(path), _) => Some(load_scenarios(path).map_err(scenario_error)?),
+        (None, Some(text)) => Some(parse_scenarios(text, "(scenarios given from Python)").map_err(scenario_error)?),
+        (None, None) => None,
+    };
+    if let Some(set) = set {
+        if set.scenarios.is_empty() {
+            return Err(PyValueError::new_err("the scenario list is empty"));
+        }
+        let mut list = set.scenarios;
+        if let Some(n) = episodes {
+            list.truncate(n.max(1));
+        }
+        return Ok(Source::List(Arc::new(list)));
+    }
+    Ok(Source::Generated { curriculum, total_steps, num_cores, num_obstacles })
+}
+
+fn check_settings(n_substeps: Option<u32>, max_steps: u32) -> PyResult<()> {
+    if let Some(n) = n_substeps
+        && !(1..=eddy_sim::scenario::MAX_SUBSTEPS).contains(&n)
+    {
+        return Err(PyValueError::new_err(format!(
+            "N (sub-steps per action) must be in 1..={}, got {n}",
+            eddy_sim::scenario::MAX_SUBSTEPS
+        )));
+    }
+    if !(1..=MAX_EPISODE_STEPS).contains(&max_steps) {
+        return Err(PyValueError::new_err(format!("max_episode_steps must be in 1..={MAX_EPISODE_STEPS}")));
+    }
+    Ok(())
+}
+
+fn obs_f32(obs: &Obs) -> Vec<f32> {
+    // The board's view: eddy-core's `Observation::from_f64` (each value rounded to f32).
+    CoreObservation::from_f64(obs).to_array().to_vec()
+}
+
+fn obs_array<'py>(py: Python<'py>, obs: &Obs, f64_obs: bool) -> Bound<'py, PyAny> {
+    if f64_obs { PyArray1::from_slice(py, obs).into_any() } else { PyArray1::from_vec(py, obs_f32(obs)).into_any() }
+}
+
+fn rgb_array(py: Python<'_>, rgb: Vec<u8>) -> PyResult<Bound<'_, PyArray3<u8>>> {
+    let (w, h) = FIELD_SIZE;
+    let array = Array3::from_shape_vec((h as usize, w as usize, 3), rgb)
+        .map_err(|e| PyRuntimeError::new_err(format!("picture buffer: {e}")))?;
+    Ok(array.into_pyarray(py))
+}
+
+/// One environment (the Python class `eddy.MarineNavEnv` wraps it).
+#[pyclass(module = "eddy._eddy")]
+struct EnvCore {
+    state: EnvState,
+    f64_obs: bool,
+}
+
+#[pymethods]
+impl EnvCore {
+    #[new]
+    #[pyo3(signature = (*, mode, n_substeps, boundary, max_steps, case, stream, seed, episodes, scenarios_path,
+                        scenarios_json, curriculum, total_steps, num_cores, num_obstacles, f64_obs, record))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        mode: &str,
+        n_substeps: Option<u32>,
+        boundary: Option<bool>,
+        max_steps: u32,
+        case: Option<&str>,
+        stream: &str,
+        seed: u64,
+        episodes: Option<usize>,
+        scenarios_path: Option<&str>,
+        scenarios_json: Option<&str>,
+        curriculum: bool,
+        total_steps: u64,
+        num_cores: Option<usize>,
+        num_obstacles: Option<usize>,
+        f64_obs: bool,
+        record: bool,
+    ) -> PyResult<Self> {
+        check_settings(n_substeps, max_steps)?;
+        let source = source_of(
+            case,
+            stream,
+            seed,
+            episodes,
+            scenarios_path,
+            scenarios_json,
+            curriculum,
+            total_steps,
+            num_cores,
+            num_obstacles,
+        )?;
+        let mut state = EnvState::new(source, mode_of(mode)?, n_substeps, boundary, max_steps);
+        state.record = record;
+        Ok(EnvCore { state, f64_obs })
+    }
+
+    /// Starts the episode stream again from `base_seed` (episode 0, the list's first scenario).
+    fn seed(&mut self, base_seed: u64) {
+        self.state.seed(base_seed);
+    }
+
+    /// The next episode (or scenario `index` of a list); returns the first observation.
+    #[pyo3(signature = (index=None))]
+    fn reset<'py>(&mut self, py: Python<'py>, index: Option<usize>) -> PyResult<Bound<'py, PyAny>> {
+        let obs = self.state.reset(index).map_err(PyValueError::new_err)?;
+        Ok(obs_array(py, &obs, self.f64_obs))
+    }
+
+    /// One action: (obs, reward, terminated, truncated, outcome or None).
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: i64,
+    ) -> PyResult<(Bound<'py, PyAny>, f64, bool, bool, Option<&'static str>)> {
+        let index = usize::try_from(action)
+            .map_err(|_| PyValueError::new_err(format!("action {action} is not one of 0..8")))?;
+        if index >= eddy_sim::N_ACTIONS {
+            return Err(PyValueError::new_err(format!("action {action} is not one of 0..8")));
+        }
+        let out = self.state.step(index).map_err(PyRuntimeError::new_err)?;
+        Ok((obs_array(py, &out.obs, self.f64_obs), out.reward, out.terminated, out.truncated, outcome_str(out.outcome)))
+    }
+
+    /// Actions taken in this episode.
+    #[getter]
+    fn steps(&self) -> u32 {
+        self.state.steps
+    }
+    /// Actions taken since the environment was made (the curriculum's clock).
+    #[getter]
+    fn total_steps(&self) -> u64 {
+        self.state.total_env_steps
+    }
+    /// Undiscounted return of this episode so far.
+    #[getter]
+    fn episode_return(&self) -> f64 {
+        self.state.episode_return
+    }
+    /// Sum over this episode's actions of |a|/0.4 + |w|/(pi/6).
+    #[getter]
+    fn energy(&self) -> f64 {
+        self.state.energy
+    }
+    /// The list index of the running scenario (None for generated ones).
+    #[getter]
+    fn scenario_index(&self) -> Option<usize> {
+        self.state.scenario_index
+    }
+    /// Scenarios in the list (None for generated ones).
+    #[getter]
+    fn num_scenarios(&self) -> Option<usize> {
+        self.state.list_len()
+    }
+    /// Seconds per action (dt x N) of the running scenario.
+    #[getter]
+    fn seconds_per_action(&self) -> Option<f64> {
+        self.state.world.as_ref().map(|w| w.robot().dt * f64::from(w.robot().n_substeps))
+    }
+    /// Vessel (x, y, heading, speed), world frame.
+    #[getter]
+    fn vessel(&self) -> Option<(f64, f64, f64, f64)> {
+        self.state.world.as_ref().map(|w| {
+            let p = w.position();
+            (p[0], p[1], w.heading(), w.speed())
+        })
+    }
+    /// Velocity over ground (world frame) of the last sub-step.
+    #[getter]
+    fn velocity(&self) -> Option<(f64, f64)> {
+        self.state.world.as_ref().map(|w| (w.velocity()[0], w.velocity()[1]))
+    }
+    /// The authors' `info["state"]` of the last action.
+    #[getter]
+    fn info_state(&self) -> &'static str {
+        match self.state.outcome {
+            None | Some(Outcome::Timeout) => "normal",
+            Some(o) => o.info_state(),
+        }
+    }
+    /// The episode's positions after every sub-step, the start first (when recording).
+    fn trajectory<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let flat: Vec<f64> = self.state.trajectory.iter().flatten().copied().collect();
+        let n = self.state.trajectory.len();
+        let array = Array2::from_shape_vec((n, 2), flat).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        Ok(array.into_pyarray(py))
+    }
+    /// The `eddy-sim render` picture of this episode: (800, 900, 3) uint8.
+    fn render<'py>(&self, py: Python<'py>, label: &str) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        let rgb = self.state.render(label).map_err(PyRuntimeError::new_err)?;
+        rgb_array(py, rgb)
+    }
+}
+
+/// Many environments stepped in one call, the GIL released (the Python class
+/// `eddy.MarineNavVectorEnv` wraps it).
+#[pyclass(module = "eddy._eddy")]
+struct VecEnvCore {
+    envs: Vec<EnvState>,
+    f64_obs: bool,
+    /// 0 next-step, 1 same-step, 2 disabled.
+    autoreset: u8,
+    pending: Vec<bool>,
+}
+
+type VecStep<'py> = (
+    Bound<'py, PyAny>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<i8>>,
+    Option<(Bound<'py, PyAny>, Bound<'py, PyArray1<bool>>)>,
+    Bound<'py, PyArray2<f64>>,
+);
+
+impl VecEnvCore {
+    fn batch<'py>(&self, py: Python<'py>, obs: &[Obs]) -> PyResult<Bound<'py, PyAny>> {
+        let n = obs.len();
+        Ok(if self.f64_obs {
+            let flat: Vec<f64> = obs.iter().flatten().copied().collect();
+            Array2::from_shape_vec((n, N_OBS), flat)
+                .map_err(|e| PyRuntimeError::new_err(e.to_string()))?
+                .into_pyarray(py)
+                .into_any()
+        } else {
+            let flat: Vec<f32> = obs.iter().flat_map(obs_f32).collect();
+            Array2::from_shape_vec((n, N_OBS), flat)
+                .map_err(|e| PyRuntimeError::new_err(e.to_string()))?
+                .into_pyarray(py)
+                .into_any()
+        })
+    }
+}
+
+#[pymethods]
+impl VecEnvCore {
+    #[new]
+    #[pyo3(signature = (num_envs, *, mode, n_substeps, boundary, max_steps, case, stream, seed, episodes,
+                        scenarios_path, scenarios_json, curriculum, total_steps, num_cores, num_obstacles,
+                        f64_obs, autoreset))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        num_envs: usize,
+        mode: &str,
+        n_substeps: Option<u32>,
+        boundary: Option<bool>,
+        max_steps: u32,
+        case: Option<&str>,
+        stream: &str,
+        seed: u64,
+        episodes: Option<usize>,
+        scenarios_path: Option<&str>,
+        scenarios_json: Option<&str>,
+        curriculum: bool,
+        total_steps: u64,
+        num_cores: Option<usize>,
+        num_obstacles: Option<usize>,
+        f64_obs: bool,
+        autoreset: &str,
+    ) -> PyResult<Self> {
+        if num_envs == 0 {
+            return Err(PyValueError::new_err("num_envs must be at least 1"));
+        }
+        check_settings(n_substeps, max_steps)?;
+        let autoreset = match autoreset {
+            "NextStep" => 0,
+            "SameStep" => 1,
+            "Disabled" => 2,
+            other => return Err(PyValueError::new_err(format!("unknown autoreset mode {other:?}"))),
+        };
+        let source = source_of(
+            case,
+            stream,
+            seed,
+            episodes,
+            scenarios_path,
+            scenarios_json,
+            curriculum,
+            total_steps,
+            num_cores,
+            num_obstacles,
+        )?;
+        let template = EnvState::new(source, mode_of(mode)?, n_substeps, boundary, max_steps);
+        let envs = (0..num_envs)
+            .map(|i| {
+                let mut e = template.clone();
+                if e.list_len().is_some() {
+                    e.offset = i;
+                    e.stride = num_envs;
+                    e.next_index = i;
+                }
+                e
+            })
+            .collect();
+        Ok(VecEnvCore { envs, f64_obs, autoreset, pending: vec![false; num_envs] })
+    }
+
+    /// Starts sub-environment `i`'s episode stream again from `base_seed`.
+    fn seed(&mut self, i: usize, base_seed: u64) -> PyResult<()> {
+        let env = self.envs.get_mut(i).ok_or_else(|| PyIndexError::new_err(format!("no sub-environment {i}")))?;
+        env.seed(base_seed);
+        Ok(())
+    }
+
+    /// Resets the sub-environments in `mask` (all if None); returns every sub-environment's
+    /// current observation.
+    #[pyo3(signature = (mask=None, index=None))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        mask: Option<Vec<bool>>,
+        index: Option<usize>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let n = self.envs.len();
+        let mask = mask.unwrap_or_else(|| vec![true; n]);
+        if mask.len() != n {
+            return Err(PyValueError::new_err(format!(
+                "reset mask has {} entries for {n} sub-environments",
+                mask.len()
+            )));
+        }
+        for (i, env) in self.envs.iter_mut().enumerate() {
+            if mask[i] {
+                env.reset(index).map_err(PyValueError::new_err)?;
+                self.pending[i] = false;
+            }
+        }
+        let obs: Vec<Obs> = self.envs.iter().map(|e| e.last_obs).collect();
+        self.batch(py, &obs)
+    }
+
+    /// One action per sub-environment, the GIL released. Returns (obs, rewards, terminated,
+    /// truncated, outcome codes (-1 none, 0 goal, 1 collision, 2 out of bounds, 3 timeout),
+    /// (final obs, mask) in same-step mode, and per sub-env [steps, return, energy] of the
+    /// episode the step ended (zeros elsewhere).
+    fn step<'py>(&mut self, py: Python<'py>, actions: PyReadonlyArray1<'py, i64>) -> PyResult<VecStep<'py>> {
+        let n = self.envs.len();
+        if actions.len() != n {
+            return Err(PyValueError::new_err(format!("{} actions for {n} sub-environments", actions.len())));
+        }
+        let actions: Vec<i64> = actions.as_array().to_vec();
+        for (i, &a) in actions.iter().enumerate() {
+            if !(0..eddy_sim::N_ACTIONS as i64).contains(&a) {
+                return Err(PyValueError::new_err(format!("action {a} of sub-environment {i} is not one of 0..8")));
+            }
+            if self.autoreset == 2 && self.pending[i] {
+                return Err(PyRuntimeError::new_err(format!(
+                    "sub-environment {i} has ended: reset it with options={{'reset_mask': ...}}"
+                )));
+            }
+        }
+        let autoreset = self.autoreset;
+        let envs = &mut self.envs;
+        let pending = &mut self.pending;
+        let result = py.detach(move || -> Result<_, String> {
+            let mut obs = vec![[0.0; N_OBS]; n];
+            let mut rewards = vec![0.0; n];
+            let mut term = vec![false; n];
+            let mut trunc = vec![false; n];
+            let mut codes = vec![-1i8; n];
+            let mut finals = vec![[0.0; N_OBS]; n];
+            let mut final_mask = vec![false; n];
+            let mut ended = vec![0.0; 3 * n];
+            for (i, env) in envs.iter_mut().enumerate() {
+                if autoreset == 0 && pending[i] {
+                    obs[i] = env.reset(None)?;
+                    pending[i] = false;
+                    continue;
+                }
+                let out = env.step(actions[i] as usize)?;
+                rewards[i] = out.reward;
+                term[i] = out.terminated;
+                trunc[i] = out.truncated;
+                codes[i] = outcome_code(out.outcome);
+                obs[i] = out.obs;
+                if out.terminated || out.truncated {
+                    ended[3 * i] = f64::from(env.steps);
+                    ended[3 * i + 1] = env.episode_return;
+                    ended[3 * i + 2] = env.energy;
+                    if autoreset == 1 {
+                        finals[i] = out.obs;
+                        final_mask[i] = true;
+                        obs[i] = env.reset(None)?;
+                    } else {
+                        pending[i] = true;
+                    }
+                }
+            }
+            Ok((obs, rewards, term, trunc, codes, finals, final_mask, ended))
+        });
+        let (obs, rewards, term, trunc, codes, finals, final_mask, ended) = result.map_err(PyRuntimeError::new_err)?;
+        let finals = if self.autoreset == 1 {
+            Some((self.batch(py, &finals)?, PyArray1::from_vec(py, final_mask)))
+        } else {
+            None
+        };
+        let ended = Array2::from_shape_vec((n, 3), ended).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        Ok((
+            self.batch(py, &obs)?,
+            PyArray1::from_vec(py, rewards),
+            PyArray1::from_vec(py, term),
+            PyArray1::from_vec(py, trunc),
+            PyArray1::from_vec(py, codes),
+            finals,
+            ended.into_pyarray(py),
+        ))
+    }
+
+    /// Scenario list index of each sub-environment's running scenario (-1: generated).
+    fn scenario_indices(&self) -> Vec<i64> {
+        self.envs.iter().map(|e| e.scenario_index.map_or(-1, |i| i as i64)).collect()
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Planners.
+// ---------------------------------------------------------------------------------------
+
+/// A planner instance: IQN (with its quantiles) or any other.
+enum Instance<'a> {
+    Iqn(IqnPlanner<'a>),
+    Other(Box<dyn CorePlanner + 'a>),
+}
+
+type InstanceOf<'a> = Instance<'a>;
+
+self_cell::self_cell!(
+    struct PlannerCell {
+        owner: LoadedPlanner,
+        #[not_covariant]
+        dependent: InstanceOf,
+    }
+);
+
+fn weights_error(e: WeightsError) -> PyErr {
+    if let WeightsError::Io { source, .. } = &e
+        && source.kind() == std::io::ErrorKind::NotFound
+    {
+        return PyFileNotFoundError::new_err(e.to_string());
+    }
+    PyValueError::new_err(e.to_string())
+}
+
+fn load_planner(spec: &PlannerSpec) -> PyResult<LoadedPlanner> {
+    let json_path = |p: &Path| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("json"));
+    match &spec.kind {
+        PlannerKind::Iqn { weights, phi, taus, quant } if json_path(weights) => {
+            if *quant {
+                return Err(PyValueError::new_err(format!(
+                    "planner `{}`: ,quant needs a .eddy file (convert the JSON with eddy.import_weights first)",
+                    spec.text
+                )));
+            }
+            let text = read_text(weights)?;
+            let w =
+                weights_io::from_state_dict_json(&text, &weights.display().to_string(), eddy_core::IqnWeights::zeroed)
+                    .map_err(weights_error)?;
+            Ok(LoadedPlanner::from_iqn(&spec.text, Arc::from(w), *phi, *taus))
+        }
+        PlannerKind::Dqn { weights } if json_path(weights) => {
+            let text = read_text(weights)?;
+            let w =
+                weights_io::from_state_dict_json(&text, &weights.display().to_string(), eddy_core::DqnWeights::zeroed)
+                    .map_err(weights_error)?;
+            Ok(LoadedPlanner::from_dqn(&spec.text, Arc::from(w)))
+        }
+        _ => LoadedPlanner::load(spec).map_err(weights_error),
+    }
+}
+
+fn read_text(path: &Path) -> PyResult<String> {
+    std::fs::read_to_string(path)
+        .map_err(|source| weights_error(WeightsError::Io { path: path.display().to_string(), source }))
+}
+
+fn instantiate(loaded: LoadedPlanner, episode: u64) -> PyResult<PlannerCell> {
+    let is_iqn = matches!(loaded.spec.kind, PlannerKind::Iqn { quant: false, .. });
+    PlannerCell::try_new(loaded, |owner| {
+        if is_iqn {
+            owner.instantiate_iqn(episode).map(Instance::Iqn)
+        } else {
+            owner.instantiate(episode).map(Instance::Other)
+        }
+    })
+    .map_err(|e| PyValueError::new_err(format!("{e}")))
+}
+
+/// A planner (the Python class `eddy.Planner` wraps it).
+#[pyclass(module = "eddy._eddy", unsendable)]
+struct PlannerCore {
+    cell: PlannerCell,
+}
+
+type DecideOut<'py> =
+    (usize, Option<Bound<'py, PyArray1<f32>>>, Option<f32>, Option<Bound<'py, PyArray2<f32>>>, Option<&'static str>);
+
+#[pymethods]
+impl PlannerCore {
+    #[new]
+    #[pyo3(signature = (spec, episode=0))]
+    fn new(spec: &str, episode: u64) -> PyResult<Self> {
+        let parsed: PlannerSpec =
+            spec.parse().map_err(|e: eddy_sim::planner_spec::SpecError| PyValueError::new_err(e.0))?;
+        Ok(PlannerCore { cell: instantiate(load_planner(&parsed)?, episode)? })
+    }
+
+    /// A fresh instance for episode `episode` (only `taus=random:SEED` depends on it).
+    fn reset(&mut self, episode: u64) -> PyResult<()> {
+        let loaded = self.cell.borrow_owner().clone();
+        self.cell = instantiate(loaded, episode)?;
+        Ok(())
+    }
+
+    /// The specification as given.
+    #[getter]
+    fn spec(&self) -> String {
+        self.cell.borrow_owner().spec.text.clone()
+    }
+
+    /// One decision on a 26-value observation (f64 values are rounded to f32 first, as the
+    /// board sees them): (action, Q values or None, phi or None, quantiles [32, 9] or None,
+    /// fallback reason or None).
+    fn decide<'py>(&mut self, py: Python<'py>, obs: PyReadonlyArray1<'py, f64>) -> PyResult<DecideOut<'py>> {
+        let view = obs.as_array();
+        if view.len() != N_OBS {
+            return Err(PyValueError::new_err(format!("an observation has {N_OBS} values, got {}", view.len())));
+        }
+        let mut values = [0.0f64; N_OBS];
+        for (i, (dst, src)) in values.iter_mut().zip(view.iter()).enumerate() {
+            if !src.is_finite() {
+                return Err(PyValueError::new_err(format!(
+                    "observation[{i}] = {src} is not finite (a planner takes finite observations only)"
+                )));
+            }
+            *dst = *src;
+        }
+        let sensed = CoreObservation::from_f64(&values);
+        if let Some(i) = sensed.to_array().iter().position(|v| !v.is_finite()) {
+            return Err(PyValueError::new_err(format!(
+                "observation[{i}] = {} overflows float32 (a planner takes finite observations only)",
+                values[i]
+            )));
+        }
+        let (decision, quantiles) = self.cell.with_dependent_mut(|_, instance| match instance {
+            Instance::Iqn(p) => {
+                let d = p.decide(&sensed);
+                let q: Vec<f32> = p.quantiles().iter().flatten().copied().collect();
+                (d, Some(q))
+            }
+            Instance::Other(p) => (p.decide(&sensed), None),
+        });
+        let quantiles = match quantiles {
+            Some(q) => Some(
+                Array2::from_shape_vec((eddy_core::K, eddy_core::N_ACTIONS), q)
+                    .map_err(|e| PyRuntimeError::new_err(e.to_string()))?
+                    .into_pyarray(py),
+            ),
+            None => None,
+        };
+        let fallback = decision.fallback.map(|f| match f {
+            eddy_core::Fallback::NonFiniteObservation => "non-finite observation",
+            eddy_core::Fallback::NonFiniteOutput => "non-finite output",
+            _ => "fallback",
+        });
+        Ok((
+            decision.action.index(),
+            decision.q_values.map(|q| PyArray1::from_slice(py, &q)),
+            decision.phi,
+            quantiles,
+            fallback,
+        ))
+    }
+
+    /// The quantile fractions of the last IQN decision (None for other planners).
+    fn taus<'py>(&mut self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f32>>> {
+        self.cell.with_dependent_mut(|_, instance| match instance {
+            Instance::Iqn(p) => Some(PyArray1::from_slice(py, p.taus())),
+            Instance::Other(_) => None,
+        })
+    }
+}
+
+/// Converts the authors' JSON state dict (`arch` "iqn" or "dqn") into a `.eddy` file.
+#[pyfunction]
+fn import_weights(json_path: &str, out_path: &str, arch: &str) -> PyResult<()> {
+    let arch = match arch {
+        "iqn" => eddy_core::Architecture::Iqn,
+        "dqn" => eddy_core::Architecture::Dqn,
+        other => return Err(PyValueError::new_err(format!("arch must be 'iqn' or 'dqn', got {other:?}"))),
+    };
+    let bytes = weights_io::import_json(Path::new(json_path), arch).map_err(weights_error)?;
+    weights_io::write_atomic(Path::new(out_path), &bytes).map_err(weights_error)
+}
+
+#[pymodule]
+fn _eddy(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<EnvCore>()?;
+    m.add_class::<VecEnvCore>()?;
+    m.add_class::<PlannerCore>()?;
+    m.add_function(wrap_pyfunction!(import_weights, m)?)?;
+    m.add("N_OBS", N_OBS)?;
+    m.add("N_ACTIONS", eddy_sim::N_ACTIONS)?;
+    m.add("MAX_EPISODE_STEPS", MAX_EPISODE_STEPS)?;
+    m.add("OUTCOMES", ["goal", "collision", "out_of_bounds", "timeout"])?;
+    Ok(())
+}
