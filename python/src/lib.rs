@@ -705,7 +705,7 @@ impl VecEnvCore {
 
 /// A planner instance: IQN (with its quantiles) or any other.
 enum Instance<'a> {
-    Iqn(IqnPlanner<'a>),
+    Iqn(Box<IqnPlanner<'a>>),
     Other(Box<dyn CorePlanner + 'a>),
 }
 
@@ -764,7 +764,7 @@ fn instantiate(loaded: LoadedPlanner, episode: u64) -> PyResult<PlannerCell> {
     let is_iqn = matches!(loaded.spec.kind, PlannerKind::Iqn { quant: false, .. });
     PlannerCell::try_new(loaded, |owner| {
         if is_iqn {
-            owner.instantiate_iqn(episode).map(Instance::Iqn)
+            owner.instantiate_iqn(episode).map(|p| Instance::Iqn(Box::new(p)))
         } else {
             owner.instantiate(episode).map(Instance::Other)
         }
