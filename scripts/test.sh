@@ -9,6 +9,12 @@
 # Then: cargo test --workspace --release, and the feature-gated test of eddy-core's quantised
 # path (cargo test --release -p eddy-core --features quant --test quant).
 #
+# Then the Python package (python/, its own Cargo workspace): a venv in python/.venv (python3
+# -m venv; Python 3.9+ is required, the script fails loudly without it), `pip install maturin
+# pytest gymnasium numpy`, `pip install ./python` (maturin builds the PyO3 extension), and
+# pytest python/tests (which runs target/release/eddy-sim, built by the workspace tests).
+# `EDDY_SKIP_PYTHON=1` skips this block.
+#
 # The golden and fidelity tests read ../shared/reference (the authors' reference data),
 # next to the repository, as CI lays it out. `scripts/test.sh --setup-only` installs and stops.
 set -euo pipefail
@@ -36,3 +42,26 @@ say "cargo test --workspace --release"
 cargo test --workspace --release "$@"
 say "cargo test --release -p eddy-core --features quant --test quant"
 cargo test --release -p eddy-core --features quant --test quant
+
+# ---- Python: the eddy package (python/), its build and its pytest suite ------------------
+if [ "${EDDY_SKIP_PYTHON:-0}" = "1" ]; then
+  say "EDDY_SKIP_PYTHON=1: the Python package is not built or tested"
+  exit 0
+fi
+python=${PYTHON:-python3}
+if ! command -v "$python" >/dev/null 2>&1; then
+  say "error: $python not found; the Python tests need Python 3.9+ with venv and pip (or EDDY_SKIP_PYTHON=1)"
+  exit 1
+fi
+venv=python/.venv
+if [ ! -x "$venv/bin/python" ]; then
+  say "creating the venv $venv"
+  "$python" -m venv "$venv"
+fi
+export PATH="$PWD/$venv/bin:$PATH" # maturin's build backend calls the maturin binary
+say "pip install maturin pytest gymnasium numpy; pip install ./python"
+pip install -q --disable-pip-version-check maturin pytest gymnasium numpy
+cargo build --release -p eddy-sim-cli # the eddy-sim binary the protocol and render tests run
+pip install -q --disable-pip-version-check --no-build-isolation ./python
+say "pytest python/tests"
+EDDY_SIM="${CARGO_TARGET_DIR:-$PWD/target}/release/eddy-sim" python -m pytest -q python/tests
