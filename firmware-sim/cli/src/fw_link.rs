@@ -327,6 +327,9 @@ pub fn check_weights(boot: &BootStatus, iqn: Option<&Path>, dqn: Option<&Path>) 
 // ---------------------------------------------------------------------------------------
 // The board
 
+/// How much longer replies may take with [`QemuOptions::cycles`].
+pub const CYCLES_TIMEOUT_FACTOR: u32 = 5;
+
 /// How to start QEMU.
 #[derive(Clone, Debug)]
 pub struct QemuOptions {
@@ -336,7 +339,8 @@ pub struct QemuOptions {
     pub timeout: Duration,
     /// Estimate every decision's cycles ([`crate::cycles`]): QEMU logs what it executes
     /// (`-d in_asm,exec,cpu,nochain`) into a FIFO that a host thread reads as it comes, so
-    /// no log is kept. About 5-10x slower emulation.
+    /// no log is kept. About 5-10x slower emulation; reply timeouts are
+    /// [`CYCLES_TIMEOUT_FACTOR`] x `timeout`.
     pub cycles: bool,
 }
 
@@ -499,7 +503,10 @@ impl Board {
             }
         });
         let writer: Box<dyn Write + Send> = Box::new(stdin as ChildStdin);
-        let mut board = Board::connect(Some(child), writer, spawn_reader(stdout), stderr, options.timeout, true)?;
+        // The execution log slows the emulation down (most at boot: the weight checks and the
+        // two embedding tables, about 6 M instructions): replies get CYCLES_TIMEOUT_FACTOR x.
+        let timeout = if options.cycles { options.timeout * CYCLES_TIMEOUT_FACTOR } else { options.timeout };
+        let mut board = Board::connect(Some(child), writer, spawn_reader(stdout), stderr, timeout, true)?;
         board.trace = trace;
         Ok(board)
     }
