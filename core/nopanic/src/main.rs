@@ -20,7 +20,7 @@ use core::hint::black_box;
 
 #[cfg(not(feature = "decode-only"))]
 use eddy_core::weights::{NetworkWeights, encode_into};
-use eddy_core::weights::{decode_into, inspect};
+use eddy_core::weights::{check_in_place, decode_into, in_place_id, inspect};
 use eddy_core::{
     ApfPlanner, BugPlanner, DqnPlanner, DqnWeights, EmbeddingTable, IqnPlanner, IqnWeights, K, N_OBS, Observation,
     PAPER_TAUS, Planner, Risk, TauSource, Xoshiro128pp, adaptive_phi,
@@ -54,7 +54,7 @@ fn observation() -> Observation {
     black_box(Observation::from_array(&values))
 }
 
-/// The weight decoder (both networks), the header reader and the encoder.
+/// The weight decoder (both networks), the header reader, the in-place check and the encoder.
 fn weights() {
     let mut iqn = IqnWeights::zeroed();
     let _ = black_box(decode_into(bytes(), &mut iqn));
@@ -63,6 +63,11 @@ fn weights() {
     let _ = black_box(decode_into(bytes(), &mut dqn));
     black_box(&dqn);
     let _ = black_box(inspect(bytes()));
+    // The firmware's boot check: weights in place (flash) with their file's header.
+    let _ = black_box(check_in_place(bytes(), black_box(&IQN)));
+    let _ = black_box(check_in_place(bytes(), black_box(&DQN)));
+    let _ = black_box(in_place_id(bytes(), black_box(&IQN)));
+    let _ = black_box(in_place_id(bytes(), black_box(&DQN)));
     #[cfg(not(feature = "decode-only"))]
     encoder();
 }
