@@ -17,6 +17,8 @@
 
 mod boot;
 mod hw;
+#[cfg(feature = "mavlink")]
+mod mav;
 mod service;
 #[allow(unused_imports)]
 mod weights {
@@ -27,6 +29,8 @@ use cortex_m_rt::entry;
 use eddy_link::Parser;
 
 #[entry]
+// MAVLink mode never reaches the eddy-link loop below.
+#[cfg_attr(feature = "mavlink", allow(unreachable_code, unused_mut, unused_variables))]
 fn main() -> ! {
     let Some(peripherals) = cortex_m::Peripherals::take() else { hw::fatal(eddy_link::ErrorCode::Fault, 0) };
     #[cfg(not(feature = "stm32f4"))]
@@ -41,6 +45,9 @@ fn main() -> ! {
     let (mut paper, mut grid) = (eddy_core::EmbeddingTable::zeroed(), eddy_core::EmbeddingTable::zeroed());
     let tables = boot::tables(&iqn, &mut paper, &mut grid);
     let mut service = service::Service::new(iqn, boot::check_dqn(), tables, reset);
+    // MAVLink mode: a companion computer on an autopilot's bus instead of eddy-link.
+    #[cfg(feature = "mavlink")]
+    mav::run(&service, reset);
     service.announce();
     let mut parser = Parser::new();
     // The service loop: it alone feeds the watchdog, so a decision or a handler that never

@@ -19,7 +19,7 @@ const UNSOLICITED: u16 = 0xFFFF;
 // One instance lives in `Service` and there is no allocator to box the IQN's 1.4 KB of
 // scratch into: the size difference is the point.
 #[allow(clippy::large_enum_variant)]
-enum Active<'t> {
+pub(crate) enum Active<'t> {
     /// No usable planner: every decision is the safe action, for this reason.
     Hold(FallbackReason),
     Iqn(IqnPlanner<'t>),
@@ -29,7 +29,7 @@ enum Active<'t> {
 }
 
 impl Active<'_> {
-    fn decide(&mut self, obs: &Observation) -> DecisionReport {
+    pub(crate) fn decide(&mut self, obs: &Observation) -> DecisionReport {
         let decision = match self {
             Active::Hold(reason) => return DecisionReport::hold(*reason, 0),
             Active::Iqn(p) => p.decide(obs),
@@ -206,7 +206,7 @@ impl<'t> Service<'t> {
         report
     }
 
-    fn build(&self, config: &PlannerConfig) -> Result<Active<'t>, ConfigRejection> {
+    pub(crate) fn build(&self, config: &PlannerConfig) -> Result<Active<'t>, ConfigRejection> {
         let usable = |state: WeightsState| match state {
             WeightsState::Valid => Ok(()),
             WeightsState::Absent => Err(ConfigRejection::WeightsAbsent),

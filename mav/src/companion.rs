@@ -343,8 +343,9 @@ impl Companion {
         }
     }
 
-    /// Takes one received message.
-    pub fn receive(&mut self, header: &MavHeader, message: &MavMessage) -> Option<Tick> {
+    /// Takes one received message; `payload` is its payload as received
+    /// ([`crate::FrameParser::last_payload`]: OBSTACLE_DISTANCE's extension fields).
+    pub fn receive(&mut self, header: &MavHeader, message: &MavMessage, payload: &[u8]) -> Option<Tick> {
         use mavlink::Message as _;
         if header.system_id != u32::from(self.config.autopilot_system) || header.component_id == self.config.component_id
         {
@@ -407,7 +408,7 @@ impl Companion {
                 }
             }
             MavMessage::OBSTACLE_DISTANCE(m) => {
-                let points = sonar::from_sectors(m);
+                let points = sonar::from_sectors(m, payload);
                 for (slot, point) in self.sonar.iter_mut().zip(points) {
                     *slot = Some((now, point));
                 }

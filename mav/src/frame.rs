@@ -134,6 +134,13 @@ impl FrameParser {
         let header = MavHeader { system_id: u32::from(byte(5)), component_id: byte(6), sequence: byte(4) };
         Ok(Received { header, message })
     }
+
+    /// The payload of the frame that ended with the last [`FrameParser::push`] (as received:
+    /// MAVLink 2 trims trailing zeros), for extension fields the dialect build leaves out.
+    pub fn last_payload(&self) -> &[u8] {
+        let len = usize::from(*self.buf.get(1).unwrap_or(&0));
+        self.buf.get(HEADER_LEN..HEADER_LEN + len).unwrap_or(&[])
+    }
 }
 
 /// One encoded frame (MAVLink 2, unsigned, trailing payload zeros trimmed as the standard says).

@@ -62,15 +62,30 @@ fn point(beam: usize, cm: u16, min_cm: u16, max_cm: u16) -> [f32; 2] {
     if d > SONAR_RANGE { [0.0, 0.0] } else { [d * c, d * s] }
 }
 
-/// The 11 points of an OBSTACLE_DISTANCE message (see the module's mapping).
-pub fn from_sectors(m: &OBSTACLE_DISTANCE_DATA) -> [[f32; 2]; N_BEAMS] {
-    let increment = if m.increment_f > 0.0 { m.increment_f } else { f32::from(m.increment) };
+/// OBSTACLE_DISTANCE's extension fields `increment_f` and `angle_offset` (MAVLink 2
+/// extensions, bytes 158..166 of the payload; absent = 0), read from the received payload.
+pub fn sector_geometry(payload: &[u8]) -> (f32, f32) {
+    let field = |at: usize| {
+        let mut bytes = [0u8; 4];
+        for (i, b) in bytes.iter_mut().enumerate() {
+            *b = payload.get(at + i).copied().unwrap_or(0);
+        }
+        f32::from_le_bytes(bytes)
+    };
+    (field(158), field(162))
+}
+
+/// The 11 points of an OBSTACLE_DISTANCE message (see the module's mapping); `payload` is
+/// the received payload (for the extension fields).
+pub fn from_sectors(m: &OBSTACLE_DISTANCE_DATA, payload: &[u8]) -> [[f32; 2]; N_BEAMS] {
+    let (increment_f, angle_offset) = sector_geometry(payload);
+    let increment = if increment_f > 0.0 { increment_f } else { f32::from(m.increment) };
     let mut out = [[0.0; 2]; N_BEAMS];
-    if !(increment > 0.0) || !m.angle_offset.is_finite() {
+    if !(increment > 0.0) || !angle_offset.is_finite() {
         return out;
     }
     for (beam, slot) in out.iter_mut().enumerate() {
-        let delta = libm::fmodf(libm::fmodf(frd_bearing(beam) - m.angle_offset, 360.0) + 360.0, 360.0);
+        let delta = libm::fmodf(libm::fmodf(frd_bearing(beam) - angle_offset, 360.0) + 360.0, 360.0);
         let sector = libm::roundf(delta / increment) as usize;
         if let Some(&cm) = m.distances.get(sector) {
             *slot = point(beam, cm, m.min_distance, m.max_distance);
@@ -105,19 +120,21 @@ mod tests {
             min_distance: 20,
             max_distance: 2000,
             increment: 5,
-            angle_offset: -90.0,
             ..OBSTACLE_DISTANCE_DATA::default()
         };
+        let mut payload = [0u8; 167];
+        payload[162..166].copy_from_slice(&(-90.0f32).to_le_bytes()); // angle_offset
         m.distances[18] = 500;
         m.distances[30] = 250;
         m.distances[6] = 2001; // beyond max_distance: no obstacle
         m.distances[7] = 10; // below min_distance, and not a beam's sector anyway
-        let points = from_sectors(&m);
+        let points = from_sectors(&m, &payload);
         assert_eq!(points[5], [5.0, 0.0]);
         assert_eq!(points[0], [2.5 * 0.5, 2.5 * -0.8660254]);
         assert_eq!(points[10], [0.0, 0.0]);
         assert_eq!(points[3], [0.0, 0.0], "unknown (UINT16_MAX)");
         m.distances[18] = 1500; // 15 m: beyond the paper's 10 m sonar
-        assert_eq!(from_sectors(&m)[5], [0.0, 0.0]);
+        assert_eq!(from_sectors(&m, &payload)[5], [0.0, 0.0]);
+        assert_eq!(from_sectors(&m, &[])[0], [0.0, 0.0], "no offset: sector 12 (60 deg) is unknown");
     }
 }

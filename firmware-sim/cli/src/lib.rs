@@ -6,6 +6,8 @@
 //! - [`fw_link`]: builds the firmware image (`cargo build` in `../firmware`), starts QEMU
 //!   (`mps2-an386`), and wraps the board as an `eddy_core::Planner` that answers over the
 //!   eddy-link UART protocol; whole evaluations inside the emulated Cortex-M4.
+//! - [`mav_link`]: the same firmware in its MAVLink mode, with eddy-sim as the autopilot
+//!   (`mav:SPEC`): the vessel's stream out, the board's setpoints applied to the world.
 //! - [`render`]: the paper's Fig. 1 (trajectories over the flow field) and Fig. 5 (return
 //!   distributions at one IQN decision) with plotters.
 //!
@@ -14,4 +16,5 @@
 //! process spawning; the trainer depends on that library only.
 
 pub mod fw_link;
+pub mod mav_link;
 pub mod render;

@@ -12,7 +12,7 @@ use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::protocol::{evaluate, summarise, table_ii_vs_paper, tables, to_json};
 use eddy_sim::scenario_file::{ScenarioSet, load_scenarios, write_scenario_list};
 use eddy_sim::{Mode, Scenario, Stream, TestCase, paper, replay, test_case_scenarios, weights_io};
-use eddy_sim_cli::{fw_link, render};
+use eddy_sim_cli::{fw_link, mav_link, render};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the
@@ -184,7 +184,7 @@ enum ModeArg {
 struct EvalArgs {
     /// A planner: apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED][,quant]
     /// (`,quant`: eddy-core's 12-bit integer IQN); prefix fw: to run it inside the firmware on an
-    /// emulated Cortex-M4 (QEMU). Repeat for several.
+    /// emulated Cortex-M4 (QEMU), mav: for the same over MAVLink with eddy-sim as the autopilot. Repeat for several.
     #[arg(long = "planner", required = true, value_name = "SPEC", value_parser = parse_entry)]
     planners: Vec<Entry>,
     /// Test case(s): tc1 (4 cores, 6 obstacles), tc2 (8 cores, 10 obstacles); scenarios from
@@ -224,7 +224,8 @@ enum Entry {
 }
 
 fn parse_entry(text: &str) -> Result<Entry, String> {
-    match fw_link::parse_fw_spec(text) {
+    // `mav:SPEC` is a firmware entry too, run over MAVLink (its text keeps the prefix).
+    match fw_link::parse_fw_spec(text).or_else(|| mav_link::parse_mav_spec(text)) {
         Some(inner) => Ok(Entry::Firmware { text: text.to_owned(), spec: inner.map_err(|e| e.to_string())? }),
         None => text.parse().map(Entry::Host).map_err(|e: eddy_sim::planner_spec::SpecError| e.to_string()),
     }
@@ -475,7 +476,12 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
                         .progress_chars("=> "),
                 );
                 bar.set_message(text.clone());
-                let fw = fw_link::evaluate_fw(
+                let run = if text.starts_with(mav_link::MAV_PREFIX) {
+                    mav_link::evaluate_mav
+                } else {
+                    fw_link::evaluate_fw
+                };
+                let fw = run(
                     spec,
                     scenarios,
                     mode,

@@ -1,0 +1,632 @@
+//! Firmware in the loop over MAVLink: eddy-sim plays the autopilot.
+//!
+//! [`build_mav_image`] builds the firmware with its `mavlink` feature, [`MavBoard`] boots it
+//! in QEMU (the same command line as [`fw_link::qemu_args`]) and speaks MAVLink 2 to it
+//! through eddy-mav (the board's own frame and companion code), and [`MavPlanner`] is a
+//! [`Planner`] whose every decision is one action period of an autopilot's stream:
+//!
+//! | eddy-sim sends (system 1, component 1) | fields |
+//! |---|---|
+//! | SET_POSITION_TARGET_LOCAL_NED (goal) | `coordinate_frame` = MAV_FRAME_BODY_FRD, `type_mask` = 0x0DFC (x, y used), `x` = goal x, `y` = -goal y (FRD), `target` = 1/191 |
+//! | OBSTACLE_DISTANCE_3D x 11 | `time_boot_ms` = t, `obstacle_id` = beam 0..10, `frame` = MAV_FRAME_BODY_FRD, `x` = point x, `y` = -point y, `z` = 0, `min_distance` 0, `max_distance` 10, `sensor_type` ULTRASOUND; (0, 0) = no reflection |
+//! | HEARTBEAT (every second of t) | MAV_TYPE_SURFACE_BOAT, MAV_AUTOPILOT_ARDUPILOTMEGA, custom_mode 15 (Rover GUIDED), armed |
+//! | ODOMETRY (last: it starts the decision) | `time_usec` = t x 1000, `frame_id` = MAV_FRAME_LOCAL_NED, `child_frame_id` = MAV_FRAME_BODY_FRD, `vx` = velocity x, `vy` = -velocity y, `q` = (1, 0, 0, 0), `x` = `y` = 0 with `pose_covariance[0]` = NaN (pose unknown: the goal comes in the body frame) |
+//!
+//! t starts at 1000 ms and advances by the action period (500 ms) per decision, across
+//! episodes. The board answers with SET_POSITION_TARGET_LOCAL_NED stamped t (see
+//! [`eddy_mav::Companion::setpoint`]); the vessel takes the action its `afx` and `yaw_rate`
+//! stand for ([`eddy_mav::setpoint_action`]). Every f32 the planner sees crosses the link as
+//! itself or its negation, so the board's observation is bit for bit the one `fw:` sends
+//! (the equality test, `tests/mavlink_board.rs`, compares whole episodes).
+//!
+//! Each episode starts with the configure command (MAV_CMD_USER_1, [`eddy_mav::encode_config`]),
+//! the counterpart of eddy-link's CONFIG; the board answers COMMAND_ACK.
+
+use std::collections::VecDeque;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use eddy_core::{Decision, Fallback, Observation, Planner};
+use eddy_link::{FallbackReason, PlannerConfig};
+use eddy_mav::companion::GOAL_TYPE_MASK;
+use eddy_mav::dialect::{
+    HEARTBEAT_DATA, MavAutopilot, MavDistanceSensor, MavFrame, MavMessage, MavModeFlag, MavResult, MavState, MavType,
+    OBSTACLE_DISTANCE_3D_DATA, ODOMETRY_DATA, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    SYSTEM_TIME_DATA,
+};
+use eddy_mav::mavlink::MavHeader;
+use eddy_mav::{ACTION_PERIOD_MS, CompanionConfig, Encoded, FrameParser, Received, encode_config};
+
+use eddy_sim::harness::{LoopConfig, run_episode};
+use eddy_sim::planner_spec::{PlannerSpec, SpecError};
+use eddy_sim::scenario::Scenario;
+use eddy_sim::world::{Mode, World};
+
+use crate::fw_link::{
+    self, FwEpisode, FwError, FwEvaluation, QemuOptions, file_crc32, firmware_dir, firmware_target_dir,
+    planner_config, spec_weights,
+};
+
+/// The prefix that runs a planner in the firmware over MAVLink: `mav:SPEC`.
+pub const MAV_PREFIX: &str = "mav:";
+/// The autopilot's ids as eddy-sim plays it (the board's defaults expect them).
+pub const AUTOPILOT: (u8, u8) = (1, 1);
+/// The first timestamp eddy-sim's autopilot sends, ms.
+pub const START_MS: u64 = 1000;
+
+fn io(context: impl Into<String>) -> impl FnOnce(std::io::Error) -> FwError {
+    let context = context.into();
+    move |source| FwError::Io { context, source }
+}
+
+/// Parses `mav:SPEC` (the firmware's planners, as `fw:`).
+pub fn parse_mav_spec(text: &str) -> Option<Result<PlannerSpec, SpecError>> {
+    let inner = text.strip_prefix(MAV_PREFIX)?;
+    fw_link::parse_fw_spec(&format!("{}{inner}", fw_link::FW_PREFIX))
+}
+
+// ---------------------------------------------------------------------------------------
+// The image
+
+/// CRC-32 over eddy-mav's sources (added to [`fw_link::source_fingerprint`] for MAVLink images).
+fn mav_fingerprint() -> Result<u32, FwError> {
+    let dir = firmware_dir().join("../mav");
+    let mut files = vec![dir.join("Cargo.toml")];
+    let src = dir.join("src");
+    for entry in std::fs::read_dir(&src).map_err(io(format!("listing {}", src.display())))? {
+        files.push(entry.map_err(io("listing mav/src"))?.path());
+    }
+    files.sort();
+    let mut crc = eddy_core::crc32::Crc32::new();
+    for file in files {
+        let bytes = std::fs::read(&file).map_err(io(format!("reading {}", file.display())))?;
+        crc.update(file.to_string_lossy().as_bytes());
+        crc.update(&bytes);
+    }
+    Ok(crc.finish() ^ fw_link::source_fingerprint()?)
+}
+
+static BUILD_LOCK: Mutex<()> = Mutex::new(());
+
+/// Builds the MAVLink image (`--features mavlink`) with these weights, in its own target
+/// directory (`<firmware target>/mav`, so that it never races an eddy-link build over the
+/// ELF), cached like [`fw_link::build_image`].
+pub fn build_mav_image(iqn: Option<&Path>, dqn: Option<&Path>) -> Result<PathBuf, FwError> {
+    let tag = |p: Option<&Path>| -> Result<String, FwError> {
+        Ok(match p {
+            Some(p) => format!("{:08x}", file_crc32(p)?.0),
+            None => "none".to_owned(),
+        })
+    };
+    let target_dir = firmware_target_dir().join("mav");
+    let images = firmware_target_dir().join("images");
+    let image = images.join(format!("eddy-fw-mav-{:08x}-iqn-{}-dqn-{}.elf", mav_fingerprint()?, tag(iqn)?, tag(dqn)?));
+    let _one = BUILD_LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    if image.is_file() {
+        return Ok(image);
+    }
+    let absolute = |p: &Path| std::path::absolute(p).map_err(io(format!("resolving {}", p.display())));
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let output = Command::new(cargo)
+        .current_dir(firmware_dir())
+        .args(["build", "--release", "--quiet", "--target", "thumbv7em-none-eabihf", "--features", "mavlink"])
+        .env("CARGO_TARGET_DIR", &target_dir)
+        .env("EDDY_FW_IQN", iqn.map(absolute).transpose()?.unwrap_or_default())
+        .env("EDDY_FW_DQN", dqn.map(absolute).transpose()?.unwrap_or_default())
+        .stdin(Stdio::null())
+        .output()
+        .map_err(io("running cargo build for the MAVLink firmware"))?;
+    if !output.status.success() {
+        return Err(FwError::Build(String::from_utf8_lossy(&output.stderr).into_owned()));
+    }
+    let built = target_dir.join("thumbv7em-none-eabihf").join("release").join("eddy-firmware");
+    std::fs::create_dir_all(&images).map_err(io(format!("creating {}", images.display())))?;
+    let partial = image.with_extension(format!("partial{}", std::process::id()));
+    std::fs::copy(&built, &partial).map_err(io(format!("copying {}", built.display())))?;
+    std::fs::rename(&partial, &image).map_err(io(format!("renaming to {}", image.display())))?;
+    Ok(image)
+}
+
+// ---------------------------------------------------------------------------------------
+// The board
+
+/// What the board said at boot (its STATUSTEXT `eddy boot iqn=.. dqn=.. reset=..`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct MavBoot {
+    /// CRC-32 of the embedded IQN file if the board accepted it, else 0.
+    pub iqn_crc: u32,
+    /// Same for the DQN.
+    pub dqn_crc: u32,
+    /// The text.
+    pub text: String,
+}
+
+/// A board in MAVLink mode in QEMU, with eddy-sim as its autopilot.
+pub struct MavBoard {
+    child: Option<Child>,
+    writer: Box<dyn Write + Send>,
+    chunks: Receiver<Vec<u8>>,
+    pending: VecDeque<u8>,
+    parser: FrameParser,
+    sequence: u8,
+    timeout: Duration,
+    stderr: Arc<Mutex<Vec<u8>>>,
+    /// Every byte the board sent, in order (for an independent decoder, e.g. pymavlink).
+    pub received_bytes: Vec<u8>,
+    /// Every byte sent to the board.
+    pub sent_bytes: Vec<u8>,
+    /// Messages received and not yet taken ([`MavBoard::take_messages`]).
+    pub log: Vec<Received>,
+    /// The boot report.
+    pub boot: MavBoot,
+    /// The autopilot's clock, ms.
+    pub time_ms: u64,
+    last_heartbeat_ms: Option<u64>,
+}
+
+impl std::fmt::Debug for MavBoard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MavBoard").field("boot", &self.boot).field("time_ms", &self.time_ms).finish_non_exhaustive()
+    }
+}
+
+fn status_text(m: &MavMessage) -> Option<String> {
+    match m {
+        MavMessage::STATUSTEXT(s) => {
+            let bytes: [u8; 50] = s.text.into();
+            let end = bytes.iter().position(|&b| b == 0).unwrap_or(50);
+            Some(String::from_utf8_lossy(&bytes[..end]).into_owned())
+        }
+        _ => None,
+    }
+}
+
+fn hex_after(text: &str, key: &str) -> Option<u32> {
+    let start = text.find(key)? + key.len();
+    u32::from_str_radix(text.get(start..start + 8)?, 16).ok()
+}
+
+impl MavBoard {
+    /// Boots `image` (a MAVLink image) in QEMU and waits for its HEARTBEAT and boot text.
+    pub fn spawn_qemu(image: &Path, options: &QemuOptions) -> Result<MavBoard, FwError> {
+        let mut child = Command::new(&options.program)
+            .args(fw_link::qemu_args(image))
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(io(format!("starting {}", options.program.display())))?;
+        let (Some(stdin), Some(mut stdout), Some(mut stderr_pipe)) =
+            (child.stdin.take(), child.stdout.take(), child.stderr.take())
+        else {
+            return Err(FwError::Protocol("QEMU's pipes are missing".into()));
+        };
+        let stderr = Arc::new(Mutex::new(Vec::new()));
+        let sink = Arc::clone(&stderr);
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 1024];
+            while let Ok(n) = stderr_pipe.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                if let Ok(mut s) = sink.lock() {
+                    s.extend_from_slice(&buf[..n]);
+                }
+            }
+        });
+        let (tx, chunks) = channel();
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = stdout.read(&mut buf) {
+                if n == 0 || tx.send(buf[..n].to_vec()).is_err() {
+                    break;
+                }
+            }
+        });
+        let mut board = MavBoard {
+            child: Some(child),
+            writer: Box::new(stdin),
+            chunks,
+            pending: VecDeque::new(),
+            parser: FrameParser::new(),
+            sequence: 0,
+            timeout: options.timeout,
+            stderr,
+            received_bytes: Vec::new(),
+            sent_bytes: Vec::new(),
+            log: Vec::new(),
+            boot: MavBoot { iqn_crc: 0, dqn_crc: 0, text: String::new() },
+            time_ms: START_MS,
+            last_heartbeat_ms: None,
+        };
+        let text = loop {
+            let r = board.next_message("the boot STATUSTEXT")?;
+            if let Some(text) = status_text(&r.message).filter(|t| t.starts_with("eddy boot")) {
+                break text;
+            }
+        };
+        board.boot = MavBoot {
+            iqn_crc: hex_after(&text, "iqn=").unwrap_or(0),
+            dqn_crc: hex_after(&text, "dqn=").unwrap_or(0),
+            text,
+        };
+        Ok(board)
+    }
+
+    fn stderr_text(&self) -> String {
+        self.stderr.lock().map(|s| String::from_utf8_lossy(&s).into_owned()).unwrap_or_default()
+    }
+
+    /// Checks that the board embeds and accepted these weight files.
+    pub fn check_weights(&self, iqn: Option<&Path>, dqn: Option<&Path>) -> Result<(), FwError> {
+        for (name, file, crc) in [("IQN", iqn, self.boot.iqn_crc), ("DQN", dqn, self.boot.dqn_crc)] {
+            let Some(file) = file else { continue };
+            let (want, _) = file_crc32(file)?;
+            if want != crc {
+                return Err(FwError::WeightsMismatch(format!(
+                    "the MAVLink board's {name} weights are not {} (file {want:#010x}, board {crc:#010x}; 0 = absent or refused)",
+                    file.display()
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes raw bytes (tests send damaged frames with it).
+    pub fn write(&mut self, bytes: &[u8]) -> Result<(), FwError> {
+        self.sent_bytes.extend_from_slice(bytes);
+        self.writer.write_all(bytes).and_then(|()| self.writer.flush()).map_err(io("writing to the board"))
+    }
+
+    /// Sends `message` from `(system, component)`.
+    pub fn send_from(&mut self, from: (u8, u8), message: &MavMessage) -> Result<(), FwError> {
+        let header = MavHeader { system_id: u32::from(from.0), component_id: from.1, sequence: self.sequence };
+        self.sequence = self.sequence.wrapping_add(1);
+        let frame = Encoded::new(header, message);
+        self.write(frame.bytes())
+    }
+
+    /// Sends `message` as the autopilot.
+    pub fn send(&mut self, message: &MavMessage) -> Result<(), FwError> {
+        self.send_from(AUTOPILOT, message)
+    }
+
+    /// The next frame the board sends (refused frames are an error: the link is a pipe).
+    pub fn next_message(&mut self, waiting_for: &str) -> Result<Received, FwError> {
+        let deadline = Instant::now() + self.timeout;
+        loop {
+            while let Some(byte) = self.pending.pop_front() {
+                self.received_bytes.push(byte);
+                match self.parser.push(byte) {
+                    None => {}
+                    Some(Err(e)) => return Err(FwError::Protocol(format!("a frame from the board was refused: {e:?}"))),
+                    Some(Ok(r)) => {
+                        self.log.push(r.clone());
+                        return Ok(r);
+                    }
+                }
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.chunks.recv_timeout(left) {
+                Ok(chunk) => self.pending.extend(chunk),
+                Err(RecvTimeoutError::Timeout) => {
+                    return Err(FwError::Timeout { waiting_for: waiting_for.to_owned(), stderr: self.stderr_text() });
+                }
+                Err(RecvTimeoutError::Disconnected) => {
+                    if let Some(child) = self.child.as_mut() {
+                        let _ = child.wait();
+                    }
+                    return Err(FwError::Exited { stderr: self.stderr_text() });
+                }
+            }
+        }
+    }
+
+    /// The messages received since the last call.
+    pub fn take_messages(&mut self) -> Vec<Received> {
+        std::mem::take(&mut self.log)
+    }
+
+    /// Sends the configure command and waits for its COMMAND_ACK (true: accepted).
+    pub fn configure(&mut self, config: &PlannerConfig) -> Result<bool, FwError> {
+        let board = CompanionConfig::default();
+        self.send(&encode_config(config, board.system_id, board.component_id))?;
+        loop {
+            if let MavMessage::COMMAND_ACK(ack) = self.next_message("COMMAND_ACK")?.message {
+                return Ok(ack.result == MavResult::MAV_RESULT_ACCEPTED);
+            }
+        }
+    }
+
+    /// The autopilot's HEARTBEAT (Rover in GUIDED, armed).
+    pub fn autopilot_heartbeat() -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 15,
+            mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    }
+
+    /// The goal message of an observation.
+    pub fn goal_message(obs: &Observation) -> MavMessage {
+        let board = CompanionConfig::default();
+        MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+            x: obs.goal[0],
+            y: -obs.goal[1],
+            type_mask: PositionTargetTypemask::from_bits_retain(GOAL_TYPE_MASK),
+            target_system: board.system_id,
+            target_component: board.component_id,
+            coordinate_frame: MavFrame::MAV_FRAME_BODY_FRD,
+            ..SET_POSITION_TARGET_LOCAL_NED_DATA::default()
+        })
+    }
+
+    /// Beam `beam`'s message at `time_ms`.
+    pub fn sonar_message(obs: &Observation, beam: usize, time_ms: u64) -> MavMessage {
+        let [x, y] = obs.sonar[beam];
+        MavMessage::OBSTACLE_DISTANCE_3D(OBSTACLE_DISTANCE_3D_DATA {
+            time_boot_ms: time_ms as u32,
+            x,
+            y: -y,
+            z: 0.0,
+            min_distance: 0.0,
+            max_distance: eddy_core::observation::SONAR_RANGE,
+            obstacle_id: beam as u16,
+            sensor_type: MavDistanceSensor::MAV_DISTANCE_SENSOR_ULTRASOUND,
+            frame: MavFrame::MAV_FRAME_BODY_FRD,
+        })
+    }
+
+    /// The ODOMETRY of an observation at `time_ms`.
+    pub fn odometry_message(obs: &Observation, time_ms: u64) -> MavMessage {
+        let mut pose_covariance = [0.0; 21];
+        pose_covariance[0] = f32::NAN;
+        MavMessage::ODOMETRY(ODOMETRY_DATA {
+            time_usec: time_ms * 1000,
+            q: [1.0, 0.0, 0.0, 0.0],
+            vx: obs.velocity[0],
+            vy: -obs.velocity[1],
+            pose_covariance,
+            velocity_covariance: [0.0; 21],
+            frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+            child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+            ..ODOMETRY_DATA::default()
+        })
+    }
+
+    /// A SYSTEM_TIME at `time_ms` (advances the board's clock without vessel state).
+    pub fn system_time_message(time_ms: u64) -> MavMessage {
+        MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA { time_unix_usec: 0, time_boot_ms: time_ms as u32 })
+    }
+
+    /// One action period's stream for `obs` at the current time (goal, the sonar beams in
+    /// `beams`, the HEARTBEAT if a second has passed and `heartbeat`, ODOMETRY if `odometry`),
+    /// then waits for the setpoint stamped with this time (None if `odometry` is false).
+    /// Advances the clock by the action period.
+    pub fn period(
+        &mut self,
+        obs: &Observation,
+        beams: &[usize],
+        heartbeat: bool,
+        odometry: bool,
+    ) -> Result<Option<SET_POSITION_TARGET_LOCAL_NED_DATA>, FwError> {
+        let t = self.time_ms;
+        self.send(&Self::goal_message(obs))?;
+        for &beam in beams {
+            self.send(&Self::sonar_message(obs, beam, t))?;
+        }
+        if heartbeat && self.last_heartbeat_ms.is_none_or(|h| t >= h + 1000) {
+            self.send(&Self::autopilot_heartbeat())?;
+            self.last_heartbeat_ms = Some(t);
+        }
+        if !odometry {
+            self.send(&Self::system_time_message(t))?;
+        } else {
+            self.send(&Self::odometry_message(obs, t))?;
+        }
+        self.time_ms += ACTION_PERIOD_MS;
+        if !odometry {
+            return Ok(None);
+        }
+        self.setpoint_at(t).map(Some)
+    }
+
+    /// Waits for the board's setpoint stamped `t`.
+    pub fn setpoint_at(&mut self, t: u64) -> Result<SET_POSITION_TARGET_LOCAL_NED_DATA, FwError> {
+        loop {
+            if let MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) =
+                self.next_message(&format!("the setpoint for t = {t} ms"))?.message
+                && u64::from(m.time_boot_ms) == t
+            {
+                return Ok(m);
+            }
+        }
+    }
+
+    /// Closes the link and stops QEMU (a MAVLink board has no SHUTDOWN: QEMU is ended).
+    pub fn shutdown(mut self) {
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+impl Drop for MavBoard {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// The planner
+
+/// A planner that decides on a MAVLink board: each decision is one action period of the
+/// autopilot's stream; the action is the one the board's setpoint stands for. A link
+/// failure is kept ([`MavPlanner::take_error`]) and every later decision is the safe action.
+#[derive(Debug)]
+pub struct MavPlanner {
+    board: MavBoard,
+    error: Option<FwError>,
+    /// STATUSTEXTs of safe setpoints since the last [`MavPlanner::take_safe_texts`].
+    safe_texts: Vec<String>,
+}
+
+impl MavPlanner {
+    /// Wraps a booted board.
+    pub fn new(board: MavBoard) -> Self {
+        MavPlanner { board, error: None, safe_texts: Vec::new() }
+    }
+
+    /// The board.
+    pub fn board(&mut self) -> &mut MavBoard {
+        &mut self.board
+    }
+
+    /// Gives back the board.
+    pub fn into_board(self) -> MavBoard {
+        self.board
+    }
+
+    /// Configures the board's planner (once per episode); a refusal is an error.
+    pub fn configure(&mut self, config: &PlannerConfig) -> Result<(), FwError> {
+        if self.board.configure(config)? {
+            Ok(())
+        } else {
+            Err(FwError::Protocol(format!("the board refused the configuration {config:?}")))
+        }
+    }
+
+    /// The first link failure since the last call.
+    pub fn take_error(&mut self) -> Option<FwError> {
+        self.error.take()
+    }
+
+    /// The STATUSTEXTs that came with safe setpoints.
+    pub fn take_safe_texts(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.safe_texts)
+    }
+
+    fn decide_on_board(&mut self, obs: &Observation) -> Result<Decision, FwError> {
+        let beams: Vec<usize> = (0..eddy_core::N_BEAMS).collect();
+        let setpoint = self.board.period(obs, &beams, true, true)?;
+        let Some(setpoint) = setpoint else { return Err(FwError::Protocol("no setpoint".into())) };
+        let texts: Vec<String> =
+            self.board.take_messages().iter().filter_map(|r| status_text(&r.message)).collect();
+        let action = eddy_mav::setpoint_action(&setpoint)
+            .ok_or_else(|| FwError::Protocol(format!("a setpoint that is no action: {setpoint:?}")))?;
+        let Some(text) = texts.into_iter().rfind(|t| t.starts_with("eddy safe:")) else {
+            return Ok(Decision::action_only(action));
+        };
+        self.safe_texts.push(text.clone());
+        let planner_reason = |reason: FallbackReason| {
+            let mut buf = [0u8; 50];
+            let n = eddy_mav::SafeReason::Planner(reason).text(&mut buf);
+            String::from_utf8_lossy(&buf[..n]) == text
+        };
+        if planner_reason(FallbackReason::NonFiniteObservation) {
+            Ok(Decision::fallback(Fallback::NonFiniteObservation))
+        } else if planner_reason(FallbackReason::NonFiniteOutput) {
+            Ok(Decision::fallback(Fallback::NonFiniteOutput))
+        } else {
+            Err(FwError::Protocol(format!("the board holds the safe setpoint: {text}")))
+        }
+    }
+}
+
+impl Planner for MavPlanner {
+    fn decide(&mut self, obs: &Observation) -> Decision {
+        if self.error.is_some() {
+            return Decision::fallback(Fallback::NonFiniteOutput);
+        }
+        match self.decide_on_board(obs) {
+            Ok(decision) => decision,
+            Err(e) => {
+                self.error = Some(e);
+                Decision::fallback(Fallback::NonFiniteOutput)
+            }
+        }
+    }
+}
+
+/// Runs `spec` on every scenario with every decision made by the firmware in QEMU over
+/// MAVLink (`eddy-sim eval --planner mav:SPEC`): `threads` boards in parallel, each episode
+/// configured with its own seed, as [`fw_link::evaluate_fw`]. The board reports no cost over
+/// MAVLink: `costs` are empty.
+pub fn evaluate_mav(
+    spec: &PlannerSpec,
+    scenarios: &[Scenario],
+    mode: Mode,
+    config: &LoopConfig,
+    threads: usize,
+    options: &QemuOptions,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<FwEvaluation, FwError> {
+    let (iqn, dqn) = spec_weights(spec);
+    let image = build_mav_image(iqn, dqn)?;
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<FwEpisode>>> = Mutex::new(vec![None; scenarios.len()]);
+    let failure: Mutex<Option<FwError>> = Mutex::new(None);
+    std::thread::scope(|scope| {
+        for _ in 0..threads.clamp(1, scenarios.len().max(1)) {
+            scope.spawn(|| {
+                let run = || -> Result<(), FwError> {
+                    let board = MavBoard::spawn_qemu(&image, options)?;
+                    board.check_weights(iqn, dqn)?;
+                    let mut planner = MavPlanner::new(board);
+                    loop {
+                        let index = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let Some(scenario) = scenarios.get(index) else { break };
+                        if failure.lock().map(|f| f.is_some()).unwrap_or(true) {
+                            break;
+                        }
+                        planner.configure(&planner_config(spec, index as u64))?;
+                        let mut world = World::from_scenario(scenario, mode)
+                            .map_err(|e| FwError::Spec(format!("scenario {index}: {e}")))?;
+                        let record = run_episode(&mut world, &mut planner, config);
+                        if let Some(e) = planner.take_error() {
+                            return Err(e);
+                        }
+                        if let Ok(mut slots) = results.lock()
+                            && let Some(slot) = slots.get_mut(index)
+                        {
+                            *slot = Some(FwEpisode { scenario: index, record, costs: Vec::new() });
+                        }
+                        progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                    }
+                    planner.into_board().shutdown();
+                    Ok(())
+                };
+                if let Err(e) = run()
+                    && let Ok(mut f) = failure.lock()
+                {
+                    f.get_or_insert(e);
+                }
+            });
+        }
+    });
+    if let Some(e) = failure.into_inner().unwrap_or(None) {
+        return Err(e);
+    }
+    let episodes: Vec<FwEpisode> = results.into_inner().unwrap_or_default().into_iter().flatten().collect();
+    if episodes.len() != scenarios.len() {
+        return Err(FwError::Protocol(format!("{} of {} episodes ran", episodes.len(), scenarios.len())));
+    }
+    Ok(FwEvaluation {
+        spec: spec.text.clone(),
+        episodes,
+        cost_unit: eddy_link::CostUnit::Instructions,
+        stack_used: 0,
+    })
+}
