@@ -15,9 +15,10 @@
 //! Before deciding the board checks, in this order: the autopilot's HEARTBEAT within
 //! [`HEARTBEAT_TIMEOUT_MS`], every one of the 11 sonar beams within [`SONAR_TIMEOUT_MS`],
 //! a goal. Any failure -> [`Tick::Safe`]; the caller sends [`Companion::safe_setpoint`]
-//! (with a STATUSTEXT saying why). Between vessel-state messages, time carried by other
-//! messages that passes [`ODOMETRY_TIMEOUT_MS`] after the last vessel state gives
-//! [`Tick::Safe`] with [`SafeReason::OdometryStale`], once per action period.
+//! (with a STATUSTEXT saying why). Between vessel-state messages, a clock-only message
+//! (SYSTEM_TIME, ATTITUDE) whose time is more than [`ODOMETRY_TIMEOUT_MS`] after the last
+//! vessel state gives [`Tick::Safe`] with [`SafeReason::OdometryStale`], at most once per
+//! action period (sonar and goal messages do not: they come before a period's ODOMETRY).
 
 use eddy_core::{Action, N_BEAMS, Observation};
 use eddy_link::{PlannerConfig, PlannerKind, RiskConfig, TauConfig};
@@ -347,7 +348,8 @@ impl Companion {
     /// ([`crate::FrameParser::last_payload`]: OBSTACLE_DISTANCE's extension fields).
     pub fn receive(&mut self, header: &MavHeader, message: &MavMessage, payload: &[u8]) -> Option<Tick> {
         use mavlink::Message as _;
-        if header.system_id != u32::from(self.config.autopilot_system) || header.component_id == self.config.component_id
+        if header.system_id != u32::from(self.config.autopilot_system)
+            || header.component_id == self.config.component_id
         {
             self.stats.wrong_system = self.stats.wrong_system.saturating_add(1);
             return None;
@@ -376,7 +378,10 @@ impl Companion {
                 };
                 return self.vessel_state(now);
             }
-            MavMessage::ATTITUDE(m) => self.attitude = Some((now, m.yaw)),
+            MavMessage::ATTITUDE(m) => {
+                self.attitude = Some((now, m.yaw));
+                return self.stale_check(now);
+            }
             MavMessage::LOCAL_POSITION_NED(m) => {
                 let Some((_, yaw)) = self.attitude.filter(|(at, _)| now.saturating_sub(*at) <= ATTITUDE_TIMEOUT_MS)
                 else {
@@ -429,10 +434,12 @@ impl Companion {
                 }
                 return Some(Tick::Configure(config));
             }
-            MavMessage::SYSTEM_TIME(_) => {}
+            // Clock-only messages: the vessel state's staleness is checked on them (not on
+            // sonar or goal messages, which precede a period's ODOMETRY).
+            MavMessage::SYSTEM_TIME(_) => return self.stale_check(now),
             _ => self.stats.ignored = self.stats.ignored.saturating_add(1),
         }
-        self.stale_check(now)
+        None
     }
 
     /// Odometry staleness while other stamped messages arrive: once per action period.
@@ -600,9 +607,7 @@ pub fn decode_config(m: &COMMAND_LONG_DATA) -> Option<PlannerConfig> {
         _ => return None,
     };
     let risk = if m.param2 == -1.0 { RiskConfig::Adaptive } else { RiskConfig::Fixed(m.param2) };
-    let piece = |p: f32| -> Option<u64> {
-        (p >= 0.0 && p <= 65535.0 && p == libm::truncf(p)).then_some(p as u64)
-    };
+    let piece = |p: f32| -> Option<u64> { (p >= 0.0 && p <= 65535.0 && p == libm::truncf(p)).then_some(p as u64) };
     let seed = piece(m.param4)? | piece(m.param5)? << 16 | piece(m.param6)? << 32 | piece(m.param7)? << 48;
     let taus = match m.param3 {
         0.0 => TauConfig::Paper,

@@ -12,7 +12,7 @@
 
 use mavlink::dialects::ardupilotmega::MavMessage;
 use mavlink::error::ParserError;
-use mavlink::{MAVLinkV2MessageRaw, MavHeader, Message, MavlinkVersion, calculate_crc};
+use mavlink::{MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message, calculate_crc};
 
 /// MAVLink 2's start byte.
 pub const STX_V2: u8 = 0xFD;

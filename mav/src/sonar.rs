@@ -22,7 +22,9 @@
 
 use eddy_core::N_BEAMS;
 use eddy_core::observation::SONAR_RANGE;
-use mavlink::dialects::ardupilotmega::{DISTANCE_SENSOR_DATA, MavFrame, OBSTACLE_DISTANCE_3D_DATA, OBSTACLE_DISTANCE_DATA};
+use mavlink::dialects::ardupilotmega::{
+    DISTANCE_SENSOR_DATA, MavFrame, OBSTACLE_DISTANCE_3D_DATA, OBSTACLE_DISTANCE_DATA,
+};
 
 /// cos and sin of beam k's angle `-60 + 12 k` degrees (counter-clockwise from the bow),
 /// rounded from the f64 values once (pinned by a test against `f64::cos`/`sin`).

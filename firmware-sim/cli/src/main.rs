@@ -476,20 +476,12 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
                         .progress_chars("=> "),
                 );
                 bar.set_message(text.clone());
-                let run = if text.starts_with(mav_link::MAV_PREFIX) {
-                    mav_link::evaluate_mav
-                } else {
-                    fw_link::evaluate_fw
-                };
-                let fw = run(
-                    spec,
-                    scenarios,
-                    mode,
-                    &config,
-                    args.threads,
-                    &fw_link::QemuOptions::default(),
-                    &|done| bar.set_position(done as u64),
-                )?;
+                let run =
+                    if text.starts_with(mav_link::MAV_PREFIX) { mav_link::evaluate_mav } else { fw_link::evaluate_fw };
+                let fw =
+                    run(spec, scenarios, mode, &config, args.threads, &fw_link::QemuOptions::default(), &|done| {
+                        bar.set_position(done as u64)
+                    })?;
                 bar.finish_and_clear();
                 results.extend(fw.results(position));
                 boards[position] = Some(fw.cost_json());

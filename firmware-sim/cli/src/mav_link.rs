@@ -47,8 +47,8 @@ use eddy_sim::scenario::Scenario;
 use eddy_sim::world::{Mode, World};
 
 use crate::fw_link::{
-    self, FwEpisode, FwError, FwEvaluation, QemuOptions, file_crc32, firmware_dir, firmware_target_dir,
-    planner_config, spec_weights,
+    self, FwEpisode, FwError, FwEvaluation, QemuOptions, file_crc32, firmware_dir, firmware_target_dir, planner_config,
+    spec_weights,
 };
 
 /// The prefix that runs a planner in the firmware over MAVLink: `mav:SPEC`.
@@ -157,8 +157,8 @@ pub struct MavBoard {
     stderr: Arc<Mutex<Vec<u8>>>,
     /// Every byte the board sent, in order (for an independent decoder, e.g. pymavlink).
     pub received_bytes: Vec<u8>,
-    /// Every byte sent to the board.
-    pub sent_bytes: Vec<u8>,
+    /// Frames received (accepted) since boot.
+    pub frames: u64,
     /// Messages received and not yet taken ([`MavBoard::take_messages`]).
     pub log: Vec<Received>,
     /// The boot report.
@@ -237,7 +237,7 @@ impl MavBoard {
             timeout: options.timeout,
             stderr,
             received_bytes: Vec::new(),
-            sent_bytes: Vec::new(),
+            frames: 0,
             log: Vec::new(),
             boot: MavBoot { iqn_crc: 0, dqn_crc: 0, text: String::new() },
             time_ms: START_MS,
@@ -278,7 +278,6 @@ impl MavBoard {
 
     /// Writes raw bytes (tests send damaged frames with it).
     pub fn write(&mut self, bytes: &[u8]) -> Result<(), FwError> {
-        self.sent_bytes.extend_from_slice(bytes);
         self.writer.write_all(bytes).and_then(|()| self.writer.flush()).map_err(io("writing to the board"))
     }
 
@@ -303,8 +302,11 @@ impl MavBoard {
                 self.received_bytes.push(byte);
                 match self.parser.push(byte) {
                     None => {}
-                    Some(Err(e)) => return Err(FwError::Protocol(format!("a frame from the board was refused: {e:?}"))),
+                    Some(Err(e)) => {
+                        return Err(FwError::Protocol(format!("a frame from the board was refused: {e:?}")));
+                    }
                     Some(Ok(r)) => {
+                        self.frames += 1;
                         self.log.push(r.clone());
                         return Ok(r);
                     }
@@ -521,8 +523,7 @@ impl MavPlanner {
         let beams: Vec<usize> = (0..eddy_core::N_BEAMS).collect();
         let setpoint = self.board.period(obs, &beams, true, true)?;
         let Some(setpoint) = setpoint else { return Err(FwError::Protocol("no setpoint".into())) };
-        let texts: Vec<String> =
-            self.board.take_messages().iter().filter_map(|r| status_text(&r.message)).collect();
+        let texts: Vec<String> = self.board.take_messages().iter().filter_map(|r| status_text(&r.message)).collect();
         let action = eddy_mav::setpoint_action(&setpoint)
             .ok_or_else(|| FwError::Protocol(format!("a setpoint that is no action: {setpoint:?}")))?;
         let Some(text) = texts.into_iter().rfind(|t| t.starts_with("eddy safe:")) else {
@@ -623,10 +624,5 @@ pub fn evaluate_mav(
     if episodes.len() != scenarios.len() {
         return Err(FwError::Protocol(format!("{} of {} episodes ran", episodes.len(), scenarios.len())));
     }
-    Ok(FwEvaluation {
-        spec: spec.text.clone(),
-        episodes,
-        cost_unit: eddy_link::CostUnit::Instructions,
-        stack_used: 0,
-    })
+    Ok(FwEvaluation { spec: spec.text.clone(), episodes, cost_unit: eddy_link::CostUnit::Instructions, stack_used: 0 })
 }
