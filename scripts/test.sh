@@ -5,7 +5,9 @@
 # Installs (only when missing):
 #   - the Rust target thumbv7em-none-eabihf (rustup): the firmware images the QEMU tests run;
 #   - qemu-system-arm (Debian package, apt-get; needs root or sudo): the emulated Cortex-M4
-#     (mps2-an386) of tests/tests/firmware_parity.rs and tests/tests/end_to_end.rs.
+#     (mps2-an386) of tests/tests/firmware_parity.rs and tests/tests/end_to_end.rs;
+#   - pymavlink (pip): the MAVLink peer of firmware-sim/cli/tests/mavlink_board.rs (the
+#     firmware's MAVLink mode against an independent implementation).
 # Then: cargo test --workspace --release, and the feature-gated test of eddy-core's quantised
 # path (cargo test --release -p eddy-core --features quant --test quant).
 #
@@ -27,6 +29,10 @@ if ! command -v qemu-system-arm >/dev/null 2>&1; then
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq qemu-system-arm >/dev/null
 fi
 qemu-system-arm --version | head -n 1 >&2
+if ! python3 -c "import pymavlink" >/dev/null 2>&1; then
+  say "installing pymavlink (pip): the independent MAVLink peer of firmware-sim/cli/tests/mavlink_board.rs"
+  python3 -m pip install --quiet pymavlink
+fi
 if [ "${1:-}" = "--setup-only" ]; then
   say "set-up done"
   exit 0
