@@ -13,7 +13,9 @@
 //! `EDDY_MAV_AUTOPILOT_COMPONENT_ID` (1), `EDDY_MAV_GOAL_NED` (`north,east` in m; none).
 
 use eddy_core::Action;
-use eddy_link::{FallbackReason, PlannerConfig, PlannerKind, ResetInfo, RiskConfig, TauConfig, WeightsState};
+use eddy_link::{
+    FallbackReason, PlannerConfig, PlannerKind, ResetCause, ResetInfo, RiskConfig, TauConfig, WeightsState,
+};
 use eddy_mav::companion::Writer;
 use eddy_mav::dialect::{MavMessage, MavSeverity};
 use eddy_mav::{Companion, CompanionConfig, Encoded, FrameParser, SafeReason, Tick};
@@ -75,13 +77,20 @@ fn boot_text(reset: ResetInfo) -> MavMessage {
 /// The MAVLink service loop; never returns. It alone feeds the watchdog.
 pub fn run(service: &Service<'_>, reset: ResetInfo) -> ! {
     let mut link = Link { companion: Companion::new(companion_config()) };
+    // After a watchdog, panic or fault reset the board holds the safe setpoint until a
+    // configure command (as eddy-link's mode holds until CONFIG); after power-on it starts
+    // the first usable default.
     let defaults = [PlannerKind::Iqn, PlannerKind::Dqn, PlannerKind::Apf];
-    let mut planner = defaults
-        .iter()
-        .find_map(|&planner| {
-            service.build(&PlannerConfig { planner, risk: RiskConfig::Adaptive, taus: TauConfig::Paper }).ok()
-        })
-        .unwrap_or(Active::Hold(FallbackReason::NotConfigured));
+    let mut planner = if reset.cause == ResetCause::PowerOn {
+        defaults
+            .iter()
+            .find_map(|&planner| {
+                service.build(&PlannerConfig { planner, risk: RiskConfig::Adaptive, taus: TauConfig::Paper }).ok()
+            })
+            .unwrap_or(Active::Hold(FallbackReason::NotConfigured))
+    } else {
+        Active::Hold(FallbackReason::AfterReset)
+    };
     let mut parser = FrameParser::new();
     if link.companion.heartbeat_due() {
         link.send(&Companion::heartbeat());
