@@ -247,6 +247,9 @@ fn stamp(message: &MavMessage) -> Option<u64> {
     })
 }
 
+/// `next_heartbeat_ms` after the boot HEARTBEAT, before any time is known.
+const BOOT_BEAT: u64 = u64::MAX;
+
 fn fresh(at: Option<u64>, now: u64, timeout: u64) -> bool {
     at.is_some_and(|t| now.saturating_sub(t) <= timeout)
 }
@@ -328,9 +331,15 @@ impl Companion {
     /// time yet: call it after every message and at boot).
     pub fn heartbeat_due(&mut self) -> bool {
         match (self.now_ms, self.next_heartbeat_ms) {
-            (_, None) => {
-                self.next_heartbeat_ms = Some(self.now_ms.map_or(0, |t| t + HEARTBEAT_PERIOD_MS));
+            // The first: at boot, before any time is known (then one period after the
+            // first time seen, `BOOT_BEAT`).
+            (now, None) => {
+                self.next_heartbeat_ms = Some(now.map_or(BOOT_BEAT, |t| t + HEARTBEAT_PERIOD_MS));
                 true
+            }
+            (Some(now), Some(BOOT_BEAT)) => {
+                self.next_heartbeat_ms = Some(now + HEARTBEAT_PERIOD_MS);
+                false
             }
             (Some(now), Some(next)) if now >= next => {
                 let mut next = next;
@@ -665,6 +674,63 @@ mod tests {
         }
         let MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) = c.safe_setpoint() else { panic!() };
         assert_eq!((m.vx, m.yaw_rate, setpoint_action(&m)), (0.0, 0.0, Some(Action::SAFE)));
+    }
+
+    fn header() -> MavHeader {
+        MavHeader { system_id: 1, component_id: 1, sequence: 0 }
+    }
+
+    #[test]
+    fn ardupilot_stream_local_position_attitude_and_a_ned_goal() {
+        use mavlink::dialects::ardupilotmega::{ATTITUDE_DATA, DISTANCE_SENSOR_DATA, LOCAL_POSITION_NED_DATA};
+        let config = CompanionConfig { goal_ned: Some([10.0, 0.0]), ..CompanionConfig::default() };
+        let mut c = Companion::new(config);
+        let h = header();
+        assert_eq!(c.receive(&h, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()), &[]), None);
+        for id in 0..11 {
+            let m = DISTANCE_SENSOR_DATA {
+                time_boot_ms: 1000,
+                id,
+                current_distance: if id == 5 { 300 } else { u16::MAX },
+                min_distance: 10,
+                max_distance: 1200,
+                ..DISTANCE_SENSOR_DATA::default()
+            };
+            assert_eq!(c.receive(&h, &MavMessage::DISTANCE_SENSOR(m), &[]), None);
+        }
+        // Heading east (yaw pi/2), moving east at 1 m/s, at the origin; the goal 10 m north.
+        let attitude =
+            ATTITUDE_DATA { time_boot_ms: 1000, yaw: core::f32::consts::FRAC_PI_2, ..ATTITUDE_DATA::default() };
+        assert_eq!(c.receive(&h, &MavMessage::ATTITUDE(attitude), &[]), None);
+        let position = LOCAL_POSITION_NED_DATA { time_boot_ms: 1000, vy: 1.0, ..LOCAL_POSITION_NED_DATA::default() };
+        let Some(Tick::Decide(obs)) = c.receive(&h, &MavMessage::LOCAL_POSITION_NED(position.clone()), &[]) else {
+            panic!("no decision")
+        };
+        assert!((obs.velocity[0] - 1.0).abs() < 1e-6 && obs.velocity[1].abs() < 1e-6, "{:?}", obs.velocity);
+        assert!(obs.goal[0].abs() < 1e-5 && (obs.goal[1] - 10.0).abs() < 1e-5, "north is to port: {:?}", obs.goal);
+        assert_eq!(obs.sonar[5], [3.0, 0.0]);
+        assert_eq!(obs.sonar[4], [0.0, 0.0]);
+        // Without ATTITUDE newer than 200 ms there is no decision.
+        let late = LOCAL_POSITION_NED_DATA { time_boot_ms: 1600, ..position };
+        assert_eq!(c.receive(&h, &MavMessage::LOCAL_POSITION_NED(late), &[]), None);
+    }
+
+    #[test]
+    fn heartbeat_once_per_second_of_autopilot_time_and_foreign_frames_refused() {
+        use mavlink::dialects::ardupilotmega::SYSTEM_TIME_DATA;
+        let mut c = Companion::new(CompanionConfig::default());
+        assert!(c.heartbeat_due(), "at boot");
+        let mut beats = 0;
+        for t in (0..=5000).step_by(100) {
+            let m = MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA { time_unix_usec: 0, time_boot_ms: t });
+            let _ = c.receive(&header(), &m, &[]);
+            beats += u32::from(c.heartbeat_due());
+        }
+        assert_eq!(beats, 5, "at 1, 2, 3, 4, 5 s (the first time seen was 0: due at 1000)");
+        let other = MavHeader { system_id: 9, ..header() };
+        let future = MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA { time_unix_usec: 0, time_boot_ms: 99_000 });
+        assert_eq!(c.receive(&other, &future, &[]), None);
+        assert_eq!((c.now_ms(), c.stats.wrong_system), (Some(5000), 1));
     }
 
     #[test]
