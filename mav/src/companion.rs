@@ -317,7 +317,7 @@ impl Companion {
         for (slot, &b) in bytes.iter_mut().zip(text) {
             *slot = b;
         }
-        MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity, text: bytes.into(), ..STATUSTEXT_DATA::default() })
+        MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity, text: bytes.into() })
     }
 
     /// The STATUSTEXT that goes with a safe setpoint.
@@ -557,7 +557,6 @@ impl Companion {
         MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
             command: CONFIGURE_COMMAND,
             result: if accepted { MavResult::MAV_RESULT_ACCEPTED } else { MavResult::MAV_RESULT_DENIED },
-            ..COMMAND_ACK_DATA::default()
         })
     }
 }
@@ -616,7 +615,7 @@ pub fn decode_config(m: &COMMAND_LONG_DATA) -> Option<PlannerConfig> {
         _ => return None,
     };
     let risk = if m.param2 == -1.0 { RiskConfig::Adaptive } else { RiskConfig::Fixed(m.param2) };
-    let piece = |p: f32| -> Option<u64> { (p >= 0.0 && p <= 65535.0 && p == libm::truncf(p)).then_some(p as u64) };
+    let piece = |p: f32| -> Option<u64> { ((0.0..=65535.0).contains(&p) && p == libm::truncf(p)).then_some(p as u64) };
     let seed = piece(m.param4)? | piece(m.param5)? << 16 | piece(m.param6)? << 32 | piece(m.param7)? << 48;
     let taus = match m.param3 {
         0.0 => TauConfig::Paper,

@@ -28,7 +28,21 @@ use mavlink::dialects::ardupilotmega::{
 
 /// cos and sin of beam k's angle `-60 + 12 k` degrees (counter-clockwise from the bow),
 /// rounded from the f64 values once (pinned by a test against `f64::cos`/`sin`).
-pub const BEAM_DIRECTIONS: [[f32; 2]; N_BEAMS] = [
+pub const BEAM_DIRECTIONS: [[f32; 2]; N_BEAMS] = to_f32(BEAM_DIRECTIONS_F64);
+
+// Evaluated at compile time only (a `const` initialiser): an index out of range is a build error.
+#[allow(clippy::indexing_slicing)]
+const fn to_f32(table: [[f64; 2]; N_BEAMS]) -> [[f32; 2]; N_BEAMS] {
+    let mut out = [[0.0; 2]; N_BEAMS];
+    let mut k = 0;
+    while k < N_BEAMS {
+        out[k] = [table[k][0] as f32, table[k][1] as f32];
+        k += 1;
+    }
+    out
+}
+
+const BEAM_DIRECTIONS_F64: [[f64; 2]; N_BEAMS] = [
     [0.5000000000000001, -0.8660254037844386],
     [0.6691306063588582, -0.7431448254773942],
     [0.8090169943749475, -0.5877852522924731],
@@ -83,7 +97,7 @@ pub fn from_sectors(m: &OBSTACLE_DISTANCE_DATA, payload: &[u8]) -> [[f32; 2]; N_
     let (increment_f, angle_offset) = sector_geometry(payload);
     let increment = if increment_f > 0.0 { increment_f } else { f32::from(m.increment) };
     let mut out = [[0.0; 2]; N_BEAMS];
-    if !(increment > 0.0) || !angle_offset.is_finite() {
+    if increment.is_nan() || increment <= 0.0 || !angle_offset.is_finite() {
         return out;
     }
     for (beam, slot) in out.iter_mut().enumerate() {

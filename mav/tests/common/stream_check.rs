@@ -28,13 +28,10 @@ fn check_stream(data: &[u8]) {
                     [Ok(r2)] => assert_eq!(format!("{r2:?}"), format!("{rx:?}")),
                     other => panic!("re-encoded {rx:?} came back as {other:?}"),
                 }
-                match companion.receive(&rx.header, &rx.message, parser.last_payload()) {
-                    Some(Tick::Decide(obs)) => {
-                        for action in eddy_core::Action::ALL {
-                            let _ = companion.setpoint(action, &obs);
-                        }
+                if let Some(Tick::Decide(obs)) = companion.receive(&rx.header, &rx.message, parser.last_payload()) {
+                    for action in eddy_core::Action::ALL {
+                        let _ = companion.setpoint(action, &obs);
                     }
-                    Some(_) | None => {}
                 }
                 let _ = companion.safe_setpoint();
                 let _ = companion.heartbeat_due();
