@@ -484,7 +484,10 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
                     })?;
                 bar.finish_and_clear();
                 results.extend(fw.results(position));
-                boards[position] = Some(fw.cost_json());
+                // Over MAVLink the board reports no per-decision cost: no board row.
+                if !text.starts_with(mav_link::MAV_PREFIX) {
+                    boards[position] = Some(fw.cost_json());
+                }
             }
         }
         results.sort_by_key(|r| (r.planner, r.scenario));
