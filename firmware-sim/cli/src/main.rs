@@ -476,12 +476,17 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
                         .progress_chars("=> "),
                 );
                 bar.set_message(text.clone());
-                let run =
+                let evaluate_fw =
                     if text.starts_with(mav_link::MAV_PREFIX) { mav_link::evaluate_mav } else { fw_link::evaluate_fw };
-                let fw =
-                    run(spec, scenarios, mode, &config, args.threads, &fw_link::QemuOptions::default(), &|done| {
-                        bar.set_position(done as u64)
-                    })?;
+                let fw = evaluate_fw(
+                    spec,
+                    scenarios,
+                    mode,
+                    &config,
+                    args.threads,
+                    &fw_link::QemuOptions::default(),
+                    &|done| bar.set_position(done as u64),
+                )?;
                 bar.finish_and_clear();
                 results.extend(fw.results(position));
                 // Over MAVLink the board reports no per-decision cost: no board row.
