@@ -49,8 +49,9 @@ struct Link {
 
 impl Link {
     fn send(&mut self, message: &MavMessage) {
-        let frame = Encoded::new(self.companion.next_header(), message);
-        board::write_bytes(frame.bytes());
+        if let Some(frame) = Encoded::sent(self.companion.next_header(), message) {
+            board::write_bytes(frame.bytes());
+        }
     }
 
     fn safe(&mut self, reason: SafeReason) {
@@ -100,7 +101,7 @@ pub fn run(service: &Service<'_>, reset: ResetInfo) -> ! {
         board::watchdog_feed();
         let Some(byte) = board::try_read_byte() else { continue };
         // Refused frames (bad CRC, unknown id, signed, undecodable) are counted and dropped.
-        let Some(Ok(received)) = parser.push(byte) else { continue };
+        let Some(Ok(received)) = parser.push_used(byte) else { continue };
         let tick = link.companion.receive(&received.header, &received.message, parser.last_payload());
         if link.companion.heartbeat_due() {
             link.send(&Companion::heartbeat());

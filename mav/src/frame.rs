@@ -39,6 +39,11 @@ pub enum RxError {
         /// The frame's message id.
         id: u32,
     },
+    /// A message of the dialect that the companion does not use ([`FrameParser::push_used`]).
+    NotUsed {
+        /// The frame's message id.
+        id: u32,
+    },
     /// Signed (flag 0x01) or an incompatibility flag this receiver does not know.
     Incompatible {
         /// The flags byte.
@@ -71,6 +76,7 @@ pub struct RxStats {
 pub struct FrameParser {
     buf: [u8; MAX_FRAME],
     len: usize,
+    used_only: bool,
     /// Counters.
     pub stats: RxStats,
 }
@@ -84,7 +90,12 @@ impl Default for FrameParser {
 impl FrameParser {
     /// An empty receiver.
     pub const fn new() -> Self {
-        FrameParser { buf: [0; MAX_FRAME], len: 0, stats: RxStats { accepted: 0, refused: 0, skipped: 0 } }
+        FrameParser {
+            buf: [0; MAX_FRAME],
+            len: 0,
+            used_only: false,
+            stats: RxStats { accepted: 0, refused: 0, skipped: 0 },
+        }
     }
 
     /// Takes one byte; returns a frame or a refusal when one ends with it.
@@ -117,20 +128,36 @@ impl FrameParser {
         Some(result)
     }
 
+    /// [`FrameParser::push`] for the board: only the messages the companion uses are
+    /// decoded (the rest of the dialect, CRC-checked, is refused as [`RxError::NotUsed`]), so
+    /// that the image links 11 decoders instead of the dialect's hundreds.
+    pub fn push_used(&mut self, byte: u8) -> Option<Result<Received, RxError>> {
+        self.used_only = true;
+        self.push(byte)
+    }
+
     fn finish(&self, payload_len: usize) -> Result<Received, RxError> {
         let byte = |i: usize| *self.buf.get(i).unwrap_or(&0);
         let id = u32::from_le_bytes([byte(7), byte(8), byte(9), 0]);
         let payload = self.buf.get(HEADER_LEN..HEADER_LEN + payload_len).unwrap_or(&[]);
         let covered = self.buf.get(1..HEADER_LEN + payload_len).unwrap_or(&[]);
         let crc = u16::from_le_bytes([byte(HEADER_LEN + payload_len), byte(HEADER_LEN + payload_len + 1)]);
-        let parsed = MavMessage::parse(MavlinkVersion::V2, id, payload);
+        let parsed = if self.used_only {
+            parse_used(id, payload)
+        } else {
+            MavMessage::parse(MavlinkVersion::V2, id, payload).map(Some)
+        };
         if let Err(ParserError::UnknownMessage { .. }) = parsed {
             return Err(RxError::UnknownId { id });
         }
         if calculate_crc(covered, MavMessage::extra_crc(id)) != crc {
             return Err(RxError::BadCrc { id });
         }
-        let message = parsed.map_err(|_| RxError::BadPayload { id })?;
+        let message = match parsed {
+            Ok(Some(message)) => message,
+            Ok(None) => return Err(RxError::NotUsed { id }),
+            Err(_) => return Err(RxError::BadPayload { id }),
+        };
         let header = MavHeader { system_id: u32::from(byte(5)), component_id: byte(6), sequence: byte(4) };
         Ok(Received { header, message })
     }
@@ -143,6 +170,34 @@ impl FrameParser {
     }
 }
 
+/// Decodes `payload` if `id` is one of the messages the companion uses (`Ok(None)` for the
+/// rest of the dialect; `Err(UnknownMessage)` for ids outside it).
+fn parse_used(id: u32, payload: &[u8]) -> Result<Option<MavMessage>, ParserError> {
+    use mavlink::MessageData;
+    use mavlink::dialects::ardupilotmega as d;
+    let v = MavlinkVersion::V2;
+    Ok(Some(match id {
+        d::HEARTBEAT_DATA::ID => MavMessage::HEARTBEAT(d::HEARTBEAT_DATA::deser(v, payload)?),
+        d::SYSTEM_TIME_DATA::ID => MavMessage::SYSTEM_TIME(d::SYSTEM_TIME_DATA::deser(v, payload)?),
+        d::ODOMETRY_DATA::ID => MavMessage::ODOMETRY(d::ODOMETRY_DATA::deser(v, payload)?),
+        d::LOCAL_POSITION_NED_DATA::ID => {
+            MavMessage::LOCAL_POSITION_NED(d::LOCAL_POSITION_NED_DATA::deser(v, payload)?)
+        }
+        d::ATTITUDE_DATA::ID => MavMessage::ATTITUDE(d::ATTITUDE_DATA::deser(v, payload)?),
+        d::SET_POSITION_TARGET_LOCAL_NED_DATA::ID => {
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(d::SET_POSITION_TARGET_LOCAL_NED_DATA::deser(v, payload)?)
+        }
+        d::OBSTACLE_DISTANCE_3D_DATA::ID => {
+            MavMessage::OBSTACLE_DISTANCE_3D(d::OBSTACLE_DISTANCE_3D_DATA::deser(v, payload)?)
+        }
+        d::OBSTACLE_DISTANCE_DATA::ID => MavMessage::OBSTACLE_DISTANCE(d::OBSTACLE_DISTANCE_DATA::deser(v, payload)?),
+        d::DISTANCE_SENSOR_DATA::ID => MavMessage::DISTANCE_SENSOR(d::DISTANCE_SENSOR_DATA::deser(v, payload)?),
+        d::COMMAND_LONG_DATA::ID => MavMessage::COMMAND_LONG(d::COMMAND_LONG_DATA::deser(v, payload)?),
+        _ if MavMessage::extra_crc(id) != 0 || id == 0 => return Ok(None),
+        _ => return Err(ParserError::UnknownMessage { id }),
+    }))
+}
+
 /// One encoded frame (MAVLink 2, unsigned, trailing payload zeros trimmed as the standard says).
 pub struct Encoded(MAVLinkV2MessageRaw);
 
@@ -152,6 +207,22 @@ impl Encoded {
         let mut raw = MAVLinkV2MessageRaw::new();
         raw.serialize_message(header, message);
         Encoded(raw)
+    }
+
+    /// Encodes one of the messages the companion sends (HEARTBEAT, STATUSTEXT,
+    /// SET_POSITION_TARGET_LOCAL_NED, COMMAND_ACK) with that message's serializer only (the
+    /// board's image then links 4 serializers, not the dialect's); None for any other message
+    /// (use [`Encoded::new`]).
+    pub fn sent(header: MavHeader, message: &MavMessage) -> Option<Encoded> {
+        let mut raw = MAVLinkV2MessageRaw::new();
+        match message {
+            MavMessage::HEARTBEAT(m) => raw.serialize_message_data(header, m),
+            MavMessage::STATUSTEXT(m) => raw.serialize_message_data(header, m),
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => raw.serialize_message_data(header, m),
+            MavMessage::COMMAND_ACK(m) => raw.serialize_message_data(header, m),
+            _ => return None,
+        }
+        Some(Encoded(raw))
     }
 
     /// The frame's bytes.
@@ -174,6 +245,10 @@ mod tests {
         bytes.iter().filter_map(|&b| parser.push(b)).collect()
     }
 
+    fn feed_used(parser: &mut FrameParser, bytes: &[u8]) -> Vec<Result<Received, RxError>> {
+        bytes.iter().filter_map(|&b| parser.push_used(b)).collect()
+    }
+
     #[test]
     fn round_trip_and_refusals() {
         let mut p = FrameParser::new();
@@ -192,6 +267,16 @@ mod tests {
         unknown[7] = 0x55;
         unknown[8] = 0x55;
         assert_eq!(feed(&mut p, &unknown), vec![Err(RxError::UnknownId { id: 0x5555 })]);
+
+        // The board's receiver decodes only what the companion uses.
+        let mut board = FrameParser::new();
+        assert!(feed_used(&mut board, good.bytes())[0].is_ok());
+        let unused = Encoded::new(
+            MavHeader { system_id: 1, component_id: 1, sequence: 1 },
+            &MavMessage::SYS_STATUS(mavlink::dialects::ardupilotmega::SYS_STATUS_DATA::default()),
+        );
+        assert_eq!(feed_used(&mut board, unused.bytes()), vec![Err(RxError::NotUsed { id: 1 })]);
+        assert_eq!(feed_used(&mut board, &unknown), vec![Err(RxError::UnknownId { id: 0x5555 })]);
 
         let mut signed = good.bytes().to_vec();
         signed[2] = 0x01;
