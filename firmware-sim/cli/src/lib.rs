@@ -8,6 +8,8 @@
 //!   eddy-link UART protocol; whole evaluations inside the emulated Cortex-M4.
 //! - [`faulty_wire`]: a seeded fault-injecting proxy on that link (bytes dropped, flipped,
 //!   duplicated, delayed, silences) and the host's retry, deadline and fallback policy over it.
+//! - [`mav_link`]: the same firmware in its MAVLink mode, with eddy-sim as the autopilot
+//!   (`mav:SPEC`): the vessel's stream out, the board's setpoints applied to the world.
 //! - [`render`]: the paper's Fig. 1 (trajectories over the flow field) and Fig. 5 (return
 //!   distributions at one IQN decision) with plotters.
 //!
@@ -18,4 +20,5 @@
 pub mod cycles;
 pub mod faulty_wire;
 pub mod fw_link;
+pub mod mav_link;
 pub mod render;

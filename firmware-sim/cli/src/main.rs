@@ -12,7 +12,7 @@ use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::protocol::{evaluate, summarise, table_ii_vs_paper, tables, to_json};
 use eddy_sim::scenario_file::{ScenarioSet, load_scenarios, write_scenario_list};
 use eddy_sim::{Mode, Scenario, Stream, TestCase, paper, replay, test_case_scenarios, weights_io};
-use eddy_sim_cli::{faulty_wire, fw_link, render};
+use eddy_sim_cli::{faulty_wire, fw_link, mav_link, render};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the
@@ -191,7 +191,7 @@ enum ModeArg {
 struct EvalArgs {
     /// A planner: apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED][,quant]
     /// (`,quant`: eddy-core's 12-bit integer IQN); prefix fw: to run it inside the firmware on an
-    /// emulated Cortex-M4 (QEMU). Repeat for several.
+    /// emulated Cortex-M4 (QEMU), mav: for the same over MAVLink with eddy-sim as the autopilot. Repeat for several.
     #[arg(long = "planner", required = true, value_name = "SPEC", value_parser = parse_entry)]
     planners: Vec<Entry>,
     /// Test case(s): tc1 (4 cores, 6 obstacles), tc2 (8 cores, 10 obstacles); scenarios from
@@ -251,7 +251,8 @@ enum Entry {
 }
 
 fn parse_entry(text: &str) -> Result<Entry, String> {
-    match fw_link::parse_fw_spec(text) {
+    // `mav:SPEC` is a firmware entry too, run over MAVLink (its text keeps the prefix).
+    match fw_link::parse_fw_spec(text).or_else(|| mav_link::parse_mav_spec(text)) {
         Some(inner) => Ok(Entry::Firmware { text: text.to_owned(), spec: inner.map_err(|e| e.to_string())? }),
         None => text.parse().map(Entry::Host).map_err(|e: eddy_sim::planner_spec::SpecError| e.to_string()),
     }
@@ -566,9 +567,16 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
                 bar.set_message(text.clone());
                 let progress = |done: usize| bar.set_position(done as u64);
                 let qemu = fw_link::QemuOptions { cycles: args.cycles, ..fw_link::QemuOptions::default() };
+                let is_mav = text.starts_with(mav_link::MAV_PREFIX);
                 let (fw, wire) = match args.faults {
+                    None if is_mav => {
+                        (mav_link::evaluate_mav(spec, scenarios, mode, &config, args.threads, &qemu, &progress)?, None)
+                    }
                     None => {
                         (fw_link::evaluate_fw(spec, scenarios, mode, &config, args.threads, &qemu, &progress)?, None)
+                    }
+                    Some(_) if is_mav => {
+                        return Err(format!("--faults applies to fw: planners, not to {text}").into());
                     }
                     Some(faults) => {
                         let options = faulty_wire::WireOptions {
@@ -599,7 +607,10 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
                 if let Some(c) = fw.cycle_summary() {
                     cycle_rows.push((text.clone(), fw.summary(), c));
                 }
-                boards[position] = Some(board);
+                // Over MAVLink the board reports no per-decision cost: no board row.
+                if !is_mav {
+                    boards[position] = Some(board);
+                }
             }
         }
         results.sort_by_key(|r| (r.planner, r.scenario));
