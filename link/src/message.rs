@@ -126,7 +126,9 @@ pub enum Target {
 pub enum WeightsFault {
     /// eddy-core's decoder refused the blob.
     Decode(DecodeError),
-    /// The blob is valid but differs from the flash-resident decoded copy built with it.
+    /// The blob is valid but differs from the flash-resident decoded copy built with it
+    /// (protocol 1's two-copy images; since issue 15 the board checks one copy in place and
+    /// never sends it, the host still reads it).
     LayoutMismatch,
     /// A decoder error this protocol version has no code for.
     Other,

@@ -469,21 +469,25 @@ fn spawn_reader(mut source: impl Read + Send + 'static) -> Receiver<Vec<u8>> {
     rx
 }
 
-impl Board {
-    /// Boots `image` in QEMU and waits for its HELLO.
-    pub fn spawn_qemu(image: &Path, options: &QemuOptions) -> Result<Board, FwError> {
-        let trace = if options.cycles { Some(CycleTrace::start(image)?) } else { None };
-        let mut args = qemu_args(image);
-        if let Some(t) = &trace {
-            args.extend(["-d".into(), "in_asm,exec,cpu,nochain".into(), "-D".into(), t.fifo.clone().into_os_string()]);
-        }
-        let mut child = Command::new(&options.program)
+/// A started QEMU: the child, its stdin, its stdout as chunks (a reader thread), and its
+/// stderr collected by another thread (shared by the eddy-link and the MAVLink boards).
+pub(crate) struct QemuProcess {
+    pub(crate) child: Child,
+    pub(crate) stdin: ChildStdin,
+    pub(crate) chunks: Receiver<Vec<u8>>,
+    pub(crate) stderr: Arc<Mutex<Vec<u8>>>,
+}
+
+impl QemuProcess {
+    /// Starts `program` with `args`, every pipe open.
+    pub(crate) fn spawn(program: &Path, args: Vec<std::ffi::OsString>) -> Result<QemuProcess, FwError> {
+        let mut child = Command::new(program)
             .args(args)
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
-            .map_err(io(format!("starting {} (apt-get install qemu-system-arm)", options.program.display())))?;
+            .map_err(io(format!("starting {} (apt-get install qemu-system-arm)", program.display())))?;
         let (Some(stdin), Some(stdout), Some(mut stderr_pipe)) =
             (child.stdin.take(), child.stdout.take(), child.stderr.take())
         else {
@@ -502,11 +506,24 @@ impl Board {
                 }
             }
         });
+        Ok(QemuProcess { child, stdin, chunks: spawn_reader(stdout), stderr })
+    }
+}
+
+impl Board {
+    /// Boots `image` in QEMU and waits for its HELLO.
+    pub fn spawn_qemu(image: &Path, options: &QemuOptions) -> Result<Board, FwError> {
+        let trace = if options.cycles { Some(CycleTrace::start(image)?) } else { None };
+        let mut args = qemu_args(image);
+        if let Some(t) = &trace {
+            args.extend(["-d".into(), "in_asm,exec,cpu,nochain".into(), "-D".into(), t.fifo.clone().into_os_string()]);
+        }
+        let QemuProcess { child, stdin, chunks, stderr } = QemuProcess::spawn(&options.program, args)?;
         let writer: Box<dyn Write + Send> = Box::new(stdin as ChildStdin);
         // The execution log slows the emulation down (most at boot: the weight checks and the
         // two embedding tables, about 6 M instructions): replies get CYCLES_TIMEOUT_FACTOR x.
         let timeout = if options.cycles { options.timeout * CYCLES_TIMEOUT_FACTOR } else { options.timeout };
-        let mut board = Board::connect(Some(child), writer, spawn_reader(stdout), stderr, timeout, true)?;
+        let mut board = Board::connect(Some(child), writer, chunks, stderr, timeout, true)?;
         board.trace = trace;
         Ok(board)
     }

@@ -23,10 +23,10 @@
 //! the counterpart of eddy-link's CONFIG; the board answers COMMAND_ACK.
 
 use std::collections::VecDeque;
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -193,40 +193,8 @@ fn hex_after(text: &str, key: &str) -> Option<u32> {
 impl MavBoard {
     /// Boots `image` (a MAVLink image) in QEMU and waits for its HEARTBEAT and boot text.
     pub fn spawn_qemu(image: &Path, options: &QemuOptions) -> Result<MavBoard, FwError> {
-        let mut child = Command::new(&options.program)
-            .args(fw_link::qemu_args(image))
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .map_err(io(format!("starting {}", options.program.display())))?;
-        let (Some(stdin), Some(mut stdout), Some(mut stderr_pipe)) =
-            (child.stdin.take(), child.stdout.take(), child.stderr.take())
-        else {
-            return Err(FwError::Protocol("QEMU's pipes are missing".into()));
-        };
-        let stderr = Arc::new(Mutex::new(Vec::new()));
-        let sink = Arc::clone(&stderr);
-        std::thread::spawn(move || {
-            let mut buf = [0u8; 1024];
-            while let Ok(n) = stderr_pipe.read(&mut buf) {
-                if n == 0 {
-                    break;
-                }
-                if let Ok(mut s) = sink.lock() {
-                    s.extend_from_slice(&buf[..n]);
-                }
-            }
-        });
-        let (tx, chunks) = channel();
-        std::thread::spawn(move || {
-            let mut buf = [0u8; 4096];
-            while let Ok(n) = stdout.read(&mut buf) {
-                if n == 0 || tx.send(buf[..n].to_vec()).is_err() {
-                    break;
-                }
-            }
-        });
+        let fw_link::QemuProcess { child, stdin, chunks, stderr } =
+            fw_link::QemuProcess::spawn(&options.program, fw_link::qemu_args(image))?;
         let mut board = MavBoard {
             child: Some(child),
             writer: Box::new(stdin),
