@@ -36,6 +36,7 @@
 //! ```
 
 pub mod action;
+pub mod array_job;
 pub mod harness;
 pub mod numpy_rng;
 pub mod paper;
@@ -45,6 +46,7 @@ pub mod replay;
 pub mod rng;
 pub mod scenario;
 pub mod scenario_file;
+pub mod shard;
 pub mod weights_io;
 pub mod world;
 

@@ -66,8 +66,24 @@ pub fn evaluate(
     threads: usize,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<Vec<EpisodeResult>, EvalError> {
+    evaluate_range(planners, scenarios, 0, mode, config, threads, progress)
+}
+
+/// [`evaluate`] on a slice of a scenario set whose first scenario is number `first` of the
+/// set: episodes are numbered (and their planners seeded) by their place in the whole set, so
+/// the results of the slices of a set are those of the whole (`crate::shard`).
+pub fn evaluate_range(
+    planners: &[LoadedPlanner],
+    scenarios: &[Scenario],
+    first: usize,
+    mode: Mode,
+    config: &LoopConfig,
+    threads: usize,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<Vec<EpisodeResult>, EvalError> {
     for (index, scenario) in scenarios.iter().enumerate() {
-        World::from_scenario(scenario, mode).map_err(|e| EvalError::Scenario { index, reason: e.to_string() })?;
+        World::from_scenario(scenario, mode)
+            .map_err(|e| EvalError::Scenario { index: first + index, reason: e.to_string() })?;
     }
     let jobs = planners.len() * scenarios.len();
     let next = AtomicUsize::new(0);
@@ -83,10 +99,10 @@ pub fn evaluate(
                         break;
                     }
                     let (p, s) = (job / scenarios.len(), job % scenarios.len());
-                    match run_one(&planners[p], &scenarios[s], s, mode, config) {
+                    match run_one(&planners[p], &scenarios[s], first + s, mode, config) {
                         Ok(record) => {
                             if let Ok(mut slots) = results.lock() {
-                                slots[job] = Some(EpisodeResult { planner: p, scenario: s, record });
+                                slots[job] = Some(EpisodeResult { planner: p, scenario: first + s, record });
                             }
                         }
                         Err(e) => {
@@ -369,6 +385,23 @@ pub fn to_json(labels: &[String], results: &[EpisodeResult], summaries: &[Summar
             v
         })
         .collect();
+    json!({ "episodes": episodes, "summary": summary })
+}
+
+/// The `--json` document of several scenario sets (test cases) of one invocation: one set's
+/// [`to_json`] as it is, several sets' episodes and summaries concatenated in order.
+pub fn combine_json(mut sets: Vec<Value>) -> Value {
+    if sets.len() == 1 {
+        return sets.remove(0);
+    }
+    let mut episodes = Vec::new();
+    let mut summary = Vec::new();
+    for v in sets {
+        if let (Some(e), Some(s)) = (v["episodes"].as_array(), v["summary"].as_array()) {
+            episodes.extend(e.iter().cloned());
+            summary.extend(s.iter().cloned());
+        }
+    }
     json!({ "episodes": episodes, "summary": summary })
 }
 

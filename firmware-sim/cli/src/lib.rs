@@ -17,6 +17,7 @@
 //! protocol) is the `eddy-sim` library, which depends on none of clap, plotters, indicatif or
 //! process spawning; the trainer depends on that library only.
 
+pub mod cluster;
 pub mod cycles;
 pub mod faulty_wire;
 pub mod fw_link;

@@ -9,10 +9,10 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use eddy_core::Architecture;
 use eddy_sim::harness::LoopConfig;
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
-use eddy_sim::protocol::{evaluate, summarise, table_ii_vs_paper, tables, to_json};
+use eddy_sim::protocol::{combine_json, evaluate_range, summarise, table_ii_vs_paper, tables, to_json};
 use eddy_sim::scenario_file::{ScenarioSet, load_scenarios, write_scenario_list};
 use eddy_sim::{Mode, Scenario, Stream, TestCase, paper, replay, test_case_scenarios, weights_io};
-use eddy_sim_cli::{faulty_wire, fw_link, mav_link, render};
+use eddy_sim_cli::{cluster, faulty_wire, fw_link, mav_link, render};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the
@@ -56,6 +56,12 @@ enum Command {
         /// The ELF image.
         image: PathBuf,
     },
+    /// Merge the parts of a sharded evaluation (`eval --shard I/N --json PART`) into the
+    /// unsharded run's tables and JSON (equal bit for bit but for the wall-clock decision times).
+    Merge(cluster::MergeArgs),
+    /// Write a Slurm array batch script or a Kubernetes Indexed Job that runs an evaluation in
+    /// shards, one per array index (README, "Running on a cluster").
+    Cluster(cluster::ClusterArgs),
     /// Weight file conversions.
     Weights {
         #[command(subcommand)]
@@ -237,6 +243,10 @@ struct EvalArgs {
     /// Table III on the board in cycles; slower emulation.
     #[arg(long)]
     cycles: bool,
+    /// Evaluate slice I of N of every scenario set (0 <= I < N; contiguous, in order) and write
+    /// it with --json as a part for `eddy-sim merge` (host planners only).
+    #[arg(long, value_name = "I/N", requires = "json")]
+    shard: Option<eddy_sim::shard::Shard>,
 }
 
 fn parse_faults(text: &str) -> Result<faulty_wire::FaultSpec, String> {
@@ -281,6 +291,17 @@ fn main() -> ExitCode {
         Command::Render(args) => render(args),
         Command::Bench(args) => bench(args),
         Command::Cycles { image } => cycles(&image),
+        Command::Merge(args) => cluster::merge(&args),
+        Command::Cluster(args) => {
+            // The evaluation must parse as one shard's command here, not fail on the cluster.
+            let shard = [format!("0/{}", args.shards), "--json".into(), "part.json".into()];
+            match Cli::try_parse_from(
+                ["eddy-sim", "eval"].into_iter().map(String::from).chain(args.eval.clone()).chain(shard),
+            ) {
+                Ok(_) => cluster::write_job(&args),
+                Err(e) => Err(format!("the evaluation after `--` does not parse: {e}").into()),
+            }
+        }
         Command::Scenarios { case, episodes, source, out } => write_scenarios(case, episodes, source, &out),
         Command::Weights { command: WeightsCommand::ImportJson { arch, input, out } } => {
             import_json(arch, &input, &out)
@@ -494,6 +515,26 @@ fn render(args: RenderArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+/// What of an evaluation's command decides its results (for `merge`'s check of parts; the
+/// mode, weights and scenario files are compared by content as well).
+fn command_line(args: &EvalArgs, labels: &[String]) -> String {
+    let mut line = String::from("eddy-sim eval");
+    for label in labels {
+        line.push_str(&format!(" --planner {label}"));
+    }
+    match &args.scenarios {
+        Some(path) => line.push_str(&format!(" --scenarios {}", path.display())),
+        None => {
+            for case in &args.cases {
+                line.push_str(if *case == CaseArg::Tc1 { " --case tc1" } else { " --case tc2" });
+            }
+            let (stream, seed) = (args.source.stream.stream().name(), args.source.seed);
+            line.push_str(&format!(" --episodes {} --stream {stream} --seed {seed}", args.episodes));
+        }
+    }
+    line + &format!(" --budget-ms {}", args.budget_ms)
+}
+
 fn eval(args: EvalArgs) -> Result<(), Failure> {
     let mode = mode_of(args.mode);
     if args.faults.is_some() && !args.planners.iter().any(|e| matches!(e, Entry::Firmware { .. })) {
@@ -515,6 +556,13 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
         }
     }
     let host_planners: Vec<LoadedPlanner> = host.iter().map(|(_, p)| p.clone()).collect();
+    let mut part = match args.shard {
+        Some(_) if args.faults.is_some() || args.cycles || host.len() < labels.len() => {
+            return Err("--shard runs host planners only (not fw:/mav: planners, --faults or --cycles)".into());
+        }
+        Some(shard) => Some(cluster::part_info(shard, command_line(&args, &labels), mode, &host_planners)?),
+        None => None,
+    };
     // (title, scenarios, the paper's test case when these are the paper's own scenarios)
     let mut sets: Vec<(String, Vec<Scenario>, Option<TestCase>)> = Vec::new();
     if let Some(path) = &args.scenarios {
@@ -533,10 +581,27 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
             ));
         }
     }
+    // With --shard: each set's slice (and its first scenario's number); the whole set is hashed.
+    let mut firsts = vec![0; sets.len()];
+    if let Some(part) = &mut part {
+        for ((title, scenarios, paper_case), first) in sets.iter_mut().zip(&mut firsts) {
+            let range =
+                part.add_set(title, paper_case.map(|c| if c == TestCase::Tc1 { "tc1" } else { "tc2" }), scenarios);
+            *first = range.start;
+            *scenarios = scenarios.drain(range).collect();
+            *paper_case = None; // Table II beside the paper's: for the whole set, by merge
+        }
+    }
     let config = LoopConfig { budget: Duration::from_secs_f64(args.budget_ms / 1e3), ..LoopConfig::default() };
     let mut all_json = Vec::new();
     let mut stdout = std::io::stdout().lock();
-    for (title, scenarios, paper_case) in &sets {
+    for (k, (title, scenarios, paper_case)) in sets.iter().enumerate() {
+        let shown = match &part {
+            Some(p) => {
+                format!("{title}, shard {} (scenarios {}..{})", p.shard(), firsts[k], firsts[k] + scenarios.len())
+            }
+            None => title.clone(),
+        };
         let bar = if args.quiet {
             ProgressBar::hidden()
         } else {
@@ -548,8 +613,9 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
                 .progress_chars("=> "),
         );
         bar.set_message(title.split(',').next().unwrap_or("eval").to_owned());
-        let mut results =
-            evaluate(&host_planners, scenarios, mode, &config, args.threads, &|done| bar.set_position(done as u64))?;
+        let mut results = evaluate_range(&host_planners, scenarios, firsts[k], mode, &config, args.threads, &|done| {
+            bar.set_position(done as u64)
+        })?;
         bar.finish_and_clear();
         for r in results.iter_mut() {
             r.planner = host[r.planner].0;
@@ -614,6 +680,9 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
             }
         }
         results.sort_by_key(|r| (r.planner, r.scenario));
+        if let Some(part) = &mut part {
+            part.set_results(k, &results);
+        }
         let mut summaries = summarise(&labels, &results);
         for (summary, board) in summaries.iter_mut().zip(boards) {
             summary.board = board;
@@ -630,7 +699,7 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
             let note = if mode == Mode::Compat { "" } else { " (the paper's numbers are compat-mode ones)" };
             writeln!(stdout, "{}", table_ii_vs_paper(&format!("{title}, {mode_name} mode{note}"), &summaries, &rows))?;
         }
-        writeln!(stdout, "{}", tables(&format!("{title}, {mode_name} mode"), &summaries))?;
+        writeln!(stdout, "{}", tables(&format!("{shown}, {mode_name} mode"), &summaries))?;
         if !cycle_rows.is_empty() {
             writeln!(stdout, "{}", cycle_table(&format!("{title}, {mode_name} mode"), &cycle_rows))?;
         }
@@ -638,19 +707,10 @@ fn eval(args: EvalArgs) -> Result<(), Failure> {
             .push((title.clone(), to_json(&labels, &results, &summaries, (sets.len() > 1).then_some(title.as_str()))));
     }
     if let Some(path) = &args.json {
-        let value = if all_json.len() == 1 {
-            all_json.remove(0).1
-        } else {
-            let mut episodes = Vec::new();
-            let mut summary = Vec::new();
-            for (_, v) in all_json {
-                if let (Some(e), Some(s)) = (v["episodes"].as_array(), v["summary"].as_array()) {
-                    episodes.extend(e.iter().cloned());
-                    summary.extend(s.iter().cloned());
-                }
-            }
-            serde_json::json!({ "episodes": episodes, "summary": summary })
-        };
+        let mut value = combine_json(all_json.into_iter().map(|(_, v)| v).collect());
+        if let Some(part) = &part {
+            part.attach(&mut value)?;
+        }
         std::fs::write(path, serde_json::to_string(&value)?).map_err(|e| format!("{}: {e}", path.display()))?;
     }
     Ok(())
