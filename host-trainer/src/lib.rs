@@ -52,4 +52,5 @@ pub mod model;
 pub mod replay;
 pub mod rng;
 pub mod sweep;
+pub mod sweep_cluster;
 pub mod train;

@@ -11,7 +11,7 @@ use eddy_trainer::export::{encode, export_checkpoint, write_weight_file};
 use eddy_trainer::import::{import_dqn, import_iqn};
 use eddy_trainer::learner::TargetRule;
 use eddy_trainer::train::{Algo, DEFAULT_EVAL_SEED, EvalSet, RunOptions, TrainConfig, Trainer, Validation};
-use eddy_trainer::{choose, curves, sweep};
+use eddy_trainer::{choose, curves, sweep, sweep_cluster};
 
 #[derive(Parser)]
 #[command(name = "eddy-train", version, about = "IQN and DQN training for eddy (burn, CPU)")]
@@ -87,7 +87,8 @@ enum Command {
         #[arg(long, default_value = "curves.png")]
         out: PathBuf,
     },
-    /// Run several seeds as parallel processes.
+    /// Run several seeds (and configurations) as parallel processes, or write them as a Slurm
+    /// array job (--slurm) or a Kubernetes Indexed Job (--kubernetes), one run per index.
     Sweep {
         /// The learner.
         #[arg(long, value_enum)]
@@ -98,9 +99,15 @@ enum Command {
         /// Processes at once.
         #[arg(long, default_value_t = 2)]
         jobs: usize,
-        /// Parent directory; seed S goes to OUT/seed_S.
+        /// Parent directory; seed S goes to OUT/seed_S (with --variant: OUT/NAME/seed_S).
         #[arg(long)]
         out: PathBuf,
+        /// A configuration, NAME=ARGS (train arguments separated by spaces); repeat for several:
+        /// every configuration runs every seed.
+        #[arg(long = "variant", value_name = "NAME=ARGS")]
+        variants: Vec<String>,
+        #[command(flatten)]
+        cluster: sweep_cluster::ClusterOptions,
         /// Further `train` arguments, after `--`.
         #[arg(last = true)]
         train_args: Vec<String>,
@@ -287,10 +294,16 @@ fn run(cli: Cli) -> Result<()> {
             println!("{}: {} curves", out.display(), curves.len());
             Ok(())
         }
-        Command::Sweep { algo, seeds, jobs, out, train_args } => {
+        Command::Sweep { algo, seeds, jobs, out, variants, cluster, train_args } => {
             let exe = std::env::current_exe().context("cannot find this program's path")?;
-            let sweep = sweep::Sweep { algo, seeds: sweep::parse_seeds(&seeds)?, jobs, out, train_args };
-            sweep::run(&exe, &sweep)
+            let variants = variants.iter().map(|v| sweep::parse_variant(v)).collect::<Result<_>>()?;
+            let sweep = sweep::Sweep { algo, seeds: sweep::parse_seeds(&seeds)?, jobs, out, variants, train_args };
+            // Every run's command must parse here, not fail in a task on the cluster.
+            for task in sweep.tasks() {
+                let words = ["eddy-train".to_owned(), "train".to_owned()].into_iter().chain(sweep.new_run_args(&task));
+                Cli::try_parse_from(words).with_context(|| format!("the run {}", task.dir.display()))?;
+            }
+            if cluster.writes() { sweep_cluster::write(&exe, &sweep, &cluster) } else { sweep::run(&exe, &sweep) }
         }
     }
 }

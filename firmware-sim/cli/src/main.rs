@@ -294,7 +294,7 @@ fn main() -> ExitCode {
         Command::Merge(args) => cluster::merge(&args),
         Command::Cluster(args) => {
             // The evaluation must parse as one shard's command here, not fail on the cluster.
-            let shard = [format!("0/{}", args.shards), "--json".into(), "part.json".into()];
+            let shard = ["--shard".into(), format!("0/{}", args.shards), "--json".into(), "part.json".into()];
             match Cli::try_parse_from(
                 ["eddy-sim", "eval"].into_iter().map(String::from).chain(args.eval.clone()).chain(shard),
             ) {
