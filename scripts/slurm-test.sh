@@ -18,7 +18,8 @@
 # daemons run in the foreground as children of this script.
 #
 # Needs root (or sudo) for apt-get and the daemons. Usage: scripts/slurm-test.sh
-# (EDDY_SLURM_KEEP=1 keeps the temporary directory; its path is printed). Measured figures:
+# (EDDY_SLURM_KEEP=1 keeps the temporary directory, its path is printed; EDDY_SLURM_PREBUILT=1
+# uses the binaries already in the target directory instead of building). Measured figures:
 # BENCHMARKS.md, "Running on a cluster".
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -52,11 +53,16 @@ say "$(slurmctld -V), munge $(munged -V 2>&1 | awk '{print $2; exit}')"
 t_install=$(secs "$t0"); t1=$(now)
 
 # ---- build ----------------------------------------------------------------------------
-say "cargo build --release -p eddy-sim-cli; -p eddy-trainer"
-# One package at a time, as scripts/test.sh builds eddy-sim-cli (the same features, no rebuild).
-cargo build --release -q -p eddy-sim-cli
-cargo build --release -q -p eddy-trainer
 bin="${CARGO_TARGET_DIR:-$repo/target}/release"
+if [ "${EDDY_SLURM_PREBUILT:-0}" = "1" ]; then
+  # CI, right after scripts/test.sh, whose cargo test and build made both binaries from this tree.
+  say "EDDY_SLURM_PREBUILT=1: using $bin/eddy-sim and $bin/eddy-train as built"
+  [ -x "$bin/eddy-sim" ] && [ -x "$bin/eddy-train" ] || fail "$bin/eddy-sim or $bin/eddy-train is missing"
+else
+  say "cargo build --release -p eddy-sim-cli; -p eddy-trainer"
+  cargo build --release -q -p eddy-sim-cli
+  cargo build --release -q -p eddy-trainer
+fi
 sim="$bin/eddy-sim"
 train="$bin/eddy-train"
 t_build=$(secs "$t1"); t1=$(now)
