@@ -172,7 +172,8 @@ pub fn write_job(args: &ClusterArgs) -> Result<(), Failure> {
     let (parts_q, out_q) = (shell_quote(&parts.display().to_string()), shell_quote(&args.json.display().to_string()));
     let task = |exe: &str| {
         format!(
-            "part={parts_q}/$(printf 'part-%05d.json' \"$i\")\n\
+            "mkdir -p {parts_q}\n\
+             part={parts_q}/$(printf 'part-%05d.json' \"$i\")\n\
              {exe} eval {eval} --shard \"$i/{n}\" --threads \"$threads\" --quiet --json \"$part.tmp\"\n\
              mv -f \"$part.tmp\" \"$part\"\n\
              echo \"wrote $part\"\n"

@@ -141,6 +141,31 @@ fn shards_merge_into_the_unsharded_run() {
     std::fs::remove_dir_all(dir).ok();
 }
 
+#[test]
+fn merged_shards_of_the_papers_scenarios_print_the_paper_beside_ours() {
+    let dir = tmp("paper");
+    // The paper's own Test Case 2 (paper stream, seed 15, 500 scenarios): a shard alone is
+    // not the paper's setting, the merged run is.
+    let args: Vec<String> = ["--planner", "apf", "--case", "tc2"].map(String::from).to_vec();
+    let full = ok(run(&dir, &with(&args, &["--json", "full.json"])));
+    let mut merge: Vec<String> = ["merge", "merged.json"].map(String::from).to_vec();
+    for i in 0..2 {
+        let name = format!("p{i}.json");
+        let shard = ok(run(&dir, &with(&args, &["--shard", &format!("{i}/2"), "--json", &name])));
+        assert!(!String::from_utf8_lossy(&shard.stdout).contains("beside the paper's"));
+        merge.push(name);
+    }
+    merge.extend(["--expect".to_owned(), "full.json".to_owned()]);
+    let merged = ok(Command::new(EXE).current_dir(&dir).args(&merge).output().unwrap());
+    let beside = |out: &Output| {
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        text.split("\n\n### Table II:").next().unwrap().to_owned()
+    };
+    assert!(beside(&full).contains("Table II beside the paper's"), "{}", beside(&full));
+    assert_eq!(beside(&merged), beside(&full));
+    std::fs::remove_dir_all(dir).ok();
+}
+
 /// Another IQN weight file than `weights/iqn.eddy`: a snapshot of an archived run.
 fn another_iqn() -> PathBuf {
     let shipped = std::fs::read(weights("iqn.eddy")).unwrap();
