@@ -475,100 +475,54 @@ fn merge_stats(parts: &[&PlannerStats]) -> (u64, TimingSummary) {
 
 /// Merges parts (`(file name, document)`, in any order) into the unsharded run's results.
 pub fn merge(parts: &[(String, Value)]) -> Result<Merged, MergeError> {
-    let mut infos: Vec<(&str, PartInfo)> = Vec::new();
+    let mut merger = Merger::default();
     for (file, document) in parts {
-        let shard = document.get("shard").ok_or_else(|| MergeError::NotAPart {
-            file: file.clone(),
-            reason: "it has no \"shard\" object".to_owned(),
-        })?;
-        if let Some(found) = shard.get("format").and_then(Value::as_u64)
-            && found != u64::from(PART_FORMAT)
-        {
-            return Err(MergeError::Format { file: file.clone(), found: u32::try_from(found).unwrap_or(u32::MAX) });
-        }
-        let info: PartInfo = serde_json::from_value(shard.clone())
-            .map_err(|e| MergeError::NotAPart { file: file.clone(), reason: format!("its \"shard\" object: {e}") })?;
-        infos.push((file, info));
+        merger.add(file, document)?;
     }
-    let Some((first_file, first)) = infos.first().cloned() else { return Err(MergeError::NoParts) };
-    let pair = |f: &str, s: &str| (f.to_owned(), s.to_owned());
-    for (file, info) in &infos[1..] {
-        if info.mode != first.mode {
-            return Err(MergeError::Mode { first: pair(first_file, &first.mode), other: pair(file, &info.mode) });
-        }
-        let specs = |i: &PartInfo| i.planners.iter().map(|p| p.spec.clone()).collect::<Vec<_>>();
-        let titles = |i: &PartInfo| i.sets.iter().map(|s| s.title.clone()).collect::<Vec<_>>();
-        if info.command != first.command || specs(info) != specs(&first) || titles(info) != titles(&first) {
-            return Err(MergeError::Command {
-                first: pair(first_file, &first.command),
-                other: pair(file, &info.command),
-            });
-        }
-        for (a, b) in first.planners.iter().zip(&info.planners) {
-            if a.weights_sha256 != b.weights_sha256 {
-                let hash = |p: &PartPlanner| p.weights_sha256.clone().unwrap_or_else(|| "(none)".to_owned());
-                return Err(MergeError::Weights {
-                    planner: a.spec.clone(),
-                    first: pair(first_file, &hash(a)),
-                    other: pair(file, &hash(b)),
-                });
-            }
-        }
-        for (a, b) in first.sets.iter().zip(&info.sets) {
-            if (a.scenarios, &a.scenarios_sha256) != (b.scenarios, &b.scenarios_sha256) {
-                let what = |s: &PartSet| format!("{} scenarios, SHA-256 {}", s.scenarios, s.scenarios_sha256);
-                return Err(MergeError::Scenarios {
-                    set: a.title.clone(),
-                    first: pair(first_file, &what(a)),
-                    other: pair(file, &what(b)),
-                });
-            }
-        }
-        if info.count != first.count {
-            return Err(MergeError::ShardCount {
-                first: (first_file.to_owned(), first.count),
-                other: ((*file).to_owned(), info.count),
-            });
-        }
-    }
-    let count = first.count;
-    let mut by_index: Vec<Option<usize>> = vec![None; count];
-    for (k, (file, info)) in infos.iter().enumerate() {
-        let malformed = |reason: String| MergeError::Malformed { file: (*file).to_owned(), reason };
-        let slot = by_index
-            .get_mut(info.index)
-            .ok_or_else(|| malformed(format!("shard {} of {count} does not exist", info.index)))?;
-        if let Some(other) = slot {
-            return Err(MergeError::Duplicate {
-                index: info.index,
-                files: (infos[*other].0.to_owned(), (*file).to_owned()),
-            });
-        }
-        *slot = Some(k);
-    }
-    let missing: Vec<usize> = (0..count).filter(|&i| by_index[i].is_none()).collect();
-    if !missing.is_empty() {
-        return Err(MergeError::Missing { missing, count });
+    merger.finish()
+}
+
+/// [`merge`] one part at a time (a caller reading files can drop each document once added:
+/// what is kept is the episodes' results and the planners' figures).
+#[derive(Debug, Default)]
+pub struct Merger {
+    first: Option<(String, PartInfo)>,
+    /// Per shard index: its file and, per set, its planners' figures.
+    shards: Vec<Option<(String, Vec<Vec<PlannerStats>>)>>,
+    /// Per set, the episodes so far.
+    results: Vec<Vec<EpisodeResult>>,
+}
+
+impl Merger {
+    /// Checks part `document` (read from `file`) against the parts added before and keeps its
+    /// episodes.
+    pub fn add(&mut self, file: &str, document: &Value) -> Result<(), MergeError> {
+        let info = part_info(file, document)?;
+        let Some((first_file, first)) = &self.first else {
+            self.shards = vec![None; info.count];
+            self.results = vec![Vec::new(); info.sets.len()];
+            self.first = Some((file.to_owned(), info.clone()));
+            return self.keep(file, document, info);
+        };
+        check_alike((first_file, first), (file, &info))?;
+        self.keep(file, document, info)
     }
 
-    let labels: Vec<String> = first.planners.iter().map(|p| p.spec.clone()).collect();
-    let planners = labels.len();
-    let mut sets: Vec<MergedSet> = first
-        .sets
-        .iter()
-        .map(|s| MergedSet {
-            title: s.title.clone(),
-            paper_case: s.paper_case.clone(),
-            results: Vec::new(),
-            summaries: Vec::new(),
-        })
-        .collect();
-    for &k in by_index.iter().flatten() {
-        let (file, info) = &infos[k];
-        let malformed = |reason: String| MergeError::Malformed { file: (*file).to_owned(), reason };
-        let episodes = parts[k].1["episodes"].as_array().ok_or_else(|| malformed("no \"episodes\" list".to_owned()))?;
+    fn keep(&mut self, file: &str, document: &Value, info: PartInfo) -> Result<(), MergeError> {
+        let malformed = |reason: String| MergeError::Malformed { file: file.to_owned(), reason };
+        let count = info.count;
+        let slot = self
+            .shards
+            .get_mut(info.index)
+            .ok_or_else(|| malformed(format!("shard {} of {count} does not exist", info.index)))?;
+        if let Some((other, _)) = slot {
+            return Err(MergeError::Duplicate { index: info.index, files: (other.clone(), file.to_owned()) });
+        }
+        let labels: Vec<&str> = info.planners.iter().map(|p| p.spec.as_str()).collect();
+        let episodes = document["episodes"].as_array().ok_or_else(|| malformed("no \"episodes\" list".to_owned()))?;
         let mut remaining = episodes.iter();
-        for (set, merged) in info.sets.iter().zip(sets.iter_mut()) {
+        let mut kept: Vec<Vec<EpisodeResult>> = Vec::new();
+        for set in &info.sets {
             let expected = info.shard().range(set.scenarios);
             if (set.first..set.end) != expected {
                 return Err(malformed(format!(
@@ -582,18 +536,20 @@ pub fn merge(parts: &[(String, Value)]) -> Result<Merged, MergeError> {
                     expected.end
                 )));
             }
-            if set.planners.len() != planners {
+            if set.planners.len() != labels.len() {
                 return Err(malformed(format!(
-                    "{}: figures of {} planners, not {planners}",
+                    "{}: figures of {} planners, not {}",
                     set.title,
-                    set.planners.len()
+                    set.planners.len(),
+                    labels.len()
                 )));
             }
+            let mut results = Vec::with_capacity(labels.len() * expected.len());
             for (p, label) in labels.iter().enumerate() {
                 for scenario in expected.clone() {
                     let e = remaining.next().ok_or_else(|| malformed(format!("{}: too few episodes", set.title)))?;
                     let r = episode_of(e, p)
-                        .filter(|r| r.scenario == scenario && e["planner"].as_str() == Some(label.as_str()))
+                        .filter(|r| r.scenario == scenario && e["planner"].as_str() == Some(*label))
                         .filter(|_| info.sets.len() == 1 || e["case"].as_str() == Some(set.title.as_str()))
                         .ok_or_else(|| {
                             malformed(format!(
@@ -601,31 +557,105 @@ pub fn merge(parts: &[(String, Value)]) -> Result<Merged, MergeError> {
                                 set.title
                             ))
                         })?;
-                    merged.results.push(r);
+                    results.push(r);
                 }
             }
+            kept.push(results);
         }
         if remaining.next().is_some() {
             return Err(malformed("more episodes than its shard has".to_owned()));
         }
-    }
-    for (s, merged) in sets.iter_mut().enumerate() {
-        merged.results.sort_by_key(|r| (r.planner, r.scenario));
-        let mut summaries = summarise(&labels, &merged.results);
-        for (p, summary) in summaries.iter_mut().enumerate() {
-            let stats: Vec<&PlannerStats> = by_index
-                .iter()
-                .flatten()
-                .filter_map(|&k| infos[k].1.sets.get(s).and_then(|set| set.planners.get(p)))
-                .collect();
-            (summary.fallbacks, summary.timing) = merge_stats(&stats);
+        for (all, mine) in self.results.iter_mut().zip(kept) {
+            all.extend(mine);
         }
-        merged.summaries = summaries;
+        *slot = Some((file.to_owned(), info.sets.into_iter().map(|s| s.planners).collect()));
+        Ok(())
     }
-    let mut info = first;
-    info.index = 0;
-    info.count = 1;
-    Ok(Merged { info, labels, sets })
+
+    /// The merged results, once every shard is in.
+    pub fn finish(self) -> Result<Merged, MergeError> {
+        let Some((_, first)) = self.first else { return Err(MergeError::NoParts) };
+        let count = first.count;
+        let missing: Vec<usize> = (0..count).filter(|&i| self.shards[i].is_none()).collect();
+        if !missing.is_empty() {
+            return Err(MergeError::Missing { missing, count });
+        }
+        let labels: Vec<String> = first.planners.iter().map(|p| p.spec.clone()).collect();
+        let mut sets = Vec::new();
+        for (s, (set, mut results)) in first.sets.iter().zip(self.results).enumerate() {
+            results.sort_by_key(|r| (r.planner, r.scenario));
+            let mut summaries = summarise(&labels, &results);
+            for (p, summary) in summaries.iter_mut().enumerate() {
+                let stats: Vec<&PlannerStats> = self
+                    .shards
+                    .iter()
+                    .flatten()
+                    .filter_map(|(_, sets)| sets.get(s).and_then(|planners| planners.get(p)))
+                    .collect();
+                (summary.fallbacks, summary.timing) = merge_stats(&stats);
+            }
+            sets.push(MergedSet { title: set.title.clone(), paper_case: set.paper_case.clone(), results, summaries });
+        }
+        let mut info = first;
+        info.index = 0;
+        info.count = 1;
+        Ok(Merged { info, labels, sets })
+    }
+}
+
+/// The `"shard"` object of a part.
+fn part_info(file: &str, document: &Value) -> Result<PartInfo, MergeError> {
+    let shard = document.get("shard").ok_or_else(|| MergeError::NotAPart {
+        file: file.to_owned(),
+        reason: "it has no \"shard\" object".to_owned(),
+    })?;
+    if let Some(found) = shard.get("format").and_then(Value::as_u64)
+        && found != u64::from(PART_FORMAT)
+    {
+        return Err(MergeError::Format { file: file.to_owned(), found: u32::try_from(found).unwrap_or(u32::MAX) });
+    }
+    serde_json::from_value(shard.clone())
+        .map_err(|e| MergeError::NotAPart { file: file.to_owned(), reason: format!("its \"shard\" object: {e}") })
+}
+
+/// Refuses a part unlike the first: mode, command, weights, scenario sets, split, in that order.
+fn check_alike((first_file, first): (&str, &PartInfo), (file, info): (&str, &PartInfo)) -> Result<(), MergeError> {
+    let pair = |f: &str, s: &str| (f.to_owned(), s.to_owned());
+    if info.mode != first.mode {
+        return Err(MergeError::Mode { first: pair(first_file, &first.mode), other: pair(file, &info.mode) });
+    }
+    let specs = |i: &PartInfo| i.planners.iter().map(|p| p.spec.clone()).collect::<Vec<_>>();
+    let titles = |i: &PartInfo| i.sets.iter().map(|s| s.title.clone()).collect::<Vec<_>>();
+    if info.command != first.command || specs(info) != specs(first) || titles(info) != titles(first) {
+        return Err(MergeError::Command { first: pair(first_file, &first.command), other: pair(file, &info.command) });
+    }
+    for (a, b) in first.planners.iter().zip(&info.planners) {
+        if a.weights_sha256 != b.weights_sha256 {
+            let hash = |p: &PartPlanner| p.weights_sha256.clone().unwrap_or_else(|| "(none)".to_owned());
+            return Err(MergeError::Weights {
+                planner: a.spec.clone(),
+                first: pair(first_file, &hash(a)),
+                other: pair(file, &hash(b)),
+            });
+        }
+    }
+    for (a, b) in first.sets.iter().zip(&info.sets) {
+        if (a.scenarios, &a.scenarios_sha256) != (b.scenarios, &b.scenarios_sha256) {
+            let what = |s: &PartSet| format!("{} scenarios, SHA-256 {}", s.scenarios, s.scenarios_sha256);
+            return Err(MergeError::Scenarios {
+                set: a.title.clone(),
+                first: pair(first_file, &what(a)),
+                other: pair(file, &what(b)),
+            });
+        }
+    }
+    if info.count != first.count {
+        return Err(MergeError::ShardCount {
+            first: (first_file.to_owned(), first.count),
+            other: (file.to_owned(), info.count),
+        });
+    }
+    Ok(())
 }
 
 /// The wall-clock fields of a summary's `decision_ns` (they differ between any two runs).

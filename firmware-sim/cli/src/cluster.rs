@@ -10,7 +10,7 @@ use clap::Args;
 use eddy_sim::array_job::{ArrayJob, KubernetesOptions, SlurmOptions, kubernetes_manifest, shell_quote, shell_words};
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::protocol::{table_ii_vs_paper, tables};
-use eddy_sim::shard::{PartInfo, PartPlanner, Shard, compare, file_sha256, merge as merge_parts};
+use eddy_sim::shard::{Merger, PartInfo, PartPlanner, Shard, compare, file_sha256};
 use eddy_sim::{Mode, TestCase, paper};
 
 type Failure = Box<dyn std::error::Error>;
@@ -54,11 +54,12 @@ fn read_json(path: &Path) -> Result<serde_json::Value, Failure> {
 
 /// Merges parts: prints the unsharded run's tables, writes its JSON, optionally compares.
 pub fn merge(args: &MergeArgs) -> Result<(), Failure> {
-    let mut parts = Vec::new();
+    // One part in memory at a time: a 100,000-scenario part set is gigabytes as JSON values.
+    let mut merger = Merger::default();
     for path in &args.parts {
-        parts.push((path.display().to_string(), read_json(path)?));
+        merger.add(&path.display().to_string(), &read_json(path)?)?;
     }
-    let merged = merge_parts(&parts)?;
+    let merged = merger.finish()?;
     let mut stdout = std::io::stdout().lock();
     let mode = merged.info.mode.as_str();
     for set in &merged.sets {
@@ -80,13 +81,14 @@ pub fn merge(args: &MergeArgs) -> Result<(), Failure> {
         writeln!(stdout, "{}", tables(&format!("{}, {mode} mode", set.title), &set.summaries))?;
     }
     let value = merged.to_json();
-    std::fs::write(&args.out, serde_json::to_string(&value)?).map_err(|e| format!("{}: {e}", args.out.display()))?;
     let episodes: usize = merged.sets.iter().map(|s| s.results.len()).sum();
-    eprintln!("merged {} parts ({episodes} episodes) into {}", parts.len(), args.out.display());
+    drop(merged);
+    std::fs::write(&args.out, serde_json::to_string(&value)?).map_err(|e| format!("{}: {e}", args.out.display()))?;
+    eprintln!("merged {} parts ({episodes} episodes) into {}", args.parts.len(), args.out.display());
     if let Some(full) = &args.expect {
-        // Through the JSON text, as a reader of the two files sees them.
-        let written = read_json(&args.out)?;
-        let values = compare(&written, &read_json(full)?)
+        // The document written (its floats' text reads back to the same bits: serde_json's
+        // shortest round-trip printing and float_roundtrip parsing).
+        let values = compare(&value, &read_json(full)?)
             .map_err(|e| format!("{} differs from {}: {e}", args.out.display(), full.display()))?;
         eprintln!(
             "{} equals {} bit for bit: {values} values (the wall-clock decision times excepted)",
