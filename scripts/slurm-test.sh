@@ -49,7 +49,7 @@ if ! command -v slurmctld >/dev/null || ! command -v slurmd >/dev/null || ! comm
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq slurmctld slurmd slurm-client munge >/dev/null
   [ -z "$added_policy" ] || $sudo rm -f /usr/sbin/policy-rc.d
 fi
-say "$(slurmctld -V), munge $(munged -V 2>&1 | awk '{print $2; exit}')"
+say "$(slurmctld -V), $(munged -V 2>&1 | awk '{print $1; exit}')"
 t_install=$(secs "$t0"); t1=$(now)
 
 # ---- build ----------------------------------------------------------------------------
