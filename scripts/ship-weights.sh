@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Ships trained weights (issue 13): ranks the validated snapshots of each learner's runs by
 # validation only (`eddy-train choose`: TC2 success of the shipped policy, then TC1, then out
-# of bounds; each run's mean of its last 5 snapshots competes too), copies the best to
+# of bounds; each run's mean of its last 5 snapshots competes too; then a second stage: the
+# best 20 validated again on independent validation files, seed 202, and ranked by success
+# pooled over both stages, `--confirm`), copies the best to
 # weights/iqn.eddy + iqn.json and weights/dqn.eddy + dqn.json, saves the rankings, every
 # run's evaluation and validation logs (gzip) and configuration, the learning curves (the
 # paper's Fig. 4, with the validation curves), then draws the paper's Fig. 1 and Fig. 5 with
@@ -10,6 +12,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 runs=${1:?usage: scripts/ship-weights.sh RUNS_DIR}
+confirm_seed=${CONFIRM_SEED:-202}
+val="$runs/validation"
+if [ ! -f "$val/val-tc2-seed$confirm_seed.json" ]; then
+  scripts/validation-sets.sh "$val" "$confirm_seed"
+fi
+confirm=(--confirm "$val/val-tc1-seed$confirm_seed.json" "$val/val-tc2-seed$confirm_seed.json" --confirm-top 20)
 cargo build --release -q -p eddy-trainer -p eddy-sim-cli
 train=target/release/eddy-train
 sim=target/release/eddy-sim
@@ -17,10 +25,10 @@ mkdir -p weights/runs docs
 validated() { for r in "$runs"/$1-*; do if [ -s "$r/validation.jsonl" ]; then echo "$r"; fi; done | sort; }
 iqn_runs=$(validated iqn)
 dqn_runs=$(validated dqn)
-"$train" choose $iqn_runs --average 5 --top 15 --json weights/runs/choose-iqn.json --out weights/iqn.eddy \
+"$train" choose $iqn_runs --average 5 --top 15 "${confirm[@]}" --json weights/runs/choose-iqn.json --out weights/iqn.eddy \
   | tee weights/runs/choose-iqn.md
 if [ -n "$dqn_runs" ]; then
-  "$train" choose $dqn_runs --average 5 --top 10 --json weights/runs/choose-dqn.json --out weights/dqn.eddy \
+  "$train" choose $dqn_runs --average 5 --top 10 "${confirm[@]}" --json weights/runs/choose-dqn.json --out weights/dqn.eddy \
     | tee weights/runs/choose-dqn.md
   gzip -9 -f weights/runs/choose-dqn.json
 else

@@ -10,6 +10,13 @@
 //! 2. the Test Case 1 validation success rate;
 //! 3. the out-of-bounds rate over both (lower first);
 //! 4. the later step, then the run name.
+//!
+//! Taking the maximum of many noisy candidates overrates the winner (its validation success
+//! is the largest of ~100 draws, each with a standard error of ~0.017). With `--confirm
+//! FILE...` the choice has a second stage ([`confirm`]): the best `--confirm-top N` candidates
+//! of the first ranking are validated again on independent validation files (another seed),
+//! and ranked by their success pooled over both stages' episodes, the same key; the shipped
+//! candidate is the best of that second ranking. Both stages read validation scenarios only.
 
 use std::cmp::Ordering;
 use std::path::{Path, PathBuf};
@@ -49,6 +56,10 @@ pub struct Candidate {
     pub sha256: String,
     /// Validation results, one per file.
     pub sets: Vec<ValidationSet>,
+    /// Second-stage validation results ([`confirm`]), one per confirmation file; empty
+    /// when the candidate was not confirmed.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub confirm: Vec<ValidationSet>,
 }
 
 impl Candidate {
@@ -58,18 +69,47 @@ impl Candidate {
         Some(set.adaptive.as_ref().unwrap_or(&set.greedy))
     }
 
+    /// The shipped policy's results on the confirmation set of `case`.
+    pub fn confirmed(&self, case: &str) -> Option<&EvalSummary> {
+        let set = self.confirm.iter().find(|s| s.test_case.as_deref() == Some(case))?;
+        Some(set.adaptive.as_ref().unwrap_or(&set.greedy))
+    }
+
+    /// (successes, out of bounds, episodes) of `case`, over both stages.
+    fn pooled(&self, case: &str) -> Option<(f64, f64, f64)> {
+        let first = self.policy(case)?;
+        let mut n = first.episodes as f64;
+        let mut success = first.success_rate * n;
+        let mut oob = first.out_of_bounds_rate * n;
+        if let Some(c) = self.confirmed(case) {
+            let m = c.episodes as f64;
+            success += c.success_rate * m;
+            oob += c.out_of_bounds_rate * m;
+            n += m;
+        }
+        Some((success, oob, n))
+    }
+
+    /// Success rate of `case` over both stages' episodes (the first stage's alone when the
+    /// candidate was not confirmed).
+    pub fn pooled_success(&self, case: &str) -> Option<f64> {
+        self.pooled(case).map(|(s, _, n)| s / n)
+    }
+
     fn success(&self, case: &str) -> f64 {
-        self.policy(case).map_or(-1.0, |p| p.success_rate)
+        self.pooled_success(case).unwrap_or(-1.0)
     }
 
     fn out_of_bounds(&self) -> f64 {
-        ["TC1", "TC2"].iter().filter_map(|c| self.policy(c)).map(|p| p.out_of_bounds_rate).sum()
+        ["TC1", "TC2"].iter().filter_map(|c| self.pooled(c)).map(|(_, o, n)| o / n).sum()
     }
 
     fn order(&self, other: &Candidate) -> Ordering {
-        other
-            .success("TC2")
-            .total_cmp(&self.success("TC2"))
+        // Confirmed candidates first (the second stage's ranking), then the rest.
+        self.confirm
+            .is_empty()
+            .cmp(&other.confirm.is_empty())
+            .then(other.success("TC2").total_cmp(&self.success("TC2")))
             .then(other.success("TC1").total_cmp(&self.success("TC1")))
             .then(self.out_of_bounds().total_cmp(&other.out_of_bounds()))
             .then(other.step.cmp(&self.step))
@@ -111,6 +151,7 @@ pub fn snapshots(dir: &Path) -> Result<Vec<Candidate>> {
             weights: dir.join(&r.snapshot),
             sha256: r.sha256,
             sets: r.sets,
+            confirm: Vec::new(),
         })
         .collect())
 }
@@ -229,6 +270,39 @@ pub fn rank(dirs: &[PathBuf], average: Option<usize>) -> Result<Vec<Candidate>> 
     Ok(all)
 }
 
+/// The second stage of the choice: validates the best `top` candidates of `ranked` (a
+/// [`rank`] result; candidates with the same weights, by SHA-256, count once and share the
+/// results) on the independent validation `files`, and ranks again, confirmed candidates
+/// first by their success pooled over both stages. `progress` hears each candidate.
+pub fn confirm(
+    mut ranked: Vec<Candidate>,
+    files: &[PathBuf],
+    top: usize,
+    mut progress: impl FnMut(usize, &Candidate),
+) -> Result<Vec<Candidate>> {
+    if files.is_empty() {
+        bail!("--confirm needs at least one validation file");
+    }
+    let first: std::collections::BTreeSet<&Path> =
+        ranked.iter().flat_map(|c| c.sets.iter().map(|s| s.file.as_path())).collect();
+    if let Some(f) = files.iter().find(|f| first.contains(f.as_path())) {
+        bail!("{}: a confirmation file must be independent of the first stage's validation files", f.display());
+    }
+    let mut done: std::collections::BTreeMap<String, Vec<ValidationSet>> = Default::default();
+    for c in ranked.iter_mut() {
+        if !done.contains_key(&c.sha256) {
+            if done.len() == top {
+                continue;
+            }
+            progress(done.len() + 1, c);
+            done.insert(c.sha256.clone(), validate_file(c.algo, &c.weights, files)?);
+        }
+        c.confirm = done.get(&c.sha256).cloned().unwrap_or_default();
+    }
+    ranked.sort_by(Candidate::order);
+    Ok(ranked)
+}
+
 fn cell(p: Option<&EvalSummary>) -> String {
     p.map_or("-".to_owned(), |p| format!("{:.3} +- {:.3}", p.success_rate, p.success_se))
 }
@@ -277,6 +351,40 @@ pub fn table(ranked: &[Candidate], top: usize) -> String {
     out
 }
 
+/// The second stage's ranking as a Markdown table: every confirmed candidate, best first.
+pub fn confirm_table(ranked: &[Candidate]) -> String {
+    let mut out = String::from(
+        "Second stage (--confirm): the first stage's best, validated again on independent files; \
+         ranked by success pooled over both stages (+- one standard error).\n\n\
+         | rank | run | candidate | TC2 first | TC2 confirm | TC2 pooled | TC1 first | TC1 confirm | TC1 pooled | out of bounds pooled (TC1 + TC2) |\n\
+         |---:|---|---|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    let rate = |p: Option<&EvalSummary>| p.map_or("-".to_owned(), |p| format!("{:.3}", p.success_rate));
+    let pooled = |c: &Candidate, case: &str| match c.pooled(case) {
+        Some((s, _, n)) => {
+            let p = s / n;
+            format!("{p:.3} +- {:.3}", (p * (1.0 - p) / n).sqrt())
+        }
+        None => "-".to_owned(),
+    };
+    for (i, c) in ranked.iter().take_while(|c| !c.confirm.is_empty()).enumerate() {
+        out.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.3} |\n",
+            i + 1,
+            c.run,
+            c.label,
+            rate(c.policy("TC2")),
+            rate(c.confirmed("TC2")),
+            pooled(c, "TC2"),
+            rate(c.policy("TC1")),
+            rate(c.confirmed("TC1")),
+            pooled(c, "TC1"),
+            c.out_of_bounds(),
+        ));
+    }
+    out
+}
+
 /// What `choose --out` writes next to the shipped `.eddy`.
 #[derive(Serialize)]
 pub struct ChosenMeta<'a> {
@@ -302,6 +410,12 @@ pub struct ChosenMeta<'a> {
 pub const RULE: &str = "validation only (scripts/validation-sets.sh): TC2 success of the shipped policy, then TC1 \
                         success, then out of bounds, then the later step";
 
+/// The selection rule with a second stage.
+pub const RULE_CONFIRMED: &str = "validation only (scripts/validation-sets.sh), two stages: the first stage's best \
+                                  candidates (TC2 success of the shipped policy, then TC1, then out of bounds) \
+                                  validated again on independent files (another seed), ranked by the same key over \
+                                  both stages' episodes pooled";
+
 /// Copies the chosen candidate's weights to `out` and writes `out` with `.json`.
 pub fn export(c: &Candidate, out: &Path) -> Result<String> {
     let bytes = std::fs::read(&c.weights).with_context(|| format!("cannot read {}", c.weights.display()))?;
@@ -316,7 +430,7 @@ pub fn export(c: &Candidate, out: &Path) -> Result<String> {
         bytes: bytes.len(),
         chosen: c,
         training_config: run_config(&c.dir)?,
-        rule: RULE,
+        rule: if c.confirm.is_empty() { RULE } else { RULE_CONFIRMED },
         exported_by: format!("eddy-trainer {}", env!("CARGO_PKG_VERSION")),
     };
     let json = serde_json::to_vec_pretty(&meta)?;

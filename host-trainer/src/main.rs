@@ -64,6 +64,15 @@ enum Command {
         /// Write every candidate's validation results as JSON.
         #[arg(long, value_name = "FILE")]
         json: Option<PathBuf>,
+        /// A second stage: validate the first ranking's best --confirm-top candidates again
+        /// on these independent validation files (another seed of scripts/validation-sets.sh)
+        /// and ship the best by success pooled over both stages (less of the winner's curse
+        /// of taking the maximum of many noisy candidates).
+        #[arg(long, value_name = "FILE", num_args = 1..)]
+        confirm: Vec<PathBuf>,
+        /// Candidates (distinct weights) the second stage validates.
+        #[arg(long, value_name = "N", default_value_t = 20)]
+        confirm_top: usize,
     },
     /// Validate a weight file on validation scenario files (as training's --validate does).
     Validate {
@@ -251,9 +260,19 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Train(args) => train(args),
-        Command::Choose { dirs, out, average, top, json } => {
-            let ranked = choose::rank(&dirs, average)?;
+        Command::Choose { dirs, out, average, top, json, confirm, confirm_top } => {
+            let mut ranked = choose::rank(&dirs, average)?;
             print!("{}", choose::table(&ranked, top));
+            if !confirm.is_empty() {
+                let files = confirm
+                    .iter()
+                    .map(|f| std::fs::canonicalize(f).with_context(|| format!("{}: cannot open", f.display())))
+                    .collect::<Result<Vec<_>>>()?;
+                ranked = choose::confirm(ranked, &files, confirm_top, |i, c| {
+                    eprintln!("confirming {i}/{confirm_top}: {} {}", c.run, c.label)
+                })?;
+                print!("\n{}", choose::confirm_table(&ranked));
+            }
             let Some(best) = ranked.first() else { bail!("no candidates") };
             if let Some(path) = json {
                 std::fs::write(&path, serde_json::to_vec_pretty(&ranked)?)

@@ -398,11 +398,16 @@ fn sweep_runs_seeds_in_parallel_and_curves_plots_them() {
 
 /// A small validation file drawn like the test (fresh numpy stream, Test Case 2).
 fn validation_file(dir: &Path) -> PathBuf {
+    validation_file_at(dir, 7, 12)
+}
+
+fn validation_file_at(dir: &Path, seed: u64, count: usize) -> PathBuf {
     std::fs::create_dir_all(dir).unwrap();
-    let path = dir.join("val-tc2.json");
+    let path = dir.join(format!("val-tc2-seed{seed}.json"));
     let set = eddy_sim::ScenarioSet {
         description: Some("test validation set".into()),
-        scenarios: eddy_sim::test_case_scenarios(eddy_sim::TestCase::Tc2, eddy_sim::Stream::Fresh, 7, 12).unwrap(),
+        scenarios: eddy_sim::test_case_scenarios(eddy_sim::TestCase::Tc2, eddy_sim::Stream::Fresh, seed, count)
+            .unwrap(),
     };
     eddy_sim::scenario_file::write_scenario_list(&path, &set).unwrap();
     path
@@ -474,6 +479,45 @@ fn validation_writes_snapshots_survives_resume_and_chooses() {
         let sha = choose::export(&ranked[0], &out).unwrap();
         assert_eq!(sha, ranked[0].sha256);
         assert!(out.with_extension("json").exists());
+
+        // The second stage: the first ranking's best 2 (distinct weights) validated again on
+        // an independent file, ranked first by their success pooled over both stages.
+        let second = validation_file_at(&root, 8, 9);
+        assert!(choose::confirm(ranked.clone(), std::slice::from_ref(&file), 2, |_, _| ()).is_err(), "same file");
+        assert!(choose::confirm(ranked.clone(), &[], 2, |_, _| ()).is_err());
+        let mut heard = 0;
+        let confirmed = choose::confirm(ranked.clone(), std::slice::from_ref(&second), 2, |_, _| heard += 1).unwrap();
+        let top2: std::collections::BTreeSet<_> = {
+            let mut shas = Vec::new();
+            for c in &ranked {
+                if !shas.contains(&c.sha256) {
+                    shas.push(c.sha256.clone());
+                }
+            }
+            shas.into_iter().take(2).collect()
+        };
+        assert_eq!(heard, top2.len());
+        assert_eq!(confirmed.len(), ranked.len());
+        let n_confirmed = confirmed.iter().filter(|c| !c.confirm.is_empty()).count();
+        assert!(confirmed.iter().take(n_confirmed).all(|c| top2.contains(&c.sha256) && !c.confirm.is_empty()));
+        assert!(confirmed.iter().skip(n_confirmed).all(|c| c.confirm.is_empty()));
+        for c in &confirmed[..n_confirmed] {
+            let (a, b) = (c.policy("TC2").unwrap(), c.confirmed("TC2").unwrap());
+            assert_eq!(b.episodes, 9);
+            // the second stage's figures are the file's own validation
+            let again = choose::validate_file(algo, &c.weights, std::slice::from_ref(&second)).unwrap();
+            let again = again[0].adaptive.as_ref().unwrap_or(&again[0].greedy);
+            assert_eq!(again.success_rate.to_bits(), b.success_rate.to_bits());
+            let want = (a.success_rate * a.episodes as f64 + b.success_rate * 9.0) / (a.episodes as f64 + 9.0);
+            assert!((c.pooled_success("TC2").unwrap() - want).abs() < 1e-12);
+        }
+        let pooled = |c: &choose::Candidate| c.pooled_success("TC2").unwrap();
+        assert!(confirmed[..n_confirmed].windows(2).all(|w| pooled(&w[0]) >= pooled(&w[1])));
+        assert!(choose::confirm_table(&confirmed).lines().count() >= 4 + n_confirmed);
+        choose::export(&confirmed[0], &out).unwrap();
+        let meta: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.with_extension("json")).unwrap()).unwrap();
+        assert_eq!(meta["rule"], choose::RULE_CONFIRMED);
     }
     std::fs::remove_dir_all(&root).ok();
 }
