@@ -35,7 +35,24 @@
 static void ticks_start(void) { SYST_RVR = 0x00FFFFFFu; SYST_CVR = 0; SYST_CSR = 5u; }
 static uint32_t ticks_now(void) { return SYST_CVR; }
 static uint32_t instructions_since(uint32_t start) { return ((start - ticks_now()) & 0x00FFFFFFu) * 40u; }
+/* Stack use: paint STACK_PROBE bytes below the stack pointer, call, find the lowest word
+   that changed. */
+#define STACK_PROBE (40u * 1024u)
+#define STACK_PAINT 0x5AC4A5E5u
+__attribute__((noinline)) static uintptr_t stack_paint(void) {
+    uintptr_t sp;
+    __asm__ volatile("mov %0, sp" : "=r"(sp));
+    for (volatile uint32_t *p = (uint32_t *)(sp - STACK_PROBE); p < (uint32_t *)(sp - 64); p++) *p = STACK_PAINT;
+    return sp;
+}
+static uint32_t stack_used(uintptr_t sp) {
+    volatile uint32_t *p = (uint32_t *)(sp - STACK_PROBE);
+    while (p < (uint32_t *)sp && *p == STACK_PAINT) p++;
+    return (uint32_t)(sp - (uintptr_t)p);
+}
 #else
+static uintptr_t stack_paint(void) { return 0; }
+static uint32_t stack_used(uintptr_t sp) { (void)sp; return 0; }
 static void ticks_start(void) {}
 static uint32_t ticks_now(void) { return 0; }
 static uint32_t instructions_since(uint32_t start) { (void)start; return 0; }
@@ -126,7 +143,7 @@ static int replay(const char *weights_path, const char *cases_path, const char *
     cursor = cases; cursor_end = cases + clen;
     CHECK_EQ("cases magic", get_u32(), 0x53434445u /* "EDCS" */);
     uint32_t groups = get_u32();
-    uint32_t decisions = 0, max_instructions = 0;
+    uint32_t decisions = 0, max_instructions = 0, max_stack_decide = 0, max_stack_configure = 0;
     ticks_start();
     for (uint32_t g = 0; g < groups; g++) {
         eddy_iqn_config config;
@@ -140,14 +157,20 @@ static int replay(const char *weights_path, const char *cases_path, const char *
         config.seed = get_u64();
         for (int k = 0; k < EDDY_K; k++) config.custom_taus[k] = get_f32();
         uint32_t n = get_u32();
+        uintptr_t sp = stack_paint();
         put_u32((uint32_t)eddy_iqn_configure(&state, &config));
+        uint32_t used = stack_used(sp);
+        if (used > max_stack_configure) max_stack_configure = used;
         for (uint32_t i = 0; i < n; i++) {
             float obs[EDDY_N_OBS];
             for (int k = 0; k < EDDY_N_OBS; k++) obs[k] = get_f32();
             eddy_decision d;
+            uintptr_t sp = stack_paint();
             uint32_t t0 = ticks_now();
             eddy_status ds = eddy_iqn_decide(&state, obs, &d);
             uint32_t instructions = instructions_since(t0);
+            uint32_t used = stack_used(sp);
+            if (used > max_stack_decide) max_stack_decide = used;
             if (instructions > max_instructions) max_instructions = instructions;
             float quantiles[EDDY_K * EDDY_N_ACTIONS], taus[EDDY_K];
             eddy_status qs = eddy_iqn_last_quantiles(&state, quantiles, taus);
@@ -167,8 +190,10 @@ static int replay(const char *weights_path, const char *cases_path, const char *
         }
     }
     fclose(out);
-    printf("replayed %lu decisions in %lu groups; max instructions per decide %lu\n", (unsigned long)decisions,
-           (unsigned long)groups, (unsigned long)max_instructions);
+    printf("replayed %lu decisions in %lu groups; max instructions per decide %lu; max stack: decide %lu B, "
+           "configure %lu B\n",
+           (unsigned long)decisions, (unsigned long)groups, (unsigned long)max_instructions,
+           (unsigned long)max_stack_decide, (unsigned long)max_stack_configure);
     return finish();
 }
 
