@@ -793,7 +793,7 @@ pub unsafe extern "C" fn eddy_iqn_last_quantiles(
 // ---- the staticlib's panic handler (no_std targets) -----------------------------------
 
 /// Unreachable (see the crate docs, "Panics"): a trap the firmware's fault handler sees.
-#[cfg(all(target_os = "none", feature = "panic-handler"))]
+#[cfg(all(target_os = "none", feature = "panic-handler", not(feature = "nopanic-proof")))]
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
     loop {
@@ -804,6 +804,17 @@ fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
             core::arch::asm!("udf #0xEC", options(nomem, nostack))
         };
     }
+}
+
+/// The link-time proof's handler (`core/nopanic`): a live reference to an undefined symbol.
+#[cfg(all(target_os = "none", feature = "nopanic-proof"))]
+#[panic_handler]
+fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
+    unsafe extern "C" {
+        /// Defined nowhere: a live reference to it is a link error.
+        safe fn eddy_core_must_not_panic() -> !;
+    }
+    eddy_core_must_not_panic()
 }
 
 #[cfg(test)]
@@ -841,6 +852,7 @@ mod tests {
             EDDY_ERR_NON_FINITE_OUTPUT,
             EDDY_ERR_FALLBACK_OTHER,
         ];
+        // SAFETY: eddy_status_str returns a static NUL-terminated string for every status.
         let text = |s| unsafe { core::ffi::CStr::from_ptr(eddy_status_str(s)) };
         let unknown = text(-1);
         let mut seen = std::vec::Vec::new();

@@ -25,8 +25,8 @@ use std::sync::OnceLock;
 use eddy_capi::*;
 use eddy_core::weights::{DecodeError, NetworkWeights, decode_into, encode_into};
 use eddy_core::{
-    Decision, Fallback, GRID_TAUS, IqnPlanner, IqnWeights, K, N_ACTIONS, N_OBS, Observation, PAPER_TAUS, Planner, Risk,
-    TauSource, Xoshiro128pp,
+    Decision, Fallback, IqnPlanner, IqnWeights, K, N_ACTIONS, N_OBS, Observation, Planner, Risk, TauSource,
+    Xoshiro128pp,
 };
 use serde_json::Value;
 

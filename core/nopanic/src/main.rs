@@ -1,8 +1,10 @@
-//! # The no-panic proof of eddy-core (and of eddy-link's receive path)
+//! # The no-panic proof of eddy-core (and of eddy-link's receive path and eddy-capi's C ABI)
 //!
-//! A thumbv7em-none-eabihf binary that calls every decision and decoding entry point on
+//! A thumbv7em-none-eabihf binary that calls every decision and decoding entry point, and
+//! every function of the C library (`capi/`, [`c_api`]), on
 //! inputs the optimiser cannot see ([`black_box`]), built with the firmware's release
-//! profile. Its panic handler calls [`eddy_core_must_not_panic`], which no object defines,
+//! profile. Its panic handler (eddy-capi's, feature `nopanic-proof`) calls
+//! `eddy_core_must_not_panic`, which no object defines,
 //! and the link drops every section that the entry point cannot reach (`--gc-sections`).
 //! So if any call to the panic machinery (an index out of bounds, an `unwrap`, an overflow
 //! check, a division by zero, ...) survives optimisation anywhere below these calls, the
@@ -29,15 +31,9 @@ use eddy_core::{
 use eddy_link::{DecisionReport, MAX_FRAME, MAX_PAYLOAD};
 use eddy_link::{Message, Parser, SeqCheck, parse_body};
 
-unsafe extern "C" {
-    /// Defined nowhere: a live reference to it is a link error.
-    safe fn eddy_core_must_not_panic() -> !;
-}
-
-#[panic_handler]
-fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
-    eddy_core_must_not_panic()
-}
+// The panic handler is eddy-capi's, built with its feature `nopanic-proof`: it calls
+// `eddy_core_must_not_panic`, which no object defines (Cargo.toml says why it lives there).
+use eddy_capi as _;
 
 /// Input bytes: opaque to the optimiser, so every length and value is possible.
 static INPUT: [u8; 512] = [0; 512];
@@ -115,6 +111,37 @@ fn planners() {
     black_box(adaptive_phi(&obs));
 }
 
+/// Every function of the C library (`eddy-capi`), on pointers and lengths the optimiser
+/// cannot see (NULL or not, any alignment, any configuration).
+fn c_api() {
+    use core::mem::MaybeUninit;
+    use eddy_capi::*;
+    let mut state = MaybeUninit::<eddy_iqn_state>::uninit();
+    let state = black_box(state.as_mut_ptr());
+    let input = bytes();
+    let mut info = MaybeUninit::<eddy_load_info>::uninit();
+    let mut config = eddy_iqn_config_paper();
+    config.risk.mode = black_box(config.risk.mode);
+    config.risk.param = black_box(config.risk.param);
+    config.taus = black_box(config.taus);
+    config.custom_taus = black_box(config.custom_taus);
+    let obs: [f32; N_OBS] = black_box([0.0; N_OBS]);
+    let mut out = MaybeUninit::<eddy_decision>::uninit();
+    let mut quantiles = [0.0f32; K * eddy_core::N_ACTIONS];
+    let mut taus = [0.0f32; K];
+    // SAFETY: never run (the image is only linked); the pointers are valid for their sizes.
+    unsafe {
+        black_box(eddy_iqn_init(state));
+        black_box(eddy_iqn_load(state, black_box(input.as_ptr()), input.len(), black_box(info.as_mut_ptr())));
+        black_box(eddy_iqn_configure(state, black_box(&config)));
+        black_box(eddy_iqn_decide(state, black_box(obs.as_ptr()), black_box(out.as_mut_ptr())));
+        black_box(eddy_iqn_last_quantiles(state, black_box(quantiles.as_mut_ptr()), black_box(taus.as_mut_ptr())));
+    }
+    black_box(eddy_status_str(black_box(3)));
+    black_box((eddy_abi_version(), eddy_iqn_state_size(), eddy_iqn_state_align()));
+    black_box((&out, &info, &quantiles, &taus));
+}
+
 /// eddy-link, the firmware's receive and send path: the streaming parser, message decoding,
 /// sequence check, and encoding a reply.
 fn link() {
@@ -156,6 +183,7 @@ fn canary() {
 pub extern "C" fn _start() -> ! {
     weights();
     planners();
+    c_api();
     link();
     #[cfg(feature = "canary")]
     canary();
