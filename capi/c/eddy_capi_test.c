@@ -132,7 +132,10 @@ static int replay(const char *weights_path, const char *cases_path, const char *
     CHECK_EQ("state alignment", _Alignof(eddy_iqn_state), eddy_iqn_state_align());
     CHECK_EQ("init", eddy_iqn_init(&state), EDDY_OK);
     eddy_load_info info;
+    ticks_start();
+    uint32_t t_load = ticks_now();
     eddy_status s = eddy_iqn_load(&state, weights, wlen, &info);
+    uint32_t load_instructions = instructions_since(t_load);
     CHECK_EQ("load", s, EDDY_OK);
     if (s != EDDY_OK) { printf("load: %s\n", eddy_status_str(s)); return finish() | 1; }
     CHECK_EQ("file CRC-32 (this program's own CRC)", info.file_crc32, crc32(weights, wlen));
@@ -144,7 +147,7 @@ static int replay(const char *weights_path, const char *cases_path, const char *
     CHECK_EQ("cases magic", get_u32(), 0x53434445u /* "EDCS" */);
     uint32_t groups = get_u32();
     uint32_t decisions = 0, max_instructions = 0, max_stack_decide = 0, max_stack_configure = 0;
-    ticks_start();
+    uint32_t max_configure = 0;
     for (uint32_t g = 0; g < groups; g++) {
         eddy_iqn_config config;
         config.risk.measure = get_u32();
@@ -158,7 +161,10 @@ static int replay(const char *weights_path, const char *cases_path, const char *
         for (int k = 0; k < EDDY_K; k++) config.custom_taus[k] = get_f32();
         uint32_t n = get_u32();
         uintptr_t sp = stack_paint();
+        uint32_t t_configure = ticks_now();
         put_u32((uint32_t)eddy_iqn_configure(&state, &config));
+        uint32_t configure_instructions = instructions_since(t_configure);
+        if (configure_instructions > max_configure) max_configure = configure_instructions;
         uint32_t used = stack_used(sp);
         if (used > max_stack_configure) max_stack_configure = used;
         for (uint32_t i = 0; i < n; i++) {
@@ -190,10 +196,11 @@ static int replay(const char *weights_path, const char *cases_path, const char *
         }
     }
     fclose(out);
-    printf("replayed %lu decisions in %lu groups; max instructions per decide %lu; max stack: decide %lu B, "
-           "configure %lu B\n",
+    printf("replayed %lu decisions in %lu groups; max instructions per decide %lu, per configure %lu, load %lu; "
+           "max stack: decide %lu B, configure %lu B\n",
            (unsigned long)decisions, (unsigned long)groups, (unsigned long)max_instructions,
-           (unsigned long)max_stack_decide, (unsigned long)max_stack_configure);
+           (unsigned long)max_configure, (unsigned long)load_instructions, (unsigned long)max_stack_decide,
+           (unsigned long)max_stack_configure);
     return finish();
 }
 

@@ -453,8 +453,8 @@ pub unsafe extern "C" fn eddy_iqn_init(state: *mut eddy_iqn_state) -> eddy_statu
 /// `EDDY_ERR_NOT_INITIALISED`, or one `EDDY_ERR_*` weight-file refusal (10-19). If `info`
 /// is not NULL it receives the file's identity or the refusal's details.
 ///
-/// Time: the CRC-32 and one pass over the 35,785 values (about 1 M instructions on a
-/// Cortex-M4: a start-up cost, not a per-decision one).
+/// Time: the CRC-32 and two passes over the 35,785 values (2.5 M instructions on a
+/// Cortex-M4, measured in QEMU: a start-up cost, not a per-decision one).
 ///
 /// # Safety
 /// `state` is NULL or an `eddy_iqn_state`; `file` is NULL or points to `len` readable
@@ -590,8 +590,9 @@ fn config_status(error: ConfigError) -> eddy_status {
 /// With fixed taus (paper, grid, custom) it computes the cosine embedding of those taus at
 /// phi = 1 (adaptive) or at the fixed phi into the state, and eddy-core checks it against
 /// the weights: decisions at that phi then skip 43 % of their work, with the same bits.
-/// Time: about 2 M instructions on a Cortex-M4 (two embedding passes and a finiteness
-/// pass over the weights); call it at start-up or on a mode change, not per decision.
+/// Time: up to 3.7 M instructions on a Cortex-M4 (measured in QEMU: two embedding passes
+/// and finiteness passes over the weights); call it at start-up or on a mode change, not
+/// per decision. Stack: about 8 KB (`eddy_iqn_decide`: about 11 KB).
 ///
 /// Returns `EDDY_OK`, `EDDY_ERR_NULL_POINTER`, `EDDY_ERR_MISALIGNED`,
 /// `EDDY_ERR_NOT_INITIALISED`, `EDDY_ERR_NO_WEIGHTS`, or one `EDDY_ERR_*` configuration
