@@ -865,8 +865,44 @@ mod tests {
         }
     }
 
+    /// Configure gives fixed taus the embedding table (the fast path), and random taus none:
+    /// a table eddy-core refused would fall back to the plain planner silently.
     #[test]
-    fn the_state_size_is_tight_on_this_target() {
-        std::eprintln!("size_of::<State>() = {} on this target", size_of::<State>());
+    fn fixed_taus_get_the_embedding_table() {
+        use eddy_core::weights::encode_into;
+        let mut file = std::vec![0u8; IqnWeights::ENCODED_LEN_MAX];
+        let mut weights = std::boxed::Box::new(IqnWeights::zeroed());
+        weights.output_layer.bias[3] = 0.5;
+        let n = encode_into(weights.as_ref(), &mut file).unwrap();
+        // SAFETY: zeroed bytes are a valid (uninitialised) eddy_iqn_state.
+        let mut state: std::boxed::Box<eddy_iqn_state> = unsafe { std::boxed::Box::new_zeroed().assume_init() };
+        let p: *mut eddy_iqn_state = state.as_mut();
+        // SAFETY: `p` points to a whole state; `file` to `n` bytes.
+        unsafe {
+            assert_eq!(eddy_iqn_init(p), EDDY_OK);
+            assert_eq!(eddy_iqn_load(p, file.as_ptr(), n, core::ptr::null_mut()), EDDY_OK);
+        }
+        let mut has_table = |taus: eddy_tau_source, mode: eddy_risk_mode| {
+            let mut config = eddy_iqn_config_paper();
+            config.taus = taus;
+            config.risk.mode = mode;
+            config.risk.param = 0.5;
+            config.custom_taus = GRID_TAUS;
+            // SAFETY: as above; the planner is read through the checked state.
+            unsafe {
+                assert_eq!(eddy_iqn_configure(p, &config), EDDY_OK);
+                planner(checked(p).unwrap()).unwrap().embedding().is_some()
+            }
+        };
+        for taus in [EDDY_TAUS_PAPER, EDDY_TAUS_GRID, EDDY_TAUS_CUSTOM] {
+            assert!(has_table(taus, EDDY_RISK_ADAPTIVE), "taus {taus}, adaptive");
+            assert!(has_table(taus, EDDY_RISK_FIXED), "taus {taus}, fixed phi");
+        }
+        assert!(!has_table(EDDY_TAUS_RANDOM, EDDY_RISK_ADAPTIVE));
+        let mut out = NOT_READY;
+        let obs = [0.0f32; N_OBS];
+        // SAFETY: as above.
+        assert_eq!(unsafe { eddy_iqn_decide(p, obs.as_ptr(), &mut out) }, EDDY_OK);
+        assert_eq!(out.action, 3, "the one positive bias wins");
     }
 }

@@ -321,7 +321,8 @@ fn expected_status(decision: &Decision) -> (i32, u32) {
 fn replay(target: Target, weights_file: &Path, weights: &IqnWeights, name: &str) -> u32 {
     let groups = groups();
     let dir = work_dir();
-    let cases = dir.join(format!("cases-{name}.bin"));
+    // One file per target and network: the tests run in parallel threads.
+    let cases = dir.join(format!("cases-{name}-{target:?}.bin"));
     let out = dir.join(format!("out-{name}-{target:?}.bin"));
     write_cases(&groups, &cases);
     let _ = std::fs::remove_file(&out);
@@ -365,13 +366,14 @@ fn replay(target: Target, weights_file: &Path, weights: &IqnWeights, name: &str)
     max_instructions
 }
 
-/// The authors' IQN, encoded here into a `.eddy` file the C program loads.
-fn authors_weights() -> (PathBuf, Box<IqnWeights>) {
+/// The authors' IQN, encoded here into a `.eddy` file the C program loads (one file per
+/// target: the tests run in parallel threads).
+fn authors_weights(target: Target) -> (PathBuf, Box<IqnWeights>) {
     let weights = reference::authors_iqn();
     let mut buf = vec![0u8; IqnWeights::ENCODED_LEN_MAX];
     let n = encode_into(weights.as_ref(), &mut buf).expect("encode");
     buf.truncate(n);
-    let path = work_dir().join("authors-iqn.eddy");
+    let path = work_dir().join(format!("authors-iqn-{target:?}.eddy"));
     std::fs::write(&path, &buf).expect("write authors-iqn.eddy");
     (path, weights)
 }
@@ -387,7 +389,7 @@ fn our_weights() -> (PathBuf, Box<IqnWeights>) {
 
 #[test]
 fn golden_replay_on_the_host_is_bit_identical() {
-    let (path, weights) = authors_weights();
+    let (path, weights) = authors_weights(Target::Host);
     replay(Target::Host, &path, &weights, "authors");
     let (path, weights) = our_weights();
     replay(Target::Host, &path, &weights, "ours");
@@ -395,7 +397,7 @@ fn golden_replay_on_the_host_is_bit_identical() {
 
 #[test]
 fn golden_replay_on_the_cortex_m4_in_qemu_is_bit_identical() {
-    let (path, weights) = authors_weights();
+    let (path, weights) = authors_weights(Target::M4);
     let authors = replay(Target::M4, &path, &weights, "authors");
     let (path, weights) = our_weights();
     let ours = replay(Target::M4, &path, &weights, "ours");
