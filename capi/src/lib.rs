@@ -882,7 +882,7 @@ mod tests {
             assert_eq!(eddy_iqn_init(p), EDDY_OK);
             assert_eq!(eddy_iqn_load(p, file.as_ptr(), n, core::ptr::null_mut()), EDDY_OK);
         }
-        let mut has_table = |taus: eddy_tau_source, mode: eddy_risk_mode| {
+        let has_table = |taus: eddy_tau_source, mode: eddy_risk_mode| {
             let mut config = eddy_iqn_config_paper();
             config.taus = taus;
             config.risk.mode = mode;
