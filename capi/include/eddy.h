@@ -598,8 +598,9 @@ eddy_status eddy_iqn_decide(struct eddy_iqn_state *state, const float *observati
 /**
  * The last decision's quantile values and fractions, for logging or analysis:
  * `quantiles` row-major as `[EDDY_K][EDDY_N_ACTIONS]` (`quantiles[9 * j + a]` = the value
- * of action a at fraction j) and `taus[j]` the fraction j before the risk scaling. All zero after a fallback or before the first decision. Either pointer may be
- * NULL to skip it.
+ * of action a at fraction j) and `taus[j]` the fraction j before the risk scaling. The
+ * quantiles are all zero after a fallback (the taus are then those drawn for it) and,
+ * like the taus, before the first decision. Either pointer may be NULL to skip it.
  *
  * Returns `EDDY_OK`, or the status `eddy_iqn_decide` would give for an unusable state.
  *
