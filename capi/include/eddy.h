@@ -18,7 +18,9 @@
  *     eddy_status s = eddy_iqn_decide(&state, obs, &d);   // d.action is always usable
  *
  * Link: libeddy_capi.a built for your target (thumbv7em-none-eabihf for a Cortex-M4F/M7
- * with hard float; on a host also -lpthread -ldl -lm). No other dependency.
+ * with hard float: no other dependency; link with --gc-sections). On a Linux host the
+ * library contains Rust's std: add what `rustc --print native-static-libs` lists
+ * (-lgcc_s -lutil -lrt -lpthread -lm -ldl -lc; with gcc and glibc, -lpthread -ldl -lm do).
  */
 
 
