@@ -9,7 +9,7 @@
 #   - pymavlink (pip): the MAVLink peer of firmware-sim/cli/tests/mavlink_board.rs (the
 #     firmware's MAVLink mode against an independent implementation);
 #   - gcc-arm-none-eabi, libnewlib-arm-none-eabi (Debian packages, apt-get, without their
-#     recommended C++ libraries) and the host's gcc: the C programs of the C library
+#     recommended C++ libraries) and the host's gcc and g++: the C programs of the C library
 #     (capi/tests/c_programs.rs: host, and the Cortex-M4 in QEMU).
 # Then: cargo test --workspace --release, and the feature-gated test of eddy-core's quantised
 # path (cargo test --release -p eddy-core --features quant --test quant).
@@ -38,14 +38,14 @@ if ! command -v qemu-system-arm >/dev/null 2>&1; then
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq qemu-system-arm >/dev/null
 fi
 qemu-system-arm --version | head -n 1 >&2
-if ! command -v arm-none-eabi-gcc >/dev/null 2>&1 || ! command -v gcc >/dev/null 2>&1 \
+if ! command -v arm-none-eabi-gcc >/dev/null 2>&1 || ! command -v gcc >/dev/null 2>&1 || ! command -v g++ >/dev/null 2>&1 \
   || [ ! -f "$(arm-none-eabi-gcc -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -print-file-name=librdimon.a 2>/dev/null)" ]; then
-  say "installing gcc, gcc-arm-none-eabi, libnewlib-arm-none-eabi (Debian packages): the C library's C tests"
+  say "installing gcc, g++, gcc-arm-none-eabi, libnewlib-arm-none-eabi (Debian packages): the C library's C tests"
   sudo=""
   [ "$(id -u)" -eq 0 ] || sudo="sudo"
   $sudo apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends \
-    gcc libc6-dev gcc-arm-none-eabi binutils-arm-none-eabi libnewlib-arm-none-eabi >/dev/null
+    gcc g++ libc6-dev gcc-arm-none-eabi binutils-arm-none-eabi libnewlib-arm-none-eabi >/dev/null
 fi
 arm-none-eabi-gcc --version | head -n 1 >&2
 if ! python3 -c "import pymavlink" >/dev/null 2>&1; then

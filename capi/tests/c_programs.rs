@@ -502,6 +502,38 @@ fn bad_inputs_from_c_on_the_cortex_m4_give_the_documented_codes() {
     bad_inputs(Target::M4);
 }
 
+// ---- the header ----------------------------------------------------------------------
+
+/// `eddy.h` compiles as strict C99 and C++11 on the host (gcc, g++) and as C99 for the
+/// Cortex-M4 (arm-none-eabi-gcc), warnings as errors; a C++ translation unit sees the same
+/// layout (`static_assert`s on the sizes the library reports).
+#[test]
+fn the_header_compiles_as_c99_and_cxx11() {
+    let dir = work_dir();
+    let probe = "#include \"eddy.h\"\n\
+        typedef char state_size_ok[sizeof(eddy_iqn_state) == EDDY_IQN_STATE_SIZE ? 1 : -1];\n\
+        typedef char config_ok[sizeof(eddy_iqn_config) == 4 * 6 + 8 + 8 + 4 * EDDY_K ? 1 : -1];\n\
+        int probe(void);\n\
+        int probe(void) { eddy_iqn_config c = eddy_iqn_config_paper(); state_size_ok a; config_ok b; \
+        (void)a; (void)b; return (int)c.taus + EDDY_OK; }\n";
+    for (ext, compiler, default, flags) in [
+        ("c", "EDDY_CC", "gcc", &["-std=c99"][..]),
+        ("cpp", "EDDY_CXX", "g++", &["-std=c++11"][..]),
+        ("c", "EDDY_ARM_CC", "arm-none-eabi-gcc", &["-std=c99", "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard"][..]),
+    ] {
+        let source = dir.join(format!("header-probe-{default}.{ext}"));
+        std::fs::write(&source, probe).expect("write the probe");
+        run(
+            Command::new(tool(compiler, default))
+                .args(flags)
+                .args(["-pedantic", "-Wall", "-Wextra", "-Werror", "-fsyntax-only", "-I"])
+                .arg(manifest_dir().join("include"))
+                .arg(&source),
+            &format!("{default}: eddy.h as {ext}"),
+        );
+    }
+}
+
 // ---- sizes ---------------------------------------------------------------------------
 
 /// `arm-none-eabi-size`'s text, data, bss of an ELF.
