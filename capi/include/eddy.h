@@ -89,6 +89,17 @@
 #define EDDY_IQN_FILE_LEN_MAX 143362
 
 /**
+ * Bytes of an `eddy_iqn_weights`: the IQN's parameters in the planner's layout.
+ */
+#define EDDY_IQN_WEIGHTS_SIZE 143152
+
+/**
+ * Bytes of an `eddy_iqn_flash_state` (27.6 KiB): the embedding table and the planner,
+ * for weights kept in place (flash). Alignment: `EDDY_IQN_STATE_ALIGN`.
+ */
+#define EDDY_IQN_FLASH_STATE_SIZE 28256
+
+/**
  * The weight-file format version this library reads.
  */
 #define EDDY_FORMAT_VERSION 1
@@ -275,6 +286,29 @@ typedef struct eddy_decision {
    */
   float q_values[EDDY_N_ACTIONS];
 } eddy_decision;
+
+/**
+ * The IQN's weights in the planner's own layout (not the file's: transposed layers,
+ * 16-byte aligned tiles), for weights that stay where they are (flash, or any memory that
+ * outlives the planner and does not change): `eddy_iqn_weights_decode` writes one from a
+ * weight file (on a host, to generate a C source for flash: `capi/c/eddy_image.c`), and
+ * `eddy_iqn_flash_init` checks one in place. The layout is the library's; an image from
+ * another build (or any damage) fails the in-place check's CRC-32.
+ */
+typedef struct EDDY_ALIGNED(16) eddy_iqn_weights {
+  uint8_t _opaque[EDDY_IQN_WEIGHTS_SIZE];
+} eddy_iqn_weights;
+
+/**
+ * The planner's state for weights kept in place: as `eddy_iqn_state` without the weights
+ * (the embedding table, the planner, the last decision), 27.6 KiB instead of 167 KiB of
+ * RAM. Caller-owned and opaque like `eddy_iqn_state`, with the same rules (one thread at a
+ * time; not copied or moved once configured). Lifecycle: `eddy_iqn_flash_init` (which
+ * checks the weights) -> `eddy_iqn_flash_configure` -> `eddy_iqn_flash_decide`.
+ */
+typedef struct EDDY_ALIGNED(16) eddy_iqn_flash_state {
+  uint8_t _opaque[EDDY_IQN_FLASH_STATE_SIZE];
+} eddy_iqn_flash_state;
 
 /**
  * Success; for `eddy_iqn_decide`: the planner chose the action itself.
@@ -612,6 +646,82 @@ eddy_status eddy_iqn_decide(struct eddy_iqn_state *state, const float *observati
  * floats.
  */
 eddy_status eddy_iqn_last_quantiles(struct eddy_iqn_state *state, float *quantiles, float *taus);
+
+/**
+ * Decodes an IQN weight file into `out`, the planner's layout, with every check of
+ * `eddy_iqn_load`; on a refusal `out` is untouched. For tools that turn a `.eddy` file into
+ * a flash image (`capi/c/eddy_image.c` writes it out as a C source), or for weights a
+ * firmware decodes once into memory that then stays put.
+ *
+ * Returns `EDDY_OK`, `EDDY_ERR_NULL_POINTER`, `EDDY_ERR_MISALIGNED` (`out` not aligned to
+ * `EDDY_IQN_STATE_ALIGN`) or a weight-file refusal (10-19), with details in `info` if it is
+ * not NULL.
+ *
+ * # Safety
+ * `out` is NULL or points to a writable `eddy_iqn_weights`; `file` is NULL or points to
+ * `len` readable bytes; `info` is NULL or points to a writable `eddy_load_info`.
+ */
+eddy_status eddy_iqn_weights_decode(struct eddy_iqn_weights *out, const uint8_t *file, size_t len, struct eddy_load_info *info);
+
+/**
+ * The length of a weight file's prefix: its bytes before the payload (header and payload
+ * length, about 60 bytes), which `eddy_iqn_flash_init` checks together with the weights.
+ * Checks magic, header syntax and version.
+ *
+ * Returns `EDDY_OK` (and `*prefix_len`), `EDDY_ERR_NULL_POINTER`, or a weight-file refusal.
+ *
+ * # Safety
+ * `file` is NULL or points to `len` readable bytes; `prefix_len` is NULL or writable.
+ */
+eddy_status eddy_iqn_file_prefix_len(const uint8_t *file, size_t len, size_t *prefix_len);
+
+/**
+ * Initialises `state` over weights kept in place and checks them there, as
+ * `eddy_iqn_load` checks a file (magic, header syntax, version, architecture, shapes,
+ * payload length, the header's CRC-32 over the weights' values in file order, finiteness):
+ * `prefix` is the file's first `prefix_len` bytes (`eddy_iqn_file_prefix_len`), `weights`
+ * its payload in the planner's layout (`eddy_iqn_weights_decode`). Nothing is copied: the
+ * weights must stay valid and unchanged for as long as the state is used (flash, a
+ * `const` object). On a refusal the state is initialised without weights.
+ *
+ * Returns `EDDY_OK`, `EDDY_ERR_NULL_POINTER`, `EDDY_ERR_MISALIGNED` (`state` or
+ * `weights`), or a weight-file refusal (10-19), with details (on success the file's length
+ * and CRC-32, recomputed) in `info` if it is not NULL. Time: one CRC-32 and finiteness
+ * pass over the weights.
+ *
+ * # Safety
+ * `state` is NULL or points to `EDDY_IQN_FLASH_STATE_SIZE` writable bytes; `weights` is
+ * NULL or points to an `eddy_iqn_weights` that outlives the state's use; `prefix` is NULL
+ * or points to `prefix_len` readable bytes; `info` is NULL or writable.
+ */
+eddy_status eddy_iqn_flash_init(struct eddy_iqn_flash_state *state, const struct eddy_iqn_weights *weights, const uint8_t *prefix, size_t prefix_len, struct eddy_load_info *info);
+
+/**
+ * `eddy_iqn_configure` for a state of weights kept in place (same configurations, same
+ * codes, same costs).
+ *
+ * # Safety
+ * `state` is NULL or an `eddy_iqn_flash_state`; `config` is NULL or points to an
+ * `eddy_iqn_config`.
+ */
+eddy_status eddy_iqn_flash_configure(struct eddy_iqn_flash_state *state, const struct eddy_iqn_config *config);
+
+/**
+ * `eddy_iqn_decide` for a state of weights kept in place: the same decision, bit for bit.
+ *
+ * # Safety
+ * `state` is NULL or an `eddy_iqn_flash_state`; `observation` is NULL or points to 26
+ * readable floats; `out` is NULL or points to a writable `eddy_decision`.
+ */
+eddy_status eddy_iqn_flash_decide(struct eddy_iqn_flash_state *state, const float *observation, struct eddy_decision *out);
+
+/**
+ * `eddy_iqn_last_quantiles` for a state of weights kept in place.
+ *
+ * # Safety
+ * As `eddy_iqn_last_quantiles`, with an `eddy_iqn_flash_state`.
+ */
+eddy_status eddy_iqn_flash_last_quantiles(struct eddy_iqn_flash_state *state, float *quantiles, float *taus);
 
 #ifdef __cplusplus
 }  // extern "C"

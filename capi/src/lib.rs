@@ -70,6 +70,11 @@ pub const EDDY_K: usize = 32;
 pub const EDDY_IQN_PARAMS: usize = 35_785;
 /// A buffer of this many bytes always holds a valid IQN weight file (header included).
 pub const EDDY_IQN_FILE_LEN_MAX: usize = 143_362;
+/// Bytes of an `eddy_iqn_weights`: the IQN's parameters in the planner's layout.
+pub const EDDY_IQN_WEIGHTS_SIZE: usize = 143_152;
+/// Bytes of an `eddy_iqn_flash_state` (27.6 KiB): the embedding table and the planner,
+/// for weights kept in place (flash). Alignment: `EDDY_IQN_STATE_ALIGN`.
+pub const EDDY_IQN_FLASH_STATE_SIZE: usize = 28_256;
 /// The weight-file format version this library reads.
 pub const EDDY_FORMAT_VERSION: u32 = 1;
 /// The architecture id of an IQN weight file (in `eddy_load_info` for
@@ -87,6 +92,15 @@ const _: () = {
     assert!(size_of::<State>() <= EDDY_IQN_STATE_SIZE && EDDY_IQN_STATE_SIZE - size_of::<State>() < 64);
     assert!(align_of::<State>() <= EDDY_IQN_STATE_ALIGN);
     assert!(size_of::<eddy_iqn_state>() == EDDY_IQN_STATE_SIZE && align_of::<eddy_iqn_state>() == EDDY_IQN_STATE_ALIGN);
+    // The weights image is exactly eddy-core's `IqnWeights`, on every target.
+    assert!(size_of::<IqnWeights>() == EDDY_IQN_WEIGHTS_SIZE && align_of::<IqnWeights>() == EDDY_IQN_STATE_ALIGN);
+    assert!(size_of::<eddy_iqn_weights>() == EDDY_IQN_WEIGHTS_SIZE);
+    assert!(
+        size_of::<FlashState>() <= EDDY_IQN_FLASH_STATE_SIZE
+            && EDDY_IQN_FLASH_STATE_SIZE - size_of::<FlashState>() < 64
+    );
+    assert!(align_of::<FlashState>() <= EDDY_IQN_STATE_ALIGN);
+    assert!(size_of::<eddy_iqn_flash_state>() == EDDY_IQN_FLASH_STATE_SIZE);
 };
 
 /// The planner's whole state: weights, embedding table, configuration, the last decision's
@@ -104,6 +118,27 @@ const _: () = {
 #[repr(C, align(16))]
 pub struct eddy_iqn_state {
     _opaque: [u8; EDDY_IQN_STATE_SIZE],
+}
+
+/// The IQN's weights in the planner's own layout (not the file's: transposed layers,
+/// 16-byte aligned tiles), for weights that stay where they are (flash, or any memory that
+/// outlives the planner and does not change): `eddy_iqn_weights_decode` writes one from a
+/// weight file (on a host, to generate a C source for flash: `capi/c/eddy_image.c`), and
+/// `eddy_iqn_flash_init` checks one in place. The layout is the library's; an image from
+/// another build (or any damage) fails the in-place check's CRC-32.
+#[repr(C, align(16))]
+pub struct eddy_iqn_weights {
+    _opaque: [u8; EDDY_IQN_WEIGHTS_SIZE],
+}
+
+/// The planner's state for weights kept in place: as `eddy_iqn_state` without the weights
+/// (the embedding table, the planner, the last decision), 27.6 KiB instead of 167 KiB of
+/// RAM. Caller-owned and opaque like `eddy_iqn_state`, with the same rules (one thread at a
+/// time; not copied or moved once configured). Lifecycle: `eddy_iqn_flash_init` (which
+/// checks the weights) -> `eddy_iqn_flash_configure` -> `eddy_iqn_flash_decide`.
+#[repr(C, align(16))]
+pub struct eddy_iqn_flash_state {
+    _opaque: [u8; EDDY_IQN_FLASH_STATE_SIZE],
 }
 
 // ---- status codes --------------------------------------------------------------------
@@ -311,49 +346,113 @@ pub struct eddy_load_info {
 
 /// Written by `eddy_iqn_init` at offset 0: tells an initialised state from other memory.
 const MAGIC: u32 = 0xEDD1_C0DE;
+/// Written by `eddy_iqn_flash_init`: the state of weights kept in place.
+const FLASH_MAGIC: u32 = 0xEDD1_F1A5;
 
+/// What both states hold, at offset 0 of each.
 #[repr(C)]
-struct State {
+struct Common {
     magic: u32,
     loaded: bool,
     file_len: u32,
     file_crc32: u32,
     /// The state's address when `planner` was built (its borrows point into this state).
     home: usize,
-    /// Borrows `weights` and, when it applies, `table`, of this same state: never `Some`
-    /// unless `home` is the state's address and the two are not written.
+    /// Borrows the weights and, when it applies, `table` (of this same state): never
+    /// `Some` unless `home` is the state's address and neither is being written.
     planner: Option<IqnPlanner<'static>>,
-    weights: IqnWeights,
     table: EmbeddingTable,
 }
 
-/// The state behind `state` after the checks every function makes: not NULL, aligned,
-/// initialised.
-fn checked(state: *const eddy_iqn_state) -> Result<*mut State, eddy_status> {
+/// `eddy_iqn_state`: the weights inside.
+#[repr(C)]
+struct State {
+    common: Common,
+    weights: IqnWeights,
+}
+
+/// `eddy_iqn_flash_state`: the weights in the caller's persistent memory, checked in place.
+#[repr(C)]
+struct FlashState {
+    common: Common,
+    /// The caller's `eddy_iqn_weights`, null until `eddy_iqn_flash_init` accepted them.
+    weights: *const IqnWeights,
+}
+
+/// The shared part behind a state pointer after the checks every function makes: not NULL,
+/// aligned, initialised (as the state kind `magic` names).
+fn checked_common(state: *const u8, magic: u32) -> Result<*mut Common, eddy_status> {
     if state.is_null() {
         return Err(EDDY_ERR_NULL_POINTER);
     }
     if !(state as usize).is_multiple_of(EDDY_IQN_STATE_ALIGN) {
         return Err(EDDY_ERR_MISALIGNED);
     }
-    let p = state as *mut State;
-    // SAFETY: `state` is non-null and aligned, and the caller promises it points to
-    // EDDY_IQN_STATE_SIZE bytes (>= size_of::<State>()); the magic is read as plain bytes.
-    let magic = unsafe { addr_of!((*p).magic).read() };
-    if magic != MAGIC {
+    let c = state as *mut Common;
+    // SAFETY: `state` is non-null and aligned, and the caller promises it points to a whole
+    // state (larger than `Common`); the magic is read as plain bytes.
+    if unsafe { addr_of!((*c).magic).read() } != magic {
         return Err(EDDY_ERR_NOT_INITIALISED);
     }
-    Ok(p)
+    Ok(c)
+}
+
+fn checked(state: *const eddy_iqn_state) -> Result<*mut State, eddy_status> {
+    checked_common(state.cast(), MAGIC).map(|c| c.cast())
+}
+
+fn checked_flash(state: *const eddy_iqn_flash_state) -> Result<*mut FlashState, eddy_status> {
+    checked_common(state.cast(), FLASH_MAGIC).map(|c| c.cast())
+}
+
+/// Writes a fresh shared part (no weights, not configured) over zeroed memory.
+///
+/// # Safety
+/// `c` points to a whole state of its kind, aligned, all of it zeroed.
+unsafe fn init_common(c: *mut Common, magic: u32) {
+    // SAFETY: zero bytes are valid integers, `false` and a valid (matching nothing, phi = 0)
+    // table; the planner is written as `None`, the magic last.
+    unsafe {
+        addr_of_mut!((*c).planner).write(None);
+        addr_of_mut!((*c).home).write(c as usize);
+        addr_of_mut!((*c).magic).write(magic);
+    }
 }
 
 /// Drops the configured planner (and so its borrows of the weights and table).
 ///
 /// # Safety
-/// `p` comes from [`checked`].
-unsafe fn unconfigure(p: *mut State) {
+/// `c` comes from [`checked_common`].
+unsafe fn unconfigure(c: *mut Common) {
     // SAFETY: `planner` is a valid `Option<IqnPlanner>` (init wrote it); writing `None`
     // over it needs no drop (IqnPlanner owns nothing that needs one).
-    unsafe { addr_of_mut!((*p).planner).write(None) };
+    unsafe { addr_of_mut!((*c).planner).write(None) };
+}
+
+/// Records an accepted weight file's identity.
+///
+/// # Safety
+/// `c` comes from [`checked_common`].
+unsafe fn set_loaded(c: *mut Common, file_len: u32, file_crc32: u32) -> eddy_load_info {
+    // SAFETY: plain fields of the checked state.
+    unsafe {
+        addr_of_mut!((*c).loaded).write(true);
+        addr_of_mut!((*c).file_len).write(file_len);
+        addr_of_mut!((*c).file_crc32).write(file_crc32);
+    }
+    eddy_load_info { file_len, file_crc32, ..eddy_load_info::default() }
+}
+
+/// Writes `details` to `info` unless it is NULL, and returns `status`.
+///
+/// # Safety
+/// `info` is NULL or points to a writable `eddy_load_info`.
+unsafe fn report(status: eddy_status, details: eddy_load_info, info: *mut eddy_load_info) -> eddy_status {
+    if !info.is_null() {
+        // SAFETY: non-null, and the caller promises a writable eddy_load_info.
+        unsafe { info.write(details) };
+    }
+    status
 }
 
 // ---- functions -----------------------------------------------------------------------
@@ -429,14 +528,11 @@ pub unsafe extern "C" fn eddy_iqn_init(state: *mut eddy_iqn_state) -> eddy_statu
     }
     let p = state as *mut State;
     // SAFETY: the caller promises EDDY_IQN_STATE_SIZE writable bytes, aligned (checked).
-    // All-zero bytes are valid weights and a valid (matching nothing, phi = 0) table, and
-    // valid integers and `false`; the planner is then written as `None`, the magic last.
-    // In place: a 171 KB temporary would not fit a microcontroller's stack.
+    // All-zero bytes are valid weights. In place: a 171 KB temporary would not fit a
+    // microcontroller's stack.
     unsafe {
         core::ptr::write_bytes(p as *mut u8, 0, size_of::<State>());
-        addr_of_mut!((*p).planner).write(None);
-        addr_of_mut!((*p).home).write(p as usize);
-        addr_of_mut!((*p).magic).write(MAGIC);
+        init_common(addr_of_mut!((*p).common), MAGIC);
     }
     EDDY_OK
 }
@@ -472,33 +568,25 @@ pub unsafe extern "C" fn eddy_iqn_load(
         Ok(p) => {
             // SAFETY: `file` is non-null and the caller promises `len` readable bytes.
             let bytes = unsafe { core::slice::from_raw_parts(file, len) };
+            let c = p.cast::<Common>();
             // SAFETY: `p` is checked. The planner goes first: it borrows the weights,
             // which are borrowed mutably next (and only here and in configure's table).
-            unsafe { unconfigure(p) };
+            unsafe { unconfigure(c) };
             // SAFETY: no other reference into the state is live (the planner was dropped).
             let weights = unsafe { &mut *addr_of_mut!((*p).weights) };
             match decode_into(bytes, weights) {
                 Ok(()) => {
                     let mut crc = Crc32::new();
                     crc.update(bytes);
-                    let (file_len, file_crc32) = (bytes.len() as u32, crc.finish());
-                    // SAFETY: plain fields of the checked state.
-                    unsafe {
-                        addr_of_mut!((*p).loaded).write(true);
-                        addr_of_mut!((*p).file_len).write(file_len);
-                        addr_of_mut!((*p).file_crc32).write(file_crc32);
-                    }
-                    (EDDY_OK, eddy_load_info { file_len, file_crc32, ..eddy_load_info::default() })
+                    // SAFETY: `c` is checked.
+                    (EDDY_OK, unsafe { set_loaded(c, bytes.len() as u32, crc.finish()) })
                 }
                 Err(error) => decode_status(error),
             }
         }
     };
-    if !info.is_null() {
-        // SAFETY: non-null, and the caller promises a writable eddy_load_info.
-        unsafe { info.write(details) };
-    }
-    status
+    // SAFETY: the caller promises `info` is NULL or writable.
+    unsafe { report(status, details, info) }
 }
 
 /// The status and details of a decoder refusal.
@@ -603,30 +691,41 @@ fn config_status(error: ConfigError) -> eddy_status {
 /// `eddy_iqn_config`.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn eddy_iqn_configure(state: *mut eddy_iqn_state, config: *const eddy_iqn_config) -> eddy_status {
-    let p = match checked(state) {
-        Ok(p) => p,
-        Err(status) => return status,
-    };
+    match checked(state) {
+        // SAFETY: `p` is checked; the weights are its own, written only by eddy_iqn_load,
+        // which drops the planner first.
+        Ok(p) => unsafe { configure(p.cast(), addr_of!((*p).weights), config) },
+        Err(status) => status,
+    }
+}
+
+/// The configuration of either state over `weights` (which live as long as the state and
+/// do not change while a planner borrows them).
+///
+/// # Safety
+/// `c` comes from [`checked_common`]; `weights` is valid when the state is loaded;
+/// `config` is NULL or points to an `eddy_iqn_config`.
+unsafe fn configure(c: *mut Common, weights: *const IqnWeights, config: *const eddy_iqn_config) -> eddy_status {
     if config.is_null() {
         return EDDY_ERR_NULL_POINTER;
     }
     // SAFETY: non-null; the caller promises an eddy_iqn_config. Every bit pattern of its
     // fields (integers and floats) is valid; read unaligned to ask nothing more.
     let config = unsafe { config.read_unaligned() };
-    // SAFETY: `p` is checked; the planner's borrows end here, before the table is written.
-    unsafe { unconfigure(p) };
+    // SAFETY: `c` is checked; the planner's borrows end here, before the table is written.
+    unsafe { unconfigure(c) };
     // SAFETY: a plain field of the checked state.
-    if !unsafe { addr_of!((*p).loaded).read() } {
+    if !unsafe { addr_of!((*c).loaded).read() } {
         return EDDY_ERR_NO_WEIGHTS;
     }
     let (risk, (tau_source, fixed_taus)) = match (risk_of(&config.risk), taus_of(&config)) {
         (Ok(risk), Ok(taus)) => (risk, taus),
         (Err(status), _) | (_, Err(status)) => return status,
     };
-    // SAFETY: the weights live as long as the state and are written only by `eddy_iqn_load`,
-    // which drops the planner first; the state's address is recorded (`home`) and checked
-    // before every use of the planner, so the 'static borrow is never used after a move.
-    let weights: &'static IqnWeights = unsafe { &*addr_of!((*p).weights) };
+    // SAFETY: loaded, so `weights` is valid; it outlives the planner (the caller's promise),
+    // and the state's address is recorded (`home`) and checked before every use of the
+    // planner, so the 'static borrow is never used after a move.
+    let weights: &'static IqnWeights = unsafe { &*weights };
     // The configuration's own checks (phi and custom taus), before any table work.
     let plain = match IqnPlanner::new(weights, risk, tau_source.clone()) {
         Ok(planner) => planner,
@@ -639,10 +738,10 @@ pub unsafe extern "C" fn eddy_iqn_configure(state: *mut eddy_iqn_state, config: 
     let planner = match fixed_taus {
         Some(taus) => {
             // SAFETY: no planner exists (dropped above), so nothing borrows the table.
-            let table = unsafe { &mut *addr_of_mut!((*p).table) };
+            let table = unsafe { &mut *addr_of_mut!((*c).table) };
             table.fill(weights, &taus, table_phi);
             // SAFETY: as for the weights: written only here, with no planner alive.
-            let table: &'static EmbeddingTable = unsafe { &*addr_of!((*p).table) };
+            let table: &'static EmbeddingTable = unsafe { &*addr_of!((*c).table) };
             // A table eddy-core refuses would be a bug here; the plain planner gives the
             // same bits, only slower.
             IqnPlanner::with_embedding(weights, risk, tau_source, table).unwrap_or(plain)
@@ -651,8 +750,8 @@ pub unsafe extern "C" fn eddy_iqn_configure(state: *mut eddy_iqn_state, config: 
     };
     // SAFETY: plain fields of the checked state; the planner's borrows point into it.
     unsafe {
-        addr_of_mut!((*p).home).write(p as usize);
-        addr_of_mut!((*p).planner).write(Some(planner));
+        addr_of_mut!((*c).home).write(c as usize);
+        addr_of_mut!((*c).planner).write(Some(planner));
     }
     EDDY_OK
 }
@@ -691,8 +790,9 @@ fn to_c(decision: &Decision) -> (eddy_status, eddy_decision) {
 /// The configured planner of a checked state, unless the state was moved.
 ///
 /// # Safety
-/// `p` comes from [`checked`]; the returned borrow ends before any other function runs.
-unsafe fn planner<'s>(p: *mut State) -> Result<&'s mut IqnPlanner<'static>, eddy_status> {
+/// `p` comes from [`checked_common`]; the returned borrow ends before any other function
+/// runs.
+unsafe fn planner<'s>(p: *mut Common) -> Result<&'s mut IqnPlanner<'static>, eddy_status> {
     // SAFETY: plain fields of the checked state.
     let (home, loaded) = unsafe { (addr_of!((*p).home).read(), addr_of!((*p).loaded).read()) };
     if home != p as usize {
@@ -734,11 +834,21 @@ pub unsafe extern "C" fn eddy_iqn_decide(
     observation: *const f32,
     out: *mut eddy_decision,
 ) -> eddy_status {
-    let (status, decision) = match checked(state) {
+    // SAFETY: the caller's promises, passed on.
+    unsafe { decide(checked(state).map(|p| p.cast()), observation, out) }
+}
+
+/// The decision of either state.
+///
+/// # Safety
+/// `c` comes from [`checked_common`]; `observation` is NULL or points to 26 readable
+/// floats; `out` is NULL or points to a writable `eddy_decision`.
+unsafe fn decide(c: Result<*mut Common, eddy_status>, observation: *const f32, out: *mut eddy_decision) -> eddy_status {
+    let (status, decision) = match c {
         Err(status) => (status, NOT_READY),
         Ok(_) if observation.is_null() || out.is_null() => (EDDY_ERR_NULL_POINTER, NOT_READY),
-        // SAFETY: `p` is checked; the borrow ends within this arm.
-        Ok(p) => match unsafe { planner(p) } {
+        // SAFETY: `c` is checked; the borrow ends within this arm.
+        Ok(c) => match unsafe { planner(c) } {
             Err(status) => (status, NOT_READY),
             Ok(planner) => {
                 // SAFETY: non-null, and the caller promises 26 readable floats.
@@ -772,12 +882,21 @@ pub unsafe extern "C" fn eddy_iqn_last_quantiles(
     quantiles: *mut f32,
     taus: *mut f32,
 ) -> eddy_status {
-    let p = match checked(state) {
-        Ok(p) => p,
+    // SAFETY: the caller's promises, passed on.
+    unsafe { last_quantiles(checked(state).map(|p| p.cast()), quantiles, taus) }
+}
+
+/// The last quantiles of either state.
+///
+/// # Safety
+/// As [`eddy_iqn_last_quantiles`], `c` from [`checked_common`].
+unsafe fn last_quantiles(c: Result<*mut Common, eddy_status>, quantiles: *mut f32, taus: *mut f32) -> eddy_status {
+    let c = match c {
+        Ok(c) => c,
         Err(status) => return status,
     };
-    // SAFETY: `p` is checked; the borrow ends within this function.
-    let planner = match unsafe { planner(p) } {
+    // SAFETY: `c` is checked; the borrow ends within this function.
+    let planner = match unsafe { planner(c) } {
         Ok(planner) => planner,
         Err(status) => return status,
     };
@@ -790,6 +909,187 @@ pub unsafe extern "C" fn eddy_iqn_last_quantiles(
         unsafe { (taus as *mut [f32; K]).write_unaligned(*planner.taus()) };
     }
     EDDY_OK
+}
+
+// ---- weights kept in place (flash) ---------------------------------------------------
+
+/// Decodes an IQN weight file into `out`, the planner's layout, with every check of
+/// `eddy_iqn_load`; on a refusal `out` is untouched. For tools that turn a `.eddy` file into
+/// a flash image (`capi/c/eddy_image.c` writes it out as a C source), or for weights a
+/// firmware decodes once into memory that then stays put.
+///
+/// Returns `EDDY_OK`, `EDDY_ERR_NULL_POINTER`, `EDDY_ERR_MISALIGNED` (`out` not aligned to
+/// `EDDY_IQN_STATE_ALIGN`) or a weight-file refusal (10-19), with details in `info` if it is
+/// not NULL.
+///
+/// # Safety
+/// `out` is NULL or points to a writable `eddy_iqn_weights`; `file` is NULL or points to
+/// `len` readable bytes; `info` is NULL or points to a writable `eddy_load_info`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn eddy_iqn_weights_decode(
+    out: *mut eddy_iqn_weights,
+    file: *const u8,
+    len: usize,
+    info: *mut eddy_load_info,
+) -> eddy_status {
+    let none = eddy_load_info::default();
+    let (status, details) = if out.is_null() || file.is_null() {
+        (EDDY_ERR_NULL_POINTER, none)
+    } else if !(out as usize).is_multiple_of(EDDY_IQN_STATE_ALIGN) {
+        (EDDY_ERR_MISALIGNED, none)
+    } else {
+        // SAFETY: non-null; the caller promises `len` readable bytes and a writable,
+        // aligned (checked) eddy_iqn_weights, whose every bit pattern is valid f32s.
+        let (bytes, weights) = unsafe { (core::slice::from_raw_parts(file, len), &mut *out.cast::<IqnWeights>()) };
+        match decode_into(bytes, weights) {
+            Ok(()) => {
+                let mut crc = Crc32::new();
+                crc.update(bytes);
+                (EDDY_OK, eddy_load_info { file_len: bytes.len() as u32, file_crc32: crc.finish(), ..none })
+            }
+            Err(error) => decode_status(error),
+        }
+    };
+    // SAFETY: the caller promises `info` is NULL or writable.
+    unsafe { report(status, details, info) }
+}
+
+/// The length of a weight file's prefix: its bytes before the payload (header and payload
+/// length, about 60 bytes), which `eddy_iqn_flash_init` checks together with the weights.
+/// Checks magic, header syntax and version.
+///
+/// Returns `EDDY_OK` (and `*prefix_len`), `EDDY_ERR_NULL_POINTER`, or a weight-file refusal.
+///
+/// # Safety
+/// `file` is NULL or points to `len` readable bytes; `prefix_len` is NULL or writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn eddy_iqn_file_prefix_len(file: *const u8, len: usize, prefix_len: *mut usize) -> eddy_status {
+    if file.is_null() || prefix_len.is_null() {
+        return EDDY_ERR_NULL_POINTER;
+    }
+    // SAFETY: non-null, and the caller promises `len` readable bytes.
+    let bytes = unsafe { core::slice::from_raw_parts(file, len) };
+    match eddy_core::weights::payload_offset(bytes) {
+        Ok(n) => {
+            // SAFETY: non-null, and the caller promises it is writable.
+            unsafe { prefix_len.write(n) };
+            EDDY_OK
+        }
+        Err(error) => decode_status(error).0,
+    }
+}
+
+/// Initialises `state` over weights kept in place and checks them there, as
+/// `eddy_iqn_load` checks a file (magic, header syntax, version, architecture, shapes,
+/// payload length, the header's CRC-32 over the weights' values in file order, finiteness):
+/// `prefix` is the file's first `prefix_len` bytes (`eddy_iqn_file_prefix_len`), `weights`
+/// its payload in the planner's layout (`eddy_iqn_weights_decode`). Nothing is copied: the
+/// weights must stay valid and unchanged for as long as the state is used (flash, a
+/// `const` object). On a refusal the state is initialised without weights.
+///
+/// Returns `EDDY_OK`, `EDDY_ERR_NULL_POINTER`, `EDDY_ERR_MISALIGNED` (`state` or
+/// `weights`), or a weight-file refusal (10-19), with details (on success the file's length
+/// and CRC-32, recomputed) in `info` if it is not NULL. Time: one CRC-32 and finiteness
+/// pass over the weights.
+///
+/// # Safety
+/// `state` is NULL or points to `EDDY_IQN_FLASH_STATE_SIZE` writable bytes; `weights` is
+/// NULL or points to an `eddy_iqn_weights` that outlives the state's use; `prefix` is NULL
+/// or points to `prefix_len` readable bytes; `info` is NULL or writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn eddy_iqn_flash_init(
+    state: *mut eddy_iqn_flash_state,
+    weights: *const eddy_iqn_weights,
+    prefix: *const u8,
+    prefix_len: usize,
+    info: *mut eddy_load_info,
+) -> eddy_status {
+    let none = eddy_load_info::default();
+    if state.is_null() {
+        // SAFETY: the caller promises `info` is NULL or writable.
+        return unsafe { report(EDDY_ERR_NULL_POINTER, none, info) };
+    }
+    if !(state as usize).is_multiple_of(EDDY_IQN_STATE_ALIGN) {
+        // SAFETY: as above.
+        return unsafe { report(EDDY_ERR_MISALIGNED, none, info) };
+    }
+    let p = state.cast::<FlashState>();
+    // SAFETY: the caller promises a whole writable state, aligned (checked); zero bytes are
+    // a null weights pointer.
+    unsafe {
+        core::ptr::write_bytes(p as *mut u8, 0, size_of::<FlashState>());
+        init_common(addr_of_mut!((*p).common), FLASH_MAGIC);
+    }
+    let (status, details) = if weights.is_null() || prefix.is_null() {
+        (EDDY_ERR_NULL_POINTER, none)
+    } else if !(weights as usize).is_multiple_of(EDDY_IQN_STATE_ALIGN) {
+        (EDDY_ERR_MISALIGNED, none)
+    } else {
+        // SAFETY: non-null, aligned (checked); the caller promises `prefix_len` readable
+        // bytes and a readable eddy_iqn_weights (every bit pattern is valid f32s).
+        let (bytes, w) = unsafe { (core::slice::from_raw_parts(prefix, prefix_len), &*weights.cast::<IqnWeights>()) };
+        match eddy_core::weights::check_in_place(bytes, w) {
+            Ok(()) => {
+                let id = eddy_core::weights::in_place_id(bytes, w);
+                // SAFETY: plain fields of the state just initialised.
+                unsafe {
+                    addr_of_mut!((*p).weights).write(w);
+                    (EDDY_OK, set_loaded(addr_of_mut!((*p).common), id.len, id.crc32))
+                }
+            }
+            Err(error) => decode_status(error),
+        }
+    };
+    // SAFETY: the caller promises `info` is NULL or writable.
+    unsafe { report(status, details, info) }
+}
+
+/// `eddy_iqn_configure` for a state of weights kept in place (same configurations, same
+/// codes, same costs).
+///
+/// # Safety
+/// `state` is NULL or an `eddy_iqn_flash_state`; `config` is NULL or points to an
+/// `eddy_iqn_config`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn eddy_iqn_flash_configure(
+    state: *mut eddy_iqn_flash_state,
+    config: *const eddy_iqn_config,
+) -> eddy_status {
+    match checked_flash(state) {
+        // SAFETY: `p` is checked; its weights (when loaded) are the caller's, valid and
+        // unchanged for the state's use (eddy_iqn_flash_init's contract).
+        Ok(p) => unsafe { configure(p.cast(), addr_of!((*p).weights).read(), config) },
+        Err(status) => status,
+    }
+}
+
+/// `eddy_iqn_decide` for a state of weights kept in place: the same decision, bit for bit.
+///
+/// # Safety
+/// `state` is NULL or an `eddy_iqn_flash_state`; `observation` is NULL or points to 26
+/// readable floats; `out` is NULL or points to a writable `eddy_decision`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn eddy_iqn_flash_decide(
+    state: *mut eddy_iqn_flash_state,
+    observation: *const f32,
+    out: *mut eddy_decision,
+) -> eddy_status {
+    // SAFETY: the caller's promises, passed on.
+    unsafe { decide(checked_flash(state).map(|p| p.cast()), observation, out) }
+}
+
+/// `eddy_iqn_last_quantiles` for a state of weights kept in place.
+///
+/// # Safety
+/// As `eddy_iqn_last_quantiles`, with an `eddy_iqn_flash_state`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn eddy_iqn_flash_last_quantiles(
+    state: *mut eddy_iqn_flash_state,
+    quantiles: *mut f32,
+    taus: *mut f32,
+) -> eddy_status {
+    // SAFETY: the caller's promises, passed on.
+    unsafe { last_quantiles(checked_flash(state).map(|p| p.cast()), quantiles, taus) }
 }
 
 // ---- the staticlib's panic handler (no_std targets) -----------------------------------
@@ -892,7 +1192,7 @@ mod tests {
             // SAFETY: as above; the planner is read through the checked state.
             unsafe {
                 assert_eq!(eddy_iqn_configure(p, &config), EDDY_OK);
-                planner(checked(p).unwrap()).unwrap().embedding().is_some()
+                planner(checked(p).unwrap().cast()).unwrap().embedding().is_some()
             }
         };
         for taus in [EDDY_TAUS_PAPER, EDDY_TAUS_GRID, EDDY_TAUS_CUSTOM] {
@@ -905,5 +1205,35 @@ mod tests {
         // SAFETY: as above.
         assert_eq!(unsafe { eddy_iqn_decide(p, obs.as_ptr(), &mut out) }, EDDY_OK);
         assert_eq!(out.action, 3, "the one positive bias wins");
+
+        // The same weights kept in place: decoded into an image, checked there, decided on.
+        // SAFETY: zeroed bytes are valid images and states; the pointers are to whole objects.
+        let mut image: std::boxed::Box<eddy_iqn_weights> = unsafe { std::boxed::Box::new_zeroed().assume_init() };
+        // SAFETY: as above.
+        let mut flash: std::boxed::Box<eddy_iqn_flash_state> = unsafe { std::boxed::Box::new_zeroed().assume_init() };
+        let (mut prefix_len, mut info) = (0usize, eddy_load_info::default());
+        let mut flash_out = NOT_READY;
+        // SAFETY: as above.
+        unsafe {
+            assert_eq!(eddy_iqn_weights_decode(image.as_mut(), file.as_ptr(), n, &mut info), EDDY_OK);
+            assert_eq!(eddy_iqn_file_prefix_len(file.as_ptr(), n, &mut prefix_len), EDDY_OK);
+            assert_eq!(
+                eddy_iqn_flash_init(flash.as_mut(), image.as_ref(), file.as_ptr(), prefix_len, &mut info),
+                EDDY_OK
+            );
+            assert_eq!((info.file_len as usize, prefix_len < 100), (n, true));
+            let config = eddy_iqn_config_paper();
+            assert_eq!(eddy_iqn_flash_configure(flash.as_mut(), &config), EDDY_OK);
+            assert!(planner(checked_flash(flash.as_mut()).unwrap().cast()).unwrap().embedding().is_some());
+            assert_eq!(eddy_iqn_flash_decide(flash.as_mut(), obs.as_ptr(), &mut flash_out), EDDY_OK);
+        }
+        assert_eq!(flash_out, out);
+        // A flash state is not an eddy_iqn_state, nor the other way round.
+        let flash_ptr: *mut eddy_iqn_flash_state = flash.as_mut();
+        // SAFETY: as above.
+        unsafe {
+            assert_eq!(eddy_iqn_decide(flash_ptr.cast(), obs.as_ptr(), &mut out), EDDY_ERR_NOT_INITIALISED);
+            assert_eq!(eddy_iqn_flash_decide(p.cast(), obs.as_ptr(), &mut out), EDDY_ERR_NOT_INITIALISED);
+        }
     }
 }
