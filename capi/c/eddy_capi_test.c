@@ -7,6 +7,9 @@
  *   eddy_capi_test replay WEIGHTS.eddy CASES.bin OUT.bin
  *       Loads the weights, then for each group of CASES: configures, decides each
  *       observation, and writes every status, decision, quantile and tau to OUT.
+ *   eddy_capi_test replay-flash WEIGHTS.eddy CASES.bin OUT.bin
+ *       The same through the state of weights kept in place: the file decoded into an
+ *       eddy_iqn_weights image (eddy_iqn_weights_decode), eddy_iqn_flash_init over it.
  *   eddy_capi_test bad IQN.eddy DQN.eddy OUT.bin
  *       Bad inputs from C: NULL pointers, an uninitialised, misaligned or moved state,
  *       short buffers, corrupted files (one bit flip per header byte and in sampled payload
@@ -62,6 +65,22 @@ static uint32_t instructions_since(uint32_t start) { (void)start; return 0; }
 static eddy_iqn_state state;
 /* A second state for the moved-state check, and room for a misaligned pointer. */
 static eddy_iqn_state other;
+/* Weights kept in place (here in RAM; a firmware keeps them in flash: eddy_image.c), and
+   the state that uses them. */
+static eddy_iqn_weights image;
+static eddy_iqn_flash_state flash_state, flash_other;
+
+/* The two kinds of state behind one set of calls. */
+static int use_flash;
+static eddy_status configure_any(const eddy_iqn_config *c) {
+    return use_flash ? eddy_iqn_flash_configure(&flash_state, c) : eddy_iqn_configure(&state, c);
+}
+static eddy_status decide_any(const float *obs, eddy_decision *d) {
+    return use_flash ? eddy_iqn_flash_decide(&flash_state, obs, d) : eddy_iqn_decide(&state, obs, d);
+}
+static eddy_status quantiles_any(float *q, float *t) {
+    return use_flash ? eddy_iqn_flash_last_quantiles(&flash_state, q, t) : eddy_iqn_last_quantiles(&state, q, t);
+}
 
 static unsigned passed, failed;
 
@@ -134,7 +153,16 @@ static int replay(const char *weights_path, const char *cases_path, const char *
     eddy_load_info info;
     ticks_start();
     uint32_t t_load = ticks_now();
-    eddy_status s = eddy_iqn_load(&state, weights, wlen, &info);
+    eddy_status s;
+    if (use_flash) {
+        size_t prefix_len = 0;
+        CHECK_EQ("weights_decode", eddy_iqn_weights_decode(&image, weights, wlen, NULL), EDDY_OK);
+        CHECK_EQ("file_prefix_len", eddy_iqn_file_prefix_len(weights, wlen, &prefix_len), EDDY_OK);
+        t_load = ticks_now();
+        s = eddy_iqn_flash_init(&flash_state, &image, weights, prefix_len, &info);
+    } else {
+        s = eddy_iqn_load(&state, weights, wlen, &info);
+    }
     uint32_t load_instructions = instructions_since(t_load);
     CHECK_EQ("load", s, EDDY_OK);
     if (s != EDDY_OK) { printf("load: %s\n", eddy_status_str(s)); return finish() | 1; }
@@ -162,7 +190,7 @@ static int replay(const char *weights_path, const char *cases_path, const char *
         uint32_t n = get_u32();
         uintptr_t sp = stack_paint();
         uint32_t t_configure = ticks_now();
-        put_u32((uint32_t)eddy_iqn_configure(&state, &config));
+        put_u32((uint32_t)configure_any(&config));
         uint32_t configure_instructions = instructions_since(t_configure);
         if (configure_instructions > max_configure) max_configure = configure_instructions;
         uint32_t used = stack_used(sp);
@@ -173,13 +201,13 @@ static int replay(const char *weights_path, const char *cases_path, const char *
             eddy_decision d;
             uintptr_t sp = stack_paint();
             uint32_t t0 = ticks_now();
-            eddy_status ds = eddy_iqn_decide(&state, obs, &d);
+            eddy_status ds = decide_any(obs, &d);
             uint32_t instructions = instructions_since(t0);
             uint32_t used = stack_used(sp);
             if (used > max_stack_decide) max_stack_decide = used;
             if (instructions > max_instructions) max_instructions = instructions;
             float quantiles[EDDY_K * EDDY_N_ACTIONS], taus[EDDY_K];
-            eddy_status qs = eddy_iqn_last_quantiles(&state, quantiles, taus);
+            eddy_status qs = quantiles_any(quantiles, taus);
             put_u32((uint32_t)ds);
             put_u32(d.action);
             put_u32(d.fallback);
@@ -196,9 +224,10 @@ static int replay(const char *weights_path, const char *cases_path, const char *
         }
     }
     fclose(out);
-    printf("replayed %lu decisions in %lu groups; max instructions per decide %lu, per configure %lu, load %lu; "
+    printf("%sreplayed %lu decisions in %lu groups; max instructions per decide %lu, per configure %lu, load %lu; "
            "max stack: decide %lu B, configure %lu B\n",
-           (unsigned long)decisions, (unsigned long)groups, (unsigned long)max_instructions,
+           use_flash ? "flash state: " : "", (unsigned long)decisions, (unsigned long)groups,
+           (unsigned long)max_instructions,
            (unsigned long)max_configure, (unsigned long)load_instructions, (unsigned long)max_stack_decide,
            (unsigned long)max_stack_configure);
     return finish();
@@ -397,6 +426,83 @@ static int bad_inputs(const char *iqn_path, const char *dqn_path, const char *ou
     decide_expect("decide after a reload", &state, obs, EDDY_ERR_NOT_CONFIGURED, EDDY_FALLBACK_NOT_READY);
     CHECK_EQ("unknown status has a text", strcmp(eddy_status_str(-7), "unknown status"), 0);
 
+    /* Weights kept in place: the image, its prefix, and what flash_init refuses. */
+    size_t prefix_len = 0;
+    CHECK_EQ("prefix_len(NULL)", eddy_iqn_file_prefix_len(NULL, len, &prefix_len), EDDY_ERR_NULL_POINTER);
+    CHECK_EQ("prefix_len of a short buffer", eddy_iqn_file_prefix_len(file, 10, &prefix_len), EDDY_ERR_TRUNCATED);
+    CHECK_EQ("prefix_len", eddy_iqn_file_prefix_len(file, len, &prefix_len), EDDY_OK);
+    CHECK_EQ("prefix ends where the payload starts", len - prefix_len, 4 * EDDY_IQN_PARAMS);
+    CHECK_EQ("weights_decode(NULL)", eddy_iqn_weights_decode(NULL, file, len, NULL), EDDY_ERR_NULL_POINTER);
+    CHECK_EQ("weights_decode(misaligned)",
+             eddy_iqn_weights_decode((eddy_iqn_weights *)((uint8_t *)&image + 4), file, len, NULL), EDDY_ERR_MISALIGNED);
+    CHECK_EQ("weights_decode(a DQN file)", eddy_iqn_weights_decode(&image, dqn, dqn_len, NULL),
+             EDDY_ERR_WRONG_ARCHITECTURE);
+    CHECK_EQ("weights_decode", eddy_iqn_weights_decode(&image, file, len, NULL), EDDY_OK);
+    CHECK_EQ("flash decide before init", eddy_iqn_flash_decide(&flash_other, obs, &d), EDDY_ERR_NOT_INITIALISED);
+    CHECK_EQ("flash decide before init: safe action", d.action, EDDY_ACTION_SAFE);
+    CHECK_EQ("flash_init(NULL state)", eddy_iqn_flash_init(NULL, &image, file, prefix_len, NULL), EDDY_ERR_NULL_POINTER);
+    CHECK_EQ("flash_init(NULL weights)", eddy_iqn_flash_init(&flash_state, NULL, file, prefix_len, NULL),
+             EDDY_ERR_NULL_POINTER);
+    CHECK_EQ("flash_init(NULL prefix)", eddy_iqn_flash_init(&flash_state, &image, NULL, prefix_len, NULL),
+             EDDY_ERR_NULL_POINTER);
+    CHECK_EQ("flash_init(misaligned weights)",
+             eddy_iqn_flash_init(&flash_state, (const eddy_iqn_weights *)((const uint8_t *)&image + 4), file, prefix_len,
+                                 NULL),
+             EDDY_ERR_MISALIGNED);
+    /* Every bit 4 of the prefix flipped (logged: the Rust test holds them to eddy-core's
+       check_in_place), then damaged weights: any changed value fails the CRC-32. */
+    for (size_t at = 0; at < prefix_len; at++) {
+        memcpy(copy, file, prefix_len);
+        copy[at] ^= 0x10;
+        memset(&info, 0xA5, sizeof info);
+        eddy_status fs = eddy_iqn_flash_init(&flash_state, &image, copy, prefix_len, &info);
+        put_u32((uint32_t)fs);
+        put_u32(info.file_len);
+        put_u32(info.file_crc32);
+        put_u32(info.expected);
+        put_u32(info.found);
+        put_u32(info.tensor);
+        put_u32(info.index);
+        if (fs != EDDY_OK) {
+            eddy_decision fd;
+            CHECK_EQ("flash decide after a refused init", eddy_iqn_flash_decide(&flash_state, obs, &fd), EDDY_ERR_NO_WEIGHTS);
+            CHECK_EQ("flash configure after a refused init", eddy_iqn_flash_configure(&flash_state, &config),
+                     EDDY_ERR_NO_WEIGHTS);
+        }
+    }
+    CHECK_EQ("flash_init with a short prefix", eddy_iqn_flash_init(&flash_state, &image, file, prefix_len - 1, NULL),
+             EDDY_ERR_TRUNCATED);
+    uint8_t *image_bytes = (uint8_t *)&image;
+    for (size_t at = 0; at < 4 * EDDY_IQN_PARAMS / 2; at += 4099) { /* within the parameters, never padding */
+        image_bytes[at] ^= 0x01;
+        CHECK_EQ("flash_init over a damaged image", eddy_iqn_flash_init(&flash_state, &image, file, prefix_len, &info),
+                 EDDY_ERR_CHECKSUM);
+        image_bytes[at] ^= 0x01;
+    }
+    CHECK_EQ("flash_init", eddy_iqn_flash_init(&flash_state, &image, file, prefix_len, &info), EDDY_OK);
+    CHECK_EQ("flash_init: the file's length", info.file_len, len);
+    CHECK_EQ("flash_init: the file's CRC-32", info.file_crc32, crc32(file, len));
+    CHECK_EQ("flash decide before configure", eddy_iqn_flash_decide(&flash_state, obs, &d), EDDY_ERR_NOT_CONFIGURED);
+    CHECK_EQ("flash configure(NULL)", eddy_iqn_flash_configure(&flash_state, NULL), EDDY_ERR_NULL_POINTER);
+    CHECK_EQ("flash configure", eddy_iqn_flash_configure(&flash_state, &config), EDDY_OK);
+    eddy_decision fa, fb;
+    CHECK_EQ("flash decide", eddy_iqn_flash_decide(&flash_state, obs, &fa), EDDY_OK);
+    CHECK_EQ("decide on the RAM state", eddy_iqn_decide(&other, obs, &fb), EDDY_OK);
+    CHECK_EQ("the flash state decides as the RAM state", memcmp(&fa, &fb, sizeof fa), 0);
+    float nan_obs[EDDY_N_OBS];
+    memcpy(nan_obs, obs, sizeof nan_obs);
+    nan_obs[3] = NAN;
+    CHECK_EQ("flash decide, NaN observation", eddy_iqn_flash_decide(&flash_state, nan_obs, &fa),
+             EDDY_ERR_NON_FINITE_OBSERVATION);
+    CHECK_EQ("flash decide, NaN observation: safe action", fa.action, EDDY_ACTION_SAFE);
+    memcpy(&flash_other, &flash_state, sizeof flash_state);
+    CHECK_EQ("flash decide on a moved state", eddy_iqn_flash_decide(&flash_other, obs, &fa), EDDY_ERR_STATE_MOVED);
+    CHECK_EQ("flash reconfigure the moved state", eddy_iqn_flash_configure(&flash_other, &config), EDDY_OK);
+    CHECK_EQ("flash decide on the reconfigured copy", eddy_iqn_flash_decide(&flash_other, obs, &fa), EDDY_OK);
+    CHECK_EQ("flash last_quantiles", eddy_iqn_flash_last_quantiles(&flash_other, quantiles, NULL), EDDY_OK);
+    CHECK_EQ("a flash state is no eddy_iqn_state", eddy_iqn_decide((eddy_iqn_state *)&flash_state, obs, &fa),
+             EDDY_ERR_NOT_INITIALISED);
+
     fclose(out);
     free(copy);
     return finish();
@@ -404,8 +510,12 @@ static int bad_inputs(const char *iqn_path, const char *dqn_path, const char *ou
 
 int main(int argc, char **argv) {
     if (argc == 5 && strcmp(argv[1], "replay") == 0) return replay(argv[2], argv[3], argv[4]);
+    if (argc == 5 && strcmp(argv[1], "replay-flash") == 0) {
+        use_flash = 1;
+        return replay(argv[2], argv[3], argv[4]);
+    }
     if (argc == 5 && strcmp(argv[1], "bad") == 0) return bad_inputs(argv[2], argv[3], argv[4]);
-    printf("usage: %s replay WEIGHTS.eddy CASES.bin OUT.bin | bad IQN.eddy DQN.eddy OUT.bin (argc %d)\n",
+    printf("usage: %s replay|replay-flash WEIGHTS.eddy CASES.bin OUT.bin | bad IQN.eddy DQN.eddy OUT.bin (argc %d)\n",
            argc > 0 ? argv[0] : "eddy_capi_test", argc);
     return 2;
 }

@@ -17,6 +17,13 @@
  *     eddy_decision d;
  *     eddy_status s = eddy_iqn_decide(&state, obs, &d);   // d.action is always usable
  *
+ * Weights kept in flash instead (27.6 KiB of RAM): generate a C source with the host tool
+ * capi/c/eddy_image.c (eddy_iqn_prefix, eddy_iqn_prefix_len, eddy_iqn_weights_image), then
+ *
+ *   static eddy_iqn_flash_state state;
+ *   eddy_iqn_flash_init(&state, &eddy_iqn_weights_image, eddy_iqn_prefix, eddy_iqn_prefix_len, &info);
+ *   eddy_iqn_flash_configure(&state, &config);  ...  eddy_iqn_flash_decide(&state, obs, &d);
+ *
  * Link: libeddy_capi.a built for your target (thumbv7em-none-eabihf for a Cortex-M4F/M7
  * with hard float: no other dependency; link with --gc-sections). On a Linux host the
  * library contains Rust's std: add what `rustc --print native-static-libs` lists

@@ -107,6 +107,8 @@ struct Programs {
     host: PathBuf,
     m4: PathBuf,
     m4_lib: PathBuf,
+    /// `capi/c/eddy_image.c` on the host: `.eddy` -> a C source of the flash image.
+    image_tool: PathBuf,
 }
 
 /// The C test program for both targets, built once per test binary.
@@ -144,7 +146,18 @@ fn programs() -> &'static Programs {
                 .arg(&m4),
             "arm-none-eabi-gcc (Cortex-M4)",
         );
-        Programs { host, m4, m4_lib }
+        let image_tool = dir.join("eddy_image");
+        run(
+            Command::new(tool("EDDY_CC", "gcc"))
+                .args(["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-I"])
+                .arg(&include)
+                .arg(c.join("eddy_image.c"))
+                .arg(&host_lib)
+                .args(["-lpthread", "-ldl", "-lm", "-o"])
+                .arg(&image_tool),
+            "gcc (eddy_image)",
+        );
+        Programs { host, m4, m4_lib, image_tool }
     })
 }
 
@@ -319,14 +332,22 @@ fn expected_status(decision: &Decision) -> (i32, u32) {
 /// eddy-core's, bit for bit. Returns the largest instruction count of one `eddy_iqn_decide`
 /// (QEMU only).
 fn replay(target: Target, weights_file: &Path, weights: &IqnWeights, name: &str) -> u32 {
+    let ram = replay_mode(target, weights_file, weights, name, "replay");
+    let flash = replay_mode(target, weights_file, weights, name, "replay-flash");
+    ram.max(flash)
+}
+
+/// [`replay`] through one kind of state: `replay` (`eddy_iqn_state`, weights decoded into
+/// it) or `replay-flash` (`eddy_iqn_flash_state` over an `eddy_iqn_weights` image).
+fn replay_mode(target: Target, weights_file: &Path, weights: &IqnWeights, name: &str, mode: &str) -> u32 {
     let groups = groups();
     let dir = work_dir();
-    // One file per target and network: the tests run in parallel threads.
-    let cases = dir.join(format!("cases-{name}-{target:?}.bin"));
-    let out = dir.join(format!("out-{name}-{target:?}.bin"));
+    // One file per target, network and mode: the tests run in parallel threads.
+    let cases = dir.join(format!("cases-{name}-{target:?}-{mode}.bin"));
+    let out = dir.join(format!("out-{name}-{target:?}-{mode}.bin"));
     write_cases(&groups, &cases);
     let _ = std::fs::remove_file(&out);
-    run_c(target, &[weights_file, &cases, &out], "replay");
+    run_c(target, &[weights_file, &cases, &out], mode);
     let bytes = std::fs::read(&out).expect("the C program's output");
     let mut words = Words(&bytes);
     let file = std::fs::read(weights_file).expect("weights file");
@@ -337,7 +358,8 @@ fn replay(target: Target, weights_file: &Path, weights: &IqnWeights, name: &str)
         assert_eq!(words.u32() as i32, EDDY_OK, "configure of group {g}");
         let mut planner = IqnPlanner::new(weights, group.risk, group.taus.clone()).expect("a valid configuration");
         for (i, obs) in group.observations.iter().enumerate() {
-            let at = format!("{name} on {target:?}, group {g} ({:?}, {:?}), observation {i}", group.risk, group.taus);
+            let at =
+                format!("{name} on {target:?} ({mode}), group {g} ({:?}, {:?}), observation {i}", group.risk, group.taus);
             let d = planner.decide(&Observation::from_array(obs));
             let (status, fallback) = expected_status(&d);
             fallbacks += usize::from(status != EDDY_OK);
@@ -360,7 +382,8 @@ fn replay(target: Target, weights_file: &Path, weights: &IqnWeights, name: &str)
     assert!(words.0.is_empty(), "the C program wrote more than the cases");
     assert!(fallbacks > 0 && fallbacks < decisions, "the replay covers decisions and fallbacks");
     eprintln!(
-        "{name} on {target:?}: {decisions} decisions in {} groups bit-identical ({fallbacks} fallbacks); max instructions per decide {max_instructions}",
+        "{name} on {target:?} ({mode}): {decisions} decisions in {} groups bit-identical ({fallbacks} fallbacks); \
+         max instructions per decide {max_instructions}",
         groups.len()
     );
     max_instructions
@@ -481,6 +504,26 @@ fn bad_inputs(target: Target) {
     }
     let huge = words.u32() as i32;
     assert!(huge == EDDY_OK || huge == EDDY_ERR_NON_FINITE_OUTPUT, "huge observation: {huge}");
+    // eddy_iqn_flash_init with each prefix byte's bit 4 flipped, against eddy-core's check.
+    let prefix_len = eddy_core::weights::payload_offset(&file).expect("the prefix");
+    let mut weights = Box::new(IqnWeights::zeroed());
+    decode_into(&file, weights.as_mut()).expect("weights/iqn.eddy decodes");
+    let mut flash_codes = std::collections::BTreeSet::new();
+    for at in 0..prefix_len {
+        let mut prefix = file[..prefix_len].to_vec();
+        prefix[at] ^= 0x10;
+        let want = match eddy_core::weights::check_in_place(&prefix, weights.as_ref()) {
+            Ok(()) => {
+                let id = eddy_core::weights::in_place_id(&prefix, weights.as_ref());
+                [EDDY_OK as u32, id.len, id.crc32, 0, 0, 0, 0]
+            }
+            Err(e) => documented(Err(e), &prefix),
+        };
+        let got: [u32; 7] = words.bits(7).try_into().expect("7 words");
+        assert_eq!(got, want, "{target:?}: flash_init with bit 4 of prefix byte {at} flipped");
+        flash_codes.insert(got[0]);
+    }
+    assert!(flash_codes.len() >= 4, "{target:?}: the prefix flips reach few refusals: {flash_codes:?}");
     assert!(words.0.is_empty(), "the C program logged more loads than this test rebuilt");
     // The sweep reaches these refusals (and success); the rest are the C program's own checks.
     for code in [EDDY_OK, EDDY_ERR_BAD_MAGIC, EDDY_ERR_TRUNCATED, EDDY_ERR_CHECKSUM, EDDY_ERR_TRAILING_BYTES] {
@@ -489,7 +532,10 @@ fn bad_inputs(target: Target) {
     for code in [EDDY_ERR_WRONG_ARCHITECTURE, EDDY_ERR_NON_FINITE_WEIGHT, EDDY_ERR_UNSUPPORTED_VERSION] {
         assert!(codes.contains(&(code as u32)), "{target:?}: no load gave status {code}");
     }
-    eprintln!("{target:?}: {} loads, statuses {codes:?}", expected.len());
+    eprintln!(
+        "{target:?}: {} loads, statuses {codes:?}; {prefix_len} flash_init prefix flips, statuses {flash_codes:?}",
+        expected.len()
+    );
 }
 
 #[test]
@@ -545,40 +591,60 @@ fn size(elf: &Path) -> [u64; 3] {
     [v[0], v[1], v[2]]
 }
 
-/// A minimal C firmware for QEMU's mps2-an386 without (`-DEDDY_WITH_LIBRARY` unset) and with
-/// the library: the weight file in flash (`.incbin`), the state in .bss, decisions on two
-/// observations. Linked with `--gc-sections`: what the library adds is what a firmware pays.
-/// The library image must not contain a panic handler (the no-panic proof of the artifact
-/// as built), and it runs in QEMU.
+/// A minimal C firmware for QEMU's mps2-an386 without the library, with it (the weight file
+/// in flash through `.incbin`, decoded into an `eddy_iqn_state` in .bss), and with it over
+/// weights kept in flash (the C source `eddy_image` generates on the host, checked in place
+/// by `eddy_iqn_flash_init`, an `eddy_iqn_flash_state` in .bss); decisions on two
+/// observations. Linked with `--gc-sections`: what the library adds is what a firmware
+/// pays. The library images must not contain a panic handler (the no-panic proof of the
+/// artifact as built), and they run in QEMU (exit 0 only if every call gave EDDY_OK: for
+/// the flash image, the host-made image passes the M4's in-place check).
 #[test]
 fn sizes_of_a_minimal_c_image_without_and_with_the_library() {
     let programs = programs();
     let dir = work_dir();
     let c = manifest_dir().join("c");
     let weights = manifest_dir().join("../weights/iqn.eddy");
-    let build = |name: &str, with: bool| -> PathBuf {
+    let image_source = dir.join("iqn_image.c");
+    run(
+        Command::new(&programs.image_tool).arg(&weights).arg(&image_source).arg("eddy_iqn"),
+        "eddy_image weights/iqn.eddy",
+    );
+    #[derive(PartialEq)]
+    enum Variant {
+        Base,
+        Ram,
+        Flash,
+    }
+    let build = |name: &str, variant: Variant| -> PathBuf {
         let elf = dir.join(name);
         let mut cmd = Command::new(tool("EDDY_ARM_CC", "arm-none-eabi-gcc"));
         cmd.args(M4_FLAGS).arg("-nostartfiles").arg("-I").arg(manifest_dir().join("include"));
         cmd.arg("-T").arg(c.join("m4/mps2-an386.ld")).arg(c.join("m4/startup.c")).arg(c.join("m4/minimal.c"));
-        if with {
+        if variant != Variant::Base {
             cmd.arg("-DEDDY_WITH_LIBRARY").arg(format!("-DEDDY_WEIGHTS_FILE=\"{}\"", weights.display()));
+            if variant == Variant::Flash {
+                cmd.arg(format!("-DEDDY_FLASH_IMAGE=\"{}\"", image_source.display()));
+            }
             cmd.arg(&programs.m4_lib);
         }
         cmd.args(["-nostdlib", "-lgcc", "-o"]).arg(&elf);
         run(&mut cmd, "arm-none-eabi-gcc (minimal image)");
         elf
     };
-    let base = build("minimal-base.elf", false);
-    let with = build("minimal-eddy.elf", true);
-    let (b, w) = (size(&base), size(&with));
+    let base = build("minimal-base.elf", Variant::Base);
+    let with = build("minimal-eddy.elf", Variant::Ram);
+    let flash_elf = build("minimal-eddy-flash.elf", Variant::Flash);
+    let (b, w, f) = (size(&base), size(&with), size(&flash_elf));
     let weights_len = std::fs::metadata(&weights).expect("weights").len();
     let flash = |s: [u64; 3]| s[0] + s[1];
     let ram = |s: [u64; 3]| s[1] + s[2];
     eprintln!(
-        "minimal C image (arm-none-eabi-size, -O2, --gc-sections): base text {} data {} bss {}; with eddy-capi text {} \
-         data {} bss {}\n  the library adds {} B of flash (of which {weights_len} B the weight file, so {} B of code and \
-         constants) and {} B of static RAM (the state is {EDDY_IQN_STATE_SIZE} B)",
+        "minimal C image (arm-none-eabi-size, -O2, --gc-sections): base text {} data {} bss {}\n  \
+         with eddy-capi (eddy_iqn_state): text {} data {} bss {}: adds {} B of flash (of which {weights_len} B the \
+         weight file, so {} B of code and constants) and {} B of static RAM (the state is {EDDY_IQN_STATE_SIZE} B)\n  \
+         with eddy-capi (eddy_iqn_flash_state, weights in flash): text {} data {} bss {}: adds {} B of flash (of which \
+         {EDDY_IQN_WEIGHTS_SIZE} B the weights image) and {} B of static RAM (the state is {EDDY_IQN_FLASH_STATE_SIZE} B)",
         b[0],
         b[1],
         b[2],
@@ -587,22 +653,31 @@ fn sizes_of_a_minimal_c_image_without_and_with_the_library() {
         w[2],
         flash(w) - flash(b),
         flash(w) - flash(b) - weights_len,
-        ram(w) - ram(b)
+        ram(w) - ram(b),
+        f[0],
+        f[1],
+        f[2],
+        flash(f) - flash(b),
+        ram(f) - ram(b),
     );
     assert!(ram(w) - ram(b) >= EDDY_IQN_STATE_SIZE as u64, "the state is in .bss");
-    let nm = run(Command::new(tool("EDDY_ARM_NM", "arm-none-eabi-nm")).arg(&with), "arm-none-eabi-nm");
-    let symbols = String::from_utf8_lossy(&nm.stdout);
-    assert!(symbols.contains("eddy_iqn_decide"), "the image links the library");
-    for panicky in ["rust_begin_unwind", "panic_fmt", "panic_bounds_check", "unwrap_failed"] {
-        assert!(!symbols.contains(panicky), "a panic path survives in the C image: {panicky}");
+    assert!(ram(f) - ram(b) >= EDDY_IQN_FLASH_STATE_SIZE as u64, "the flash state is in .bss");
+    assert!(ram(f) - ram(b) < EDDY_IQN_FLASH_STATE_SIZE as u64 + 1024, "the weights image is not in RAM");
+    for elf in [&with, &flash_elf] {
+        let nm = run(Command::new(tool("EDDY_ARM_NM", "arm-none-eabi-nm")).arg(elf), "arm-none-eabi-nm");
+        let symbols = String::from_utf8_lossy(&nm.stdout);
+        assert!(symbols.contains("_decide"), "{}: the image links the library", elf.display());
+        for panicky in ["rust_begin_unwind", "panic_fmt", "panic_bounds_check", "unwrap_failed"] {
+            assert!(!symbols.contains(panicky), "a panic path survives in {}: {panicky}", elf.display());
+        }
+        // It runs: the image exits 0 only if every call returned EDDY_OK.
+        run(
+            Command::new(tool("EDDY_QEMU", "qemu-system-arm"))
+                .args(["-M", "mps2-an386", "-cpu", "cortex-m4", "-display", "none", "-monitor", "none"])
+                .args(["-serial", "none", "-icount", "shift=0", "-semihosting-config", "enable=on,target=native"])
+                .arg("-kernel")
+                .arg(elf),
+            "the minimal image in QEMU",
+        );
     }
-    // It runs: the image exits 0 only if every call returned EDDY_OK.
-    let out = run(
-        Command::new(tool("EDDY_QEMU", "qemu-system-arm"))
-            .args(["-M", "mps2-an386", "-cpu", "cortex-m4", "-display", "none", "-monitor", "none", "-serial", "none"])
-            .args(["-icount", "shift=0", "-semihosting-config", "enable=on,target=native", "-kernel"])
-            .arg(&with),
-        "the minimal image in QEMU",
-    );
-    let _ = out;
 }
