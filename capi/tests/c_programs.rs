@@ -358,8 +358,10 @@ fn replay_mode(target: Target, weights_file: &Path, weights: &IqnWeights, name: 
         assert_eq!(words.u32() as i32, EDDY_OK, "configure of group {g}");
         let mut planner = IqnPlanner::new(weights, group.risk, group.taus.clone()).expect("a valid configuration");
         for (i, obs) in group.observations.iter().enumerate() {
-            let at =
-                format!("{name} on {target:?} ({mode}), group {g} ({:?}, {:?}), observation {i}", group.risk, group.taus);
+            let at = format!(
+                "{name} on {target:?} ({mode}), group {g} ({:?}, {:?}), observation {i}",
+                group.risk, group.taus
+            );
             let d = planner.decide(&Observation::from_array(obs));
             let (status, fallback) = expected_status(&d);
             fallbacks += usize::from(status != EDDY_OK);
