@@ -136,6 +136,28 @@ fn c_api() {
         black_box(eddy_iqn_configure(state, black_box(&config)));
         black_box(eddy_iqn_decide(state, black_box(obs.as_ptr()), black_box(out.as_mut_ptr())));
         black_box(eddy_iqn_last_quantiles(state, black_box(quantiles.as_mut_ptr()), black_box(taus.as_mut_ptr())));
+        // Weights kept in place: the image decoder, the prefix, the in-place check, the rest.
+        let mut image = MaybeUninit::<eddy_iqn_weights>::uninit();
+        let image = black_box(image.as_mut_ptr());
+        let mut flash = MaybeUninit::<eddy_iqn_flash_state>::uninit();
+        let flash = black_box(flash.as_mut_ptr());
+        let mut prefix_len = 0usize;
+        black_box(eddy_iqn_weights_decode(image, black_box(input.as_ptr()), input.len(), black_box(info.as_mut_ptr())));
+        black_box(eddy_iqn_file_prefix_len(black_box(input.as_ptr()), input.len(), black_box(&mut prefix_len)));
+        black_box(eddy_iqn_flash_init(
+            flash,
+            image,
+            black_box(input.as_ptr()),
+            black_box(prefix_len),
+            info.as_mut_ptr(),
+        ));
+        black_box(eddy_iqn_flash_configure(flash, black_box(&config)));
+        black_box(eddy_iqn_flash_decide(flash, black_box(obs.as_ptr()), black_box(out.as_mut_ptr())));
+        black_box(eddy_iqn_flash_last_quantiles(
+            flash,
+            black_box(quantiles.as_mut_ptr()),
+            black_box(taus.as_mut_ptr()),
+        ));
     }
     black_box(eddy_status_str(black_box(3)));
     black_box((eddy_abi_version(), eddy_iqn_state_size(), eddy_iqn_state_align()));
