@@ -694,7 +694,7 @@ eddy_status eddy_iqn_file_prefix_len(const uint8_t *file, size_t len, size_t *pr
  * Returns `EDDY_OK`, `EDDY_ERR_NULL_POINTER`, `EDDY_ERR_MISALIGNED` (`state` or
  * `weights`), or a weight-file refusal (10-19), with details (on success the file's length
  * and CRC-32, recomputed) in `info` if it is not NULL. Time: one CRC-32 and finiteness
- * pass over the weights.
+ * pass over the weights (3.3 M instructions on a Cortex-M4, measured in QEMU).
  *
  * # Safety
  * `state` is NULL or points to `EDDY_IQN_FLASH_STATE_SIZE` writable bytes; `weights` is
