@@ -12,9 +12,10 @@
 //!
 //! ## Panics
 //! None can happen: eddy-core and this crate keep no panic path on the Cortex-M4
-//! (`core/nopanic` calls every function below and links without a panic handler, and the
-//! C size image of `tests/c_programs.rs` is linked with `--gc-sections` and must not
-//! contain `rust_begin_unwind`). The no_std staticlib still needs a `#[panic_handler]` to
+//! (`core/nopanic` calls every function below and links only if no panic path is live, its
+//! panic handler being this crate's with feature `nopanic-proof`; and the C size images of
+//! `tests/c_programs.rs` are linked with `--gc-sections` and must not contain
+//! `rust_begin_unwind`). The no_std staticlib still needs a `#[panic_handler]` to
 //! link: it executes `udf` (a permanently undefined instruction), so that if one were ever
 //! reached the firmware's HardFault / UsageFault handler would see it at once rather than a
 //! silent hang. On the host a panic would abort the process (Rust aborts rather than
@@ -24,7 +25,10 @@
 //! [`eddy_iqn_state`] holds the weights, one embedding table and the configured
 //! `eddy_core::IqnPlanner`, which borrows the weights and the table from that same object.
 //! So a configured state remembers its own address: a copy or a move is detected at the
-//! next call ([`EDDY_ERR_STATE_MOVED`]) and healed by configuring again. The fields are
+//! next call ([`EDDY_ERR_STATE_MOVED`]) and healed by configuring again.
+//! [`eddy_iqn_flash_state`] is the same without the weights: its planner borrows the
+//! caller's [`eddy_iqn_weights`] (flash), checked in place by `eddy_iqn_flash_init`, and its
+//! own table. Both share their code through the common first part of their layout. The fields are
 //! only ever reached through raw-pointer projections (`addr_of!`), never through one
 //! reference to the whole state, so the planner's shared borrows stay valid while the
 //! planner itself is used mutably.

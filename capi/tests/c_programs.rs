@@ -412,22 +412,30 @@ fn our_weights() -> (PathBuf, Box<IqnWeights>) {
     (path, weights)
 }
 
+// One test per target and network, so that the replays run in parallel.
 #[test]
-fn golden_replay_on_the_host_is_bit_identical() {
+fn golden_replay_on_the_host_is_bit_identical_authors() {
     let (path, weights) = authors_weights(Target::Host);
     replay(Target::Host, &path, &weights, "authors");
+}
+
+#[test]
+fn golden_replay_on_the_host_is_bit_identical_ours() {
     let (path, weights) = our_weights();
     replay(Target::Host, &path, &weights, "ours");
 }
 
 #[test]
-fn golden_replay_on_the_cortex_m4_in_qemu_is_bit_identical() {
+fn golden_replay_on_the_cortex_m4_in_qemu_is_bit_identical_authors() {
     let (path, weights) = authors_weights(Target::M4);
-    let authors = replay(Target::M4, &path, &weights, "authors");
-    let (path, weights) = our_weights();
-    let ours = replay(Target::M4, &path, &weights, "ours");
     // SysTick counted something: the count is the M4's, not the host's zero.
-    assert!(authors > 0 && ours > 0, "no instruction count from QEMU");
+    assert!(replay(Target::M4, &path, &weights, "authors") > 0, "no instruction count from QEMU");
+}
+
+#[test]
+fn golden_replay_on_the_cortex_m4_in_qemu_is_bit_identical_ours() {
+    let (path, weights) = our_weights();
+    assert!(replay(Target::M4, &path, &weights, "ours") > 0, "no instruction count from QEMU");
 }
 
 // ---- bad inputs ----------------------------------------------------------------------
