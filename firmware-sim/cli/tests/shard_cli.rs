@@ -166,25 +166,19 @@ fn merged_shards_of_the_papers_scenarios_print_the_paper_beside_ours() {
     std::fs::remove_dir_all(dir).ok();
 }
 
-/// Another IQN weight file than `weights/iqn.eddy`: a snapshot of an archived run.
-fn another_iqn() -> PathBuf {
-    let shipped = std::fs::read(weights("iqn.eddy")).unwrap();
-    let mut stack = vec![PathBuf::from(weights("runs"))];
-    while let Some(dir) = stack.pop() {
-        let mut entries: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
-        entries.sort();
-        for path in entries {
-            if path.is_dir() {
-                stack.push(path);
-            } else if path.extension().is_some_and(|e| e == "eddy")
-                && eddy_sim::weights_io::file_architecture(&path).ok().flatten() == Some(eddy_core::Architecture::Iqn)
-                && std::fs::read(&path).unwrap() != shipped
-            {
-                return path;
-            }
-        }
-    }
-    panic!("no other IQN weight file under weights/runs");
+/// Another IQN weight file than `weights/iqn.eddy`: the same network with one bias moved by
+/// 1 (written to `path`).
+fn another_iqn(path: &Path) {
+    use eddy_core::NetworkWeights as _;
+    let mut w = eddy_sim::weights_io::load_iqn(Path::new(&weights("iqn.eddy"))).unwrap();
+    let mut bias = Vec::new();
+    w.layer(0).unwrap().for_each(&mut |v| bias.push(v));
+    let first_bias = bias[bias.len() - w.layer(0).unwrap().shape().0];
+    w.layer_mut(0).unwrap().load(&mut std::iter::empty(), &mut std::iter::once(first_bias + 1.0));
+    let bytes =
+        eddy_sim::weights_io::encode_verified(w.as_ref(), &mut Box::new(eddy_core::IqnWeights::zeroed())).unwrap();
+    assert_ne!(bytes, std::fs::read(weights("iqn.eddy")).unwrap());
+    std::fs::write(path, bytes).unwrap();
 }
 
 #[test]
@@ -195,7 +189,7 @@ fn merge_refuses_changed_weights_and_scenario_files() {
     let args: Vec<String> =
         ["--planner", "iqn:w.eddy", "--case", "tc1", "--stream", "eddy", "--episodes", "4"].map(String::from).to_vec();
     ok(run(&dir, &with(&args, &["--shard", "0/2", "--json", "a.json"])));
-    std::fs::copy(another_iqn(), dir.join("w.eddy")).unwrap();
+    another_iqn(&dir.join("w.eddy"));
     ok(run(&dir, &with(&args, &["--shard", "1/2", "--json", "b.json"])));
     refused(sim(&dir, &["merge", "m.json", "a.json", "b.json"]), "parts with different weights for planner iqn:w.eddy");
 
