@@ -99,7 +99,8 @@ pub struct KubernetesOptions {
     pub mount: String,
     /// Pods at once.
     pub parallelism: usize,
-    /// Retries per index (`backoffLimitPerIndex`, Kubernetes 1.33+; a retried index starts
+    /// Retries per index (`backoffLimitPerIndex`, Kubernetes 1.29+, GA in 1.33; pods evicted
+    /// or preempted, condition `DisruptionTarget`, are retried without counting; a retried index starts
     /// again in the same working directory).
     pub retries_per_index: usize,
     /// Memory request and limit (`4Gi`).
@@ -130,6 +131,7 @@ pub fn kubernetes_manifest(job: &ArrayJob, k8s: &KubernetesOptions) -> String {
          metadata:\n  name: {name}\n\
          spec:\n  completionMode: Indexed\n  completions: {tasks}\n  parallelism: {parallelism}\n  \
          backoffLimitPerIndex: {retries}\n  maxFailedIndexes: {tasks}\n  \
+         podFailurePolicy:\n    rules:\n    - action: Ignore\n      onPodConditions:\n      - type: DisruptionTarget\n  \
          template:\n    spec:\n      restartPolicy: Never\n      containers:\n      - name: eddy\n        \
          image: {image}\n        workingDir: {mount}\n        command: [\"/bin/sh\", \"-c\", {script}]\n        \
          resources:\n          requests: {{cpu: \"{cpus}\", memory: {memory}}}\n          \
