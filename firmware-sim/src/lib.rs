@@ -36,7 +36,6 @@
 //! ```
 
 pub mod action;
-pub mod array_job;
 pub mod harness;
 pub mod numpy_rng;
 pub mod paper;

@@ -5,13 +5,13 @@
 //! `backoffLimitPerIndex` times), so a killed task loses at most the steps since its last
 //! checkpoint and ends with the bits of an uninterrupted run (the checkpoint holds the whole
 //! state: networks, Adam, replay buffer, every generator; `tests/training.rs`,
-//! `scripts/slurm-test.sh`). The job text is `eddy_sim::array_job`.
+//! `scripts/slurm-test.sh`). The job text is `eddy_jobs`.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use eddy_sim::array_job::{ArrayJob, KubernetesOptions, SlurmOptions, kubernetes_manifest, shell_quote, shell_words};
+use eddy_jobs::{ArrayJob, KubernetesOptions, SlurmOptions, kubernetes_manifest, shell_quote, shell_words};
 
 use crate::sweep::Sweep;
 
@@ -142,7 +142,7 @@ pub fn write(exe: &Path, sweep: &Sweep, options: &ClusterOptions) -> Result<()> 
             extra: options.sbatch.clone(),
             max_running: options.max_running,
         };
-        write_file(path, &eddy_sim::array_job::slurm_script(&job, &slurm))?;
+        write_file(path, &eddy_jobs::slurm_script(&job, &slurm))?;
         eprintln!("wrote {} ({tasks} array tasks): sbatch it", path.display());
     }
     if let Some(path) = &options.kubernetes {

@@ -1,13 +1,13 @@
 //! Past one machine: `eddy-sim eval --shard I/N` parts ([`part_info`]), `eddy-sim merge`
 //! ([`merge`]) and `eddy-sim cluster` ([`write_job`]: a Slurm array batch script or a
 //! Kubernetes Indexed Job running the shards). The data side (slices, part format, merging,
-//! the checks) is `eddy_sim::shard`; the job text `eddy_sim::array_job`.
+//! the checks) is `eddy_sim::shard`; the job text `eddy_jobs`.
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use clap::Args;
-use eddy_sim::array_job::{ArrayJob, KubernetesOptions, SlurmOptions, kubernetes_manifest, shell_quote, shell_words};
+use eddy_jobs::{ArrayJob, KubernetesOptions, SlurmOptions, kubernetes_manifest, shell_quote, shell_words};
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::protocol::{table_ii_vs_paper, tables};
 use eddy_sim::shard::{Merger, PartInfo, PartPlanner, Shard, compare, file_sha256};
@@ -213,7 +213,7 @@ pub fn write_job(args: &ClusterArgs) -> Result<(), Failure> {
             extra: args.sbatch.clone(),
             max_running: args.max_running,
         };
-        write_file(path, &eddy_sim::array_job::slurm_script(&job, &slurm))?;
+        write_file(path, &eddy_jobs::slurm_script(&job, &slurm))?;
         eprintln!("wrote {}: sbatch it, then: {}", path.display(), merge(&exe));
     }
     if let Some(path) = &args.kubernetes {

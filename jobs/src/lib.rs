@@ -1,3 +1,5 @@
+//! # eddy-jobs
+//!
 //! Array jobs for the schedulers clusters already run: a Slurm batch script (`sbatch
 //! --array`) and a Kubernetes Indexed Job, each running one shell task per index. The text
 //! only; `eddy-sim cluster` (sharded evaluations) and `eddy-train sweep --slurm` (seeds and
