@@ -221,8 +221,10 @@ for _ in $(seq 300); do [ "$(task_state "$victim")" = CANCELLED ] && break; slee
 [ "$(task_state "$victim")" = CANCELLED ] || fail "scancel: task 1 is $(task_state "$victim")"
 say "task 1 cancelled (scancel $victim); requeued with scontrol requeue"
 scontrol requeue "$victim"
-# Slurm holds a requeued job for about two minutes (its begin time); no need to here.
-scontrol update JobId="$victim" StartTime=now
+# Slurm holds a requeued job for about two minutes (its begin time); a few seconds do here. Not
+# none: slurmd refuses to launch a job whose credential is from the second it revoked the
+# job's old one in (the task then fails), as one run here showed with StartTime=now.
+scontrol update JobId="$victim" StartTime=now+3
 wait_array "$job" 2
 t_sweep=$(secs "$ts")
 log="sweep/slurm-${job}_1.out"
