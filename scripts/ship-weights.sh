@@ -41,7 +41,14 @@ for r in $iqn_runs $dqn_runs; do
   gzip -9 -c "$r/validation.jsonl" > "weights/runs/$n-validation.jsonl.gz"
   cp "$r/config.json" "weights/runs/$n-config.json"
 done
-"$train" curves $iqn_runs ${dqn_runs:+$dqn_runs} --out weights/curves.png
+# Fig. 4: the 3M-step runs per recipe; the lengthened runs (RUN-long: a run's 3M checkpoint
+# continued in its last curriculum stage) apart, so that no seed counts twice.
+short_runs=$(for r in $iqn_runs $dqn_runs; do case $r in *-long) ;; *) echo "$r" ;; esac; done)
+long_runs=$(for r in $iqn_runs; do case $r in *-long) echo "$r" ;; esac; done)
+"$train" curves $short_runs --out weights/curves.png
+if [ -n "$long_runs" ]; then
+  "$train" curves $long_runs --out weights/curves-long.png
+fi
 # Fig. 1: the paper's first Test Case 2 scenario (paper stream, seed 15), every planner of the paper.
 w=weights/iqn.eddy
 "$sim" render --case tc2 --seed 15 --index 0 --out docs/fig1-tc2-trajectories.png \
