@@ -12,7 +12,9 @@
 #     recommended C++ libraries) and the host's gcc and g++: the C programs of the C library
 #     (capi/tests/c_programs.rs: host, and the Cortex-M4 in QEMU).
 # Then: cargo test --workspace --release, and the feature-gated test of eddy-core's quantised
-# path (cargo test --release -p eddy-core --features quant --test quant).
+# path (cargo test --release -p eddy-core --features quant --test quant), then the real Slurm
+# test (scripts/slurm-test.sh: it installs slurmctld, slurmd and munge from Debian's packages
+# where missing and needs root or sudo; `EDDY_SKIP_SLURM=1` skips it).
 #
 # Then the Python package (python/, its own Cargo workspace): a venv in python/.venv (python3
 # -m venv; Python 3.9+ is required, the script fails loudly without it), `pip install maturin
@@ -61,6 +63,17 @@ say "cargo test --workspace --release"
 cargo test --workspace --release "$@"
 say "cargo test --release -p eddy-core --features quant --test quant"
 cargo test --release -p eddy-core --features quant --test quant
+
+# ---- a real Slurm: scripts/slurm-test.sh (installs Debian's slurmctld, slurmd, munge where
+# missing; a one-node cluster on 127.0.0.1; a sharded evaluation and a requeued training
+# array). `EDDY_SKIP_SLURM=1` skips it.
+if [ "${EDDY_SKIP_SLURM:-0}" = "1" ]; then
+  say "EDDY_SKIP_SLURM=1: the Slurm test does not run"
+else
+  say "scripts/slurm-test.sh (a real one-node Slurm)"
+  cargo build --release -q -p eddy-sim-cli -p eddy-trainer
+  EDDY_SLURM_PREBUILT=1 scripts/slurm-test.sh
+fi
 
 # ---- Python: the eddy package (python/), its build and its pytest suite ------------------
 if [ "${EDDY_SKIP_PYTHON:-0}" = "1" ]; then
