@@ -7,8 +7,9 @@
 //! 1. [`observation`]: the 26 floats the vessel sees (velocity, goal, 11 sonar points),
 //!    robot frame.
 //! 2. [`iqn`]: the authors' IQN network and [`IqnPlanner`]: 32 quantile fractions from a
-//!    fixed set or a seeded generator, a fixed or adaptive risk level phi (CVaR), Q = mean
-//!    of the quantiles, first maximum wins.
+//!    fixed set or a seeded generator, a risk rule ([`Risk`]: CVaR as the paper, or Wang,
+//!    CPW, Pow, each at a fixed parameter or one that follows the nearest sonar return)
+//!    applied to the fractions, Q = mean of the quantiles, first maximum wins.
 //! 3. [`dqn`]: the DQN network and [`DqnPlanner`].
 //! 4. [`classic`]: Artificial Potential Field ([`ApfPlanner`]) and Bug ([`BugPlanner`]).
 //! 5. [`planner`]: the [`Planner`] trait all four implement, and [`Decision`].
@@ -63,6 +64,7 @@ pub mod iqn;
 #[cfg(all(target_arch = "arm", feature = "m4-asm"))]
 #[allow(unsafe_code)]
 mod m4;
+pub mod normal;
 pub mod observation;
 pub mod planner;
 #[cfg(feature = "quant")]
@@ -74,8 +76,9 @@ pub use action::{ACCELERATIONS, Action, N_ACTIONS, TURN_RATES, argmax_first};
 pub use classic::{ApfPlanner, BugPlanner};
 pub use dqn::{DqnPlanner, DqnWeights};
 pub use iqn::{
-    ConfigError, EmbeddingTable, GRID_TAUS, IqnPlanner, IqnScratch, IqnWeights, K, N_COS, N_FEAT, N_GOAL_FEAT,
-    N_GOAL_IN, N_HIDDEN, N_SONAR_FEAT, N_SONAR_IN, N_VEL_FEAT, N_VEL_IN, PAPER_TAUS, Risk, TauSource, adaptive_phi,
+    AdaptiveRule, ConfigError, Distortion, EmbeddingTable, GRID_TAUS, IqnPlanner, IqnScratch, IqnWeights, K, N_COS,
+    N_FEAT, N_GOAL_FEAT, N_GOAL_IN, N_HIDDEN, N_SONAR_FEAT, N_SONAR_IN, N_VEL_FEAT, N_VEL_IN, PAPER_TAUS, Risk,
+    TauSource, adaptive_phi, nearest_return,
 };
 pub use observation::{N_BEAMS, N_OBS, Observation};
 pub use planner::{Decision, Fallback, Planner};

@@ -19,8 +19,8 @@
 use crate::action::N_ACTIONS;
 use crate::dense::{Dense, relu};
 use crate::iqn::{
-    ConfigError, Encoders, IqnWeights, K, N_COS, N_FEAT, N_HIDDEN, Risk, TauSource, adaptive_phi, check_config,
-    draw_taus, finish_decision,
+    ConfigError, Encoders, IqnWeights, K, N_COS, N_FEAT, N_HIDDEN, Risk, TauSource, check_config, draw_taus,
+    finish_decision, reported_phi,
 };
 use crate::observation::Observation;
 use crate::planner::{Decision, Fallback, Planner};
@@ -250,14 +250,13 @@ impl Planner for QuantIqnPlanner<'_> {
             self.quantiles = [[0.0; N_ACTIONS]; K];
             return Decision::fallback(Fallback::NonFiniteObservation);
         }
-        let phi = match self.risk {
-            Risk::Fixed(phi) => phi,
-            Risk::Adaptive => adaptive_phi(obs),
-        };
+        let eta = self.risk.level(obs);
+        let mut fractions = [0.0f32; K];
+        let phi = self.risk.network_input(eta, &self.taus, &mut fractions);
         let mut features = [0.0f32; N_FEAT];
         self.weights.encoders.features(obs, &mut features);
         let mut ok = true;
-        for (z, &tau) in self.quantiles.iter_mut().zip(self.taus.iter()) {
+        for (z, &tau) in self.quantiles.iter_mut().zip(fractions.iter()) {
             ok &= self.weights.quantile(&features, tau * phi, z);
         }
         let mut q = [0.0f32; N_ACTIONS];
@@ -269,6 +268,6 @@ impl Planner for QuantIqnPlanner<'_> {
         for qa in q.iter_mut() {
             *qa /= K as f32;
         }
-        finish_decision(&mut self.quantiles, &q, phi, ok)
+        finish_decision(&mut self.quantiles, &q, reported_phi(self.risk, phi), ok)
     }
 }

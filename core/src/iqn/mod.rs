@@ -4,7 +4,8 @@
 //! - this file: the network (shapes, the layer types, `IqnWeights`, its forward pass and
 //!   scratch buffers);
 //! - [`embedding`]: the cached cosine embedding of fixed fractions (`EmbeddingTable`);
-//! - [`risk`]: the risk level (`Risk`, the paper's `adaptive_phi`);
+//! - [`risk`]: the risk rule (`Risk`: the distortion measure, `Distortion`, fixed or
+//!   adaptive, `AdaptiveRule`; the paper's `adaptive_phi`);
 //! - [`taus`]: the quantile fractions (`TauSource`, the paper's and the grid set);
 //! - [`planner`]: `IqnPlanner`, its configuration checks and the decision.
 
@@ -20,8 +21,8 @@ mod taus;
 pub use embedding::EmbeddingTable;
 pub use planner::{ConfigError, IqnPlanner};
 #[cfg(feature = "quant")]
-pub(crate) use planner::{check_config, finish_decision};
-pub use risk::{Risk, adaptive_phi};
+pub(crate) use planner::{check_config, finish_decision, reported_phi};
+pub use risk::{AdaptiveRule, Distortion, Risk, adaptive_phi, nearest_return};
 pub(crate) use taus::draw_taus;
 pub use taus::{GRID_TAUS, PAPER_TAUS, TauSource};
 

@@ -1,8 +1,6 @@
 //! The IQN planner: configuration, the decision, the fallback.
 
-use super::{
-    EmbeddingTable, GRID_TAUS, IqnScratch, IqnWeights, K, PAPER_TAUS, Risk, TauSource, adaptive_phi, draw_taus,
-};
+use super::{EmbeddingTable, GRID_TAUS, IqnScratch, IqnWeights, K, PAPER_TAUS, Risk, TauSource, draw_taus};
 use crate::action::{N_ACTIONS, argmax_first};
 use crate::observation::Observation;
 use crate::planner::{Decision, Fallback, Planner};
@@ -11,8 +9,14 @@ use crate::planner::{Decision, Fallback, Planner};
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[non_exhaustive]
 pub enum ConfigError {
-    /// A fixed phi outside (0, 1] or not finite.
+    /// A fixed phi outside (0, 1] or not finite (CVaR); an adaptive CVaR end point outside
+    /// [0, 1].
     PhiOutOfRange,
+    /// A parameter of Wang, CPW or Pow (fixed, or an adaptive end point) outside the
+    /// measure's [`crate::Distortion::bounds`], or not finite.
+    ParameterOutOfRange(crate::Distortion),
+    /// An adaptive rule's range is not finite and positive.
+    RangeNotPositive,
     /// A caller-supplied tau outside [0, 1] or not finite.
     TauOutOfRange,
     /// An embedding table computed from other weights, or for fractions or a phi this
@@ -24,6 +28,11 @@ impl core::fmt::Display for ConfigError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             ConfigError::PhiOutOfRange => f.write_str("risk level phi must be finite and in (0, 1]"),
+            ConfigError::ParameterOutOfRange(d) => {
+                let (low, high) = d.bounds();
+                write!(f, "the {} parameter must be finite and in [{low}, {high}]", d.name())
+            }
+            ConfigError::RangeNotPositive => f.write_str("the adaptive rule's range must be finite and positive"),
             ConfigError::TauOutOfRange => f.write_str("quantile fractions must be finite and in [0, 1]"),
             ConfigError::EmbeddingMismatch => {
                 f.write_str("the embedding table was not computed from these weights, fractions and phi")
@@ -47,6 +56,10 @@ pub struct IqnPlanner<'w> {
     risk: Risk,
     tau_source: TauSource,
     taus: [f32; K],
+    /// The network's input of the last decision ([`Risk::network_input`]).
+    fractions: [f32; K],
+    input_phi: f32,
+    level: f32,
     quantiles: [[f32; N_ACTIONS]; K],
     embedding: Option<&'w EmbeddingTable>,
     /// Every weight is finite: the layers after a ReLU may skip its zeros (checked once).
@@ -62,6 +75,9 @@ impl<'w> IqnPlanner<'w> {
             risk,
             tau_source,
             taus: [0.0; K],
+            fractions: [0.0; K],
+            input_phi: 1.0,
+            level: risk.open_water_level(),
             quantiles: [[0.0; N_ACTIONS]; K],
             embedding: None,
             skip_zeros: weights.is_finite(),
@@ -74,9 +90,12 @@ impl<'w> IqnPlanner<'w> {
     /// an obstacle within sonar range.
     ///
     /// Refused with [`ConfigError::EmbeddingMismatch`] unless the table is for a fixed tau
-    /// source of this planner (paper, grid or custom, same bits), for its phi (a fixed phi
-    /// equal to the table's; for adaptive risk, any phi in (0, 1]), and computed from these
-    /// weights: the planner recomputes it once here (about half a decision).
+    /// source of this planner (paper, grid or custom, same bits), for its risk rule's
+    /// network input at the fixed or the open-water parameter ([`Risk::network_input`] at
+    /// [`Risk::open_water_level`]: for CVaR the fractions at phi, for the other measures the
+    /// distorted fractions at phi = 1; for [`Risk::Adaptive`], the fractions at any phi in
+    /// (0, 1]), and computed from these weights: the planner recomputes it once here (about
+    /// half a decision).
     pub fn with_embedding(
         weights: &'w IqnWeights,
         risk: Risk,
@@ -90,11 +109,15 @@ impl<'w> IqnPlanner<'w> {
             TauSource::Custom(taus) => *taus,
             TauSource::Random(_) => return Err(ConfigError::EmbeddingMismatch),
         };
-        let phi_usable = match risk {
-            Risk::Fixed(phi) => phi.to_bits() == table.phi.to_bits(),
-            Risk::Adaptive => table.phi > 0.0 && table.phi <= 1.0,
+        let usable = match risk.canonical() {
+            Risk::Adaptive => table.phi > 0.0 && table.phi <= 1.0 && table.matches(&taus, table.phi),
+            rule => {
+                let mut fractions = [0.0; K];
+                let phi = rule.network_input(rule.open_water_level(), &taus, &mut fractions);
+                table.matches(&fractions, phi)
+            }
         };
-        if !phi_usable || !table.matches(&taus, table.phi) || !table.is_for(weights) {
+        if !usable || !table.is_for(weights) {
             return Err(ConfigError::EmbeddingMismatch);
         }
         planner.embedding = Some(table);
@@ -121,6 +144,17 @@ impl<'w> IqnPlanner<'w> {
         &self.taus
     }
 
+    /// The distorted fractions of the last decision, `beta(tau_j)`: what the cosine
+    /// embedding was fed (for CVaR `tau_j * phi`, the authors' f32 product).
+    pub fn distorted_taus(&self) -> [f32; K] {
+        self.fractions.map(|f| f * self.input_phi)
+    }
+
+    /// The risk parameter of the last decision (before the first: the open-water one).
+    pub fn level(&self) -> f32 {
+        self.level
+    }
+
     /// The weights this planner uses.
     pub fn weights(&self) -> &'w IqnWeights {
         self.weights
@@ -131,13 +165,10 @@ impl<'w> IqnPlanner<'w> {
     }
 }
 
-/// The checks of [`IqnPlanner::new`]: a fixed phi in (0, 1], custom fractions in [0, 1].
+/// The checks of [`IqnPlanner::new`]: the risk rule's parameters ([`Risk::check`]), custom
+/// fractions in [0, 1].
 pub(crate) fn check_config(risk: Risk, tau_source: &TauSource) -> Result<(), ConfigError> {
-    if let Risk::Fixed(phi) = risk
-        && !(phi > 0.0 && phi <= 1.0)
-    {
-        return Err(ConfigError::PhiOutOfRange);
-    }
+    risk.check()?;
     if let TauSource::Custom(taus) = tau_source
         && !taus.iter().all(|t| (0.0..=1.0).contains(t))
     {
@@ -146,19 +177,26 @@ pub(crate) fn check_config(risk: Risk, tau_source: &TauSource) -> Result<(), Con
     Ok(())
 }
 
+/// The phi a decision reports: CVaR's level; `None` for the other measures (whose
+/// parameter is not a level in (0, 1]; [`IqnPlanner::level`] has it).
+#[inline(always)]
+pub(crate) fn reported_phi(risk: Risk, phi: f32) -> Option<f32> {
+    (risk.distortion() == crate::Distortion::Cvar).then_some(phi)
+}
+
 /// The decision from a forward pass's quantiles and Q values: the first maximum, or the safe
 /// action (and zeroed quantiles) if any value is not finite.
 #[inline(always)]
 pub(crate) fn finish_decision(
     quantiles: &mut [[f32; N_ACTIONS]; K],
     q: &[f32; N_ACTIONS],
-    phi: f32,
+    phi: Option<f32>,
     finite: bool,
 ) -> Decision {
     let finite = finite && quantiles.iter().flatten().all(|z| z.is_finite());
     match argmax_first(q) {
         Some(action) if finite && q.iter().all(|v| v.is_finite()) => {
-            Decision { action, q_values: Some(*q), phi: Some(phi), fallback: None }
+            Decision { action, q_values: Some(*q), phi, fallback: None }
         }
         _ => {
             *quantiles = [[0.0; N_ACTIONS]; K];
@@ -176,16 +214,15 @@ impl Planner for IqnPlanner<'_> {
             self.quantiles = [[0.0; N_ACTIONS]; K];
             return Decision::fallback(Fallback::NonFiniteObservation);
         }
-        let phi = match self.risk {
-            Risk::Fixed(phi) => phi,
-            Risk::Adaptive => adaptive_phi(obs),
-        };
+        self.level = self.risk.level(obs);
+        let phi = self.risk.network_input(self.level, &self.taus, &mut self.fractions);
+        self.input_phi = phi;
         let mut q = [0.0f32; N_ACTIONS];
         // On the stack, not in the planner: a planner is moved around (the firmware keeps it
         // in an enum), and every copy of 6 KB (26 KB on x86-64) was stack on the M4.
         let mut scratch = IqnScratch::new();
         scratch.skip_zeros = self.skip_zeros;
-        self.weights.forward_with(obs, &self.taus, phi, self.embedding, &mut scratch, &mut self.quantiles, &mut q);
-        finish_decision(&mut self.quantiles, &q, phi, true)
+        self.weights.forward_with(obs, &self.fractions, phi, self.embedding, &mut scratch, &mut self.quantiles, &mut q);
+        finish_decision(&mut self.quantiles, &q, reported_phi(self.risk, phi), true)
     }
 }
