@@ -157,7 +157,7 @@ proptest! {
         table.fill(iqn(), &PAPER_TAUS, fixed.unwrap_or(1.0));
         let mut fast = IqnPlanner::with_embedding(iqn(), risk, TauSource::Paper, &table).unwrap();
         let got = decision_bits(&mut fast, &obs);
-        let phi = match risk { Risk::Fixed(phi) => phi, Risk::Adaptive => adaptive_phi(&obs) };
+        let phi = match risk { Risk::Fixed(phi) => phi, _ => adaptive_phi(&obs) };
         let (mut z, mut q) = ([[0.0f32; N_ACTIONS]; K], [0.0f32; N_ACTIONS]);
         iqn().forward(&obs, &PAPER_TAUS, phi, &mut z, &mut q);
         prop_assert_eq!(got.1, Some(q.map(f32::to_bits)));

@@ -9,7 +9,10 @@
 #[allow(dead_code)]
 mod reference;
 
-use eddy_core::{AdaptiveRule, Distortion, EmbeddingTable, IqnPlanner, IqnWeights, Observation, PAPER_TAUS, Planner, Risk, TauSource, Xoshiro128pp};
+use eddy_core::{
+    AdaptiveRule, Distortion, EmbeddingTable, IqnPlanner, IqnWeights, Observation, PAPER_TAUS, Planner, Risk,
+    TauSource, Xoshiro128pp,
+};
 
 /// FNV-1a over 32-bit words.
 struct Digest(u64);
