@@ -27,8 +27,8 @@ fn accepted(d: Distortion) -> impl Strategy<Value = f32> {
 /// neighbouring f32s (where the f32 evaluations of Wang, CPW and Pow can go down by an ulp).
 fn fractions() -> impl Strategy<Value = [f32; K]> {
     let one = prop_oneof![
-        4 => (f32::EPSILON / 2.0..1.0f32),
-        2 => (1e-12f32..1e-6),
+        4 => f32::EPSILON / 2.0..1.0f32,
+        2 => 1e-12f32..1e-6,
         1 => (1u32..2000).prop_map(|k| k as f32 * 2f32.powi(-24)),
         1 => (1u32..2000).prop_map(|k| 1.0 - k as f32 * 2f32.powi(-24)),
         1 => prop::sample::select(PAPER_TAUS.to_vec()),

@@ -9,6 +9,7 @@
 
 use crate::planner_spec::{PlannerKind, TauSpec};
 use crate::scenario::TestCase;
+use eddy_core::Risk;
 
 /// The seed of the paper's test scenarios.
 pub const PAPER_SEED: u64 = 15;
@@ -66,13 +67,13 @@ pub fn paper_row(case: TestCase, kind: &PlannerKind) -> Option<&'static PaperRow
         TestCase::Tc2 => &TABLE_II_TC2,
     };
     let index = match kind {
-        PlannerKind::Iqn { phi, taus: TauSpec::Paper, quant: false, .. } => match phi.map(f32::to_bits) {
-            None => 0,
-            Some(b) if b == 0.25f32.to_bits() => 1,
-            Some(b) if b == 0.5f32.to_bits() => 2,
-            Some(b) if b == 0.75f32.to_bits() => 3,
-            Some(b) if b == 1.0f32.to_bits() => 4,
-            Some(_) => return None,
+        PlannerKind::Iqn { risk, taus: TauSpec::Paper, quant: false, .. } => match risk.canonical() {
+            Risk::Adaptive => 0,
+            Risk::Fixed(phi) if phi.to_bits() == 0.25f32.to_bits() => 1,
+            Risk::Fixed(phi) if phi.to_bits() == 0.5f32.to_bits() => 2,
+            Risk::Fixed(phi) if phi.to_bits() == 0.75f32.to_bits() => 3,
+            Risk::Fixed(phi) if phi.to_bits() == 1.0f32.to_bits() => 4,
+            _ => return None,
         },
         PlannerKind::Iqn { .. } => return None,
         PlannerKind::Dqn { .. } => 5,

@@ -1,6 +1,6 @@
 //! Planner specifications as the CLI takes them (`apf`, `ba`, `dqn:WEIGHTS`,
-//! `iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED]`), loaded once and
-//! instantiated per episode.
+//! `iqn:WEIGHTS[,phi=adaptive|VALUE|risk=MEASURE:...][,taus=paper|grid|random:SEED]`), loaded
+//! once and instantiated per episode. [`RISK_HELP`] says what `risk=` takes.
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -9,8 +9,8 @@ use std::sync::Arc;
 
 use eddy_core::quant::{QuantIqnPlanner, QuantIqnWeights};
 use eddy_core::{
-    ApfPlanner, BugPlanner, ConfigError, DqnPlanner, DqnWeights, EmbeddingTable, GRID_TAUS, IqnPlanner, IqnWeights,
-    PAPER_TAUS, Planner, Risk, TauSource, Xoshiro128pp,
+    AdaptiveRule, ApfPlanner, BugPlanner, ConfigError, Distortion, DqnPlanner, DqnWeights, EmbeddingTable, GRID_TAUS,
+    IqnPlanner, IqnWeights, K, PAPER_TAUS, Planner, Risk, TauSource, Xoshiro128pp,
 };
 
 use crate::weights_io::{self, WeightsError};
@@ -44,8 +44,9 @@ pub enum PlannerKind {
     Iqn {
         /// Weight file.
         weights: PathBuf,
-        /// `None` = adaptive, else the fixed phi.
-        phi: Option<f32>,
+        /// The risk rule (`phi=` or `risk=`; default the paper's adaptive CVaR), in its
+        /// canonical form ([`Risk::canonical`]).
+        risk: Risk,
         /// Fraction source.
         taus: TauSpec,
         /// The quantised path (`,quant`: eddy-core's `QuantIqnPlanner`, 12-bit integer
@@ -75,8 +76,21 @@ impl fmt::Display for SpecError {
 
 impl std::error::Error for SpecError {}
 
-const SPEC_HELP: &str =
-    "expected apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED][,quant]";
+const SPEC_HELP: &str = "expected apf, ba, dqn:WEIGHTS or \
+     iqn:WEIGHTS[,phi=adaptive|VALUE|,risk=MEASURE:ETA|MEASURE:NEAR..FAR[@RANGE]][,taus=paper|grid|random:SEED][,quant]";
+
+/// What `risk=` takes (the CLI's --help prints it).
+pub const RISK_HELP: &str = "\
+risk=MEASURE:ETA          a distortion risk measure at a fixed parameter (Dabney et al. 2018):
+                            cvar:ETA  CVaR, ETA in (0, 1] (the same as phi=ETA; 1 = neutral)
+                            wang:ETA  Wang, ETA in [-6, 6] (< 0 risk-averse, 0 neutral), e.g. wang:-0.75
+                            cpw:ETA   CPW, ETA in [0.3, 10] (1 neutral), e.g. cpw:0.71
+                            pow:ETA   Pow, ETA in [-10, 10] (< 0 risk-averse, 0 neutral), e.g. pow:-2
+risk=MEASURE:NEAR..FAR[@RANGE]
+                          adaptive: ETA moves linearly with the distance d to the nearest sonar
+                          return, NEAR at d = 0, FAR from d = RANGE metres on (default 10) and
+                          with no return; cvar:0..1 is the paper's rule (= phi=adaptive), e.g.
+                          wang:-1.5..0, pow:-3..0@15. A CVaR end point may be 0.";
 
 impl FromStr for PlannerSpec {
     type Err = SpecError;
@@ -92,21 +106,29 @@ impl FromStr for PlannerSpec {
                     let mut parts = rest.split(',');
                     let path =
                         parts.next().filter(|p| !p.is_empty()).ok_or_else(|| err("missing weight file".into()))?;
-                    let (mut phi, mut taus, mut quant) = (None, TauSpec::Paper, false);
+                    let (mut risk, mut taus, mut quant) = (None, TauSpec::Paper, false);
                     for option in parts {
                         if option == "quant" {
                             quant = true;
                             continue;
                         }
+                        let mut set_risk = |r: Risk, what: &str| match risk.replace(r) {
+                            Some(_) => Err(err(format!("`{what}`: give one phi= or risk=, not several"))),
+                            None => Ok(()),
+                        };
                         match option.split_once('=') {
-                            Some(("phi", "adaptive")) => phi = None,
+                            Some(("phi", "adaptive")) => set_risk(Risk::Adaptive, option)?,
                             Some(("phi", value)) => {
                                 let v: f32 =
                                     value.parse().map_err(|_| err(format!("phi `{value}` is not a number")))?;
                                 if !(v > 0.0 && v <= 1.0) {
                                     return Err(err(format!("phi {v} is outside (0, 1]")));
                                 }
-                                phi = Some(v);
+                                set_risk(Risk::Fixed(v), option)?;
+                            }
+                            Some(("risk", value)) => {
+                                let r = parse_risk(value).map_err(|why| err(format!("risk `{value}`: {why}")))?;
+                                set_risk(r, option)?;
                             }
                             Some(("taus", "paper")) => taus = TauSpec::Paper,
                             Some(("taus", "grid")) => taus = TauSpec::Grid,
@@ -117,13 +139,39 @@ impl FromStr for PlannerSpec {
                             _ => return Err(err(format!("unknown option `{option}`; {SPEC_HELP}"))),
                         }
                     }
-                    PlannerKind::Iqn { weights: PathBuf::from(path), phi, taus, quant }
+                    let risk = risk.unwrap_or(Risk::Adaptive).canonical();
+                    PlannerKind::Iqn { weights: PathBuf::from(path), risk, taus, quant }
                 }
                 _ => return Err(err(SPEC_HELP.into())),
             },
         };
         Ok(PlannerSpec { text: text.to_owned(), kind })
     }
+}
+
+/// Parses what follows `risk=` ([`RISK_HELP`]); the rule is checked ([`Risk::check`]).
+pub fn parse_risk(value: &str) -> Result<Risk, String> {
+    let (name, param) = value.split_once(':').ok_or("expected MEASURE:ETA or MEASURE:NEAR..FAR[@RANGE]")?;
+    let measure =
+        Distortion::from_name(name).ok_or_else(|| format!("unknown measure `{name}` (cvar, wang, cpw, pow)"))?;
+    let number = |what: &str, text: &str| -> Result<f32, String> {
+        text.parse::<f32>().map_err(|_| format!("{what} `{text}` is not a number"))
+    };
+    let risk = match param.split_once("..") {
+        None => Risk::Distorted(measure, number("ETA", param)?),
+        Some((near, rest)) => {
+            let (far, range) = match rest.split_once('@') {
+                Some((far, range)) => (far, number("RANGE", range)?),
+                None => (rest, AdaptiveRule::PAPER.range),
+            };
+            Risk::DistortedAdaptive(
+                measure,
+                AdaptiveRule { near: number("NEAR", near)?, far: number("FAR", far)?, range },
+            )
+        }
+    };
+    risk.check().map_err(|e| e.to_string())?;
+    Ok(risk)
 }
 
 /// The per-episode seed of `taus=random:SEED` (SplitMix64 finaliser of the pair).
@@ -149,17 +197,18 @@ pub struct LoadedPlanner {
 }
 
 /// The embedding table an IQN planner with these settings can use, if any: fixed fractions
-/// (paper or grid) and a phi in (0, 1] (adaptive: phi = 1).
-fn embedding_table(weights: &IqnWeights, phi: Option<f32>, taus: TauSpec) -> Option<Arc<EmbeddingTable>> {
-    let fractions = match taus {
+/// (paper or grid) and a valid risk rule; the table holds the network's input at the fixed
+/// parameter, or at the adaptive rule's open-water one ([`Risk::network_input`]; for the
+/// paper's adaptive CVaR: the fractions at phi = 1).
+fn embedding_table(weights: &IqnWeights, risk: Risk, taus: TauSpec) -> Option<Arc<EmbeddingTable>> {
+    let taus = match taus {
         TauSpec::Paper => PAPER_TAUS,
         TauSpec::Grid => GRID_TAUS,
         TauSpec::Random(_) => return None,
     };
-    let phi = phi.unwrap_or(1.0);
-    if !(phi > 0.0 && phi <= 1.0) {
-        return None;
-    }
+    risk.check().ok()?;
+    let mut fractions = [0.0f32; K];
+    let phi = risk.network_input(risk.open_water_level(), &taus, &mut fractions);
     let mut table = Box::new(EmbeddingTable::zeroed());
     table.fill(weights, &fractions, phi);
     Some(Arc::from(table))
@@ -170,14 +219,14 @@ impl LoadedPlanner {
     pub fn load(spec: &PlannerSpec) -> Result<LoadedPlanner, WeightsError> {
         let (mut iqn, mut dqn, mut quant, mut table) = (None, None, None, None);
         match &spec.kind {
-            PlannerKind::Iqn { weights, quant: q, phi, taus } => {
+            PlannerKind::Iqn { weights, quant: q, risk, taus } => {
                 let w: Arc<IqnWeights> = Arc::from(weights_io::load_iqn(weights)?);
                 if *q {
                     let mut qw = Box::new(QuantIqnWeights::zeroed());
                     qw.quantize_from(&w);
                     quant = Some(Arc::from(qw));
                 } else {
-                    table = embedding_table(&w, *phi, *taus);
+                    table = embedding_table(&w, *risk, *taus);
                 }
                 iqn = Some(w);
             }
@@ -187,13 +236,20 @@ impl LoadedPlanner {
         Ok(LoadedPlanner { spec: spec.clone(), iqn, dqn, quant, table })
     }
 
-    /// An IQN planner with weights already in memory (tests, the trainer).
+    /// An IQN planner with weights already in memory (tests, the trainer): CVaR, `None` =
+    /// the paper's adaptive rule, else the fixed phi.
     pub fn from_iqn(text: &str, weights: Arc<IqnWeights>, phi: Option<f32>, taus: TauSpec) -> LoadedPlanner {
+        Self::from_iqn_risk(text, weights, phi.map_or(Risk::Adaptive, Risk::Fixed), taus)
+    }
+
+    /// An IQN planner with weights already in memory and any risk rule.
+    pub fn from_iqn_risk(text: &str, weights: Arc<IqnWeights>, risk: Risk, taus: TauSpec) -> LoadedPlanner {
+        let risk = risk.canonical();
         let spec = PlannerSpec {
             text: text.to_owned(),
-            kind: PlannerKind::Iqn { weights: PathBuf::from("(memory)"), phi, taus, quant: false },
+            kind: PlannerKind::Iqn { weights: PathBuf::from("(memory)"), risk, taus, quant: false },
         };
-        let table = embedding_table(&weights, phi, taus);
+        let table = embedding_table(&weights, risk, taus);
         LoadedPlanner { spec, iqn: Some(weights), dqn: None, quant: None, table }
     }
 
@@ -229,13 +285,12 @@ impl LoadedPlanner {
     }
 
     /// A fresh planner for episode `episode` (only random taus depend on it). Fails only for
-    /// an in-memory IQN planner built with a phi outside (0, 1].
+    /// an in-memory IQN planner built with a risk rule eddy-core refuses.
     pub fn instantiate(&self, episode: u64) -> Result<Box<dyn Planner + '_>, ConfigError> {
         Ok(match (&self.spec.kind, &self.dqn) {
-            (PlannerKind::Iqn { phi, taus, quant: true, .. }, _) => {
+            (PlannerKind::Iqn { risk, taus, quant: true, .. }, _) => {
                 let Some(weights) = &self.quant else { return Err(ConfigError::PhiOutOfRange) };
-                let risk = phi.map_or(Risk::Adaptive, Risk::Fixed);
-                Box::new(QuantIqnPlanner::new(weights, risk, tau_source(*taus, episode))?)
+                Box::new(QuantIqnPlanner::new(weights, *risk, tau_source(*taus, episode))?)
             }
             (PlannerKind::Iqn { .. }, _) => Box::new(self.instantiate_iqn(episode)?),
             (PlannerKind::Dqn { .. }, Some(weights)) => Box::new(DqnPlanner::new(weights)),
@@ -247,10 +302,10 @@ impl LoadedPlanner {
     /// The concrete IQN planner of episode `episode`; for a non-IQN specification, an IQN
     /// over zero weights is never returned: the error is `PhiOutOfRange`.
     pub fn instantiate_iqn(&self, episode: u64) -> Result<IqnPlanner<'_>, ConfigError> {
-        let (PlannerKind::Iqn { phi, taus, .. }, Some(weights)) = (&self.spec.kind, &self.iqn) else {
+        let (PlannerKind::Iqn { risk, taus, .. }, Some(weights)) = (&self.spec.kind, &self.iqn) else {
             return Err(ConfigError::PhiOutOfRange);
         };
-        let risk = phi.map_or(Risk::Adaptive, Risk::Fixed);
+        let risk = *risk;
         match &self.table {
             Some(table) => IqnPlanner::with_embedding(weights, risk, tau_source(*taus, episode), table),
             None => IqnPlanner::new(weights, risk, tau_source(*taus, episode)),
@@ -281,20 +336,28 @@ mod tests {
         let p: PlannerSpec = "iqn:w.eddy,phi=0.25,taus=random:7".parse().unwrap();
         assert_eq!(
             p.kind,
-            PlannerKind::Iqn { weights: "w.eddy".into(), phi: Some(0.25), taus: TauSpec::Random(7), quant: false }
+            PlannerKind::Iqn {
+                weights: "w.eddy".into(),
+                risk: Risk::Fixed(0.25),
+                taus: TauSpec::Random(7),
+                quant: false
+            }
         );
         let p: PlannerSpec = "iqn:w.eddy".parse().unwrap();
         assert_eq!(
             p.kind,
-            PlannerKind::Iqn { weights: "w.eddy".into(), phi: None, taus: TauSpec::Paper, quant: false }
+            PlannerKind::Iqn { weights: "w.eddy".into(), risk: Risk::Adaptive, taus: TauSpec::Paper, quant: false }
         );
         let p: PlannerSpec = "iqn:w.eddy,quant,phi=0.5".parse().unwrap();
         assert_eq!(
             p.kind,
-            PlannerKind::Iqn { weights: "w.eddy".into(), phi: Some(0.5), taus: TauSpec::Paper, quant: true }
+            PlannerKind::Iqn { weights: "w.eddy".into(), risk: Risk::Fixed(0.5), taus: TauSpec::Paper, quant: true }
         );
         let p: PlannerSpec = "iqn:w.eddy,taus=grid,phi=adaptive".parse().unwrap();
-        assert_eq!(p.kind, PlannerKind::Iqn { weights: "w.eddy".into(), phi: None, taus: TauSpec::Grid, quant: false });
+        assert_eq!(
+            p.kind,
+            PlannerKind::Iqn { weights: "w.eddy".into(), risk: Risk::Adaptive, taus: TauSpec::Grid, quant: false }
+        );
         assert_eq!("dqn:d.eddy".parse::<PlannerSpec>().unwrap().kind, PlannerKind::Dqn { weights: "d.eddy".into() });
         assert_eq!("apf".parse::<PlannerSpec>().unwrap().kind, PlannerKind::Apf);
         assert_eq!("ba".parse::<PlannerSpec>().unwrap().kind, PlannerKind::Bug);
@@ -308,6 +371,48 @@ mod tests {
             "iqn:w,foo=1",
             "dqn:",
             "pid",
+        ] {
+            let e = bad.parse::<PlannerSpec>().unwrap_err();
+            assert!(e.0.contains(&format!("`{bad}`")), "{e}");
+        }
+    }
+
+    #[test]
+    fn parses_every_risk_form() {
+        let risk = |text: &str| match text.parse::<PlannerSpec>().map(|p| p.kind) {
+            Ok(PlannerKind::Iqn { risk, .. }) => risk,
+            other => panic!("{text}: {other:?}"),
+        };
+        assert_eq!(risk("iqn:w,risk=wang:-0.75"), Risk::Distorted(Distortion::Wang, -0.75));
+        assert_eq!(risk("iqn:w,risk=cpw:0.71,taus=grid"), Risk::Distorted(Distortion::Cpw, 0.71));
+        assert_eq!(risk("iqn:w,risk=pow:-2"), Risk::Distorted(Distortion::Pow, -2.0));
+        // CVaR's long forms are the short ones.
+        assert_eq!(risk("iqn:w,risk=cvar:0.25"), Risk::Fixed(0.25));
+        assert_eq!(risk("iqn:w,risk=cvar:0..1"), Risk::Adaptive);
+        assert_eq!(risk("iqn:w,risk=cvar:0..1@10"), Risk::Adaptive);
+        assert_eq!(
+            risk("iqn:w,risk=wang:-1.5..0"),
+            Risk::DistortedAdaptive(Distortion::Wang, AdaptiveRule { near: -1.5, far: 0.0, range: 10.0 })
+        );
+        assert_eq!(
+            risk("iqn:w,risk=pow:-3..-0.5@15"),
+            Risk::DistortedAdaptive(Distortion::Pow, AdaptiveRule { near: -3.0, far: -0.5, range: 15.0 })
+        );
+        for bad in [
+            "iqn:w,risk=wang",
+            "iqn:w,risk=norm:0.5",
+            "iqn:w,risk=wang:x",
+            "iqn:w,risk=wang:-7",
+            "iqn:w,risk=cpw:0.1",
+            "iqn:w,risk=pow:11",
+            "iqn:w,risk=cvar:0",
+            "iqn:w,risk=cvar:1.5",
+            "iqn:w,risk=wang:-1..0@0",
+            "iqn:w,risk=wang:-1..0@x",
+            "iqn:w,risk=wang:-1..9",
+            "iqn:w,risk=wang:nan",
+            "iqn:w,risk=wang:-1,phi=0.5",
+            "iqn:w,phi=0.5,phi=adaptive",
         ] {
             let e = bad.parse::<PlannerSpec>().unwrap_err();
             assert!(e.0.contains(&format!("`{bad}`")), "{e}");

@@ -1,12 +1,13 @@
 //! The board's side of the protocol: one reply per frame, and the planner in between.
 
 use eddy_core::{
-    ApfPlanner, BugPlanner, DqnPlanner, EmbeddingTable, IqnPlanner, Observation, Planner, Risk, TauSource, Xoshiro128pp,
+    ApfPlanner, BugPlanner, ConfigError, DqnPlanner, EmbeddingTable, IqnPlanner, Observation, Planner, Risk,
+    TauSource, Xoshiro128pp,
 };
 use eddy_link::{
     BUDGET_CYCLES, BootStatus, ConfigRejection, DecisionReport, ErrorCode, ErrorReport, FallbackReason, FaultKind,
     Frame, FrameError, MAX_FRAME, Message, MessageError, PROTOCOL_VERSION, PlannerConfig, PlannerKind, ResetCause,
-    ResetInfo, RiskConfig, SeqCheck, Stats, TauConfig, WeightsState, kind,
+    ResetInfo, SeqCheck, Stats, TauConfig, WeightsState, kind,
 };
 
 use crate::hw::{self, Stopwatch, board};
@@ -219,17 +220,16 @@ impl<'t> Service<'t> {
             PlannerKind::Iqn => {
                 usable(self.boot.iqn.state)?;
                 let weights = weights::IQN.ok_or(ConfigRejection::WeightsAbsent)?;
-                let risk = match config.risk {
-                    RiskConfig::Adaptive => Risk::Adaptive,
-                    RiskConfig::Fixed(phi) => Risk::Fixed(phi),
-                };
+                let risk = config.risk.to_risk();
                 let (taus, table) = match config.taus {
                     TauConfig::Paper => (TauSource::Paper, self.tables.paper),
                     TauConfig::Grid => (TauSource::Grid, self.tables.grid),
                     TauConfig::Random { seed } => (TauSource::Random(Xoshiro128pp::seed_from_u64(seed)), None),
                 };
-                // The flash tables are at phi = 1: for adaptive risk (open water) and phi = 1.
-                let table = table.filter(|_| matches!(risk, Risk::Adaptive) || risk == Risk::Fixed(1.0));
+                // The boot tables hold the fractions at phi = 1: they serve a rule whose fixed
+                // or open-water parameter leaves the fractions as they are (the paper's
+                // adaptive CVaR, phi = 1, an adaptive rule that is neutral in open water).
+                let table = table.filter(|_| serves_unchanged_fractions(risk));
                 let planner = match table {
                     // Refused only if the table is not this image's (it is checked against
                     // the weights here, once): then the planner runs without it.
@@ -237,7 +237,10 @@ impl<'t> Service<'t> {
                         .or_else(|_| IqnPlanner::new(weights, risk, taus)),
                     None => IqnPlanner::new(weights, risk, taus),
                 };
-                Active::Iqn(planner.map_err(|_| ConfigRejection::PhiOutOfRange)?)
+                Active::Iqn(planner.map_err(|e| match e {
+                    ConfigError::PhiOutOfRange => ConfigRejection::PhiOutOfRange,
+                    _ => ConfigRejection::RiskOutOfRange,
+                })?)
             }
             PlannerKind::Dqn => {
                 usable(self.boot.dqn.state)?;
@@ -246,6 +249,17 @@ impl<'t> Service<'t> {
             PlannerKind::Apf => Active::Apf(ApfPlanner::new()),
             PlannerKind::Bug => Active::Bug(BugPlanner::new()),
         })
+    }
+}
+
+/// True if `risk` feeds the network the fractions themselves at phi = 1 at its fixed or
+/// open-water parameter: then a boot table (fractions at phi = 1) can serve it.
+fn serves_unchanged_fractions(risk: Risk) -> bool {
+    match risk.canonical() {
+        Risk::Adaptive => true,
+        rule => {
+            rule.open_water_level() == rule.distortion().neutral()
+        }
     }
 }
 

@@ -7,7 +7,7 @@
 //! [`Message::Ack`], [`Message::Decision`], [`Message::Stats`], [`Message::Error`].
 //! Every request gets exactly one reply, whose sequence number is the request's.
 
-use eddy_core::{Action, Decision, DecodeError, Fallback, N_ACTIONS, N_OBS};
+use eddy_core::{Action, AdaptiveRule, Decision, DecodeError, Distortion, Fallback, N_ACTIONS, N_OBS, Risk};
 
 use crate::frame::{FrameTooLong, MAX_PAYLOAD, encode_frame};
 
@@ -40,7 +40,13 @@ pub mod kind {
 }
 
 /// Version of this protocol, sent in [`BootStatus::protocol`].
-pub const PROTOCOL_VERSION: u8 = 2;
+///
+/// 3 (issue 19): CONFIG may carry a distortion risk measure ([`RiskConfig::Distorted`],
+/// [`RiskConfig::DistortedAdaptive`]: risk tags 2 and 3, with the measure and the
+/// adaptive rule's other parameters after the fraction source); ERROR ConfigRejected may
+/// say [`ConfigRejection::RiskOutOfRange`]. A protocol-2 CONFIG (risk tags 0 and 1, 15
+/// bytes) is still valid and means what it meant.
+pub const PROTOCOL_VERSION: u8 = 3;
 
 /// The firmware's budget per decision: 20 ms at 168 MHz.
 pub const BUDGET_CYCLES: u32 = 3_360_000;
@@ -68,13 +74,66 @@ pub enum PlannerKind {
     Bug = 4,
 }
 
-/// The IQN risk level.
+/// The IQN risk rule: eddy-core's [`Risk`], one variant each.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum RiskConfig {
-    /// From the sonar, per decision.
+    /// CVaR, phi from the sonar per decision (the paper's rule).
     Adaptive,
-    /// Fixed; the board refuses values outside (0, 1].
+    /// CVaR at a fixed phi; the board refuses values outside (0, 1].
     Fixed(f32),
+    /// A distortion measure at a fixed parameter (protocol 3); the board refuses
+    /// parameters outside the measure's bounds.
+    Distorted(Distortion, f32),
+    /// A distortion measure whose parameter follows the nearest sonar return (protocol 3).
+    DistortedAdaptive(Distortion, AdaptiveRule),
+}
+
+impl RiskConfig {
+    /// The CONFIG for a risk rule: the paper's CVaR rules in their protocol-2 forms
+    /// ([`Risk::canonical`]), so that they mean the same to any board.
+    pub fn from_risk(risk: Risk) -> RiskConfig {
+        match risk.canonical() {
+            Risk::Adaptive => RiskConfig::Adaptive,
+            Risk::Fixed(phi) => RiskConfig::Fixed(phi),
+            Risk::Distorted(d, eta) => RiskConfig::Distorted(d, eta),
+            Risk::DistortedAdaptive(d, rule) => RiskConfig::DistortedAdaptive(d, rule),
+        }
+    }
+
+    /// The risk rule the board builds its planner with.
+    pub fn to_risk(self) -> Risk {
+        match self {
+            RiskConfig::Adaptive => Risk::Adaptive,
+            RiskConfig::Fixed(phi) => Risk::Fixed(phi),
+            RiskConfig::Distorted(d, eta) => Risk::Distorted(d, eta),
+            RiskConfig::DistortedAdaptive(d, rule) => Risk::DistortedAdaptive(d, rule),
+        }
+    }
+
+    /// True if a protocol-2 board understands it (the paper's CVaR rules).
+    pub fn is_protocol_2(self) -> bool {
+        matches!(self, RiskConfig::Adaptive | RiskConfig::Fixed(_))
+    }
+}
+
+/// The measure's code in CONFIG (protocol 3).
+fn distortion_code(d: Distortion) -> u8 {
+    match d {
+        Distortion::Cvar => 1,
+        Distortion::Wang => 2,
+        Distortion::Cpw => 3,
+        Distortion::Pow => 4,
+    }
+}
+
+fn distortion_from_code(code: u8) -> Option<Distortion> {
+    Some(match code {
+        1 => Distortion::Cvar,
+        2 => Distortion::Wang,
+        3 => Distortion::Cpw,
+        4 => Distortion::Pow,
+        _ => return None,
+    })
 }
 
 /// Where the IQN's quantile fractions come from.
@@ -308,6 +367,9 @@ pub enum ConfigRejection {
     WeightsInvalid = 2,
     /// A fixed phi outside (0, 1].
     PhiOutOfRange = 3,
+    /// A distortion measure's parameter outside its bounds, or an adaptive rule whose range
+    /// is not finite and positive (protocol 3).
+    RiskOutOfRange = 4,
 }
 
 /// ERROR: a frame was refused, or the board is going down.
@@ -603,17 +665,18 @@ impl Message {
         match *self {
             Message::HelloRequest | Message::Reset | Message::StatsRequest | Message::Shutdown => {}
             Message::Config(config) => {
+                // planner u8 | risk tag u8 | f32 | tau tag u8 | seed u64 (protocol 2, 15
+                // bytes), then for risk tags 2 and 3 (protocol 3): measure u8, and for tag 3
+                // the rule's far end and range (f32 each; the f32 above is its near end).
                 w.u8(config.planner as u8);
-                match config.risk {
-                    RiskConfig::Adaptive => {
-                        w.u8(0);
-                        w.f32(0.0);
-                    }
-                    RiskConfig::Fixed(phi) => {
-                        w.u8(1);
-                        w.f32(phi);
-                    }
-                }
+                let (tag, first) = match config.risk {
+                    RiskConfig::Adaptive => (0, 0.0),
+                    RiskConfig::Fixed(phi) => (1, phi),
+                    RiskConfig::Distorted(_, eta) => (2, eta),
+                    RiskConfig::DistortedAdaptive(_, rule) => (3, rule.near),
+                };
+                w.u8(tag);
+                w.f32(first);
                 let (tag, seed) = match config.taus {
                     TauConfig::Paper => (0, 0),
                     TauConfig::Grid => (1, 0),
@@ -621,6 +684,15 @@ impl Message {
                 };
                 w.u8(tag);
                 w.u64(seed);
+                match config.risk {
+                    RiskConfig::Adaptive | RiskConfig::Fixed(_) => {}
+                    RiskConfig::Distorted(d, _) => w.u8(distortion_code(d)),
+                    RiskConfig::DistortedAdaptive(d, rule) => {
+                        w.u8(distortion_code(d));
+                        w.f32(rule.far);
+                        w.f32(rule.range);
+                    }
+                }
             }
             Message::Observation(values) => values.iter().for_each(|v| w.f32(*v)),
             Message::InjectFault(fault) => w.u8(fault as u8),
@@ -688,15 +760,22 @@ impl Message {
                     _ => return Err(bad),
                 };
                 // Unused fields must be zero, so that every message has exactly one layout.
-                let risk = match (r.u8()?, r.u32()?) {
-                    (0, 0) => RiskConfig::Adaptive,
-                    (1, bits) => RiskConfig::Fixed(f32::from_bits(bits)),
-                    _ => return Err(bad),
-                };
+                let (risk_tag, first) = (r.u8()?, r.u32()?);
                 let taus = match (r.u8()?, r.u64()?) {
                     (0, 0) => TauConfig::Paper,
                     (1, 0) => TauConfig::Grid,
                     (2, seed) => TauConfig::Random { seed },
+                    _ => return Err(bad),
+                };
+                let risk = match (risk_tag, first) {
+                    (0, 0) => RiskConfig::Adaptive,
+                    (1, bits) => RiskConfig::Fixed(f32::from_bits(bits)),
+                    (2, bits) => RiskConfig::Distorted(distortion_from_code(r.u8()?).ok_or(bad)?, f32::from_bits(bits)),
+                    (3, bits) => {
+                        let d = distortion_from_code(r.u8()?).ok_or(bad)?;
+                        let rule = AdaptiveRule { near: f32::from_bits(bits), far: r.f32()?, range: r.f32()? };
+                        RiskConfig::DistortedAdaptive(d, rule)
+                    }
                     _ => return Err(bad),
                 };
                 Message::Config(PlannerConfig { planner, risk, taus })
@@ -846,6 +925,68 @@ mod tests {
         d[0] = 9;
         assert_eq!(Message::decode(kind::DECISION, &d), Err(MessageError::BadPayload));
         assert_eq!(Message::decode(kind::ERROR, &[0, 0, 0, 0, 0]), Err(MessageError::BadPayload));
+    }
+
+    /// Protocol 2's CONFIG layouts, as bytes (written by hand from its layout): a protocol-3
+    /// board reads them as before.
+    #[test]
+    fn protocol_2_configs_mean_what_they_meant() {
+        let adaptive_grid = [1u8, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0];
+        let quarter_random = [1u8, 1, 0x00, 0x00, 0x80, 0x3e, 2, 7, 0, 0, 0, 0, 0, 0, 0];
+        assert_eq!(
+            Message::decode(kind::CONFIG, &adaptive_grid),
+            Ok(Message::Config(PlannerConfig {
+                planner: PlannerKind::Iqn,
+                risk: RiskConfig::Adaptive,
+                taus: TauConfig::Grid
+            }))
+        );
+        let quarter = Message::Config(PlannerConfig {
+            planner: PlannerKind::Iqn,
+            risk: RiskConfig::Fixed(0.25),
+            taus: TauConfig::Random { seed: 7 },
+        });
+        assert_eq!(Message::decode(kind::CONFIG, &quarter_random), Ok(quarter));
+        // ... and writes them byte for byte as protocol 2 did.
+        let mut out = [0u8; MAX_PAYLOAD];
+        let n = quarter.encode_payload(&mut out);
+        assert_eq!(&out[..n], &quarter_random);
+        assert_eq!(RiskConfig::from_risk(Risk::Distorted(Distortion::Cvar, 0.25)), RiskConfig::Fixed(0.25));
+        assert_eq!(
+            RiskConfig::from_risk(Risk::DistortedAdaptive(Distortion::Cvar, AdaptiveRule::PAPER)),
+            RiskConfig::Adaptive
+        );
+        // A protocol-2 layout with a measure byte after it is not a message.
+        let mut longer = [0u8; 16];
+        longer[..15].copy_from_slice(&adaptive_grid);
+        longer[15] = 2;
+        assert_eq!(Message::decode(kind::CONFIG, &longer), Err(MessageError::BadPayload));
+    }
+
+    #[test]
+    fn distortion_configs_round_trip_and_refuse_unknown_measures() {
+        let rule = AdaptiveRule { near: -1.5, far: 0.0, range: 12.5 };
+        for risk in [
+            RiskConfig::Distorted(Distortion::Wang, -0.75),
+            RiskConfig::Distorted(Distortion::Cpw, 0.71),
+            RiskConfig::Distorted(Distortion::Pow, -2.0),
+            RiskConfig::Distorted(Distortion::Cvar, 0.5),
+            RiskConfig::DistortedAdaptive(Distortion::Wang, rule),
+            RiskConfig::DistortedAdaptive(Distortion::Cvar, AdaptiveRule { near: 0.1, far: 1.0, range: 10.0 }),
+        ] {
+            let m = Message::Config(PlannerConfig { planner: PlannerKind::Iqn, risk, taus: TauConfig::Paper });
+            let mut out = [0u8; MAX_PAYLOAD];
+            let n = m.encode_payload(&mut out);
+            assert_eq!(n, if matches!(risk, RiskConfig::Distorted(..)) { 16 } else { 24 });
+            assert_eq!(Message::decode(kind::CONFIG, &out[..n]), Ok(m));
+            assert_eq!(RiskConfig::from_risk(risk.to_risk()).to_risk(), risk.to_risk().canonical());
+            for code in [0u8, 5, 0xFF] {
+                let mut bad = out;
+                bad[15] = code;
+                assert_eq!(Message::decode(kind::CONFIG, &bad[..n]), Err(MessageError::BadPayload), "measure {code}");
+            }
+            assert_eq!(Message::decode(kind::CONFIG, &out[..n - 1]), Err(MessageError::BadPayload));
+        }
     }
 
     #[test]

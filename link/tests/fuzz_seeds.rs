@@ -7,7 +7,7 @@
 
 use std::path::PathBuf;
 
-use eddy_core::DecodeError;
+use eddy_core::{AdaptiveRule, DecodeError, Distortion};
 use eddy_link::{
     BUDGET_CYCLES, BootStatus, CostUnit, DecisionReport, ErrorCode, ErrorReport, FallbackReason, FaultKind, MAX_FRAME,
     MAX_PAYLOAD, Message, PROTOCOL_VERSION, Parser, PlannerConfig, PlannerKind, ResetCause, ResetInfo, RiskConfig,
@@ -38,6 +38,25 @@ fn messages() -> Vec<(&'static str, Message)> {
             Message::Config(PlannerConfig {
                 planner: PlannerKind::Iqn,
                 risk: RiskConfig::Fixed(0.25),
+                taus: TauConfig::Paper,
+            }),
+        ),
+        (
+            "config_iqn_wang_grid",
+            Message::Config(PlannerConfig {
+                planner: PlannerKind::Iqn,
+                risk: RiskConfig::Distorted(Distortion::Wang, -0.75),
+                taus: TauConfig::Grid,
+            }),
+        ),
+        (
+            "config_iqn_pow_adaptive_paper",
+            Message::Config(PlannerConfig {
+                planner: PlannerKind::Iqn,
+                risk: RiskConfig::DistortedAdaptive(
+                    Distortion::Pow,
+                    AdaptiveRule { near: -2.0, far: 0.0, range: 10.0 },
+                ),
                 taus: TauConfig::Paper,
             }),
         ),

@@ -2,7 +2,7 @@
 //! parser panic, a corrupted frame is never accepted, and garbage costs at most the frame
 //! it touches.
 
-use eddy_core::DecodeError;
+use eddy_core::{AdaptiveRule, DecodeError, Distortion};
 use eddy_link::{
     BootStatus, CostUnit, DecisionReport, ErrorCode, ErrorReport, FallbackReason, FaultKind, Frame, FrameError,
     MAX_FRAME, MAX_PAYLOAD, Message, Parser, PlannerConfig, PlannerKind, ResetCause, ResetInfo, RiskConfig, Stats,
@@ -44,7 +44,14 @@ fn weights_status() -> impl Strategy<Value = WeightsStatus> {
 fn message() -> impl Strategy<Value = Message> {
     let config = (
         prop_oneof![Just(PlannerKind::Iqn), Just(PlannerKind::Dqn), Just(PlannerKind::Apf), Just(PlannerKind::Bug)],
-        prop_oneof![Just(RiskConfig::Adaptive), any_f32().prop_map(RiskConfig::Fixed)],
+        prop_oneof![
+            Just(RiskConfig::Adaptive),
+            any_f32().prop_map(RiskConfig::Fixed),
+            (prop::sample::select(Distortion::ALL.to_vec()), any_f32())
+                .prop_map(|(d, eta)| RiskConfig::Distorted(d, eta)),
+            (prop::sample::select(Distortion::ALL.to_vec()), any_f32(), any_f32(), any_f32())
+                .prop_map(|(d, near, far, range)| RiskConfig::DistortedAdaptive(d, AdaptiveRule { near, far, range })),
+        ],
         prop_oneof![
             Just(TauConfig::Paper),
             Just(TauConfig::Grid),

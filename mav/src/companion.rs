@@ -579,7 +579,8 @@ pub fn ned_to_body(v: [f32; 2], yaw: f32) -> [f32; 2] {
 /// The configure command (MAV_CMD_USER_1) of a planner configuration: param1 = planner
 /// (1 IQN, 2 DQN, 3 APF, 4 BA: eddy-link's numbers), param2 = phi (a value in (0, 1], or -1
 /// for adaptive), param3 = taus (0 paper, 1 grid, 2 random), params 4-7 = the random taus'
-/// 64-bit seed in 16-bit pieces, least significant first (each exact in an f32).
+/// 64-bit seed in 16-bit pieces, least significant first (each exact in an f32). CVaR only:
+/// the other risk measures of eddy-link's CONFIG (protocol 3) do not fit the 7 parameters.
 pub fn encode_config(config: &PlannerConfig, target_system: u8, target_component: u8) -> MavMessage {
     let (taus, seed) = match config.taus {
         TauConfig::Paper => (0.0, 0),
@@ -592,6 +593,9 @@ pub fn encode_config(config: &PlannerConfig, target_system: u8, target_component
         param2: match config.risk {
             RiskConfig::Adaptive => -1.0,
             RiskConfig::Fixed(phi) => phi,
+            // The command has no room for a measure: NaN, which the board refuses as a phi
+            // (the host refuses `mav:` specifications with one before it gets here).
+            RiskConfig::Distorted(..) | RiskConfig::DistortedAdaptive(..) => f32::NAN,
         },
         param3: taus,
         param4: piece(0),

@@ -731,7 +731,7 @@ fn weights_error(e: WeightsError) -> PyErr {
 fn load_planner(spec: &PlannerSpec) -> PyResult<LoadedPlanner> {
     let json_path = |p: &Path| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("json"));
     match &spec.kind {
-        PlannerKind::Iqn { weights, phi, taus, quant } if json_path(weights) => {
+        PlannerKind::Iqn { weights, risk, taus, quant } if json_path(weights) => {
             if *quant {
                 return Err(PyValueError::new_err(format!(
                     "planner `{}`: ,quant needs a .eddy file (convert the JSON with eddy.import_weights first)",
@@ -742,7 +742,7 @@ fn load_planner(spec: &PlannerSpec) -> PyResult<LoadedPlanner> {
             let w =
                 weights_io::from_state_dict_json(&text, &weights.display().to_string(), eddy_core::IqnWeights::zeroed)
                     .map_err(weights_error)?;
-            Ok(LoadedPlanner::from_iqn(&spec.text, Arc::from(w), *phi, *taus))
+            Ok(LoadedPlanner::from_iqn_risk(&spec.text, Arc::from(w), *risk, *taus))
         }
         PlannerKind::Dqn { weights } if json_path(weights) => {
             let text = read_text(weights)?;

@@ -797,9 +797,9 @@ pub fn planner_config(spec: &PlannerSpec, episode: u64) -> PlannerConfig {
         Spec::Apf => (PlannerKind::Apf, RiskConfig::Adaptive, TauConfig::Paper),
         Spec::Bug => (PlannerKind::Bug, RiskConfig::Adaptive, TauConfig::Paper),
         Spec::Dqn { .. } => (PlannerKind::Dqn, RiskConfig::Adaptive, TauConfig::Paper),
-        Spec::Iqn { phi, taus, .. } => (
+        Spec::Iqn { risk, taus, .. } => (
             PlannerKind::Iqn,
-            phi.map_or(RiskConfig::Adaptive, RiskConfig::Fixed),
+            RiskConfig::from_risk(*risk),
             match *taus {
                 TauSpec::Paper => TauConfig::Paper,
                 TauSpec::Grid => TauConfig::Grid,

@@ -27,6 +27,7 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Run planners on the paper's protocol and print Tables II and III.
+    #[command(after_long_help = eddy_sim::planner_spec::RISK_HELP)]
     Eval(EvalArgs),
     /// Draw one scenario with every planner's trajectory (the paper's Fig. 1), or with
     /// --distribution STEP the 9 return distributions at one IQN decision (Fig. 5).
@@ -190,7 +191,8 @@ enum ModeArg {
 #[derive(Args, Debug)]
 struct EvalArgs {
     /// A planner: apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED][,quant]
-    /// (`,quant`: eddy-core's 12-bit integer IQN); prefix fw: to run it inside the firmware on an
+    /// (`,quant`: eddy-core's 12-bit integer IQN); for IQN, risk=MEASURE:ETA or risk=MEASURE:NEAR..FAR[@RANGE]
+    /// in place of phi= (cvar, wang, cpw, pow; see the end of --help); prefix fw: to run it inside the firmware on an
     /// emulated Cortex-M4 (QEMU), mav: for the same over MAVLink with eddy-sim as the autopilot. Repeat for several.
     #[arg(long = "planner", required = true, value_name = "SPEC", value_parser = parse_entry)]
     planners: Vec<Entry>,

@@ -63,10 +63,16 @@ fn io(context: impl Into<String>) -> impl FnOnce(std::io::Error) -> FwError {
     move |source| FwError::Io { context, source }
 }
 
-/// Parses `mav:SPEC` (the firmware's planners, as `fw:`).
+/// Parses `mav:SPEC` (the firmware's planners, as `fw:`; IQN with CVaR only: the configure
+/// command has no parameter left for another risk measure).
 pub fn parse_mav_spec(text: &str) -> Option<Result<PlannerSpec, SpecError>> {
     let inner = text.strip_prefix(MAV_PREFIX)?;
-    fw_link::parse_fw_spec(&format!("{}{inner}", fw_link::FW_PREFIX))
+    Some(fw_link::parse_fw_spec(&format!("{}{inner}", fw_link::FW_PREFIX))?.and_then(|spec| match &spec.kind {
+        eddy_sim::planner_spec::PlannerKind::Iqn { risk, .. } if risk.distortion() != eddy_core::Distortion::Cvar => {
+            Err(SpecError(format!("planner `{text}`: the MAVLink mode carries CVaR only (phi=); use fw: for risk=")))
+        }
+        _ => Ok(spec),
+    }))
 }
 
 // ---------------------------------------------------------------------------------------

@@ -308,6 +308,8 @@ pub fn render_distribution(
     let decision = iqn.decide(&obs);
     let quantiles = *iqn.quantiles();
     let taus = *iqn.taus();
+    // What the embedding was fed: tau * phi for CVaR, beta(tau) for the other measures.
+    let distorted = iqn.distorted_taus();
     let weights = planner.iqn_weights().ok_or_else(|| RenderError("no IQN weights".into()))?;
     let mut greedy =
         IqnPlanner::new(weights, eddy_core::Risk::Fixed(1.0), eddy_core::TauSource::Custom(taus)).map_err(err)?;
@@ -321,7 +323,7 @@ pub fn render_distribution(
         greedy_q: greedy_decision.q_values.unwrap_or([0.0; N_ACTIONS]),
     };
     let greedy_quantiles = *greedy.quantiles();
-    let args = (&picture, &quantiles, &taus, &greedy_quantiles);
+    let args = (&picture, &quantiles, &taus, &distorted, &greedy_quantiles);
     match out.extension().and_then(|e| e.to_str()) {
         Some("svg") => draw_distributions(&SVGBackend::new(out, (1000, 800)).into_drawing_area(), args),
         Some("png") => draw_distributions(&BitMapBackend::new(out, (1000, 800)).into_drawing_area(), args),
@@ -338,7 +340,13 @@ type Quantiles = [[f32; N_ACTIONS]; eddy_core::K];
 
 fn draw_distributions<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
-    (picture, quantiles, taus, greedy_quantiles): (&DistributionPicture, &Quantiles, &[f32; eddy_core::K], &Quantiles),
+    (picture, quantiles, taus, distorted, greedy_quantiles): (
+        &DistributionPicture,
+        &Quantiles,
+        &[f32; eddy_core::K],
+        &[f32; eddy_core::K],
+        &Quantiles,
+    ),
 ) -> Result<(), Box<dyn std::error::Error>>
 where
     DB::ErrorType: 'static,
@@ -352,7 +360,7 @@ where
     let (line1, line2) = head.split_vertically(34);
     line1.titled(&title, ("sans-serif", 20))?;
     line2.titled(
-        "quantile functions Z(a, t): black/red at t = tau * phi (risk-aware Q = their mean), blue at t = tau (greedy)",
+        "quantile functions Z(a, t): black/red at t = beta(tau) (tau * phi for CVaR; risk-aware Q = their mean), blue at t = tau (greedy)",
         ("sans-serif", 14),
     )?;
     let panels = body.split_evenly((3, 3));
@@ -363,7 +371,7 @@ where
         let mut order: Vec<usize> = (0..taus.len()).collect();
         order.sort_by(|&i, &j| taus[i].total_cmp(&taus[j]));
         let scaled: Vec<(f64, f64)> =
-            order.iter().map(|&j| (f64::from(quantiles[j][a]), f64::from(taus[j] * picture.phi))).collect();
+            order.iter().map(|&j| (f64::from(quantiles[j][a]), f64::from(distorted[j]))).collect();
         let greedy: Vec<(f64, f64)> =
             order.iter().map(|&j| (f64::from(greedy_quantiles[j][a]), f64::from(taus[j]))).collect();
         let chosen = a == picture.action;

@@ -6,11 +6,10 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use eddy_core::{ApfPlanner, BugPlanner, IqnPlanner, IqnWeights, Observation, Planner, Risk, TauSource, Xoshiro128pp};
+use eddy_core::{ApfPlanner, BugPlanner, IqnPlanner, IqnWeights, Observation, Planner, TauSource, Xoshiro128pp};
 use eddy_link::{
     BUDGET_CYCLES, BootStatus, CostUnit, DecisionReport, ErrorCode, ErrorReport, MAX_FRAME, Message, PROTOCOL_VERSION,
-    Parser, PlannerConfig, PlannerKind, RiskConfig, SeqCheck, Stats, Target, TauConfig, WeightsState, WeightsStatus,
-    kind,
+    Parser, PlannerConfig, PlannerKind, SeqCheck, Stats, Target, TauConfig, WeightsState, WeightsStatus, kind,
 };
 use eddy_sim::harness::{EpisodeRecord, LoopConfig, run_episode};
 use eddy_sim::planner_spec::{LoadedPlanner, TauSpec};
@@ -194,10 +193,7 @@ impl<'w> SimBoard<'w> {
     fn build(&self, config: &PlannerConfig) -> Box<dyn Planner + 'w> {
         match config.planner {
             PlannerKind::Iqn => {
-                let risk = match config.risk {
-                    RiskConfig::Adaptive => Risk::Adaptive,
-                    RiskConfig::Fixed(phi) => Risk::Fixed(phi),
-                };
+                let risk = config.risk.to_risk();
                 let taus = match config.taus {
                     TauConfig::Paper => TauSource::Paper,
                     TauConfig::Grid => TauSource::Grid,

@@ -316,7 +316,7 @@ class MarineNavVectorEnv(VectorEnv):
 
 class Decision(NamedTuple):
     """What a planner decided: the action, the 9 Q values (IQN, DQN), the risk level phi
-    (IQN), the quantile values [32 taus, 9 actions] (IQN), and the fallback reason if the
+    (IQN with CVaR; None for the other risk measures), the quantile values [32 taus, 9 actions] (IQN), and the fallback reason if the
     planner held its safe action."""
 
     action: int
@@ -328,7 +328,9 @@ class Decision(NamedTuple):
 
 class Planner:
     """A planner from an ``eddy-sim`` specification: ``apf``, ``ba``, ``dqn:WEIGHTS``,
-    ``iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED][,quant]``. WEIGHTS is a
+    ``iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED][,quant]``, where
+    ``risk=MEASURE:ETA`` or ``risk=MEASURE:NEAR..FAR[@RANGE]`` (cvar, wang, cpw, pow: see
+    ``eddy-sim eval --help``) may replace ``phi=``. WEIGHTS is a
     ``.eddy`` file or one of the authors' JSON state dicts (``*.json``). ``episode`` selects
     the random-tau stream (``taus=random:SEED``) as ``eddy-sim eval`` does for its episode
     ``episode``; :meth:`reset` moves to another."""
