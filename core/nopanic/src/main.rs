@@ -22,8 +22,8 @@ use core::hint::black_box;
 use eddy_core::weights::{NetworkWeights, encode_into};
 use eddy_core::weights::{check_in_place, decode_into, in_place_id, inspect};
 use eddy_core::{
-    ApfPlanner, BugPlanner, DqnPlanner, DqnWeights, EmbeddingTable, IqnPlanner, IqnWeights, K, N_OBS, Observation,
-    PAPER_TAUS, Planner, Risk, TauSource, Xoshiro128pp, adaptive_phi,
+    AdaptiveRule, ApfPlanner, BugPlanner, Distortion, DqnPlanner, DqnWeights, EmbeddingTable, IqnPlanner, IqnWeights,
+    K, N_OBS, Observation, PAPER_TAUS, Planner, Risk, TauSource, Xoshiro128pp, adaptive_phi, normal,
 };
 #[cfg(not(feature = "decode-only"))]
 use eddy_link::{DecisionReport, MAX_FRAME, MAX_PAYLOAD};
@@ -84,10 +84,26 @@ fn encoder() {
 /// chosen at run time, as the firmware's CONFIG handler does.
 fn planners() {
     let obs = observation();
+    let measure = match black_box(0u8) {
+        0 => Distortion::Cvar,
+        1 => Distortion::Wang,
+        2 => Distortion::Cpw,
+        _ => Distortion::Pow,
+    };
+    let rule = AdaptiveRule { near: black_box(-1.0), far: black_box(0.0), range: black_box(10.0) };
     let risk = match black_box(0u8) {
         0 => Risk::Adaptive,
-        _ => Risk::Fixed(black_box(0.5)),
+        1 => Risk::Fixed(black_box(0.5)),
+        2 => Risk::Distorted(measure, black_box(-0.75)),
+        _ => Risk::DistortedAdaptive(measure, rule),
     };
+    // The distortions on their own, on any fractions and parameter.
+    let mut distorted = [0.0f32; K];
+    measure.apply_all(black_box(0.3), &black_box([0.5; K]), &mut distorted);
+    black_box(&distorted);
+    black_box(normal::quantile(black_box(0.3)));
+    black_box(normal::cdf(black_box(0.3)));
+    let _ = black_box(risk.check());
     let taus = match black_box(0u8) {
         0 => TauSource::Paper,
         1 => TauSource::Grid,
@@ -99,6 +115,8 @@ fn planners() {
         black_box(iqn.decide(&observation()));
         black_box(iqn.quantiles());
         black_box(iqn.taus());
+        black_box(iqn.distorted_taus());
+        black_box(iqn.level());
     }
     // With the cosine-embedding table (the firmware's CONFIG path: checked, then read).
     if let Ok(mut iqn) = IqnPlanner::with_embedding(black_box(&IQN), risk, taus, black_box(&TABLE)) {

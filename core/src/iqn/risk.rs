@@ -115,8 +115,8 @@ impl Distortion {
             Distortion::Pow => 1.0 - libm::powf(1.0 - tau, 1.0 / (1.0 - eta)),
             Distortion::Cvar => tau * eta,
         };
-        // A NaN (only from a NaN tau) stays NaN: `clamp` would keep it too, `max` would not.
-        if beta.is_nan() { beta } else { beta.clamp(f32::MIN_POSITIVE, BELOW_ONE) }
+        // A NaN (only from a NaN tau) stays NaN (`max` alone would turn it into the bound).
+        if beta.is_nan() { beta } else { beta.max(f32::MIN_POSITIVE).min(BELOW_ONE) }
     }
 
     /// `out[j] = beta_eta(taus[j])`, order-preserving on the set: `taus[i] <= taus[j]`
@@ -180,7 +180,9 @@ impl AdaptiveRule {
         if nearest < range {
             let (near, far) = (f64::from(self.near), f64::from(self.far));
             let eta = near + (far - near) * (nearest / range);
-            eta.clamp(near.min(far), near.max(far)) as f32
+            // Not `f64::clamp`, which panics on NaN bounds (a rule is checked before use,
+            // but this stays total).
+            eta.max(near.min(far)).min(near.max(far)) as f32
         } else {
             self.far
         }
