@@ -109,6 +109,7 @@ fn main() -> ! {
             None => hprintln!("{}: refused", name),
         }
     }
+    risk_measures(w, table, &obstacle, &open);
     quant(w, &obstacle, &open);
     stages(w, &obstacle);
     report("dqn", &mut DqnPlanner::new(weights::DQN.unwrap_or(&ZERO_DQN)), &obstacle);
@@ -117,6 +118,36 @@ fn main() -> ! {
     debug::exit(debug::EXIT_SUCCESS);
     loop {
         cortex_m::asm::wfi();
+    }
+}
+
+/// The distortion risk measures (issue 19): the 32 distorted fractions alone, then whole
+/// decisions (fixed: the fractions are distorted at every decision, no table; adaptive and
+/// neutral in open water: the phi = 1 table there).
+fn risk_measures(w: &eddy_core::IqnWeights, table: &EmbeddingTable, obstacle: &Observation, open: &Observation) {
+    use eddy_core::{AdaptiveRule, Distortion};
+    let mut out = [0.0f32; eddy_core::K];
+    for (d, eta) in
+        [(Distortion::Cvar, 0.25f32), (Distortion::Wang, -0.75), (Distortion::Cpw, 0.71), (Distortion::Pow, -2.0)]
+    {
+        let n = instructions(&mut || d.apply_all(black_box(eta), black_box(&PAPER_TAUS), &mut out));
+        hprintln!("risk: {}({}) on 32 fractions {}", d.name(), eta, n);
+    }
+    let adaptive = |d| Risk::DistortedAdaptive(d, AdaptiveRule { near: -1.5, far: 0.0, range: 10.0 });
+    let cases = [
+        ("iqn_wang_-0.75", Risk::Distorted(Distortion::Wang, -0.75), obstacle),
+        ("iqn_cpw_0.71", Risk::Distorted(Distortion::Cpw, 0.71), obstacle),
+        ("iqn_pow_-2", Risk::Distorted(Distortion::Pow, -2.0), obstacle),
+        ("iqn_wang_-1.5..0_obstacle", adaptive(Distortion::Wang), obstacle),
+        ("iqn_wang_-1.5..0_open_cached", adaptive(Distortion::Wang), open),
+    ];
+    for (name, risk, obs) in cases {
+        let planner = IqnPlanner::with_embedding(w, risk, TauSource::Paper, table)
+            .or_else(|_| IqnPlanner::new(w, risk, TauSource::Paper));
+        match planner {
+            Ok(mut p) => report(name, &mut p, obs),
+            Err(_) => hprintln!("{}: refused", name),
+        }
     }
 }
 

@@ -1,8 +1,8 @@
 //! The board's side of the protocol: one reply per frame, and the planner in between.
 
 use eddy_core::{
-    ApfPlanner, BugPlanner, ConfigError, DqnPlanner, EmbeddingTable, IqnPlanner, Observation, Planner, Risk,
-    TauSource, Xoshiro128pp,
+    ApfPlanner, BugPlanner, ConfigError, DqnPlanner, EmbeddingTable, IqnPlanner, Observation, Planner, Risk, TauSource,
+    Xoshiro128pp,
 };
 use eddy_link::{
     BUDGET_CYCLES, BootStatus, ConfigRejection, DecisionReport, ErrorCode, ErrorReport, FallbackReason, FaultKind,
@@ -257,9 +257,7 @@ impl<'t> Service<'t> {
 fn serves_unchanged_fractions(risk: Risk) -> bool {
     match risk.canonical() {
         Risk::Adaptive => true,
-        rule => {
-            rule.open_water_level() == rule.distortion().neutral()
-        }
+        rule => rule.open_water_level() == rule.distortion().neutral(),
     }
 }
 

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 
 use common::{Parity, parity};
 
-use eddy_core::{Action, Architecture, Observation};
+use eddy_core::{Action, AdaptiveRule, Architecture, Distortion, Observation};
 use eddy_link::{
     ConfigRejection, CostUnit, ErrorCode, FallbackReason, MAX_FRAME, Message, PlannerConfig, PlannerKind, RiskConfig,
     TauConfig, WeightsFault, WeightsState, encode_frame, kind,
@@ -72,6 +72,46 @@ fn iqn_on_the_board_decides_like_the_host() {
             assert!(p.decisions > 20 * scenarios.len() as u64);
         }
     });
+}
+
+/// The distortion risk measures (issue 19) decide on the board as on the host, bit for bit:
+/// fixed Wang on the paper's fractions (no table on the board, the host's table of the
+/// distorted fractions), CPW on the grid, an adaptive Pow on seeded random fractions, and an
+/// adaptive Wang that is neutral in open water (the board's phi = 1 table there). Then the
+/// board refuses parameters out of range with their own reason.
+#[test]
+fn risk_measures_on_the_board_decide_like_the_host() {
+    let (iqn, _) = weight_files();
+    let scenarios = scenarios();
+    let few = &scenarios[..scenarios.len().min(3)];
+    let specs = [
+        format!("iqn:{},risk=wang:-0.75", iqn.display()),
+        format!("iqn:{},risk=cpw:0.71,taus=grid", iqn.display()),
+        format!("iqn:{},risk=pow:-2..0,taus=random:5", iqn.display()),
+        format!("iqn:{},risk=wang:-1.5..0", iqn.display()),
+    ];
+    std::thread::scope(|scope| {
+        let runs: Vec<_> = specs.iter().map(|spec| (spec, scope.spawn(|| parity(spec, few)))).collect();
+        for (spec, run) in runs {
+            let p = run.join().expect("parity thread");
+            report(spec, &p, few.len());
+            assert!(p.decisions > 20 * few.len() as u64);
+        }
+    });
+    let mut board = boot(Some(iqn), None);
+    let rule = |d, near, far, range| RiskConfig::DistortedAdaptive(d, AdaptiveRule { near, far, range });
+    for (risk, why) in [
+        (RiskConfig::Distorted(Distortion::Wang, -7.0), ConfigRejection::RiskOutOfRange),
+        (RiskConfig::Distorted(Distortion::Cpw, f32::NAN), ConfigRejection::RiskOutOfRange),
+        (rule(Distortion::Pow, -2.0, 0.0, 0.0), ConfigRejection::RiskOutOfRange),
+        (RiskConfig::Fixed(1.5), ConfigRejection::PhiOutOfRange),
+        (rule(Distortion::Cvar, -0.5, 1.0, 10.0), ConfigRejection::PhiOutOfRange),
+    ] {
+        let config = PlannerConfig { planner: PlannerKind::Iqn, risk, taus: TauConfig::Paper };
+        let (code, detail) = device_error(board.request(&Message::Config(config)));
+        assert_eq!((code, detail), (ErrorCode::ConfigRejected, why as u32), "{risk:?}");
+    }
+    board.shutdown().expect("shutdown");
 }
 
 #[test]

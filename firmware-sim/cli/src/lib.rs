@@ -22,3 +22,4 @@ pub mod faulty_wire;
 pub mod fw_link;
 pub mod mav_link;
 pub mod render;
+pub mod risk_figure;

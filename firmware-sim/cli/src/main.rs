@@ -57,6 +57,17 @@ enum Command {
         /// The ELF image.
         image: PathBuf,
     },
+    /// Draw the distorted fraction sets of risk rules (the paper's 32 taus through each
+    /// rule; an adaptive rule at a few distances to the nearest return): RESULTS.md's figure.
+    #[command(after_long_help = eddy_sim::planner_spec::RISK_HELP)]
+    RiskFigure {
+        /// A rule as `risk=` takes it (e.g. wang:-0.75, pow:-2..0); repeat for several.
+        #[arg(long = "risk", required = true, value_name = "RULE", value_parser = parse_risk_arg)]
+        rules: Vec<(String, eddy_core::Risk)>,
+        /// Output picture (.svg or .png).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Weight file conversions.
     Weights {
         #[command(subcommand)]
@@ -260,6 +271,10 @@ fn parse_entry(text: &str) -> Result<Entry, String> {
     }
 }
 
+fn parse_risk_arg(text: &str) -> Result<(String, eddy_core::Risk), String> {
+    eddy_sim::planner_spec::parse_risk(text).map(|r| (text.to_owned(), r)).map_err(|e| format!("`{text}`: {e}"))
+}
+
 /// A decision budget: a finite number of milliseconds above 0 (at most a day).
 fn parse_budget(text: &str) -> Result<f64, String> {
     let ms: f64 = text.parse().map_err(|_| format!("`{text}` is not a number of milliseconds"))?;
@@ -283,6 +298,11 @@ fn main() -> ExitCode {
         Command::Render(args) => render(args),
         Command::Bench(args) => bench(args),
         Command::Cycles { image } => cycles(&image),
+        Command::RiskFigure { rules, out } => {
+            eddy_sim_cli::risk_figure::draw(&rules, &out).map_err(|e| Box::new(e) as Failure).map(|()| {
+                println!("wrote {}", out.display());
+            })
+        }
         Command::Scenarios { case, episodes, source, out } => write_scenarios(case, episodes, source, &out),
         Command::Weights { command: WeightsCommand::ImportJson { arch, input, out } } => {
             import_json(arch, &input, &out)
