@@ -115,8 +115,8 @@ impl Distortion {
             Distortion::Pow => 1.0 - libm::powf(1.0 - tau, 1.0 / (1.0 - eta)),
             Distortion::Cvar => tau * eta,
         };
-        // A NaN (only from a NaN tau) stays NaN (`max` alone would turn it into the bound).
-        if beta.is_nan() { beta } else { beta.max(f32::MIN_POSITIVE).min(BELOW_ONE) }
+        // A NaN (only from a NaN tau) stays NaN. Constant bounds: no panic path.
+        beta.clamp(f32::MIN_POSITIVE, BELOW_ONE)
     }
 
     /// `out[j] = beta_eta(taus[j])`, order-preserving on the set: `taus[i] <= taus[j]`
