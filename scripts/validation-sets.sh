@@ -15,6 +15,6 @@ fi
 cargo build --release -q -p eddy-sim-cli
 mkdir -p "$out"
 for case in tc1 tc2; do
-  target/release/eddy-sim scenarios --case "$case" --stream paper --seed "$seed" --episodes 500 \
+  "${CARGO_TARGET_DIR:-target}"/release/eddy-sim scenarios --case "$case" --stream paper --seed "$seed" --episodes 500 \
     --out "$out/val-$case-seed$seed.json"
 done
