@@ -56,8 +56,8 @@ def mcnemar(b, c):
     if n == 0:
         return 1.0
     k = min(b, c)
-    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
-    return min(1.0, 2 * tail)
+    # Exact integers: 2.0**n overflows a float from n = 1024 on.
+    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / (1 << n))
 
 
 def rule_of(planner):
@@ -175,11 +175,42 @@ def markdown(cells):
             out.append("| %d | `%s` | %.3f | %.3f | %d / %d | %s |" % (i, r, succ, -noob, b, c, "-" if r == REFERENCE else "%.3g" % p))
         chosen[net] = scores[0][2]
         out.append("")
+    m = max(1, len(rules) - 1)  # comparisons with the paper's rule
     for net, r in chosen.items():
         b, c, p = pooled_vs_reference(cells, net, "val", r)
-        verdict = "beyond noise (p < 0.05)" if p < 0.05 and r != REFERENCE else "within noise (p >= 0.05)"
-        out.append("- %s: best on validation `%s`; against `%s`: %d / %d discordant, p = %.3g, %s."
-                   % (NETS[net], r, REFERENCE, b, c, p, verdict if r != REFERENCE else "it is the paper's rule"))
+        if r == REFERENCE:
+            out.append("- %s: best on validation is the paper's rule `%s`." % (NETS[net], r))
+            continue
+        verdict = "beyond noise" if min(1.0, p * m) < 0.05 else "within noise"
+        out.append("- %s: best on validation `%s`; against `%s`: %d / %d discordant, p = %.3g, %.3g after "
+                   "Bonferroni over the %d rules compared: %s." % (NETS[net], r, REFERENCE, b, c, p, min(1.0, p * m), m,
+                                                                   verdict))
+    # The recommendation: over both networks' validation cells, the best rule if it beats the
+    # paper's beyond noise (Bonferroni-corrected McNemar, pooled), else the paper's rule.
+    pooled = []
+    for r in rules:
+        s_all = [stats(cells[k][r]) for k in cells if k[1] == "val" and r in cells[k]]
+        if s_all:
+            pooled.append((sum(x["success"][0] for x in s_all) / len(s_all),
+                           -sum(x["oob"][0] for x in s_all) / len(s_all), r))
+    pooled.sort(reverse=True)
+    if pooled:
+        best = pooled[0][2]
+        b = c = 0
+        for net in nets:
+            x, y, _ = pooled_vs_reference(cells, net, "val", best)
+            b, c = b + x, c + y
+        p = mcnemar(b, c)
+        ref_score = next((x[0] for x in pooled if x[2] == REFERENCE), float("nan"))
+        if best != REFERENCE and min(1.0, p * m) < 0.05:
+            out.append("- **Recommended: `%s`**: best mean validation success over both networks (%.3f against %.3f "
+                       "for `%s`), %d / %d discordant, Bonferroni-corrected p = %.3g." % (best, pooled[0][0], ref_score,
+                                                                                       REFERENCE, b, c, min(1.0, p * m)))
+        else:
+            out.append("- **Recommended: `%s`** (the paper's rule, eddy's default): the best on validation over both "
+                       "networks, `%s` (%.3f against %.3f), is not better beyond noise (%d / %d discordant, p = %.3g, "
+                       "Bonferroni-corrected %.3g); the paper's rule is bit for bit the paper's and needs no "
+                       "distortion step." % (REFERENCE, best, pooled[0][0], ref_score, b, c, p, min(1.0, p * m)))
     out.append("")
     out.append("#### The paper's scenarios (seed 15, the test set), reported once for information\n")
     for net in nets:
