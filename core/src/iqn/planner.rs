@@ -160,6 +160,17 @@ impl<'w> IqnPlanner<'w> {
         self.weights
     }
 
+    /// The risk parameter of this observation and the network's input fractions; returns
+    /// the phi they are multiplied by. Not inlined into `decide`: kept apart, the decision's
+    /// loops keep their registers (on the M4, inlined, the table loop's row pointer was
+    /// spilled and reloaded, which the cycle model cannot follow).
+    #[inline(never)]
+    fn risk_input(&mut self, obs: &Observation) -> f32 {
+        self.level = self.risk.level(obs);
+        self.input_phi = self.risk.network_input(self.level, &self.taus, &mut self.fractions);
+        self.input_phi
+    }
+
     fn next_taus(&mut self) {
         self.taus = draw_taus(&mut self.tau_source);
     }
@@ -214,9 +225,7 @@ impl Planner for IqnPlanner<'_> {
             self.quantiles = [[0.0; N_ACTIONS]; K];
             return Decision::fallback(Fallback::NonFiniteObservation);
         }
-        self.level = self.risk.level(obs);
-        let phi = self.risk.network_input(self.level, &self.taus, &mut self.fractions);
-        self.input_phi = phi;
+        let phi = self.risk_input(obs);
         let mut q = [0.0f32; N_ACTIONS];
         // On the stack, not in the planner: a planner is moved around (the firmware keeps it
         // in an enum), and every copy of 6 KB (26 KB on x86-64) was stack on the M4.
