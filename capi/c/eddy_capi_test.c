@@ -387,8 +387,25 @@ static int bad_inputs(const char *iqn_path, const char *dqn_path, const char *ou
     c.taus = 4;
     CHECK_EQ("unknown tau source", eddy_iqn_configure(&state, &c), EDDY_ERR_UNKNOWN_TAU_SOURCE);
     c = config;
-    c.risk.adaptive_range_m = 5.0f;
-    CHECK_EQ("adaptive rule not the paper's", eddy_iqn_configure(&state, &c), EDDY_ERR_UNSUPPORTED_ADAPTIVE_RULE);
+    c.risk.adaptive_range_m = 0.0f;
+    CHECK_EQ("adaptive range not positive", eddy_iqn_configure(&state, &c), EDDY_ERR_RISK_RANGE_NOT_POSITIVE);
+    c = config;
+    c.risk.adaptive_near = -0.5f;
+    CHECK_EQ("adaptive CVaR end point below 0", eddy_iqn_configure(&state, &c), EDDY_ERR_PHI_OUT_OF_RANGE);
+    c = config;
+    c.risk.measure = EDDY_RISK_WANG;
+    c.risk.mode = EDDY_RISK_FIXED;
+    c.risk.param = -7.0f;
+    CHECK_EQ("Wang parameter out of range", eddy_iqn_configure(&state, &c), EDDY_ERR_RISK_PARAMETER_OUT_OF_RANGE);
+    c.risk.measure = EDDY_RISK_CPW;
+    c.risk.param = 0.1f;
+    CHECK_EQ("CPW parameter out of range", eddy_iqn_configure(&state, &c), EDDY_ERR_RISK_PARAMETER_OUT_OF_RANGE);
+    c.risk.measure = EDDY_RISK_POW;
+    c.risk.mode = EDDY_RISK_ADAPTIVE;
+    c.risk.adaptive_near = -11.0f;
+    c.risk.adaptive_far = 0.0f;
+    c.risk.adaptive_range_m = 10.0f;
+    CHECK_EQ("Pow end point out of range", eddy_iqn_configure(&state, &c), EDDY_ERR_RISK_PARAMETER_OUT_OF_RANGE);
 
     /* Configured: NaN and infinite observations give the safe action with their reason. */
     CHECK_EQ("configure", eddy_iqn_configure(&state, &config), EDDY_OK);

@@ -196,7 +196,7 @@ typedef uint32_t eddy_risk_mode;
  */
 typedef struct eddy_risk {
   /**
-   * `EDDY_RISK_CVAR`.
+   * `EDDY_RISK_CVAR`, `EDDY_RISK_WANG`, `EDDY_RISK_CPW` or `EDDY_RISK_POW`.
    */
   eddy_risk_measure measure;
   /**
@@ -284,7 +284,8 @@ typedef struct eddy_decision {
    */
   bool has_q_values;
   /**
-   * The risk level phi the decision used, in (0, 1]; 0 on a fallback.
+   * The CVaR level phi the decision used, in (0, 1]; 0 on a fallback and for the other
+   * measures (their parameter is not a level).
    */
   float phi;
   /**
@@ -407,7 +408,8 @@ typedef struct EDDY_ALIGNED(16) eddy_iqn_flash_state {
 #define EDDY_ERR_WEIGHTS_OTHER 19
 
 /**
- * Configuration: a fixed CVaR level phi that is not finite or not in (0, 1].
+ * Configuration: a fixed CVaR level phi that is not finite or not in (0, 1]; an adaptive
+ * CVaR end point outside [0, 1].
  */
 #define EDDY_ERR_PHI_OUT_OF_RANGE 30
 
@@ -433,8 +435,8 @@ typedef struct EDDY_ALIGNED(16) eddy_iqn_flash_state {
 #define EDDY_ERR_UNKNOWN_TAU_SOURCE 34
 
 /**
- * Configuration: adaptive end points other than the paper's (CVaR: `near` 0, `far` 1,
- * `range_m` 10); other rules come with the new risk measures.
+ * Configuration: adaptive end points other than the paper's. No longer returned: since
+ * issue 19 every adaptive rule eddy-core accepts is supported (the value stays reserved).
  */
 #define EDDY_ERR_UNSUPPORTED_ADAPTIVE_RULE 35
 
@@ -442,6 +444,17 @@ typedef struct EDDY_ALIGNED(16) eddy_iqn_flash_state {
  * Configuration: refused for a reason newer than this interface.
  */
 #define EDDY_ERR_CONFIG_OTHER 36
+
+/**
+ * Configuration: a Wang, CPW or Pow parameter (fixed, or an adaptive end point) outside the
+ * measure's bounds (Wang [-6, 6], CPW [0.3, 10], Pow [-10, 10]) or not finite.
+ */
+#define EDDY_ERR_RISK_PARAMETER_OUT_OF_RANGE 37
+
+/**
+ * Configuration: an adaptive rule whose `adaptive_range_m` is not finite and positive.
+ */
+#define EDDY_ERR_RISK_RANGE_NOT_POSITIVE 38
 
 /**
  * Decision: the observation holds a NaN or an infinity; the action is `EDDY_ACTION_SAFE`.
@@ -462,10 +475,27 @@ typedef struct EDDY_ALIGNED(16) eddy_iqn_flash_state {
 /**
  * Conditional value at risk at level phi in (0, 1]: the planner maximises the mean of the
  * worst phi fraction of each action's return distribution (quantile fractions scaled by
- * phi). phi = 1 is risk-neutral. The paper's measure, and the only one implemented so far;
- * the values 1, 2 and 3 are reserved for Wang, CPW and Pow.
+ * phi). phi = 1 is risk-neutral. The paper's measure.
  */
 #define EDDY_RISK_CVAR 0
+
+/**
+ * Wang's transform, fractions `Phi(Phi^-1(tau) + eta)`, eta in [-6, 6]: eta < 0 is
+ * risk-averse, 0 neutral (Dabney et al. 2018, as every measure here).
+ */
+#define EDDY_RISK_WANG 1
+
+/**
+ * Cumulative probability weighting, `tau^eta / (tau^eta + (1 - tau)^eta)^(1 / eta)`, eta in
+ * [0.3, 10]; 1 is neutral.
+ */
+#define EDDY_RISK_CPW 2
+
+/**
+ * The power rule, `tau^(1 / (1 + eta))` for eta >= 0, `1 - (1 - tau)^(1 / (1 - eta))` for
+ * eta < 0, eta in [-10, 10]; eta < 0 is risk-averse, 0 neutral.
+ */
+#define EDDY_RISK_POW 3
 
 /**
  * The measure's parameter is `eddy_risk.param` at every decision.

@@ -45,8 +45,8 @@ use core::ptr::{addr_of, addr_of_mut};
 use eddy_core::crc32::Crc32;
 use eddy_core::weights::{DecodeError, FORMAT_VERSION, NetworkWeights};
 use eddy_core::{
-    Action, ConfigError, Decision, EmbeddingTable, Fallback, GRID_TAUS, IqnPlanner, IqnWeights, K, N_ACTIONS, N_OBS,
-    PAPER_TAUS, Planner, Risk, TauSource, Xoshiro128pp, decode_into,
+    Action, AdaptiveRule, ConfigError, Decision, Distortion, EmbeddingTable, Fallback, GRID_TAUS, IqnPlanner,
+    IqnWeights, K, N_ACTIONS, N_OBS, PAPER_TAUS, Planner, Risk, TauSource, Xoshiro128pp, decode_into,
 };
 
 // ---- sizes ---------------------------------------------------------------------------
@@ -191,7 +191,8 @@ pub const EDDY_ERR_NON_FINITE_WEIGHT: eddy_status = 18;
 /// Weight file: refused for a reason newer than this interface.
 pub const EDDY_ERR_WEIGHTS_OTHER: eddy_status = 19;
 
-/// Configuration: a fixed CVaR level phi that is not finite or not in (0, 1].
+/// Configuration: a fixed CVaR level phi that is not finite or not in (0, 1]; an adaptive
+/// CVaR end point outside [0, 1].
 pub const EDDY_ERR_PHI_OUT_OF_RANGE: eddy_status = 30;
 /// Configuration: a custom tau that is not finite or not in [0, 1].
 pub const EDDY_ERR_TAU_OUT_OF_RANGE: eddy_status = 31;
@@ -202,11 +203,16 @@ pub const EDDY_ERR_UNKNOWN_RISK_MEASURE: eddy_status = 32;
 pub const EDDY_ERR_UNKNOWN_RISK_MODE: eddy_status = 33;
 /// Configuration: `eddy_iqn_config.taus` is not one of the `EDDY_TAUS_*` sources.
 pub const EDDY_ERR_UNKNOWN_TAU_SOURCE: eddy_status = 34;
-/// Configuration: adaptive end points other than the paper's (CVaR: `near` 0, `far` 1,
-/// `range_m` 10); other rules come with the new risk measures.
+/// Configuration: adaptive end points other than the paper's. No longer returned: since
+/// issue 19 every adaptive rule eddy-core accepts is supported (the value stays reserved).
 pub const EDDY_ERR_UNSUPPORTED_ADAPTIVE_RULE: eddy_status = 35;
 /// Configuration: refused for a reason newer than this interface.
 pub const EDDY_ERR_CONFIG_OTHER: eddy_status = 36;
+/// Configuration: a Wang, CPW or Pow parameter (fixed, or an adaptive end point) outside the
+/// measure's bounds (Wang [-6, 6], CPW [0.3, 10], Pow [-10, 10]) or not finite.
+pub const EDDY_ERR_RISK_PARAMETER_OUT_OF_RANGE: eddy_status = 37;
+/// Configuration: an adaptive rule whose `adaptive_range_m` is not finite and positive.
+pub const EDDY_ERR_RISK_RANGE_NOT_POSITIVE: eddy_status = 38;
 
 /// Decision: the observation holds a NaN or an infinity; the action is `EDDY_ACTION_SAFE`.
 pub const EDDY_ERR_NON_FINITE_OBSERVATION: eddy_status = 40;
@@ -222,9 +228,17 @@ pub const EDDY_ERR_FALLBACK_OTHER: eddy_status = 42;
 pub type eddy_risk_measure = u32;
 /// Conditional value at risk at level phi in (0, 1]: the planner maximises the mean of the
 /// worst phi fraction of each action's return distribution (quantile fractions scaled by
-/// phi). phi = 1 is risk-neutral. The paper's measure, and the only one implemented so far;
-/// the values 1, 2 and 3 are reserved for Wang, CPW and Pow.
+/// phi). phi = 1 is risk-neutral. The paper's measure.
 pub const EDDY_RISK_CVAR: eddy_risk_measure = 0;
+/// Wang's transform, fractions `Phi(Phi^-1(tau) + eta)`, eta in [-6, 6]: eta < 0 is
+/// risk-averse, 0 neutral (Dabney et al. 2018, as every measure here).
+pub const EDDY_RISK_WANG: eddy_risk_measure = 1;
+/// Cumulative probability weighting, `tau^eta / (tau^eta + (1 - tau)^eta)^(1 / eta)`, eta in
+/// [0.3, 10]; 1 is neutral.
+pub const EDDY_RISK_CPW: eddy_risk_measure = 2;
+/// The power rule, `tau^(1 / (1 + eta))` for eta >= 0, `1 - (1 - tau)^(1 / (1 - eta))` for
+/// eta < 0, eta in [-10, 10]; eta < 0 is risk-averse, 0 neutral.
+pub const EDDY_RISK_POW: eddy_risk_measure = 3;
 
 /// Fixed or adaptive risk (`eddy_risk.mode`): one of the `EDDY_RISK_FIXED` /
 /// `EDDY_RISK_ADAPTIVE` constants.
@@ -242,7 +256,7 @@ pub const EDDY_RISK_ADAPTIVE: eddy_risk_mode = 1;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct eddy_risk {
-    /// `EDDY_RISK_CVAR`.
+    /// `EDDY_RISK_CVAR`, `EDDY_RISK_WANG`, `EDDY_RISK_CPW` or `EDDY_RISK_POW`.
     pub measure: eddy_risk_measure,
     /// `EDDY_RISK_FIXED` or `EDDY_RISK_ADAPTIVE`.
     pub mode: eddy_risk_mode,
@@ -318,7 +332,8 @@ pub struct eddy_decision {
     pub fallback: eddy_fallback,
     /// True when `q_values` and `phi` hold the planner's values (no fallback).
     pub has_q_values: bool,
-    /// The risk level phi the decision used, in (0, 1]; 0 on a fallback.
+    /// The CVaR level phi the decision used, in (0, 1]; 0 on a fallback and for the other
+    /// measures (their parameter is not a level).
     pub phi: f32,
     /// The action values: per action the mean of its 32 quantiles; the action is the
     /// first maximum. All finite when `has_q_values`; all 0 otherwise.
@@ -507,6 +522,8 @@ pub extern "C" fn eddy_status_str(status: eddy_status) -> *const core::ffi::c_ch
         EDDY_ERR_UNKNOWN_TAU_SOURCE => c"unknown tau source",
         EDDY_ERR_UNSUPPORTED_ADAPTIVE_RULE => c"adaptive end points other than the paper's are not supported",
         EDDY_ERR_CONFIG_OTHER => c"the configuration was refused",
+        EDDY_ERR_RISK_PARAMETER_OUT_OF_RANGE => c"the risk measure's parameter is outside its bounds",
+        EDDY_ERR_RISK_RANGE_NOT_POSITIVE => c"the adaptive rule's range must be finite and positive",
         EDDY_ERR_NON_FINITE_OBSERVATION => c"the observation holds a NaN or an infinity: safe action",
         EDDY_ERR_NON_FINITE_OUTPUT => c"the network output overflowed: safe action",
         EDDY_ERR_FALLBACK_OTHER => c"the planner held the safe action",
@@ -637,23 +654,25 @@ pub extern "C" fn eddy_iqn_config_paper() -> eddy_iqn_config {
     }
 }
 
-/// eddy-core's risk rule for a C risk configuration.
-///
-/// Where the other distortion measures (Wang, CPW, Pow; issue 19) plug in: a new
-/// `EDDY_RISK_*` value maps here to eddy-core's `Risk` for that measure, and the adaptive
-/// end points are passed on instead of being held to the paper's.
+/// eddy-core's risk rule for a C risk configuration (the paper's CVaR rules in their short
+/// forms, `Risk::canonical`); eddy-core checks the parameters when the planner is built.
 fn risk_of(risk: &eddy_risk) -> Result<Risk, eddy_status> {
-    if risk.measure != EDDY_RISK_CVAR {
-        return Err(EDDY_ERR_UNKNOWN_RISK_MEASURE);
-    }
-    match risk.mode {
-        EDDY_RISK_FIXED => Ok(Risk::Fixed(risk.param)),
-        EDDY_RISK_ADAPTIVE => {
-            let paper = risk.adaptive_near == 0.0 && risk.adaptive_far == 1.0 && risk.adaptive_range_m == 10.0;
-            if paper { Ok(Risk::Adaptive) } else { Err(EDDY_ERR_UNSUPPORTED_ADAPTIVE_RULE) }
-        }
-        _ => Err(EDDY_ERR_UNKNOWN_RISK_MODE),
-    }
+    let measure = match risk.measure {
+        EDDY_RISK_CVAR => Distortion::Cvar,
+        EDDY_RISK_WANG => Distortion::Wang,
+        EDDY_RISK_CPW => Distortion::Cpw,
+        EDDY_RISK_POW => Distortion::Pow,
+        _ => return Err(EDDY_ERR_UNKNOWN_RISK_MEASURE),
+    };
+    let rule = match risk.mode {
+        EDDY_RISK_FIXED => Risk::Distorted(measure, risk.param),
+        EDDY_RISK_ADAPTIVE => Risk::DistortedAdaptive(
+            measure,
+            AdaptiveRule { near: risk.adaptive_near, far: risk.adaptive_far, range: risk.adaptive_range_m },
+        ),
+        _ => return Err(EDDY_ERR_UNKNOWN_RISK_MODE),
+    };
+    Ok(rule.canonical())
 }
 
 /// eddy-core's tau source for a C configuration, and the fixed fractions it always gives.
@@ -671,6 +690,8 @@ fn config_status(error: ConfigError) -> eddy_status {
     match error {
         ConfigError::PhiOutOfRange => EDDY_ERR_PHI_OUT_OF_RANGE,
         ConfigError::TauOutOfRange => EDDY_ERR_TAU_OUT_OF_RANGE,
+        ConfigError::ParameterOutOfRange(_) => EDDY_ERR_RISK_PARAMETER_OUT_OF_RANGE,
+        ConfigError::RangeNotPositive => EDDY_ERR_RISK_RANGE_NOT_POSITIVE,
         _ => EDDY_ERR_CONFIG_OTHER,
     }
 }
@@ -735,15 +756,15 @@ unsafe fn configure(c: *mut Common, weights: *const IqnWeights, config: *const e
         Ok(planner) => planner,
         Err(error) => return config_status(error),
     };
-    let table_phi = match risk {
-        Risk::Fixed(phi) => phi,
-        Risk::Adaptive => 1.0,
-    };
     let planner = match fixed_taus {
         Some(taus) => {
+            // The network's input at the fixed or the open-water parameter: the fractions at
+            // phi (CVaR; the paper's adaptive rule: phi = 1), the distorted ones at phi = 1.
+            let mut fractions = [0.0f32; K];
+            let table_phi = risk.network_input(risk.open_water_level(), &taus, &mut fractions);
             // SAFETY: no planner exists (dropped above), so nothing borrows the table.
             let table = unsafe { &mut *addr_of_mut!((*c).table) };
-            table.fill(weights, &taus, table_phi);
+            table.fill(weights, &fractions, table_phi);
             // SAFETY: as for the weights: written only here, with no planner alive.
             let table: &'static EmbeddingTable = unsafe { &*addr_of!((*c).table) };
             // A table eddy-core refuses would be a bug here; the plain planner gives the
@@ -1154,6 +1175,8 @@ mod tests {
             EDDY_ERR_UNKNOWN_TAU_SOURCE,
             EDDY_ERR_UNSUPPORTED_ADAPTIVE_RULE,
             EDDY_ERR_CONFIG_OTHER,
+            EDDY_ERR_RISK_PARAMETER_OUT_OF_RANGE,
+            EDDY_ERR_RISK_RANGE_NOT_POSITIVE,
             EDDY_ERR_NON_FINITE_OBSERVATION,
             EDDY_ERR_NON_FINITE_OUTPUT,
             EDDY_ERR_FALLBACK_OTHER,

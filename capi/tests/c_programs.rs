@@ -25,8 +25,8 @@ use std::sync::OnceLock;
 use eddy_capi::*;
 use eddy_core::weights::{DecodeError, NetworkWeights, decode_into, encode_into};
 use eddy_core::{
-    Decision, Fallback, IqnPlanner, IqnWeights, K, N_ACTIONS, N_OBS, Observation, Planner, Risk, TauSource,
-    Xoshiro128pp,
+    AdaptiveRule, Decision, Distortion, Fallback, IqnPlanner, IqnWeights, K, N_ACTIONS, N_OBS, Observation, Planner,
+    Risk, TauSource, Xoshiro128pp,
 };
 use serde_json::Value;
 
@@ -211,12 +211,22 @@ fn f32s(v: &Value) -> Vec<f32> {
 
 fn config(risk: Risk, taus: &TauSource) -> eddy_iqn_config {
     let mut c = eddy_iqn_config_paper();
-    match risk {
-        Risk::Fixed(phi) => {
+    let (measure, level) = risk.parts();
+    c.risk.measure = match measure {
+        Distortion::Cvar => EDDY_RISK_CVAR,
+        Distortion::Wang => EDDY_RISK_WANG,
+        Distortion::Cpw => EDDY_RISK_CPW,
+        Distortion::Pow => EDDY_RISK_POW,
+    };
+    match level {
+        Ok(eta) => {
             c.risk.mode = EDDY_RISK_FIXED;
-            c.risk.param = phi;
+            c.risk.param = eta;
         }
-        Risk::Adaptive => c.risk.mode = EDDY_RISK_ADAPTIVE,
+        Err(rule) => {
+            c.risk.mode = EDDY_RISK_ADAPTIVE;
+            (c.risk.adaptive_near, c.risk.adaptive_far, c.risk.adaptive_range_m) = (rule.near, rule.far, rule.range);
+        }
     }
     match taus {
         TauSource::Paper => c.taus = EDDY_TAUS_PAPER,
@@ -263,6 +273,19 @@ fn groups() -> Vec<Group> {
         (Risk::Fixed(0.25), TauSource::Custom(core::array::from_fn(|k| (k as f32 + 0.25) / K as f32)), 0),
         (Risk::Adaptive, TauSource::Random(Xoshiro128pp::seed_from_u64(7)), 7),
         (Risk::Fixed(0.7), TauSource::Random(Xoshiro128pp::seed_from_u64(2026)), 2026),
+        // The distortion measures of issue 19, fixed and adaptive.
+        (Risk::Distorted(Distortion::Wang, -0.75), TauSource::Paper, 0),
+        (Risk::Distorted(Distortion::Cpw, 0.71), TauSource::Grid, 0),
+        (
+            Risk::DistortedAdaptive(Distortion::Pow, AdaptiveRule { near: -2.0, far: 0.0, range: 10.0 }),
+            TauSource::Random(Xoshiro128pp::seed_from_u64(19)),
+            19,
+        ),
+        (
+            Risk::DistortedAdaptive(Distortion::Wang, AdaptiveRule { near: -1.5, far: 0.0, range: 10.0 }),
+            TauSource::Paper,
+            0,
+        ),
     ];
     for (risk, taus, seed) in sources {
         let mut c = config(risk, &taus);

@@ -56,9 +56,7 @@ pub struct IqnPlanner<'w> {
     risk: Risk,
     tau_source: TauSource,
     taus: [f32; K],
-    /// The network's input of the last decision ([`Risk::network_input`]).
-    fractions: [f32; K],
-    input_phi: f32,
+    /// The risk parameter of the last decision.
     level: f32,
     quantiles: [[f32; N_ACTIONS]; K],
     embedding: Option<&'w EmbeddingTable>,
@@ -75,8 +73,6 @@ impl<'w> IqnPlanner<'w> {
             risk,
             tau_source,
             taus: [0.0; K],
-            fractions: [0.0; K],
-            input_phi: 1.0,
             level: risk.open_water_level(),
             quantiles: [[0.0; N_ACTIONS]; K],
             embedding: None,
@@ -147,7 +143,9 @@ impl<'w> IqnPlanner<'w> {
     /// The distorted fractions of the last decision, `beta(tau_j)`: what the cosine
     /// embedding was fed (for CVaR `tau_j * phi`, the authors' f32 product).
     pub fn distorted_taus(&self) -> [f32; K] {
-        self.fractions.map(|f| f * self.input_phi)
+        let mut fractions = [0.0f32; K];
+        let phi = self.risk.network_input(self.level, &self.taus, &mut fractions);
+        fractions.map(|f| f * phi)
     }
 
     /// The risk parameter of the last decision (before the first: the open-water one).
@@ -165,10 +163,9 @@ impl<'w> IqnPlanner<'w> {
     /// loops keep their registers (on the M4, inlined, the table loop's row pointer was
     /// spilled and reloaded, which the cycle model cannot follow).
     #[inline(never)]
-    fn risk_input(&mut self, obs: &Observation) -> f32 {
+    fn risk_input(&mut self, obs: &Observation, fractions: &mut [f32; K]) -> f32 {
         self.level = self.risk.level(obs);
-        self.input_phi = self.risk.network_input(self.level, &self.taus, &mut self.fractions);
-        self.input_phi
+        self.risk.network_input(self.level, &self.taus, fractions)
     }
 
     fn next_taus(&mut self) {
@@ -225,13 +222,14 @@ impl Planner for IqnPlanner<'_> {
             self.quantiles = [[0.0; N_ACTIONS]; K];
             return Decision::fallback(Fallback::NonFiniteObservation);
         }
-        let phi = self.risk_input(obs);
+        let mut fractions = [0.0f32; K];
+        let phi = self.risk_input(obs, &mut fractions);
         let mut q = [0.0f32; N_ACTIONS];
         // On the stack, not in the planner: a planner is moved around (the firmware keeps it
         // in an enum), and every copy of 6 KB (26 KB on x86-64) was stack on the M4.
         let mut scratch = IqnScratch::new();
         scratch.skip_zeros = self.skip_zeros;
-        self.weights.forward_with(obs, &self.fractions, phi, self.embedding, &mut scratch, &mut self.quantiles, &mut q);
+        self.weights.forward_with(obs, &fractions, phi, self.embedding, &mut scratch, &mut self.quantiles, &mut q);
         finish_decision(&mut self.quantiles, &q, reported_phi(self.risk, phi), true)
     }
 }
