@@ -45,6 +45,7 @@ pub mod replay;
 pub mod rng;
 pub mod scenario;
 pub mod scenario_file;
+pub mod shard;
 pub mod weights_io;
 pub mod world;
 
