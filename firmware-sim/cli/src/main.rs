@@ -27,6 +27,7 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Run planners on the paper's protocol and print Tables II and III.
+    #[command(after_long_help = eddy_sim::planner_spec::RISK_HELP)]
     Eval(EvalArgs),
     /// Draw one scenario with every planner's trajectory (the paper's Fig. 1), or with
     /// --distribution STEP the 9 return distributions at one IQN decision (Fig. 5).
@@ -55,6 +56,17 @@ enum Command {
     Cycles {
         /// The ELF image.
         image: PathBuf,
+    },
+    /// Draw the distorted fraction sets of risk rules (the paper's 32 taus through each
+    /// rule; an adaptive rule at a few distances to the nearest return): RESULTS.md's figure.
+    #[command(after_long_help = eddy_sim::planner_spec::RISK_HELP)]
+    RiskFigure {
+        /// A rule as `risk=` takes it (e.g. wang:-0.75, pow:-2..0); repeat for several.
+        #[arg(long = "risk", required = true, value_name = "RULE", value_parser = parse_risk_arg)]
+        rules: Vec<(String, eddy_core::Risk)>,
+        /// Output picture (.svg or .png).
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Merge the parts of a sharded evaluation (`eval --shard I/N --json PART`) into the
     /// unsharded run's tables and JSON (equal bit for bit but for the wall-clock decision times).
@@ -196,7 +208,8 @@ enum ModeArg {
 #[derive(Args, Debug)]
 struct EvalArgs {
     /// A planner: apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED][,quant]
-    /// (`,quant`: eddy-core's 12-bit integer IQN); prefix fw: to run it inside the firmware on an
+    /// (`,quant`: eddy-core's 12-bit integer IQN); for IQN, risk=MEASURE:ETA or risk=MEASURE:NEAR..FAR[@RANGE]
+    /// in place of phi= (cvar, wang, cpw, pow; see the end of --help); prefix fw: to run it inside the firmware on an
     /// emulated Cortex-M4 (QEMU), mav: for the same over MAVLink with eddy-sim as the autopilot. Repeat for several.
     #[arg(long = "planner", required = true, value_name = "SPEC", value_parser = parse_entry)]
     planners: Vec<Entry>,
@@ -268,6 +281,10 @@ fn parse_entry(text: &str) -> Result<Entry, String> {
     }
 }
 
+fn parse_risk_arg(text: &str) -> Result<(String, eddy_core::Risk), String> {
+    eddy_sim::planner_spec::parse_risk(text).map(|r| (text.to_owned(), r)).map_err(|e| format!("`{text}`: {e}"))
+}
+
 /// A decision budget: a finite number of milliseconds above 0 (at most a day).
 fn parse_budget(text: &str) -> Result<f64, String> {
     let ms: f64 = text.parse().map_err(|_| format!("`{text}` is not a number of milliseconds"))?;
@@ -291,6 +308,11 @@ fn main() -> ExitCode {
         Command::Render(args) => render(args),
         Command::Bench(args) => bench(args),
         Command::Cycles { image } => cycles(&image),
+        Command::RiskFigure { rules, out } => {
+            eddy_sim_cli::risk_figure::draw(&rules, &out).map_err(|e| Box::new(e) as Failure).map(|()| {
+                println!("wrote {}", out.display());
+            })
+        }
         Command::Merge(args) => cluster::merge(&args),
         Command::Cluster(args) => {
             // The evaluation must parse as one shard's command here, not fail on the cluster.
