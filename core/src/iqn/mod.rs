@@ -10,8 +10,11 @@
 
 use crate::action::N_ACTIONS;
 use crate::dense::{ActiveInputs, Dense, Epilogue, Lanes, ReluLanes, Store, relu_times};
+use crate::kernels::{Kernels, KernelsUnavailable};
 use crate::observation::{N_BEAMS, Observation};
 
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod avx;
 mod embedding;
 mod planner;
 mod risk;
@@ -307,10 +310,21 @@ impl IqnWeights {
         quantiles: &mut [[f32; N_ACTIONS]; K],
         q: &mut [f32; N_ACTIONS],
     ) {
+        // AVX2 / AVX-512 where the CPU has them (`crate::kernels`; the same bits).
+        #[cfg(target_arch = "x86_64")]
+        let (quantiles, q) = {
+            use crate::kernels::avx::{IqnPass, iqn_forward};
+            let skip_zeros = scratch.skip_zeros;
+            let pass = IqnPass { w: self, obs, taus, phi, table, skip_zeros, quantiles, q };
+            match iqn_forward(scratch.kernels(), pass) {
+                None => return,
+                Some(pass) => (pass.quantiles, pass.q),
+            }
+        };
         let mut features = [0.0f32; N_FEAT];
         self.encoders.features(obs, &mut features);
         let table = table.filter(|t| t.matches(taus, phi));
-        let IqnScratch { cosines, h, h1, h2, active, skip_zeros } = scratch;
+        let IqnScratch { cosines, h, h1, h2, active, skip_zeros, kernels: _ } = scratch;
         let (tau_blocks, _) = taus.as_chunks::<TAU_BLOCK>();
         let (z_blocks, _) = quantiles.as_chunks_mut::<TAU_BLOCK>();
         for (block, (tau_block, z_block)) in tau_blocks.iter().zip(z_blocks.iter_mut()).enumerate() {
@@ -355,6 +369,8 @@ pub struct IqnScratch {
     active: ActiveInputs<N_HIDDEN>,
     /// Skip the inputs the ReLU zeroed: set only for weights known to be finite.
     skip_zeros: bool,
+    /// The kernels of this scratch's passes; `None`: `kernels::active()`.
+    kernels: Option<Kernels>,
 }
 
 impl Default for IqnScratch {
@@ -374,7 +390,20 @@ impl IqnScratch {
             h2: Lanes::new(),
             active: ActiveInputs::new(),
             skip_zeros: false,
+            kernels: None,
         }
+    }
+
+    /// The same scratch, whose forward passes run on `kernels` instead of the process-wide
+    /// choice ([`crate::kernels::active`]); refused if the CPU lacks them.
+    pub fn with_kernels(mut self, kernels: Kernels) -> Result<Self, KernelsUnavailable> {
+        self.kernels = Some(kernels.checked()?);
+        Ok(self)
+    }
+
+    /// The kernels this scratch's forward passes run on.
+    pub fn kernels(&self) -> Kernels {
+        self.kernels.unwrap_or_else(crate::kernels::active)
     }
 
     /// Scratch space for `weights`: the layers after the ReLUs skip the inputs that are
