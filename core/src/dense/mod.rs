@@ -18,7 +18,8 @@
 /// of 64 or 208 outputs) then falls in one line instead of straddling two three times in
 /// four (firmware/README.md, "Counting cycles").
 #[derive(Clone, Debug, PartialEq)]
-#[repr(C, align(16))]
+#[cfg_attr(not(target_arch = "x86_64"), repr(C, align(16)))]
+#[cfg_attr(target_arch = "x86_64", repr(C, align(64)))]
 pub struct Dense<const IN: usize, const OUT: usize> {
     /// Transposed weight, `[IN][OUT]`.
     pub weight_t: [[f32; OUT]; IN],

@@ -4,21 +4,28 @@
 //! (`IqnWeights::forward_with`): each output is its products summed in input order from
 //! zero, then the bias; no FMA.
 //!
-//! What differs is the work, not the arithmetic:
-//! - the cosine embedding (dense: no cosine is ever zero) runs in tiles of 4 fractions x
-//!   2 registers of outputs, each weight loaded once per block of 4 fractions;
-//! - the three layers after it read, per fraction, only its inputs that are not +-0 (the
-//!   ReLU's zeros: about 21-28 % of `hidden_layer`'s inputs, 36 % and 54-62 % of the next
-//!   two with the authors' weights, where the baseline can skip only the inputs that are zero
-//!   in all 4 fractions of a block: 6-8 % of `hidden_layer`'s). A skipped product is
-//!   `+-0 * w = +-0`, and adding +-0 to a sum that started at +0 changes no bit (such a sum
-//!   is never -0), so the skipping is exact for finite weights; with a non-finite weight
-//!   (`0 * inf` is NaN) every input is read, as in the baseline;
-//! - the lists of inputs of the fractions that run together are padded to the same length
-//!   with an index whose input is +0 (exact for the same reason), so that their sums
-//!   interleave without a tail loop.
+//! The same blocks of 4 fractions as the baseline, in register tiles of 4 fractions x
+//! several registers of outputs, each weight loaded once per block. What differs:
+//! - wider tiles (AVX-512: 16 accumulators of 16 lanes), so no tail tile;
+//! - the activations of a block are kept one fraction after the other (`[4][256]`), so
+//!   that a tile's epilogue stores whole registers, and each input's 4 values are 4
+//!   broadcasts, as in the baseline;
+//! - all three layers after the cosine embedding read only the inputs that are not +-0 in
+//!   some fraction of the block (the baseline skips them in the last two; `hidden_layer`
+//!   has 6-8 % of them with the authors' weights, the next two about 35 % and 50-60 %). A
+//!   skipped product is `+-0 * w = +-0`, and adding +-0 to a sum that started at +0 changes
+//!   no bit (such a sum is never -0), so the skipping is exact for finite weights; with a
+//!   non-finite weight (`0 * inf` is NaN) every input is read, as in the baseline.
+//!
+//! Measured alternatives (BENCHMARKS.md): per-fraction lists of inputs (21-28 % of
+//! `hidden_layer`'s inputs are zero per fraction, but each weight is then loaded once per
+//! fraction) ran at 73 % of the multiply-add peak against 95 % for the shared tile: slower
+//! overall.
 
-use super::{CosEmbedding, EmbeddingTable, IqnWeights, K, N_COS, N_FEAT, N_HIDDEN, PIS, TAU_BLOCK};
+use super::{
+    CosEmbedding, EmbeddingTable, IqnWeights, K, N_COS, N_FEAT, N_GOAL_FEAT, N_GOAL_IN, N_HIDDEN, N_SONAR_FEAT,
+    N_SONAR_IN, N_VEL_FEAT, N_VEL_IN, PIS, TAU_BLOCK,
+};
 use crate::action::N_ACTIONS;
 use crate::dense::Dense;
 use crate::kernels::avx::{Simd, cos};
@@ -26,15 +33,10 @@ use crate::observation::Observation;
 
 /// Fractions per block (the baseline's block).
 const B: usize = TAU_BLOCK;
-/// Activation slots per fraction: any `u8` index is in range, and slot [`PAD`] is never
-/// written, so it stays +0.
+/// Activation slots per fraction: any `u8` index is in range (no bounds check).
 const SLOTS: usize = 256;
-/// The index of the padding entries of a [`List`]: an input that is always +0.
-const PAD: u8 = (SLOTS - 1) as u8;
-/// Padded width of the output layer's rows (9 outputs in one AVX-512 or two AVX2 registers).
-const OUT_W: usize = 16;
 
-/// One fraction's activations, `[SLOTS]` per fraction of a block.
+/// The activations of a block, one fraction after the other.
 type Acts = [[f32; SLOTS]; B];
 
 /// `POSITIONS[m]`: the positions of the bits set in `m`, ascending, one per byte.
@@ -72,8 +74,8 @@ const PIS4: [f32; 4 * N_COS] = {
 };
 const _: () = assert!(B == 4, "PIS4 and the cosine layout assume blocks of 4 fractions");
 
-/// The inputs one fraction's next layer reads, ascending.
-#[derive(Clone, Copy)]
+/// The inputs of a layer that are not +-0 in some fraction of the block (or all of them),
+/// ascending.
 struct List {
     len: usize,
     /// 8 spare bytes: `push8` writes 8 at a time.
@@ -81,7 +83,9 @@ struct List {
 }
 
 impl List {
-    const EMPTY: List = List { len: 0, idx: [PAD; SLOTS + 8] };
+    const fn new() -> Self {
+        List { len: 0, idx: [0; SLOTS + 8] }
+    }
 
     /// Appends `base + k` for every bit k set in the 8-bit `mask` (`base + 7` < 256).
     #[inline(always)]
@@ -95,41 +99,34 @@ impl List {
         self.len = (self.len + mask.count_ones() as usize).min(SLOTS);
     }
 
-    /// Appends the lanes of a register at inputs `base ..`: those not +-0, or all of them.
+    /// Appends the inputs `base .. base + LANES` whose bit is set in `mask` (or all).
     #[inline(always)]
-    fn push<S: Simd>(&mut self, s: S, v: S::V, base: usize, skip: bool) {
-        let mask = if skip { s.nonzero(v) } else { u32::MAX };
+    fn push<S: Simd>(&mut self, mask: u32, base: usize, skip: bool) {
+        let mask = if skip { mask } else { u32::MAX };
         for byte in 0..S::LANES / 8 {
             self.push8((mask >> (8 * byte)) as u8, base + 8 * byte);
         }
     }
-}
 
-/// Pads every list to the longest one with [`PAD`]; returns that length.
-#[inline(always)]
-fn pad(lists: &mut [List; B]) -> usize {
-    let len = lists.iter().map(|l| l.len).max().unwrap_or(0);
-    for list in lists.iter_mut() {
-        for slot in list.idx.iter_mut().take(len).skip(list.len) {
-            *slot = PAD;
-        }
-        list.len = len;
+    #[inline(always)]
+    fn indices(&self) -> &[u8] {
+        self.idx.get(..self.len).unwrap_or(&[])
     }
-    len
 }
 
-/// The forward pass of [`IqnWeights::forward_with`] on `s`'s kernels. Tiles: the cosine
-/// embedding `EMB_NV` registers of outputs x 4 fractions; the hidden layers `HID_NV`
-/// registers x `HID_G` fractions at a time; the output layer `OUT_NV` registers x `OUT_G`.
+/// The forward pass of [`IqnWeights::forward_with`] on `s`'s kernels. Register tiles (x 4
+/// fractions): the cosine embedding a first tile of `EMB0` registers of outputs, then tiles
+/// of `EMB`; the hidden layers `HID`; the output layer `OUT` (16 lanes for 9 outputs); the
+/// sonar encoder (one vector) `ENC`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub(crate) fn forward<
     S: Simd,
-    const EMB_NV: usize,
-    const HID_G: usize,
-    const HID_NV: usize,
-    const OUT_G: usize,
-    const OUT_NV: usize,
+    const EMB0: usize,
+    const EMB: usize,
+    const HID: usize,
+    const OUT: usize,
+    const ENC: usize,
 >(
     s: S,
     w: &IqnWeights,
@@ -141,37 +138,44 @@ pub(crate) fn forward<
     quantiles: &mut [[f32; N_ACTIONS]; K],
     q: &mut [f32; N_ACTIONS],
 ) {
+    let prof = crate::kernels::PROF.load(core::sync::atomic::Ordering::Relaxed);
     let mut features = [0.0f32; N_FEAT];
-    w.encoders.features(obs, &mut features);
+    for _ in 0..if prof == 7 { 5 } else { 1 } {
+        encode::<S, ENC>(s, w, obs, &mut features);
+    }
     let table = table.filter(|t| t.matches(taus, phi));
     let mut cosines = [[0.0f32; B]; N_COS];
     let (mut h, mut h1, mut h2): (Acts, Acts, Acts) = ([[0.0; SLOTS]; B], [[0.0; SLOTS]; B], [[0.0; SLOTS]; B]);
-    let (mut l0, mut l1, mut l2) = ([List::EMPTY; B], [List::EMPTY; B], [List::EMPTY; B]);
-    // The output layer with its rows padded to 16 (zeros): one register load per row.
-    let out_w: [[f32; OUT_W]; N_HIDDEN] = core::array::from_fn(|i| {
-        let row = w.output_layer.weight_t.get(i);
-        core::array::from_fn(|o| row.and_then(|r| r.get(o)).copied().unwrap_or(0.0))
-    });
-    let out_b: [f32; OUT_W] = core::array::from_fn(|o| w.output_layer.bias.get(o).copied().unwrap_or(0.0));
-
+    let (mut l0, mut l1, mut l2) = (List::new(), List::new(), List::new());
     let (tau_blocks, _) = taus.as_chunks::<B>();
     let (z_blocks, _) = quantiles.as_chunks_mut::<B>();
     for (block, (tau_block, z_block)) in tau_blocks.iter().zip(z_blocks.iter_mut()).enumerate() {
         match table.and_then(|t| t.rows.as_chunks::<B>().0.get(block)) {
-            Some(rows) => table_features(s, rows, &features, skip, &mut h, &mut l0),
+            Some(rows) => {
+                for _ in 0..if prof == 6 { 5 } else { 1 } {
+                    table_features(s, rows, &features, skip, &mut h, &mut l0);
+                }
+            }
             None => {
                 // The authors multiply in f32: float32(tau) * float32(phi).
                 let t: [f32; B] = core::array::from_fn(|b| tau_block.get(b).copied().unwrap_or(0.0) * phi);
-                fill_cosines(s, &t, &mut cosines);
-                embed::<S, EMB_NV>(s, &w.cos_embedding, &cosines, &features, skip, &mut h, &mut l0);
+                for _ in 0..if prof == 1 { 5 } else { 1 } {
+                    fill_cosines(s, &t, &mut cosines);
+                }
+                for _ in 0..if prof == 2 { 5 } else { 1 } {
+                    embed::<S, EMB0, EMB>(s, &w.cos_embedding, &cosines, &features, skip, &mut h, &mut l0);
+                }
             }
         }
-        let n = pad(&mut l0);
-        hidden::<S, N_FEAT, HID_G, HID_NV>(s, &w.hidden_layer, &h, &l0, n, skip, &mut h1, &mut l1);
-        let n = pad(&mut l1);
-        hidden::<S, N_HIDDEN, HID_G, HID_NV>(s, &w.hidden_layer_2, &h1, &l1, n, skip, &mut h2, &mut l2);
-        let n = pad(&mut l2);
-        output::<S, OUT_G, OUT_NV>(s, &out_w, &out_b, &h2, &l2, n, z_block);
+        for _ in 0..if prof == 3 { 5 } else { 1 } {
+            hidden::<S, N_FEAT, HID>(s, &w.hidden_layer, &h, &l0, skip, &mut h1, &mut l1);
+        }
+        for _ in 0..if prof == 4 { 5 } else { 1 } {
+            hidden::<S, N_HIDDEN, HID>(s, &w.hidden_layer_2, &h1, &l1, skip, &mut h2, &mut l2);
+        }
+        for _ in 0..if prof == 5 { 5 } else { 1 } {
+            output::<S, OUT>(s, &w.output_layer, &h2, &l2, z_block);
+        }
     }
     *q = [0.0; N_ACTIONS];
     for z in quantiles.iter() {
@@ -181,6 +185,54 @@ pub(crate) fn forward<
     }
     for qa in q.iter_mut() {
         *qa /= K as f32;
+    }
+}
+
+/// The 208 state features ([`crate::iqn::Encoders::features`]): each encoder's outputs
+/// summed in input order from zero, bias last, `NV` registers of the sonar encoder at once.
+#[inline(always)]
+fn encode<S: Simd, const NV: usize>(s: S, w: &IqnWeights, obs: &Observation, out: &mut [f32; N_FEAT]) {
+    let e = &w.encoders;
+    let mut sonar_in = [0.0f32; N_SONAR_IN];
+    for (dst, src) in sonar_in.iter_mut().zip(obs.sonar.iter().flatten()) {
+        *dst = *src;
+    }
+    let (velocity, rest) = out.split_at_mut(N_VEL_FEAT);
+    let (goal, sonar) = rest.split_at_mut(N_GOAL_FEAT);
+    single::<S, N_VEL_IN, N_VEL_FEAT, 2>(s, &e.velocity_encoder, &obs.velocity, velocity);
+    single::<S, N_GOAL_IN, N_GOAL_FEAT, 2>(s, &e.goal_encoder, &obs.goal, goal);
+    single::<S, N_SONAR_IN, N_SONAR_FEAT, NV>(s, &e.sensor_encoder, &sonar_in, sonar);
+}
+
+/// `out = W x + b` for one input vector, `NV` registers of outputs at a time (the last
+/// registers of a layer narrower than that are masked at the loads and the store).
+#[inline(always)]
+fn single<S: Simd, const IN: usize, const OUT: usize, const NV: usize>(
+    s: S,
+    layer: &Dense<IN, OUT>,
+    x: &[f32; IN],
+    out: &mut [f32],
+) {
+    let mut o0 = 0;
+    while o0 < OUT {
+        let end = OUT.min(o0 + NV * S::LANES);
+        let mut acc = [s.zero(); NV];
+        for (row, &xi) in layer.weight_t.iter().zip(x.iter()) {
+            let xv = s.splat(xi);
+            let row = row.get(..end).unwrap_or(&[]);
+            for (v, a) in acc.iter_mut().enumerate() {
+                *a = s.add(*a, s.mul(xv, s.load(row, o0 + v * S::LANES)));
+            }
+        }
+        let bias = layer.bias.get(..end).unwrap_or(&[]);
+        let dst = out.get_mut(..end).unwrap_or(&mut []);
+        for (v, &a) in acc.iter().enumerate() {
+            let o = o0 + v * S::LANES;
+            if o < end {
+                s.store(s.add(a, s.load(bias, o)), dst, o);
+            }
+        }
+        o0 = end;
     }
 }
 
@@ -206,39 +258,47 @@ fn table_features<S: Simd>(
     features: &[f32; N_FEAT],
     skip: bool,
     h: &mut Acts,
-    lists: &mut [List; B],
+    list: &mut List,
 ) {
-    for ((row, hb), list) in rows.iter().zip(h.iter_mut()).zip(lists.iter_mut()) {
-        list.len = 0;
-        let mut o = 0;
-        while o < N_FEAT {
-            let v = s.mul(s.load(row, o), s.load(features, o));
+    list.len = 0;
+    let mut o = 0;
+    while o < N_FEAT {
+        let f = s.load(features, o);
+        let mut mask = 0;
+        for (row, hb) in rows.iter().zip(h.iter_mut()) {
+            let v = s.mul(s.load(row, o), f);
             s.store(v, hb, o);
-            list.push(s, v, o, skip);
-            o += S::LANES;
+            mask |= s.nonzero(v);
         }
+        list.push::<S>(mask, o, skip);
+        o += S::LANES;
     }
 }
 
-/// The cosine embedding of a block, `ReLU(W cos + b) * features`, into `h` and its lists.
+/// The cosine embedding of a block, `ReLU(W cos + b) * features`, into `h` and its list:
+/// one tile of `NV0` registers of outputs, then tiles of `NV`.
 #[inline(always)]
-fn embed<S: Simd, const NV: usize>(
+fn embed<S: Simd, const NV0: usize, const NV: usize>(
     s: S,
     layer: &CosEmbedding,
     cosines: &[[f32; B]; N_COS],
     features: &[f32; N_FEAT],
     skip: bool,
     h: &mut Acts,
-    lists: &mut [List; B],
+    list: &mut List,
 ) {
-    lists.iter_mut().for_each(|l| l.len = 0);
+    list.len = 0;
     let mut o0 = 0;
+    if o0 + NV0 * S::LANES <= N_FEAT {
+        embed_tile::<S, NV0>(s, layer, cosines, features, skip, o0, h, list);
+        o0 += NV0 * S::LANES;
+    }
     while o0 + NV * S::LANES <= N_FEAT {
-        embed_tile::<S, NV>(s, layer, cosines, features, skip, o0, h, lists);
+        embed_tile::<S, NV>(s, layer, cosines, features, skip, o0, h, list);
         o0 += NV * S::LANES;
     }
     while o0 + S::LANES <= N_FEAT {
-        embed_tile::<S, 1>(s, layer, cosines, features, skip, o0, h, lists);
+        embed_tile::<S, 1>(s, layer, cosines, features, skip, o0, h, list);
         o0 += S::LANES;
     }
 }
@@ -254,7 +314,7 @@ fn embed_tile<S: Simd, const NV: usize>(
     skip: bool,
     o0: usize,
     h: &mut Acts,
-    lists: &mut [List; B],
+    list: &mut List,
 ) {
     let mut acc = [[s.zero(); NV]; B];
     for (row, c) in layer.weight_t.iter().zip(cosines.iter()) {
@@ -266,100 +326,88 @@ fn embed_tile<S: Simd, const NV: usize>(
             }
         }
     }
-    for ((a, hb), list) in acc.iter().zip(h.iter_mut()).zip(lists.iter_mut()) {
-        for (v, &av) in a.iter().enumerate() {
-            let o = o0 + v * S::LANES;
-            let y = s.mul(s.relu(s.add(av, s.load(&layer.bias, o))), s.load(features, o));
+    for v in 0..NV {
+        let o = o0 + v * S::LANES;
+        let (bias, f) = (s.load(&layer.bias, o), s.load(features, o));
+        let mut mask = 0;
+        for (a, hb) in acc.iter().zip(h.iter_mut()) {
+            let av = a.get(v).copied().unwrap_or(s.zero());
+            let y = s.mul(s.relu(s.add(av, bias)), f);
             s.store(y, hb, o);
-            list.push(s, y, o, skip);
+            mask |= s.nonzero(y);
         }
+        list.push::<S>(mask, o, skip);
     }
 }
 
-/// `ReLU(W x + b)` of a 64-output layer over the listed inputs of each fraction, into `out`
-/// and its lists; `G` fractions at a time, `NV` registers of outputs at a time.
-#[allow(clippy::too_many_arguments)]
+/// `ReLU(W x + b)` of a 64-output layer over the listed inputs, into `out` and its list,
+/// `NV` registers of outputs x 4 fractions at a time.
 #[inline(always)]
-fn hidden<S: Simd, const IN: usize, const G: usize, const NV: usize>(
+fn hidden<S: Simd, const IN: usize, const NV: usize>(
     s: S,
     layer: &Dense<IN, N_HIDDEN>,
     x: &Acts,
-    lists: &[List; B],
-    len: usize,
+    list: &List,
     skip: bool,
     out: &mut Acts,
-    out_lists: &mut [List; B],
+    out_list: &mut List,
 ) {
-    out_lists.iter_mut().for_each(|l| l.len = 0);
-    let mut c0 = 0;
-    while c0 + NV * S::LANES <= N_HIDDEN {
-        let mut g0 = 0;
-        while g0 + G <= B {
-            let acc = accumulate::<S, IN, N_HIDDEN, G, NV>(s, &layer.weight_t, x, lists, g0, c0, len);
-            let dst = out.iter_mut().zip(out_lists.iter_mut()).skip(g0);
-            for (a, (ob, list)) in acc.iter().zip(dst) {
-                for (v, &av) in a.iter().enumerate() {
-                    let o = c0 + v * S::LANES;
-                    let y = s.relu(s.add(av, s.load(&layer.bias, o)));
-                    s.store(y, ob, o);
-                    list.push(s, y, o, skip);
-                }
+    out_list.len = 0;
+    let mut o0 = 0;
+    while o0 + NV * S::LANES <= N_HIDDEN {
+        let acc = accumulate::<S, IN, N_HIDDEN, NV>(s, &layer.weight_t, x, list.indices(), o0);
+        for v in 0..NV {
+            let o = o0 + v * S::LANES;
+            let bias = s.load(&layer.bias, o);
+            let mut mask = 0;
+            for (a, ob) in acc.iter().zip(out.iter_mut()) {
+                let y = s.relu(s.add(a.get(v).copied().unwrap_or(s.zero()), bias));
+                s.store(y, ob, o);
+                mask |= s.nonzero(y);
             }
-            g0 += G;
+            out_list.push::<S>(mask, o, skip);
         }
-        c0 += NV * S::LANES;
+        o0 += NV * S::LANES;
     }
 }
 
-/// The 9 quantile values of each fraction: `W x + b` over the listed inputs.
+/// The 9 quantile values of each fraction: `W x + b` over the listed inputs (`NV`
+/// registers for the 9 outputs; the lanes past them are loaded and stored masked).
 #[inline(always)]
-fn output<S: Simd, const G: usize, const NV: usize>(
+fn output<S: Simd, const NV: usize>(
     s: S,
-    weight_t: &[[f32; OUT_W]; N_HIDDEN],
-    bias: &[f32; OUT_W],
+    layer: &Dense<N_HIDDEN, N_ACTIONS>,
     x: &Acts,
-    lists: &[List; B],
-    len: usize,
+    list: &List,
     z: &mut [[f32; N_ACTIONS]; B],
 ) {
-    let mut g0 = 0;
-    while g0 + G <= B {
-        let acc = accumulate::<S, N_HIDDEN, OUT_W, G, NV>(s, weight_t, x, lists, g0, 0, len);
-        for (a, zb) in acc.iter().zip(z.iter_mut().skip(g0)) {
-            for (v, &av) in a.iter().enumerate() {
-                let o = v * S::LANES;
-                s.store(s.add(av, s.load(bias, o)), zb, o);
-            }
+    let acc = accumulate::<S, N_HIDDEN, N_ACTIONS, NV>(s, &layer.weight_t, x, list.indices(), 0);
+    for (a, zb) in acc.iter().zip(z.iter_mut()) {
+        for (v, &av) in a.iter().enumerate() {
+            let o = v * S::LANES;
+            s.store(s.add(av, s.load(&layer.bias, o)), zb, o);
         }
-        g0 += G;
     }
 }
 
-/// `acc[g][v]` = outputs `c0 + v * LANES ..` of fraction `g0 + g`: the products of its listed
-/// inputs (the first `len` of its list) with their weight rows, summed in list order.
+/// `acc[b][v]` = outputs `o0 + v * LANES ..` of fraction b: the products of the listed
+/// inputs with their weights, summed in list (= input) order from zero.
 #[inline(always)]
-fn accumulate<S: Simd, const IN: usize, const OUT: usize, const G: usize, const NV: usize>(
+fn accumulate<S: Simd, const IN: usize, const OUT: usize, const NV: usize>(
     s: S,
     weight_t: &[[f32; OUT]; IN],
     x: &Acts,
-    lists: &[List; B],
-    g0: usize,
-    c0: usize,
-    len: usize,
-) -> [[S::V; NV]; G] {
-    const NONE: [f32; SLOTS] = [0.0; SLOTS];
-    let mut acc = [[s.zero(); NV]; G];
-    let xs: [&[f32; SLOTS]; G] = core::array::from_fn(|g| x.get(g0 + g).unwrap_or(&NONE));
-    let idx: [&[u8]; G] =
-        core::array::from_fn(|g| lists.get(g0 + g).and_then(|l| l.idx.get(..len)).unwrap_or(&[]));
-    for k in 0..len {
-        for ((a, xg), ig) in acc.iter_mut().zip(xs.iter()).zip(idx.iter()) {
-            let i = ig.get(k).copied().unwrap_or(PAD);
-            let xv = s.splat(xg.get(usize::from(i)).copied().unwrap_or(0.0));
-            // PAD (input +0) reads the last row: a finite weight times +0 adds nothing.
-            let Some(row) = weight_t.get(usize::from(i).min(IN - 1)) else { continue };
-            for (v, av) in a.iter_mut().enumerate() {
-                *av = s.add(*av, s.mul(xv, s.load(row, c0 + v * S::LANES)));
+    list: &[u8],
+    o0: usize,
+) -> [[S::V; NV]; B] {
+    let mut acc = [[s.zero(); NV]; B];
+    for &i in list {
+        let Some(row) = weight_t.get(usize::from(i)) else { continue };
+        let wv: [S::V; NV] = core::array::from_fn(|v| s.load(row, o0 + v * S::LANES));
+        for (a, xb) in acc.iter_mut().zip(x.iter()) {
+            let xv = s.splat(xb.get(usize::from(i)).copied().unwrap_or(0.0));
+            for (av, &wk) in a.iter_mut().zip(wv.iter()) {
+                *av = s.add(*av, s.mul(xv, wk));
             }
         }
     }

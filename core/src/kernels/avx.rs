@@ -70,9 +70,9 @@ pub(crate) trait Simd: Copy {
 
     fn zero(self) -> Self::V;
     fn splat(self, value: f32) -> Self::V;
-    /// `s[at .. at + LANES]`, zero past the end of `s`.
+    /// `s[at .. at + LANES]`, zero past the end of `s` (a masked load).
     fn load(self, s: &[f32], at: usize) -> Self::V;
-    /// Writes the lanes to `s[at ..]`, as many as fit.
+    /// Writes the lanes to `s[at ..]`, as many as fit (a masked store).
     fn store(self, v: Self::V, s: &mut [f32], at: usize);
     fn add(self, a: Self::V, b: Self::V) -> Self::V;
     fn sub(self, a: Self::V, b: Self::V) -> Self::V;
@@ -92,31 +92,6 @@ pub(crate) trait Simd: Copy {
     fn select(self, m: Self::M, a: Self::V, b: Self::V) -> Self::V;
     /// `-v` where `m` (a sign flip, as the scalar negation).
     fn negate_where(self, m: Self::M, v: Self::V) -> Self::V;
-}
-
-/// Loads `s[at ..]` into a zero-padded array: the slow path of `load` (the last rows of the
-/// 9-output layer), never taken on the layers' full tiles.
-#[cold]
-#[inline(never)]
-fn padded<const N: usize>(s: &[f32], at: usize) -> [f32; N] {
-    let mut out = [0.0f32; N];
-    for (o, v) in out.iter_mut().zip(s.iter().skip(at)) {
-        *o = *v;
-    }
-    out
-}
-
-/// `lanes` into `s[at ..]`, as many as fit.
-#[inline(always)]
-fn store_lanes<const N: usize>(lanes: [f32; N], s: &mut [f32], at: usize) {
-    match s.get_mut(at..).and_then(|d| d.first_chunk_mut::<N>()) {
-        Some(dst) => *dst = lanes,
-        None => {
-            for (d, v) in s.iter_mut().skip(at).zip(lanes) {
-                *d = v;
-            }
-        }
-    }
 }
 
 /// Cephes' 4 / pi, as `cosf` (`crate::cosine`).
@@ -142,12 +117,19 @@ impl Simd for Avx2 {
     fn load(self, s: &[f32], at: usize) -> __m256 {
         match s.get(at..).and_then(|r| r.first_chunk::<8>()) {
             Some(a) => pulp::cast(*a),
-            None => pulp::cast(padded::<8>(s, at)),
+            // A masked load of what is left (a row of the 9-output layer).
+            None => pulp::cast(pulp::Simd::partial_load_f32s(self.0, s.get(at..).unwrap_or(&[]))),
         }
     }
     #[inline(always)]
     fn store(self, v: __m256, s: &mut [f32], at: usize) {
-        store_lanes::<8>(pulp::cast(v), s, at);
+        match s.get_mut(at..) {
+            Some(dst) => match dst.first_chunk_mut::<8>() {
+                Some(d) => *d = pulp::cast(v),
+                None => pulp::Simd::partial_store_f32s(self.0, dst, pulp::cast(v)),
+            },
+            None => {}
+        }
     }
     #[inline(always)]
     fn add(self, a: __m256, b: __m256) -> __m256 {
@@ -224,12 +206,18 @@ impl Simd for Avx512 {
     fn load(self, s: &[f32], at: usize) -> __m512 {
         match s.get(at..).and_then(|r| r.first_chunk::<16>()) {
             Some(a) => pulp::cast(*a),
-            None => pulp::cast(padded::<16>(s, at)),
+            None => pulp::cast(pulp::Simd::partial_load_f32s(self.0, s.get(at..).unwrap_or(&[]))),
         }
     }
     #[inline(always)]
     fn store(self, v: __m512, s: &mut [f32], at: usize) {
-        store_lanes::<16>(pulp::cast(v), s, at);
+        match s.get_mut(at..) {
+            Some(dst) => match dst.first_chunk_mut::<16>() {
+                Some(d) => *d = pulp::cast(v),
+                None => pulp::Simd::partial_store_f32s(self.0, dst, pulp::cast(v)),
+            },
+            None => {}
+        }
     }
     #[inline(always)]
     fn add(self, a: __m512, b: __m512) -> __m512 {
@@ -311,9 +299,9 @@ impl pulp::NullaryFnOnce for OnAvx512<'_> {
     #[inline(always)]
     fn call(self) {
         let OnAvx512(s, p) = self;
-        // Tiles: embedding 2 x 16 outputs x 4 fractions (8 accumulators), hidden layers
-        // 4 x 16 outputs x 4 fractions (16), output 16 lanes x 4 fractions.
-        crate::iqn::avx::forward::<Avx512, 2, 4, 4, 4, 1>(
+        // Tiles (x 4 fractions): embedding 208 = 5 + 4 + 4 registers of 16 (20 and 16
+        // accumulators), hidden layers 4 (16), output 1; sonar encoder 11 (176 outputs).
+        crate::iqn::avx::forward::<Avx512, 5, 4, 4, 1, 11>(
             s, p.w, p.obs, p.taus, p.phi, p.table, p.skip_zeros, p.quantiles, p.q,
         );
     }
@@ -327,9 +315,9 @@ impl pulp::NullaryFnOnce for OnAvx2<'_> {
     #[inline(always)]
     fn call(self) {
         let OnAvx2(s, p) = self;
-        // 16 registers: embedding 2 x 8 outputs x 4 fractions (8 accumulators), hidden
-        // layers 4 x 8 outputs x 2 fractions (8), output 2 x 8 lanes x 4 fractions (8).
-        crate::iqn::avx::forward::<Avx2, 2, 2, 4, 4, 2>(
+        // 16 registers: tiles of 2 registers of 8 x 4 fractions (8 accumulators) for the
+        // embedding, the hidden layers and the output layer; sonar encoder 11 (88 outputs).
+        crate::iqn::avx::forward::<Avx2, 2, 2, 2, 2, 11>(
             s, p.w, p.obs, p.taus, p.phi, p.table, p.skip_zeros, p.quantiles, p.q,
         );
     }

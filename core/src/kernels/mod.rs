@@ -148,3 +148,6 @@ pub fn select_best() {
 pub fn active() -> Kernels {
     choice::load().unwrap_or_else(Kernels::best)
 }
+
+#[doc(hidden)]
+pub static PROF: core::sync::atomic::AtomicU8 = core::sync::atomic::AtomicU8::new(0);
