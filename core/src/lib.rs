@@ -74,11 +74,11 @@ pub mod weights;
 pub use action::{ACCELERATIONS, Action, N_ACTIONS, TURN_RATES, argmax_first};
 pub use classic::{ApfPlanner, BugPlanner};
 pub use dqn::{DqnPlanner, DqnWeights};
-pub use kernels::{Kernels, KernelsUnavailable};
 pub use iqn::{
     ConfigError, EmbeddingTable, GRID_TAUS, IqnPlanner, IqnScratch, IqnWeights, K, N_COS, N_FEAT, N_GOAL_FEAT,
     N_GOAL_IN, N_HIDDEN, N_SONAR_FEAT, N_SONAR_IN, N_VEL_FEAT, N_VEL_IN, PAPER_TAUS, Risk, TauSource, adaptive_phi,
 };
+pub use kernels::{Kernels, KernelsUnavailable};
 pub use observation::{N_BEAMS, N_OBS, Observation};
 pub use planner::{Decision, Fallback, Planner};
 pub use rng::Xoshiro128pp;

@@ -114,10 +114,10 @@ impl List {
     }
 }
 
-/// The forward pass of [`IqnWeights::forward_with`] on `s`'s kernels. Register tiles (x 4
-/// fractions): the cosine embedding a first tile of `EMB0` registers of outputs, then tiles
-/// of `EMB`; the hidden layers `HID`; the output layer `OUT` (16 lanes for 9 outputs); the
-/// sonar encoder (one vector) `ENC`.
+/// The forward pass of [`IqnWeights::forward_with`] on `s`'s kernels. Register tiles: the
+/// cosine embedding a first tile of `EMB0` registers of outputs, then tiles of `EMB`; the
+/// hidden layers `HID`; the output layer `OUT` (16 lanes for its 9 outputs); all x 4
+/// fractions; the sonar encoder (one input vector) `ENC`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub(crate) fn forward<
@@ -138,11 +138,8 @@ pub(crate) fn forward<
     quantiles: &mut [[f32; N_ACTIONS]; K],
     q: &mut [f32; N_ACTIONS],
 ) {
-    let prof = crate::kernels::PROF.load(core::sync::atomic::Ordering::Relaxed);
     let mut features = [0.0f32; N_FEAT];
-    for _ in 0..if prof == 7 { 5 } else { 1 } {
-        encode::<S, ENC>(s, w, obs, &mut features);
-    }
+    encode::<S, ENC>(s, w, obs, &mut features);
     let table = table.filter(|t| t.matches(taus, phi));
     let mut cosines = [[0.0f32; B]; N_COS];
     let (mut h, mut h1, mut h2): (Acts, Acts, Acts) = ([[0.0; SLOTS]; B], [[0.0; SLOTS]; B], [[0.0; SLOTS]; B]);
@@ -151,31 +148,17 @@ pub(crate) fn forward<
     let (z_blocks, _) = quantiles.as_chunks_mut::<B>();
     for (block, (tau_block, z_block)) in tau_blocks.iter().zip(z_blocks.iter_mut()).enumerate() {
         match table.and_then(|t| t.rows.as_chunks::<B>().0.get(block)) {
-            Some(rows) => {
-                for _ in 0..if prof == 6 { 5 } else { 1 } {
-                    table_features(s, rows, &features, skip, &mut h, &mut l0);
-                }
-            }
+            Some(rows) => table_features(s, rows, &features, skip, &mut h, &mut l0),
             None => {
                 // The authors multiply in f32: float32(tau) * float32(phi).
                 let t: [f32; B] = core::array::from_fn(|b| tau_block.get(b).copied().unwrap_or(0.0) * phi);
-                for _ in 0..if prof == 1 { 5 } else { 1 } {
-                    fill_cosines(s, &t, &mut cosines);
-                }
-                for _ in 0..if prof == 2 { 5 } else { 1 } {
-                    embed::<S, EMB0, EMB>(s, &w.cos_embedding, &cosines, &features, skip, &mut h, &mut l0);
-                }
+                fill_cosines(s, &t, &mut cosines);
+                embed::<S, EMB0, EMB>(s, &w.cos_embedding, &cosines, &features, skip, &mut h, &mut l0);
             }
         }
-        for _ in 0..if prof == 3 { 5 } else { 1 } {
-            hidden::<S, N_FEAT, HID>(s, &w.hidden_layer, &h, &l0, skip, &mut h1, &mut l1);
-        }
-        for _ in 0..if prof == 4 { 5 } else { 1 } {
-            hidden::<S, N_HIDDEN, HID>(s, &w.hidden_layer_2, &h1, &l1, skip, &mut h2, &mut l2);
-        }
-        for _ in 0..if prof == 5 { 5 } else { 1 } {
-            output::<S, OUT>(s, &w.output_layer, &h2, &l2, z_block);
-        }
+        hidden::<S, N_FEAT, HID>(s, &w.hidden_layer, &h, &l0, skip, &mut h1, &mut l1);
+        hidden::<S, N_HIDDEN, HID>(s, &w.hidden_layer_2, &h1, &l1, skip, &mut h2, &mut l2);
+        output::<S, OUT>(s, &w.output_layer, &h2, &l2, z_block);
     }
     *q = [0.0; N_ACTIONS];
     for z in quantiles.iter() {
@@ -250,7 +233,8 @@ fn fill_cosines<S: Simd>(s: S, t: &[f32; B], out: &mut [[f32; B]; N_COS]) {
     }
 }
 
-/// The hidden layer's input from cached embedding rows: `rows[b][o] * features[o]`.
+/// The hidden layer's input from cached embedding rows, `rows[b][o] * features[o]`, and
+/// its list.
 #[inline(always)]
 fn table_features<S: Simd>(
     s: S,
@@ -404,8 +388,8 @@ fn accumulate<S: Simd, const IN: usize, const OUT: usize, const NV: usize>(
     for &i in list {
         let Some(row) = weight_t.get(usize::from(i)) else { continue };
         let wv: [S::V; NV] = core::array::from_fn(|v| s.load(row, o0 + v * S::LANES));
-        for (a, xb) in acc.iter_mut().zip(x.iter()) {
-            let xv = s.splat(xb.get(usize::from(i)).copied().unwrap_or(0.0));
+        for (a, xg) in acc.iter_mut().zip(x.iter()) {
+            let xv = s.splat(xg.get(usize::from(i)).copied().unwrap_or(0.0));
             for (av, &wk) in a.iter_mut().zip(wv.iter()) {
                 *av = s.add(*av, s.mul(xv, wk));
             }

@@ -324,7 +324,8 @@ impl IqnWeights {
         let mut features = [0.0f32; N_FEAT];
         self.encoders.features(obs, &mut features);
         let table = table.filter(|t| t.matches(taus, phi));
-        let IqnScratch { cosines, h, h1, h2, active, skip_zeros, kernels: _ } = scratch;
+        let skip_zeros = scratch.skip_zeros;
+        let Activations { cosines, h, h1, h2, active } = scratch.activations();
         let (tau_blocks, _) = taus.as_chunks::<TAU_BLOCK>();
         let (z_blocks, _) = quantiles.as_chunks_mut::<TAU_BLOCK>();
         for (block, (tau_block, z_block)) in tau_blocks.iter().zip(z_blocks.iter_mut()).enumerate() {
@@ -360,17 +361,43 @@ impl IqnWeights {
 /// kernels' layout ([`Lanes`]): about 6.4 KB on the Cortex-M4, 26 KB on x86-64 with SSE2
 /// only (inputs repeated 4 times there), 6.4 KB with AVX. Every value is written before it
 /// is read, so a scratch can be reused without zeroing it again.
+///
+/// On x86-64 the baseline pass's activations are zeroed at its first use only: the
+/// run-time selected kernels keep their own on the stack, and a planner's scratch (one per
+/// decision) then costs no 26 KB memset.
 #[derive(Clone)]
 pub struct IqnScratch {
+    #[cfg(target_arch = "x86_64")]
+    activations: Option<Activations>,
+    #[cfg(not(target_arch = "x86_64"))]
+    activations: Activations,
+    /// Skip the inputs the ReLU zeroed: set only for weights known to be finite.
+    skip_zeros: bool,
+    /// The kernels of this scratch's passes; `None`: `kernels::active()`.
+    #[cfg(target_arch = "x86_64")]
+    kernels: Option<Kernels>,
+}
+
+/// The baseline pass's activations.
+#[derive(Clone)]
+struct Activations {
     cosines: Lanes<N_COS, TAU_BLOCK>,
     h: Lanes<N_FEAT, TAU_BLOCK>,
     h1: Lanes<N_HIDDEN, TAU_BLOCK>,
     h2: Lanes<N_HIDDEN, TAU_BLOCK>,
     active: ActiveInputs<N_HIDDEN>,
-    /// Skip the inputs the ReLU zeroed: set only for weights known to be finite.
-    skip_zeros: bool,
-    /// The kernels of this scratch's passes; `None`: `kernels::active()`.
-    kernels: Option<Kernels>,
+}
+
+impl Activations {
+    const fn new() -> Self {
+        Activations {
+            cosines: Lanes::new(),
+            h: Lanes::new(),
+            h1: Lanes::new(),
+            h2: Lanes::new(),
+            active: ActiveInputs::new(),
+        }
+    }
 }
 
 impl Default for IqnScratch {
@@ -384,26 +411,41 @@ impl IqnScratch {
     /// input, as [`IqnWeights::forward`] does).
     pub const fn new() -> Self {
         IqnScratch {
-            cosines: Lanes::new(),
-            h: Lanes::new(),
-            h1: Lanes::new(),
-            h2: Lanes::new(),
-            active: ActiveInputs::new(),
+            #[cfg(target_arch = "x86_64")]
+            activations: None,
+            #[cfg(not(target_arch = "x86_64"))]
+            activations: Activations::new(),
             skip_zeros: false,
+            #[cfg(target_arch = "x86_64")]
             kernels: None,
         }
     }
 
+    /// The baseline pass's activations (on x86-64 zeroed at the first use).
+    #[inline(always)]
+    fn activations(&mut self) -> &mut Activations {
+        #[cfg(target_arch = "x86_64")]
+        return self.activations.get_or_insert_with(Activations::new);
+        #[cfg(not(target_arch = "x86_64"))]
+        return &mut self.activations;
+    }
+
     /// The same scratch, whose forward passes run on `kernels` instead of the process-wide
     /// choice ([`crate::kernels::active`]); refused if the CPU lacks them.
-    pub fn with_kernels(mut self, kernels: Kernels) -> Result<Self, KernelsUnavailable> {
-        self.kernels = Some(kernels.checked()?);
-        Ok(self)
+    pub fn with_kernels(self, kernels: Kernels) -> Result<Self, KernelsUnavailable> {
+        let kernels = kernels.checked()?;
+        #[cfg(target_arch = "x86_64")]
+        return Ok(IqnScratch { kernels: Some(kernels), ..self });
+        #[cfg(not(target_arch = "x86_64"))]
+        return kernels.checked().map(|_| self);
     }
 
     /// The kernels this scratch's forward passes run on.
     pub fn kernels(&self) -> Kernels {
-        self.kernels.unwrap_or_else(crate::kernels::active)
+        #[cfg(target_arch = "x86_64")]
+        return self.kernels.unwrap_or_else(crate::kernels::active);
+        #[cfg(not(target_arch = "x86_64"))]
+        return Kernels::Baseline;
     }
 
     /// Scratch space for `weights`: the layers after the ReLUs skip the inputs that are

@@ -174,7 +174,8 @@ impl Simd for Avx2 {
         let y = avx._mm256_add_ps(avx._mm256_cvtepi32_ps(j), avx._mm256_cvtepi32_ps(odd));
         let octant = avx2._mm256_and_si256(avx2._mm256_add_epi32(j, odd), int(7));
         let sine = avx2._mm256_cmpeq_epi32(avx2._mm256_and_si256(octant, int(2)), int(2));
-        let negative = avx2._mm256_cmpeq_epi32(avx2._mm256_and_si256(avx2._mm256_add_epi32(octant, int(2)), int(4)), int(4));
+        let negative =
+            avx2._mm256_cmpeq_epi32(avx2._mm256_and_si256(avx2._mm256_add_epi32(octant, int(2)), int(4)), int(4));
         (y, avx._mm256_castsi256_ps(sine), avx._mm256_castsi256_ps(negative))
     }
     #[inline(always)]
@@ -272,7 +273,8 @@ impl Simd for Avx512 {
     #[inline(always)]
     fn negate_where(self, m: u16, v: __m512) -> __m512 {
         let f = self.0.avx512f;
-        let flipped = f._mm512_castsi512_ps(f._mm512_xor_si512(f._mm512_castps_si512(v), f._mm512_set1_epi32(i32::MIN)));
+        let flipped =
+            f._mm512_castsi512_ps(f._mm512_xor_si512(f._mm512_castps_si512(v), f._mm512_set1_epi32(i32::MIN)));
         f._mm512_mask_mov_ps(v, m, flipped)
     }
 }
@@ -302,7 +304,15 @@ impl pulp::NullaryFnOnce for OnAvx512<'_> {
         // Tiles (x 4 fractions): embedding 208 = 5 + 4 + 4 registers of 16 (20 and 16
         // accumulators), hidden layers 4 (16), output 1; sonar encoder 11 (176 outputs).
         crate::iqn::avx::forward::<Avx512, 5, 4, 4, 1, 11>(
-            s, p.w, p.obs, p.taus, p.phi, p.table, p.skip_zeros, p.quantiles, p.q,
+            s,
+            p.w,
+            p.obs,
+            p.taus,
+            p.phi,
+            p.table,
+            p.skip_zeros,
+            p.quantiles,
+            p.q,
         );
     }
 }
@@ -318,7 +328,15 @@ impl pulp::NullaryFnOnce for OnAvx2<'_> {
         // 16 registers: tiles of 2 registers of 8 x 4 fractions (8 accumulators) for the
         // embedding, the hidden layers and the output layer; sonar encoder 11 (88 outputs).
         crate::iqn::avx::forward::<Avx2, 2, 2, 2, 2, 11>(
-            s, p.w, p.obs, p.taus, p.phi, p.table, p.skip_zeros, p.quantiles, p.q,
+            s,
+            p.w,
+            p.obs,
+            p.taus,
+            p.phi,
+            p.table,
+            p.skip_zeros,
+            p.quantiles,
+            p.q,
         );
     }
 }

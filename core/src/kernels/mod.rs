@@ -42,7 +42,9 @@ impl core::fmt::Display for KernelsUnavailable {
         if cfg!(all(target_arch = "x86_64", feature = "std")) {
             f.write_str("this CPU (or its OS) lacks the instruction set")
         } else if cfg!(target_arch = "x86_64") {
-            f.write_str("eddy-core was built without its `std` feature, so only the target's compile-time features count")
+            f.write_str(
+                "eddy-core was built without its `std` feature, so only the target's compile-time features count",
+            )
         } else {
             f.write_str("they exist on x86-64 only")
         }
@@ -148,6 +150,3 @@ pub fn select_best() {
 pub fn active() -> Kernels {
     choice::load().unwrap_or_else(Kernels::best)
 }
-
-#[doc(hidden)]
-pub static PROF: core::sync::atomic::AtomicU8 = core::sync::atomic::AtomicU8::new(0);

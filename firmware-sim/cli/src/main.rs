@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use eddy_core::Architecture;
+use eddy_core::{Architecture, Kernels};
 use eddy_sim::harness::LoopConfig;
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::protocol::{evaluate, summarise, table_ii_vs_paper, tables, to_json};
@@ -18,7 +18,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 /// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the
 /// paper's test protocol.
 #[derive(Parser, Debug)]
-#[command(name = "eddy-sim", version, about, long_about = None)]
+#[command(name = "eddy-sim", version, about, long_about = None, after_help = KERNELS_HELP)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -110,9 +110,31 @@ struct BenchArgs {
     /// World semantics for the recorded episodes.
     #[arg(long, value_enum, default_value = "compat")]
     mode: ModeArg,
-    /// Write `{"planners": [{"planner", "decisions", "median_ns", "p99_ns", "max_ns"}, ...]}`.
+    /// Write `{"planners": [{"planner", "kernels", "decisions", "median_ns", "p99_ns", "max_ns"}, ...]}`.
     #[arg(long, value_name = "OUT")]
     json: Option<PathBuf>,
+    /// Time every planner on each of these IQN kernel sets in turn (comma-separated:
+    /// baseline, avx2, avx512; default: the one in use, see EDDY_KERNELS). A set this CPU
+    /// lacks is an error.
+    #[arg(long, value_name = "LIST", value_delimiter = ',', value_parser = parse_kernels)]
+    kernels: Vec<Kernels>,
+}
+
+/// The `--help` note on `EDDY_KERNELS`.
+const KERNELS_HELP: &str = "Environment: EDDY_KERNELS=baseline|avx2|avx512 runs every IQN forward pass on \
+those kernels (default: the fastest this CPU has; all give the same bits). A set this CPU lacks is refused.";
+
+/// `baseline`, `avx2` or `avx512`.
+fn parse_kernels(text: &str) -> Result<Kernels, String> {
+    Kernels::from_name(text).ok_or_else(|| format!("`{text}` is not one of baseline, avx2, avx512"))
+}
+
+/// Applies `EDDY_KERNELS`, if set: refused if this CPU lacks the kernels named.
+fn select_kernels_from_env() -> Result<(), String> {
+    let Some(name) = std::env::var_os("EDDY_KERNELS") else { return Ok(()) };
+    let name = name.to_string_lossy();
+    let kernels = parse_kernels(&name).map_err(|e| format!("EDDY_KERNELS: {e}"))?;
+    eddy_core::kernels::select(kernels).map_err(|e| format!("EDDY_KERNELS={name}: {e}"))
 }
 
 #[derive(Subcommand, Debug)]
@@ -276,6 +298,10 @@ type Failure = Box<dyn std::error::Error>;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Err(e) = select_kernels_from_env() {
+        eprintln!("eddy-sim: error: {e}");
+        return ExitCode::FAILURE;
+    }
     let result = match cli.command {
         Command::Eval(args) => eval(args),
         Command::Render(args) => render(args),
@@ -393,7 +419,9 @@ fn bench(args: BenchArgs) -> Result<(), Failure> {
     let observations = replay::record_observations(driver, &scenarios, mode_of(args.mode))?;
     eprintln!("{} observations from {} episodes driven by {}", observations.len(), scenarios.len(), driver.spec.text);
     let mut out = std::io::stdout().lock();
-    let width = planners.iter().map(|p| p.spec.text.len()).max().unwrap_or(7).max(7);
+    // Room for " [avx512]" when the rows are per kernel set.
+    let label_extra = if args.kernels.is_empty() { 0 } else { 9 };
+    let width = planners.iter().map(|p| p.spec.text.len() + label_extra).max().unwrap_or(7).max(7);
     writeln!(out, "| {:width$} | decisions | median (ns) | p99 (ns) | max (ns) |", "planner")?;
     writeln!(out, "|{}|---:|---:|---:|---:|", "-".repeat(width + 2))?;
     let mut rows = Vec::new();
@@ -403,20 +431,28 @@ fn bench(args: BenchArgs) -> Result<(), Failure> {
             .unwrap_or_else(|_| ProgressStyle::default_bar())
             .progress_chars("=> "),
     );
+    let in_use = eddy_core::kernels::active();
+    let kernel_sets = if args.kernels.is_empty() { vec![in_use] } else { args.kernels.clone() };
+    eprintln!("IQN kernels: {}", kernel_sets.iter().map(|k| k.name()).collect::<Vec<_>>().join(", "));
     for planner in &planners {
-        bar.set_message(planner.spec.text.clone());
-        let t = replay::time_planner(planner, &observations, 200)?;
+        for &kernels in &kernel_sets {
+            eddy_core::kernels::select(kernels).map_err(|e| e.to_string())?;
+            bar.set_message(planner.spec.text.clone());
+            let t = replay::time_planner(planner, &observations, 200)?;
+            let label = if args.kernels.is_empty() {
+                planner.spec.text.clone()
+            } else {
+                format!("{} [{}]", planner.spec.text, kernels.name())
+            };
+            writeln!(out, "| {label:width$} | {} | {} | {} | {} |", t.decisions, t.median_ns, t.p99_ns, t.max_ns)?;
+            rows.push(serde_json::json!({
+                "planner": planner.spec.text, "kernels": kernels.name(), "decisions": t.decisions,
+                "median_ns": t.median_ns, "p99_ns": t.p99_ns, "max_ns": t.max_ns,
+            }));
+        }
         bar.inc(1);
-        writeln!(
-            out,
-            "| {:width$} | {} | {} | {} | {} |",
-            planner.spec.text, t.decisions, t.median_ns, t.p99_ns, t.max_ns
-        )?;
-        rows.push(serde_json::json!({
-            "planner": planner.spec.text, "decisions": t.decisions,
-            "median_ns": t.median_ns, "p99_ns": t.p99_ns, "max_ns": t.max_ns,
-        }));
     }
+    eddy_core::kernels::select(in_use).map_err(|e| e.to_string())?;
     bar.finish_and_clear();
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&serde_json::json!({ "planners": rows }))?)
