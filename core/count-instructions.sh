@@ -2,6 +2,8 @@
 # Instructions per decision of every case of benches/decide.rs, by callgrind (stable under
 # load; valgrind does not run AVX-512, so use it on the default target or with AVX2 at most).
 #   core/count-instructions.sh [CASE...]        (from the workspace root)
+# The IQN runs the kernels the CPU valgrind emulates offers (AVX2 under valgrind); set
+# EDDY_KERNELS=baseline to count the build's own (SSE2 on the default target).
 # One decision = (I(13 decisions) - I(3 decisions)) / 10: the setup cancels out.
 set -eu
 target="${CARGO_TARGET_DIR:-target}"

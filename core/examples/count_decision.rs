@@ -2,7 +2,8 @@
 //! counting: `valgrind --tool=callgrind target/release/examples/count_decision CASE N`; the
 //! difference between two values of N, divided by their difference, is the cost of one
 //! decision without the setup. `count_decision list` prints the cases;
-//! `core/count-instructions.sh` runs them all.
+//! `core/count-instructions.sh` runs them all. `EDDY_KERNELS=baseline` counts the build's
+//! own kernels (valgrind reports AVX2 but not AVX-512, so by default the AVX2 ones run).
 
 #[allow(dead_code)]
 #[path = "../benches/support/mod.rs"]
@@ -16,6 +17,7 @@ fn main() {
         return;
     }
     let n: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(1);
+    support::select_kernels_from_env();
     let fixture = support::Fixture::new();
     let (mut planner, obs) = support::case(&fixture, &name);
     let mut checksum = 0usize;

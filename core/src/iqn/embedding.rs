@@ -13,12 +13,16 @@ use super::{IqnWeights, K, Lanes, N_FEAT, SameRows, TAU_BLOCK, TableRows};
 /// start-up ([`EmbeddingTable::fill`]). A planner accepts a table only after recomputing it
 /// from its own weights ([`IqnPlanner::with_embedding`]).
 #[derive(Clone, Debug, PartialEq)]
-// On x86-64 the rows start on a 64-byte line (read a 512-bit register at a time there).
+// On x86-64 the rows start on a 64-byte line (read a 512-bit register at a time there);
+// elsewhere the layout is the one the firmware's flash tables have always had.
 #[cfg_attr(target_arch = "x86_64", repr(C, align(64)))]
 pub struct EmbeddingTable {
+    #[cfg(target_arch = "x86_64")]
     pub(super) rows: [[f32; N_FEAT]; K],
     pub(super) taus: [f32; K],
     pub(super) phi: f32,
+    #[cfg(not(target_arch = "x86_64"))]
+    pub(super) rows: [[f32; N_FEAT]; K],
 }
 
 impl Default for EmbeddingTable {
@@ -30,13 +34,13 @@ impl Default for EmbeddingTable {
 impl EmbeddingTable {
     /// A table that matches no decision (phi = 0 is never a valid risk level).
     pub const fn zeroed() -> Self {
-        EmbeddingTable { rows: [[0.0; N_FEAT]; K], taus: [0.0; K], phi: 0.0 }
+        EmbeddingTable { taus: [0.0; K], phi: 0.0, rows: [[0.0; N_FEAT]; K] }
     }
 
     /// A table from its parts, as `fill` computed them (for tables generated at build time;
     /// a planner checks the rows against its weights before it uses them).
     pub const fn from_parts(taus: [f32; K], phi: f32, rows: [[f32; N_FEAT]; K]) -> Self {
-        EmbeddingTable { rows, taus, phi }
+        EmbeddingTable { taus, phi, rows }
     }
 
     /// Computes the table of `taus` at `phi` from `weights`, in place (no 27 KB temporary).

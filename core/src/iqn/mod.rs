@@ -324,8 +324,11 @@ impl IqnWeights {
         let mut features = [0.0f32; N_FEAT];
         self.encoders.features(obs, &mut features);
         let table = table.filter(|t| t.matches(taus, phi));
-        let skip_zeros = scratch.skip_zeros;
-        let Activations { cosines, h, h1, h2, active } = scratch.activations();
+        #[cfg(target_arch = "x86_64")]
+        let (Activations { cosines, h, h1, h2, active }, skip_zeros) =
+            (scratch.activations.get_or_insert_with(Activations::new), scratch.skip_zeros);
+        #[cfg(not(target_arch = "x86_64"))]
+        let IqnScratch { cosines, h, h1, h2, active, skip_zeros } = scratch;
         let (tau_blocks, _) = taus.as_chunks::<TAU_BLOCK>();
         let (z_blocks, _) = quantiles.as_chunks_mut::<TAU_BLOCK>();
         for (block, (tau_block, z_block)) in tau_blocks.iter().zip(z_blocks.iter_mut()).enumerate() {
@@ -369,8 +372,17 @@ impl IqnWeights {
 pub struct IqnScratch {
     #[cfg(target_arch = "x86_64")]
     activations: Option<Activations>,
+    // Elsewhere the fields as they always were (the Cortex-M4's code is unchanged).
     #[cfg(not(target_arch = "x86_64"))]
-    activations: Activations,
+    cosines: Lanes<N_COS, TAU_BLOCK>,
+    #[cfg(not(target_arch = "x86_64"))]
+    h: Lanes<N_FEAT, TAU_BLOCK>,
+    #[cfg(not(target_arch = "x86_64"))]
+    h1: Lanes<N_HIDDEN, TAU_BLOCK>,
+    #[cfg(not(target_arch = "x86_64"))]
+    h2: Lanes<N_HIDDEN, TAU_BLOCK>,
+    #[cfg(not(target_arch = "x86_64"))]
+    active: ActiveInputs<N_HIDDEN>,
     /// Skip the inputs the ReLU zeroed: set only for weights known to be finite.
     skip_zeros: bool,
     /// The kernels of this scratch's passes; `None`: `kernels::active()`.
@@ -378,7 +390,8 @@ pub struct IqnScratch {
     kernels: Option<Kernels>,
 }
 
-/// The baseline pass's activations.
+/// The baseline pass's activations on x86-64.
+#[cfg(target_arch = "x86_64")]
 #[derive(Clone)]
 struct Activations {
     cosines: Lanes<N_COS, TAU_BLOCK>,
@@ -388,6 +401,7 @@ struct Activations {
     active: ActiveInputs<N_HIDDEN>,
 }
 
+#[cfg(target_arch = "x86_64")]
 impl Activations {
     const fn new() -> Self {
         Activations {
@@ -414,30 +428,30 @@ impl IqnScratch {
             #[cfg(target_arch = "x86_64")]
             activations: None,
             #[cfg(not(target_arch = "x86_64"))]
-            activations: Activations::new(),
+            cosines: Lanes::new(),
+            #[cfg(not(target_arch = "x86_64"))]
+            h: Lanes::new(),
+            #[cfg(not(target_arch = "x86_64"))]
+            h1: Lanes::new(),
+            #[cfg(not(target_arch = "x86_64"))]
+            h2: Lanes::new(),
+            #[cfg(not(target_arch = "x86_64"))]
+            active: ActiveInputs::new(),
             skip_zeros: false,
             #[cfg(target_arch = "x86_64")]
             kernels: None,
         }
     }
 
-    /// The baseline pass's activations (on x86-64 zeroed at the first use).
-    #[inline(always)]
-    fn activations(&mut self) -> &mut Activations {
-        #[cfg(target_arch = "x86_64")]
-        return self.activations.get_or_insert_with(Activations::new);
-        #[cfg(not(target_arch = "x86_64"))]
-        return &mut self.activations;
-    }
-
     /// The same scratch, whose forward passes run on `kernels` instead of the process-wide
     /// choice ([`crate::kernels::active`]); refused if the CPU lacks them.
     pub fn with_kernels(self, kernels: Kernels) -> Result<Self, KernelsUnavailable> {
-        let kernels = kernels.checked()?;
+        let checked = kernels.checked()?;
         #[cfg(target_arch = "x86_64")]
-        return Ok(IqnScratch { kernels: Some(kernels), ..self });
+        let scratch = IqnScratch { kernels: Some(checked), ..self };
         #[cfg(not(target_arch = "x86_64"))]
-        return kernels.checked().map(|_| self);
+        let (scratch, _) = (self, checked);
+        Ok(scratch)
     }
 
     /// The kernels this scratch's forward passes run on.
