@@ -8,8 +8,9 @@
 #     (mps2-an386) of tests/tests/firmware_parity.rs and tests/tests/end_to_end.rs;
 #   - pymavlink (pip): the MAVLink peer of firmware-sim/cli/tests/mavlink_board.rs (the
 #     firmware's MAVLink mode against an independent implementation).
-# Then: cargo test --workspace --release, and the feature-gated test of eddy-core's quantised
-# path (cargo test --release -p eddy-core --features quant --test quant).
+# Then: cargo test --workspace --release, the feature-gated test of eddy-core's quantised
+# path (cargo test --release -p eddy-core --features quant --test quant), and eddy-core's
+# kernel test without run-time CPU detection (--no-default-features --test kernels).
 #
 # Then the Python package (python/, its own Cargo workspace): a venv in python/.venv (python3
 # -m venv; Python 3.9+ is required, the script fails loudly without it), `pip install maturin
@@ -48,6 +49,10 @@ say "cargo test --workspace --release"
 cargo test --workspace --release "$@"
 say "cargo test --release -p eddy-core --features quant --test quant"
 cargo test --release -p eddy-core --features quant --test quant
+# Without run-time CPU detection (no `std` feature) the AVX2 / AVX-512 kernels must be refused
+# (the workspace run above compares every path this CPU has; this one checks the refusal).
+say "cargo test --release -p eddy-core --no-default-features --test kernels"
+cargo test --release -p eddy-core --no-default-features --test kernels
 
 # ---- Python: the eddy package (python/), its build and its pytest suite ------------------
 if [ "${EDDY_SKIP_PYTHON:-0}" = "1" ]; then

@@ -1,7 +1,8 @@
 //! # eddy-core: the onboard planner
 //!
 //! `#![no_std]`, no allocator, no `unsafe` (one exception: the Cortex-M4's assembly tile
-//! behind the `m4-asm` feature, `src/m4.rs`), no panics on any input. Everything a USV
+//! behind the `m4-asm` feature, `src/m4.rs`; the x86-64 AVX kernels call intrinsics through
+//! `pulp`, which holds their `unsafe`), no panics on any input. Everything a USV
 //! autopilot needs to turn one [`Observation`] into one [`Action`]:
 //!
 //! 1. [`observation`]: the 26 floats the vessel sees (velocity, goal, 11 sonar points),
@@ -41,10 +42,12 @@
 //! bit: each output is still summed in input order from zero, bias last, so the default
 //! x86-64 build, a `-C target-cpu=native` build and the Cortex-M4 give identical answers.
 //!
-//! On x86-64 the tiles are explicit SIMD (through `wide`): SSE2 by default, AVX or
-//! AVX-512 when the target has them, e.g.
-//! `RUSTFLAGS="-C target-cpu=native" cargo bench -p eddy-core` (about 2.5x faster here).
-//! The `fma` feature adds fused multiply-adds where the target has them
+//! On x86-64 the forward pass picks AVX-512 or AVX2 kernels at run time ([`kernels`],
+//! through `pulp`'s safe CPU tokens; the same bits), even in the default build, whose own
+//! tiles are SSE2 (explicit SIMD through `wide`; AVX or AVX-512 tiles when the target has
+//! them, e.g. `RUSTFLAGS="-C target-cpu=native"`). [`Kernels`] names them; `EDDY_KERNELS`
+//! chooses one in `eddy-sim` and the benches.
+//! The `fma` feature adds fused multiply-adds to the build's own tiles where the target has them
 //! (`RUSTFLAGS="-C target-cpu=native" cargo build --features eddy-core/fma`): faster
 //! again, but the rounding changes, so its answers are no longer those of the M4 and the
 //! golden tests must be run in that build (they pass; figures in BENCHMARKS.md).

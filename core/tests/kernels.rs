@@ -283,7 +283,9 @@ fn a_path_the_cpu_lacks_is_refused_and_never_run() {
             "avx512vl" => cfg!(target_feature = "avx512vl"),
             _ => unreachable!(),
         };
-        let avx2 = v3.iter().all(|f| has(f));
+        // With `fma` the build's own tiles fuse: the run-time kernels (which never do) are
+        // not offered.
+        let avx2 = !cfg!(feature = "fma") && v3.iter().all(|f| has(f));
         assert_eq!(Kernels::Avx2.is_available(), avx2, "AVX2 path vs detection");
         assert_eq!(Kernels::Avx512.is_available(), avx2 && v4.iter().all(|f| has(f)), "AVX-512 path vs detection");
     }

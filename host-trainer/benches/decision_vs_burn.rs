@@ -13,6 +13,8 @@
 //! initialisation. The observation has three sonar returns, the nearest at 4.1 m, so the
 //! adaptive risk level is phi = 0.41 (the embedding cannot be cached); a second pair of
 //! cases runs in open water (phi = 1), where eddy-core reads the cached embedding.
+//! `eddy_core_CASE` runs the kernels eddy-core picks at run time (the fastest this CPU has);
+//! `eddy_core_CASE@baseline`, `@avx2`, `@avx512` each kernel set the CPU has.
 
 // criterion_group! generates undocumented public functions.
 #![allow(missing_docs)]
@@ -22,7 +24,8 @@ use std::path::Path;
 use burn::tensor::Device;
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
 use eddy_core::{
-    EmbeddingTable, IqnPlanner, IqnWeights, Observation, PAPER_TAUS, Planner, Risk, TauSource, adaptive_phi,
+    EmbeddingTable, IqnPlanner, IqnWeights, Kernels, Observation, PAPER_TAUS, Planner, Risk, TauSource, adaptive_phi,
+    kernels,
 };
 use eddy_trainer::convert::{iqn_from_core, pytorch_default_init};
 use eddy_trainer::import::import_iqn;
@@ -95,6 +98,16 @@ fn decision_vs_burn(c: &mut Criterion) {
             })
         });
         group.bench_function(format!("eddy_core_{name}"), |b| b.iter(|| planner.decide(black_box(&obs)).action));
+        // eddy-core on each kernel set this CPU has (`@baseline`: the build's own, SSE2 in a
+        // default build), in the same group.
+        let default = kernels::active();
+        for k in Kernels::ALL.into_iter().filter(|k| k.is_available()) {
+            kernels::select(k).expect("available");
+            group.bench_function(format!("eddy_core_{name}@{}", k.name()), |b| {
+                b.iter(|| planner.decide(black_box(&obs)).action)
+            });
+        }
+        kernels::select(default).expect("available");
     }
     group.finish();
 }

@@ -114,7 +114,7 @@ pub fn case<'a>(fixture: &'a Fixture, name: &str) -> (Box<dyn Planner + 'a>, Obs
 /// CPU has); exits with a message if the CPU lacks them or the name is unknown.
 pub fn select_kernels_from_env() {
     let Ok(name) = std::env::var("EDDY_KERNELS") else { return };
-    let chosen = eddy_core::Kernels::from_name(&name).ok_or_else(|| format!("not one of baseline, avx2, avx512"));
+    let chosen = eddy_core::Kernels::from_name(&name).ok_or_else(|| "not one of baseline, avx2, avx512".to_owned());
     if let Err(e) = chosen.and_then(|k| eddy_core::kernels::select(k).map_err(|e| e.to_string())) {
         eprintln!("EDDY_KERNELS={name}: {e}");
         std::process::exit(2);

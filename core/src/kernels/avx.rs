@@ -34,8 +34,16 @@ pub(crate) fn v3() -> Option<V3> {
         target_feature = "lzcnt",
     ));
     // Without `std`, pulp would read CPUID alone (not whether the OS saves the AVX
-    // registers): only the target's compile-time features count then.
-    if cfg!(feature = "std") || compile_time { V3::try_new() } else { None }
+    // registers): only the target's compile-time features count then. With `fma` the
+    // build's own tiles round differently (fused): these kernels, which never fuse, would
+    // not give their bits, so they are not offered.
+    if cfg!(feature = "fma") {
+        None
+    } else if cfg!(feature = "std") || compile_time {
+        V3::try_new()
+    } else {
+        None
+    }
 }
 
 /// The AVX-512 token, if the CPU has x86-64-v4 (and eddy-core may detect it at run time).
@@ -48,7 +56,13 @@ pub(crate) fn v4() -> Option<V4> {
         target_feature = "avx512dq",
         target_feature = "avx512vl",
     ));
-    if cfg!(feature = "std") || (compile_time && v3().is_some()) { V4::try_new() } else { None }
+    if cfg!(feature = "fma") {
+        None
+    } else if cfg!(feature = "std") || (compile_time && v3().is_some()) {
+        V4::try_new()
+    } else {
+        None
+    }
 }
 
 /// AVX2: 8 lanes of f32 in a 256-bit register.
@@ -123,12 +137,12 @@ impl Simd for Avx2 {
     }
     #[inline(always)]
     fn store(self, v: __m256, s: &mut [f32], at: usize) {
-        match s.get_mut(at..) {
-            Some(dst) => match dst.first_chunk_mut::<8>() {
+        if let Some(dst) = s.get_mut(at..) {
+            match dst.first_chunk_mut::<8>() {
                 Some(d) => *d = pulp::cast(v),
+                // A masked store of what fits.
                 None => pulp::Simd::partial_store_f32s(self.0, dst, pulp::cast(v)),
-            },
-            None => {}
+            }
         }
     }
     #[inline(always)]
@@ -212,12 +226,12 @@ impl Simd for Avx512 {
     }
     #[inline(always)]
     fn store(self, v: __m512, s: &mut [f32], at: usize) {
-        match s.get_mut(at..) {
-            Some(dst) => match dst.first_chunk_mut::<16>() {
+        if let Some(dst) = s.get_mut(at..) {
+            match dst.first_chunk_mut::<16>() {
                 Some(d) => *d = pulp::cast(v),
+                // A masked store of what fits.
                 None => pulp::Simd::partial_store_f32s(self.0, dst, pulp::cast(v)),
-            },
-            None => {}
+            }
         }
     }
     #[inline(always)]
@@ -472,7 +486,8 @@ mod tests {
         ];
         let relu: [u32; 16] = x.map(|v| crate::dense::relu(v).to_bits());
         let nonzero: u32 = x.iter().enumerate().map(|(k, v)| u32::from(*v != 0.0 || v.is_nan()) << k).sum();
-        let run = |s: &dyn Fn(&[f32; 16]) -> ([f32; 16], u32)| {
+        type Kernel<'a> = &'a dyn Fn(&[f32; 16]) -> ([f32; 16], u32);
+        let run = |s: Kernel<'_>| {
             let (r, m) = s(&x);
             assert_eq!(r.map(f32::to_bits), relu);
             assert_eq!(m, nonzero);

@@ -39,7 +39,9 @@ pub struct KernelsUnavailable(pub Kernels);
 impl core::fmt::Display for KernelsUnavailable {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(f, "the {} kernels are not available: ", self.0.name())?;
-        if cfg!(all(target_arch = "x86_64", feature = "std")) {
+        if cfg!(all(target_arch = "x86_64", feature = "fma")) {
+            f.write_str("with the `fma` feature only the build's own (fused) tiles give its bits")
+        } else if cfg!(all(target_arch = "x86_64", feature = "std")) {
             f.write_str("this CPU (or its OS) lacks the instruction set")
         } else if cfg!(target_arch = "x86_64") {
             f.write_str(
@@ -71,7 +73,8 @@ impl Kernels {
 
     /// True if this CPU can run them. On x86-64 with the `std` feature (the default) the
     /// answer comes from std's run-time detection, which also checks that the OS saves the
-    /// AVX registers; without `std`, from the target's compile-time features only.
+    /// AVX registers; without `std`, from the target's compile-time features only. With the
+    /// `fma` feature only the baseline is available (the others never fuse).
     pub fn is_available(self) -> bool {
         match self {
             Kernels::Baseline => true,
