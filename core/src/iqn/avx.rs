@@ -6,7 +6,7 @@
 //!
 //! The same blocks of 4 fractions as the baseline, in register tiles of 4 fractions x
 //! several registers of outputs, each weight loaded once per block. What differs:
-//! - wider tiles (AVX-512: 16 accumulators of 16 lanes), so no tail tile;
+//! - wider tiles (AVX-512: up to 20 accumulators of 16 lanes), with no narrow tail tile;
 //! - the activations of a block are kept one fraction after the other (`[4][256]`), so
 //!   that a tile's epilogue stores whole registers, and each input's 4 values are 4
 //!   broadcasts, as in the baseline;

@@ -419,8 +419,8 @@ fn bench(args: BenchArgs) -> Result<(), Failure> {
     let observations = replay::record_observations(driver, &scenarios, mode_of(args.mode))?;
     eprintln!("{} observations from {} episodes driven by {}", observations.len(), scenarios.len(), driver.spec.text);
     let mut out = std::io::stdout().lock();
-    // Room for " [avx512]" when the rows are per kernel set.
-    let label_extra = if args.kernels.is_empty() { 0 } else { 9 };
+    // Room for " [baseline]" when the rows are per kernel set.
+    let label_extra = if args.kernels.is_empty() { 0 } else { 3 + "baseline".len() };
     let width = planners.iter().map(|p| p.spec.text.len() + label_extra).max().unwrap_or(7).max(7);
     writeln!(out, "| {:width$} | decisions | median (ns) | p99 (ns) | max (ns) |", "planner")?;
     writeln!(out, "|{}|---:|---:|---:|---:|", "-".repeat(width + 2))?;
