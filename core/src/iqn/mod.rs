@@ -296,7 +296,9 @@ impl IqnWeights {
 
     /// [`IqnWeights::forward`], reading the embedding from `table` when it holds exactly
     /// these fractions and this phi (same bits either way: the table holds the values the
-    /// embedding would compute), in caller-owned scratch space.
+    /// embedding would compute), in caller-owned scratch space, on the scratch's kernels
+    /// ([`IqnScratch::kernels`]: on x86-64 AVX-512 or AVX2 where the CPU has them; the same
+    /// bits on every kernel set).
     /// The caller vouches that `table` was computed from these weights
     /// ([`IqnPlanner::with_embedding`] checks it).
     #[allow(clippy::too_many_arguments)]
