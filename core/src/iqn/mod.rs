@@ -11,8 +11,11 @@
 
 use crate::action::N_ACTIONS;
 use crate::dense::{ActiveInputs, Dense, Epilogue, Lanes, ReluLanes, Store, relu_times};
+use crate::kernels::{Kernels, KernelsUnavailable};
 use crate::observation::{N_BEAMS, Observation};
 
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod avx;
 mod embedding;
 mod planner;
 mod risk;
@@ -294,7 +297,9 @@ impl IqnWeights {
 
     /// [`IqnWeights::forward`], reading the embedding from `table` when it holds exactly
     /// these fractions and this phi (same bits either way: the table holds the values the
-    /// embedding would compute), in caller-owned scratch space.
+    /// embedding would compute), in caller-owned scratch space, on the scratch's kernels
+    /// ([`IqnScratch::kernels`]: on x86-64 AVX-512 or AVX2 where the CPU has them; the same
+    /// bits on every kernel set).
     /// The caller vouches that `table` was computed from these weights
     /// ([`IqnPlanner::with_embedding`] checks it).
     #[allow(clippy::too_many_arguments)]
@@ -308,9 +313,24 @@ impl IqnWeights {
         quantiles: &mut [[f32; N_ACTIONS]; K],
         q: &mut [f32; N_ACTIONS],
     ) {
+        // AVX2 / AVX-512 where the CPU has them (`crate::kernels`; the same bits).
+        #[cfg(target_arch = "x86_64")]
+        let (quantiles, q) = {
+            use crate::kernels::avx::{IqnPass, iqn_forward};
+            let skip_zeros = scratch.skip_zeros;
+            let pass = IqnPass { w: self, obs, taus, phi, table, skip_zeros, quantiles, q };
+            match iqn_forward(scratch.kernels(), pass) {
+                None => return,
+                Some(pass) => (pass.quantiles, pass.q),
+            }
+        };
         let mut features = [0.0f32; N_FEAT];
         self.encoders.features(obs, &mut features);
         let table = table.filter(|t| t.matches(taus, phi));
+        #[cfg(target_arch = "x86_64")]
+        let (Activations { cosines, h, h1, h2, active }, skip_zeros) =
+            (scratch.activations.get_or_insert_with(Activations::new), scratch.skip_zeros);
+        #[cfg(not(target_arch = "x86_64"))]
         let IqnScratch { cosines, h, h1, h2, active, skip_zeros } = scratch;
         let (tau_blocks, _) = taus.as_chunks::<TAU_BLOCK>();
         let (z_blocks, _) = quantiles.as_chunks_mut::<TAU_BLOCK>();
@@ -347,15 +367,54 @@ impl IqnWeights {
 /// kernels' layout ([`Lanes`]): about 6.4 KB on the Cortex-M4, 26 KB on x86-64 with SSE2
 /// only (inputs repeated 4 times there), 6.4 KB with AVX. Every value is written before it
 /// is read, so a scratch can be reused without zeroing it again.
+///
+/// On x86-64 the baseline pass's activations are zeroed at its first use only: the
+/// run-time selected kernels keep their own on the stack, and a planner's scratch (one per
+/// decision) then costs no 26 KB memset.
 #[derive(Clone)]
 pub struct IqnScratch {
+    #[cfg(target_arch = "x86_64")]
+    activations: Option<Activations>,
+    // Elsewhere the fields as they always were (the Cortex-M4's code is unchanged).
+    #[cfg(not(target_arch = "x86_64"))]
+    cosines: Lanes<N_COS, TAU_BLOCK>,
+    #[cfg(not(target_arch = "x86_64"))]
+    h: Lanes<N_FEAT, TAU_BLOCK>,
+    #[cfg(not(target_arch = "x86_64"))]
+    h1: Lanes<N_HIDDEN, TAU_BLOCK>,
+    #[cfg(not(target_arch = "x86_64"))]
+    h2: Lanes<N_HIDDEN, TAU_BLOCK>,
+    #[cfg(not(target_arch = "x86_64"))]
+    active: ActiveInputs<N_HIDDEN>,
+    /// Skip the inputs the ReLU zeroed: set only for weights known to be finite.
+    skip_zeros: bool,
+    /// The kernels of this scratch's passes; `None`: `kernels::active()`.
+    #[cfg(target_arch = "x86_64")]
+    kernels: Option<Kernels>,
+}
+
+/// The baseline pass's activations on x86-64.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone)]
+struct Activations {
     cosines: Lanes<N_COS, TAU_BLOCK>,
     h: Lanes<N_FEAT, TAU_BLOCK>,
     h1: Lanes<N_HIDDEN, TAU_BLOCK>,
     h2: Lanes<N_HIDDEN, TAU_BLOCK>,
     active: ActiveInputs<N_HIDDEN>,
-    /// Skip the inputs the ReLU zeroed: set only for weights known to be finite.
-    skip_zeros: bool,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Activations {
+    const fn new() -> Self {
+        Activations {
+            cosines: Lanes::new(),
+            h: Lanes::new(),
+            h1: Lanes::new(),
+            h2: Lanes::new(),
+            active: ActiveInputs::new(),
+        }
+    }
 }
 
 impl Default for IqnScratch {
@@ -369,13 +428,41 @@ impl IqnScratch {
     /// input, as [`IqnWeights::forward`] does).
     pub const fn new() -> Self {
         IqnScratch {
+            #[cfg(target_arch = "x86_64")]
+            activations: None,
+            #[cfg(not(target_arch = "x86_64"))]
             cosines: Lanes::new(),
+            #[cfg(not(target_arch = "x86_64"))]
             h: Lanes::new(),
+            #[cfg(not(target_arch = "x86_64"))]
             h1: Lanes::new(),
+            #[cfg(not(target_arch = "x86_64"))]
             h2: Lanes::new(),
+            #[cfg(not(target_arch = "x86_64"))]
             active: ActiveInputs::new(),
             skip_zeros: false,
+            #[cfg(target_arch = "x86_64")]
+            kernels: None,
         }
+    }
+
+    /// The same scratch, whose forward passes run on `kernels` instead of the process-wide
+    /// choice ([`crate::kernels::active`]); refused if the CPU lacks them.
+    pub fn with_kernels(self, kernels: Kernels) -> Result<Self, KernelsUnavailable> {
+        let checked = kernels.checked()?;
+        #[cfg(target_arch = "x86_64")]
+        let scratch = IqnScratch { kernels: Some(checked), ..self };
+        #[cfg(not(target_arch = "x86_64"))]
+        let (scratch, _) = (self, checked);
+        Ok(scratch)
+    }
+
+    /// The kernels this scratch's forward passes run on.
+    pub fn kernels(&self) -> Kernels {
+        #[cfg(target_arch = "x86_64")]
+        return self.kernels.unwrap_or_else(crate::kernels::active);
+        #[cfg(not(target_arch = "x86_64"))]
+        return Kernels::Baseline;
     }
 
     /// Scratch space for `weights`: the layers after the ReLUs skip the inputs that are
