@@ -1,6 +1,6 @@
 /*
  * eddy_image: turns an IQN weight file (.eddy) into a C source that keeps the weights in
- * flash, in eddy-capi's own layout, for eddy_iqn_flash_init (the planner then needs 27.6 KiB
+ * flash, in eddy-capi's own layout, for eddy_iqn_flash_init (the planner then needs 27.8 KiB
  * of RAM instead of 167 KiB). A host program linked with the host's libeddy_capi.a: the
  * layout is the library's (an image from another build fails the in-place CRC-32 check).
  *

@@ -17,7 +17,7 @@
  *     eddy_decision d;
  *     eddy_status s = eddy_iqn_decide(&state, obs, &d);   // d.action is always usable
  *
- * Weights kept in flash instead (27.6 KiB of RAM): generate a C source with the host tool
+ * Weights kept in flash instead (27.8 KiB of RAM): generate a C source with the host tool
  * capi/c/eddy_image.c (eddy_iqn_prefix, eddy_iqn_prefix_len, eddy_iqn_weights_image), then
  *
  *   static eddy_iqn_flash_state state;
@@ -57,18 +57,18 @@
 #define EDDY_ABI_VERSION 1
 
 /**
- * Bytes of an `eddy_iqn_state` (167.4 KiB): the IQN's weights (143,140 B of parameters),
- * one cosine-embedding table (26,756 B) and the planner (about 1.4 KB). One value for
+ * Bytes of an `eddy_iqn_state` (167.5 KiB): the IQN's weights (143,140 B of parameters),
+ * one cosine-embedding table (26,816 B with its 64-byte padding) and the planner (about 1.4 KB). One value for
  * every target this library is built for (a 32-bit Cortex-M4 and 64-bit hosts); the
  * library checks at compile time that its state fits and that the constant is tight.
  */
-#define EDDY_IQN_STATE_SIZE 171392
+#define EDDY_IQN_STATE_SIZE 171520
 
 /**
  * Alignment in bytes that an `eddy_iqn_state` needs (the type carries it; a buffer of your
  * own must be aligned to it, or every call answers `EDDY_ERR_MISALIGNED`).
  */
-#define EDDY_IQN_STATE_ALIGN 16
+#define EDDY_IQN_STATE_ALIGN 64
 
 /**
  * Floats in an observation (`eddy_iqn_decide`).
@@ -98,13 +98,13 @@
 /**
  * Bytes of an `eddy_iqn_weights`: the IQN's parameters in the planner's layout.
  */
-#define EDDY_IQN_WEIGHTS_SIZE 143152
+#define EDDY_IQN_WEIGHTS_SIZE 143168
 
 /**
- * Bytes of an `eddy_iqn_flash_state` (27.6 KiB): the embedding table and the planner,
+ * Bytes of an `eddy_iqn_flash_state` (27.8 KiB): the embedding table and the planner,
  * for weights kept in place (flash). Alignment: `EDDY_IQN_STATE_ALIGN`.
  */
-#define EDDY_IQN_FLASH_STATE_SIZE 28256
+#define EDDY_IQN_FLASH_STATE_SIZE 28416
 
 /**
  * The weight-file format version this library reads.
@@ -143,7 +143,7 @@ typedef int32_t eddy_status;
  * state answers `EDDY_ERR_STATE_MOVED` until `eddy_iqn_configure` is called on it again,
  * which makes it whole (its weights travelled with it).
  */
-typedef struct EDDY_ALIGNED(16) eddy_iqn_state {
+typedef struct EDDY_ALIGNED(64) eddy_iqn_state {
   uint8_t _opaque[EDDY_IQN_STATE_SIZE];
 } eddy_iqn_state;
 
@@ -297,24 +297,24 @@ typedef struct eddy_decision {
 
 /**
  * The IQN's weights in the planner's own layout (not the file's: transposed layers,
- * 16-byte aligned tiles), for weights that stay where they are (flash, or any memory that
+ * 64-byte aligned layers), for weights that stay where they are (flash, or any memory that
  * outlives the planner and does not change): `eddy_iqn_weights_decode` writes one from a
  * weight file (on a host, to generate a C source for flash: `capi/c/eddy_image.c`), and
  * `eddy_iqn_flash_init` checks one in place. The layout is the library's; an image from
  * another build (or any damage) fails the in-place check's CRC-32.
  */
-typedef struct EDDY_ALIGNED(16) eddy_iqn_weights {
+typedef struct EDDY_ALIGNED(64) eddy_iqn_weights {
   uint8_t _opaque[EDDY_IQN_WEIGHTS_SIZE];
 } eddy_iqn_weights;
 
 /**
  * The planner's state for weights kept in place: as `eddy_iqn_state` without the weights
- * (the embedding table, the planner, the last decision), 27.6 KiB instead of 167 KiB of
+ * (the embedding table, the planner, the last decision), 27.8 KiB instead of 167 KiB of
  * RAM. Caller-owned and opaque like `eddy_iqn_state`, with the same rules (one thread at a
  * time; not copied or moved once configured). Lifecycle: `eddy_iqn_flash_init` (which
  * checks the weights) -> `eddy_iqn_flash_configure` -> `eddy_iqn_flash_decide`.
  */
-typedef struct EDDY_ALIGNED(16) eddy_iqn_flash_state {
+typedef struct EDDY_ALIGNED(64) eddy_iqn_flash_state {
   uint8_t _opaque[EDDY_IQN_FLASH_STATE_SIZE];
 } eddy_iqn_flash_state;
 

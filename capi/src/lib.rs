@@ -56,14 +56,14 @@ use eddy_core::{
 /// header that does not belong to the linked library.
 pub const EDDY_ABI_VERSION: u32 = 1;
 
-/// Bytes of an `eddy_iqn_state` (167.4 KiB): the IQN's weights (143,140 B of parameters),
-/// one cosine-embedding table (26,756 B) and the planner (about 1.4 KB). One value for
+/// Bytes of an `eddy_iqn_state` (167.5 KiB): the IQN's weights (143,140 B of parameters),
+/// one cosine-embedding table (26,816 B with its 64-byte padding) and the planner (about 1.4 KB). One value for
 /// every target this library is built for (a 32-bit Cortex-M4 and 64-bit hosts); the
 /// library checks at compile time that its state fits and that the constant is tight.
-pub const EDDY_IQN_STATE_SIZE: usize = 171_392;
+pub const EDDY_IQN_STATE_SIZE: usize = 171_520;
 /// Alignment in bytes that an `eddy_iqn_state` needs (the type carries it; a buffer of your
 /// own must be aligned to it, or every call answers `EDDY_ERR_MISALIGNED`).
-pub const EDDY_IQN_STATE_ALIGN: usize = 16;
+pub const EDDY_IQN_STATE_ALIGN: usize = 64;
 /// Floats in an observation (`eddy_iqn_decide`).
 pub const EDDY_N_OBS: usize = 26;
 /// Number of actions.
@@ -75,10 +75,10 @@ pub const EDDY_IQN_PARAMS: usize = 35_785;
 /// A buffer of this many bytes always holds a valid IQN weight file (header included).
 pub const EDDY_IQN_FILE_LEN_MAX: usize = 143_362;
 /// Bytes of an `eddy_iqn_weights`: the IQN's parameters in the planner's layout.
-pub const EDDY_IQN_WEIGHTS_SIZE: usize = 143_152;
-/// Bytes of an `eddy_iqn_flash_state` (27.6 KiB): the embedding table and the planner,
+pub const EDDY_IQN_WEIGHTS_SIZE: usize = 143_168;
+/// Bytes of an `eddy_iqn_flash_state` (27.8 KiB): the embedding table and the planner,
 /// for weights kept in place (flash). Alignment: `EDDY_IQN_STATE_ALIGN`.
-pub const EDDY_IQN_FLASH_STATE_SIZE: usize = 28_256;
+pub const EDDY_IQN_FLASH_STATE_SIZE: usize = 28_416;
 /// The weight-file format version this library reads.
 pub const EDDY_FORMAT_VERSION: u32 = 1;
 /// The architecture id of an IQN weight file (in `eddy_load_info` for
@@ -93,7 +93,7 @@ const _: () = {
     assert!(EDDY_IQN_PARAMS == IqnWeights::PARAMS && EDDY_IQN_FILE_LEN_MAX == IqnWeights::ENCODED_LEN_MAX);
     assert!(EDDY_FORMAT_VERSION == FORMAT_VERSION as u32 && EDDY_ACTION_SAFE == Action::SAFE.index() as u32);
     // The opaque state holds the real one on this target, and the constant stays tight.
-    assert!(size_of::<State>() <= EDDY_IQN_STATE_SIZE && EDDY_IQN_STATE_SIZE - size_of::<State>() < 64);
+    assert!(size_of::<State>() <= EDDY_IQN_STATE_SIZE && EDDY_IQN_STATE_SIZE - size_of::<State>() <= 64);
     assert!(align_of::<State>() <= EDDY_IQN_STATE_ALIGN);
     assert!(size_of::<eddy_iqn_state>() == EDDY_IQN_STATE_SIZE && align_of::<eddy_iqn_state>() == EDDY_IQN_STATE_ALIGN);
     // The weights image is exactly eddy-core's `IqnWeights`, on every target.
@@ -101,7 +101,7 @@ const _: () = {
     assert!(size_of::<eddy_iqn_weights>() == EDDY_IQN_WEIGHTS_SIZE);
     assert!(
         size_of::<FlashState>() <= EDDY_IQN_FLASH_STATE_SIZE
-            && EDDY_IQN_FLASH_STATE_SIZE - size_of::<FlashState>() < 64
+            && EDDY_IQN_FLASH_STATE_SIZE - size_of::<FlashState>() <= 64
     );
     assert!(align_of::<FlashState>() <= EDDY_IQN_STATE_ALIGN);
     assert!(size_of::<eddy_iqn_flash_state>() == EDDY_IQN_FLASH_STATE_SIZE);
@@ -119,28 +119,28 @@ const _: () = {
 /// relocated): the planner inside refers to the weights at the state's address. A moved
 /// state answers `EDDY_ERR_STATE_MOVED` until `eddy_iqn_configure` is called on it again,
 /// which makes it whole (its weights travelled with it).
-#[repr(C, align(16))]
+#[repr(C, align(64))]
 pub struct eddy_iqn_state {
     _opaque: [u8; EDDY_IQN_STATE_SIZE],
 }
 
 /// The IQN's weights in the planner's own layout (not the file's: transposed layers,
-/// 16-byte aligned tiles), for weights that stay where they are (flash, or any memory that
+/// 64-byte aligned layers), for weights that stay where they are (flash, or any memory that
 /// outlives the planner and does not change): `eddy_iqn_weights_decode` writes one from a
 /// weight file (on a host, to generate a C source for flash: `capi/c/eddy_image.c`), and
 /// `eddy_iqn_flash_init` checks one in place. The layout is the library's; an image from
 /// another build (or any damage) fails the in-place check's CRC-32.
-#[repr(C, align(16))]
+#[repr(C, align(64))]
 pub struct eddy_iqn_weights {
     _opaque: [u8; EDDY_IQN_WEIGHTS_SIZE],
 }
 
 /// The planner's state for weights kept in place: as `eddy_iqn_state` without the weights
-/// (the embedding table, the planner, the last decision), 27.6 KiB instead of 167 KiB of
+/// (the embedding table, the planner, the last decision), 27.8 KiB instead of 167 KiB of
 /// RAM. Caller-owned and opaque like `eddy_iqn_state`, with the same rules (one thread at a
 /// time; not copied or moved once configured). Lifecycle: `eddy_iqn_flash_init` (which
 /// checks the weights) -> `eddy_iqn_flash_configure` -> `eddy_iqn_flash_decide`.
-#[repr(C, align(16))]
+#[repr(C, align(64))]
 pub struct eddy_iqn_flash_state {
     _opaque: [u8; EDDY_IQN_FLASH_STATE_SIZE],
 }

@@ -13,13 +13,14 @@
 /// orders tried (bias first, 8 and 16 partial sums, f64 accumulation) were further from
 /// torch's IQN outputs (figures in ARCHITECTURE.md, Numerics).
 ///
-/// Aligned to 16 bytes: on the board the weights are in flash, read through the STM32F4's
+/// Aligned to 64 bytes (so to 16 as well): on the board the weights are in flash, read through the STM32F4's
 /// 128-bit flash lines, and a 4-weight group of a register tile (`o0` a multiple of 4, rows
 /// of 64 or 208 outputs) then falls in one line instead of straddling two three times in
 /// four (firmware/README.md, "Counting cycles").
 #[derive(Clone, Debug, PartialEq)]
-#[cfg_attr(not(target_arch = "x86_64"), repr(C, align(16)))]
-#[cfg_attr(target_arch = "x86_64", repr(C, align(64)))]
+// 64 bytes on every target: x86-64 reads a 512-bit register at a time, and one layout on every
+// target keeps a host-made flash image (eddy-capi's `eddy_iqn_weights`) valid on the board.
+#[repr(C, align(64))]
 pub struct Dense<const IN: usize, const OUT: usize> {
     /// Transposed weight, `[IN][OUT]`.
     pub weight_t: [[f32; OUT]; IN],

@@ -13,16 +13,13 @@ use super::{IqnWeights, K, Lanes, N_FEAT, SameRows, TAU_BLOCK, TableRows};
 /// start-up ([`EmbeddingTable::fill`]). A planner accepts a table only after recomputing it
 /// from its own weights ([`IqnPlanner::with_embedding`]).
 #[derive(Clone, Debug, PartialEq)]
-// On x86-64 the rows start on a 64-byte line (read a 512-bit register at a time there);
-// elsewhere the layout is the one the firmware's flash tables have always had.
-#[cfg_attr(target_arch = "x86_64", repr(C, align(64)))]
+// The rows start on a 64-byte line (x86-64 reads a 512-bit register at a time); one layout on
+// every target, so that a state's size is the same on the board and on a host (eddy-capi).
+#[repr(C, align(64))]
 pub struct EmbeddingTable {
-    #[cfg(target_arch = "x86_64")]
     pub(super) rows: [[f32; N_FEAT]; K],
     pub(super) taus: [f32; K],
     pub(super) phi: f32,
-    #[cfg(not(target_arch = "x86_64"))]
-    pub(super) rows: [[f32; N_FEAT]; K],
 }
 
 impl Default for EmbeddingTable {
