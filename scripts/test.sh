@@ -79,7 +79,8 @@ if [ "${EDDY_SKIP_SLURM:-0}" = "1" ]; then
   say "EDDY_SKIP_SLURM=1: the Slurm test does not run"
 else
   say "scripts/slurm-test.sh (a real one-node Slurm)"
-  cargo build --release -q -p eddy-sim-cli -p eddy-trainer
+  # the eddy-sim and eddy-train binaries that cargo test --workspace built above (a separate
+  # `cargo build -p ...` would unify features differently and rebuild burn: minutes)
   EDDY_SLURM_PREBUILT=1 scripts/slurm-test.sh
 fi
 
