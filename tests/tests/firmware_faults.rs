@@ -11,14 +11,12 @@
 mod common;
 
 use eddy_core::{Decision, Observation, Planner};
+use eddy_hil::{Board, FirmwarePlanner, FwError, QemuOptions, build_image, build_image_features, planner_config};
 use eddy_link::{ErrorCode, FallbackReason, FaultKind, ResetCause};
 use eddy_sim::harness::{LoopConfig, run_episode};
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::scenario_file::load_scenario_list;
 use eddy_sim::world::{Mode, World};
-use eddy_sim_cli::fw_link::{
-    Board, FirmwarePlanner, FwError, QemuOptions, build_image, build_image_features, planner_config,
-};
 
 /// The decision (0-based, within the episode) inside which the fault happens.
 const FAULT_AT: u64 = 12;

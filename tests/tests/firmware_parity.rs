@@ -17,6 +17,10 @@ use std::path::{Path, PathBuf};
 use common::{Parity, parity};
 
 use eddy_core::{Action, AdaptiveRule, Architecture, Distortion, Observation};
+use eddy_hil::{
+    BUDGET_CYCLES, Board, CostSummary, FwError, QemuOptions, build_image, build_image_refused_weights, check_weights,
+    evaluate_fw, firmware_target_dir,
+};
 use eddy_link::{
     ConfigRejection, CostUnit, ErrorCode, FallbackReason, MAX_FRAME, Message, PlannerConfig, PlannerKind, RiskConfig,
     TauConfig, WeightsFault, WeightsState, encode_frame, kind,
@@ -27,10 +31,6 @@ use eddy_sim::scenario::Scenario;
 use eddy_sim::scenario_file::load_scenario_list;
 use eddy_sim::weights_io;
 use eddy_sim::world::Mode;
-use eddy_sim_cli::fw_link::{
-    BUDGET_CYCLES, Board, CostSummary, FwError, QemuOptions, build_image, build_image_refused_weights, check_weights,
-    evaluate_fw, firmware_target_dir,
-};
 
 fn reference(var: &str, file: &str) -> PathBuf {
     std::env::var_os(var)

@@ -1,38 +1,15 @@
-//! # eddy-plot: what eddy's pictures share
+//! # eddy-plot: eddy's pictures
 //!
-//! plotters' ab_glyph text backend has no system font lookup, so every picture of eddy
-//! (`eddy-sim render`, `eddy-train curves`) registers a TrueType font first:
-//! [`register_font`], once per process.
+//! - [`fonts`]: plotters' ab_glyph text backend has no system font lookup, so every picture
+//!   (`eddy-sim render`, `eddy-sim risk-figure`, `eddy-train curves`) registers a TrueType
+//!   font first: [`register_font`], once per process.
+//! - [`render`]: the paper's Fig. 1 (trajectories over the flow field, [`render::field_rgb`]
+//!   the flow's colour map, which the Python package draws too) and Fig. 5 (return
+//!   distributions at one IQN decision).
+//! - [`risk_figure`]: the distorted fraction sets of risk rules (RESULTS.md section 4).
 
-use plotters::style::FontStyle;
+pub mod fonts;
+pub mod render;
+pub mod risk_figure;
 
-/// The font paths tried after `EDDY_FONT`.
-pub const FONT_PATHS: [&str; 4] = [
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/TTF/DejaVuSans.ttf",
-    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
-];
-
-/// Registers a TrueType font as plotters' "sans-serif": the file `EDDY_FONT` names, else the
-/// first of [`FONT_PATHS`] that loads. Done once per process; later calls return the first
-/// call's answer. The error says what to install.
-pub fn register_font() -> Result<(), String> {
-    static DONE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
-    DONE.get_or_init(|| {
-        let env = std::env::var("EDDY_FONT").unwrap_or_default();
-        let candidates: Vec<&str> = std::iter::once(env.as_str()).chain(FONT_PATHS).filter(|p| !p.is_empty()).collect();
-        for path in &candidates {
-            if let Ok(bytes) = std::fs::read(path) {
-                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
-                    return Ok(());
-                }
-            }
-        }
-        Err(format!(
-            "no TrueType font found (tried {candidates:?}): install fonts-dejavu-core or set EDDY_FONT=/path/to/font.ttf"
-        ))
-    })
-    .clone()
-}
+pub use fonts::{FONT_PATHS, register_font};

@@ -3,11 +3,11 @@
 //! in lockstep.
 
 use eddy_core::{Decision, Observation, Planner};
+use eddy_hil::{FirmwarePlanner, QemuOptions, planner_config};
 use eddy_sim::harness::{LoopConfig, run_episode};
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::scenario::Scenario;
 use eddy_sim::world::{Mode, World};
-use eddy_sim_cli::fw_link::{FirmwarePlanner, QemuOptions, planner_config};
 
 /// Runs the host planner next to the board's on every observation and records differences.
 pub struct Lockstep<'a> {
@@ -123,7 +123,7 @@ pub fn authors_weight_files() -> &'static (std::path::PathBuf, std::path::PathBu
     use eddy_sim::weights_io;
     static FILES: std::sync::OnceLock<(std::path::PathBuf, std::path::PathBuf)> = std::sync::OnceLock::new();
     FILES.get_or_init(|| {
-        let dir = eddy_sim_cli::fw_link::firmware_target_dir().join("test-weights");
+        let dir = eddy_hil::firmware_target_dir().join("test-weights");
         std::fs::create_dir_all(&dir).expect("weights directory");
         let convert = |var: &str, json: &str, arch: Architecture, name: &str| {
             let source = std::env::var_os(var).map_or_else(|| reference().join(json), std::path::PathBuf::from);

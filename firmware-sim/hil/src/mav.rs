@@ -1,7 +1,7 @@
 //! Firmware in the loop over MAVLink: eddy-sim plays the autopilot.
 //!
-//! [`build_mav_image`] builds the firmware with its `mavlink` feature, [`MavBoard`] boots it
-//! in QEMU (the same command line as [`fw_link::qemu_args`]) and speaks MAVLink 2 to it
+//! [`crate::image::build_mav_image`] builds the firmware with its `mavlink` feature, [`MavBoard`] boots it
+//! in QEMU (the same command line as [`crate::qemu::qemu_args`]) and speaks MAVLink 2 to it
 //! through eddy-mav (the board's own frame and companion code), and [`MavPlanner`] is a
 //! [`Planner`] whose every decision is one action period of an autopilot's stream:
 //!
@@ -24,8 +24,8 @@
 
 use std::collections::VecDeque;
 use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::Path;
+use std::process::Child;
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -41,101 +41,14 @@ use eddy_mav::dialect::{
 use eddy_mav::mavlink::MavHeader;
 use eddy_mav::{ACTION_PERIOD_MS, CompanionConfig, Encoded, FrameParser, Received, encode_config};
 
-use eddy_sim::harness::{LoopConfig, run_episode};
-use eddy_sim::planner_spec::{PlannerSpec, SpecError};
-use eddy_sim::scenario::Scenario;
-use eddy_sim::world::{Mode, World};
+use crate::error::{FwError, io};
+use crate::image::file_crc32;
+use crate::qemu::{QemuOptions, QemuProcess, qemu_args};
 
-use crate::fw_link::{
-    self, FwEpisode, FwError, FwEvaluation, QemuOptions, file_crc32, firmware_dir, firmware_target_dir, planner_config,
-    spec_weights,
-};
-
-/// The prefix that runs a planner in the firmware over MAVLink: `mav:SPEC`.
-pub const MAV_PREFIX: &str = "mav:";
 /// The autopilot's ids as eddy-sim plays it (the board's defaults expect them).
 pub const AUTOPILOT: (u8, u8) = (1, 1);
 /// The first timestamp eddy-sim's autopilot sends, ms.
 pub const START_MS: u64 = 1000;
-
-fn io(context: impl Into<String>) -> impl FnOnce(std::io::Error) -> FwError {
-    let context = context.into();
-    move |source| FwError::Io { context, source }
-}
-
-/// Parses `mav:SPEC` (the firmware's planners, as `fw:`; IQN with CVaR only: the configure
-/// command has no parameter left for another risk measure).
-pub fn parse_mav_spec(text: &str) -> Option<Result<PlannerSpec, SpecError>> {
-    let inner = text.strip_prefix(MAV_PREFIX)?;
-    Some(fw_link::parse_fw_spec(&format!("{}{inner}", fw_link::FW_PREFIX))?.and_then(|spec| match &spec.kind {
-        eddy_sim::planner_spec::PlannerKind::Iqn { risk, .. } if risk.distortion() != eddy_core::Distortion::Cvar => {
-            Err(SpecError(format!("planner `{text}`: the MAVLink mode carries CVaR only (phi=); use fw: for risk=")))
-        }
-        _ => Ok(spec),
-    }))
-}
-
-// ---------------------------------------------------------------------------------------
-// The image
-
-/// CRC-32 over eddy-mav's sources (added to [`fw_link::source_fingerprint`] for MAVLink images).
-fn mav_fingerprint() -> Result<u32, FwError> {
-    let dir = firmware_dir().join("../mav");
-    let mut files = vec![dir.join("Cargo.toml")];
-    let src = dir.join("src");
-    for entry in std::fs::read_dir(&src).map_err(io(format!("listing {}", src.display())))? {
-        files.push(entry.map_err(io("listing mav/src"))?.path());
-    }
-    files.sort();
-    let mut crc = eddy_core::crc32::Crc32::new();
-    for file in files {
-        let bytes = std::fs::read(&file).map_err(io(format!("reading {}", file.display())))?;
-        crc.update(file.to_string_lossy().as_bytes());
-        crc.update(&bytes);
-    }
-    Ok(crc.finish() ^ fw_link::source_fingerprint()?)
-}
-
-static BUILD_LOCK: Mutex<()> = Mutex::new(());
-
-/// Builds the MAVLink image (`--features mavlink`) with these weights, in its own target
-/// directory (`<firmware target>/mav`, so that it never races an eddy-link build over the
-/// ELF), cached like [`fw_link::build_image`].
-pub fn build_mav_image(iqn: Option<&Path>, dqn: Option<&Path>) -> Result<PathBuf, FwError> {
-    let tag = |p: Option<&Path>| -> Result<String, FwError> {
-        Ok(match p {
-            Some(p) => format!("{:08x}", file_crc32(p)?.0),
-            None => "none".to_owned(),
-        })
-    };
-    let target_dir = firmware_target_dir().join("mav");
-    let images = firmware_target_dir().join("images");
-    let image = images.join(format!("eddy-fw-mav-{:08x}-iqn-{}-dqn-{}.elf", mav_fingerprint()?, tag(iqn)?, tag(dqn)?));
-    let _one = BUILD_LOCK.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-    if image.is_file() {
-        return Ok(image);
-    }
-    let absolute = |p: &Path| std::path::absolute(p).map_err(io(format!("resolving {}", p.display())));
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let output = Command::new(cargo)
-        .current_dir(firmware_dir())
-        .args(["build", "--release", "--quiet", "--target", "thumbv7em-none-eabihf", "--features", "mavlink"])
-        .env("CARGO_TARGET_DIR", &target_dir)
-        .env("EDDY_FW_IQN", iqn.map(absolute).transpose()?.unwrap_or_default())
-        .env("EDDY_FW_DQN", dqn.map(absolute).transpose()?.unwrap_or_default())
-        .stdin(Stdio::null())
-        .output()
-        .map_err(io("running cargo build for the MAVLink firmware"))?;
-    if !output.status.success() {
-        return Err(FwError::Build(String::from_utf8_lossy(&output.stderr).into_owned()));
-    }
-    let built = target_dir.join("thumbv7em-none-eabihf").join("release").join("eddy-firmware");
-    std::fs::create_dir_all(&images).map_err(io(format!("creating {}", images.display())))?;
-    let partial = image.with_extension(format!("partial{}", std::process::id()));
-    std::fs::copy(&built, &partial).map_err(io(format!("copying {}", built.display())))?;
-    std::fs::rename(&partial, &image).map_err(io(format!("renaming to {}", image.display())))?;
-    Ok(image)
-}
 
 // ---------------------------------------------------------------------------------------
 // The board
@@ -199,8 +112,7 @@ fn hex_after(text: &str, key: &str) -> Option<u32> {
 impl MavBoard {
     /// Boots `image` (a MAVLink image) in QEMU and waits for its HEARTBEAT and boot text.
     pub fn spawn_qemu(image: &Path, options: &QemuOptions) -> Result<MavBoard, FwError> {
-        let fw_link::QemuProcess { child, stdin, chunks, stderr } =
-            fw_link::QemuProcess::spawn(&options.program, fw_link::qemu_args(image))?;
+        let QemuProcess { child, stdin, chunks, stderr } = QemuProcess::spawn(&options.program, qemu_args(image))?;
         let mut board = MavBoard {
             child: Some(child),
             writer: Box::new(stdin),
@@ -532,71 +444,4 @@ impl Planner for MavPlanner {
             }
         }
     }
-}
-
-/// Runs `spec` on every scenario with every decision made by the firmware in QEMU over
-/// MAVLink (`eddy-sim eval --planner mav:SPEC`): `threads` boards in parallel, each episode
-/// configured with its own seed, as [`fw_link::evaluate_fw`]. The board reports no cost over
-/// MAVLink: `costs` are empty.
-pub fn evaluate_mav(
-    spec: &PlannerSpec,
-    scenarios: &[Scenario],
-    mode: Mode,
-    config: &LoopConfig,
-    threads: usize,
-    options: &QemuOptions,
-    progress: &(dyn Fn(usize) + Sync),
-) -> Result<FwEvaluation, FwError> {
-    let (iqn, dqn) = spec_weights(spec);
-    let image = build_mav_image(iqn, dqn)?;
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let done = std::sync::atomic::AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<FwEpisode>>> = Mutex::new(vec![None; scenarios.len()]);
-    let failure: Mutex<Option<FwError>> = Mutex::new(None);
-    std::thread::scope(|scope| {
-        for _ in 0..threads.clamp(1, scenarios.len().max(1)) {
-            scope.spawn(|| {
-                let run = || -> Result<(), FwError> {
-                    let board = MavBoard::spawn_qemu(&image, options)?;
-                    board.check_weights(iqn, dqn)?;
-                    let mut planner = MavPlanner::new(board);
-                    loop {
-                        let index = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        let Some(scenario) = scenarios.get(index) else { break };
-                        if failure.lock().map(|f| f.is_some()).unwrap_or(true) {
-                            break;
-                        }
-                        planner.configure(&planner_config(spec, index as u64))?;
-                        let mut world = World::from_scenario(scenario, mode)
-                            .map_err(|e| FwError::Spec(format!("scenario {index}: {e}")))?;
-                        let record = run_episode(&mut world, &mut planner, config);
-                        if let Some(e) = planner.take_error() {
-                            return Err(e);
-                        }
-                        if let Ok(mut slots) = results.lock()
-                            && let Some(slot) = slots.get_mut(index)
-                        {
-                            *slot = Some(FwEpisode { scenario: index, record, costs: Vec::new(), cycles: Vec::new() });
-                        }
-                        progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
-                    }
-                    planner.into_board().shutdown();
-                    Ok(())
-                };
-                if let Err(e) = run()
-                    && let Ok(mut f) = failure.lock()
-                {
-                    f.get_or_insert(e);
-                }
-            });
-        }
-    });
-    if let Some(e) = failure.into_inner().unwrap_or(None) {
-        return Err(e);
-    }
-    let episodes: Vec<FwEpisode> = results.into_inner().unwrap_or_default().into_iter().flatten().collect();
-    if episodes.len() != scenarios.len() {
-        return Err(FwError::Protocol(format!("{} of {} episodes ran", episodes.len(), scenarios.len())));
-    }
-    Ok(FwEvaluation { spec: spec.text.clone(), episodes, cost_unit: eddy_link::CostUnit::Instructions, stack_used: 0 })
 }

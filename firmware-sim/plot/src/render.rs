@@ -30,9 +30,9 @@ fn err(e: impl std::fmt::Display) -> RenderError {
     RenderError(e.to_string())
 }
 
-/// Registers the pictures' font ([`eddy_plot::register_font`]).
+/// Registers the pictures' font ([`crate::register_font`]).
 pub fn register_font() -> Result<(), RenderError> {
-    eddy_plot::register_font().map_err(RenderError)
+    crate::register_font().map_err(RenderError)
 }
 
 /// A perceptually ordered colour map (viridis, 5 anchors, linear in between).

@@ -14,7 +14,7 @@ use serde_json::Value;
 const COMMAND: &str = "eddy-sim eval (test)";
 
 fn weights(name: &str) -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../weights")).join(name)
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../weights")).join(name)
 }
 
 /// apf, and the shipped IQN with random fractions (its draws depend on each episode's number,

@@ -18,6 +18,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use eddy_core::{Action, ApfPlanner, Architecture, Observation, Planner};
+use eddy_hil::mav::MavBoard;
+use eddy_hil::{FwEvaluation, QemuOptions, evaluate_fw, firmware_target_dir};
+use eddy_hil::{build_mav_image, evaluate_mav};
 use eddy_link::{PlannerConfig, PlannerKind, RiskConfig, TauConfig};
 use eddy_mav::dialect::{MavMessage, SET_POSITION_TARGET_LOCAL_NED_DATA};
 use eddy_mav::mavlink::MavHeader;
@@ -28,8 +31,6 @@ use eddy_sim::scenario::Scenario;
 use eddy_sim::scenario_file::load_scenario_list;
 use eddy_sim::weights_io;
 use eddy_sim::world::Mode;
-use eddy_sim_cli::fw_link::{FwEvaluation, QemuOptions, evaluate_fw, firmware_target_dir};
-use eddy_sim_cli::mav_link::{MavBoard, build_mav_image, evaluate_mav};
 
 fn reference() -> PathBuf {
     std::env::var_os("EDDY_REFERENCE")

@@ -14,7 +14,7 @@ use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use eddy_sim::scenario_file::load_scenario_list;
 use eddy_sim::{Action, GenerationParams, Mode, Scenario, TestCase, World, generate_episode};
 
-const TC2: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference/paper_protocol/scenarios_tc2.json");
+const TC2: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/reference/paper_protocol/scenarios_tc2.json");
 
 fn tc2_scenario() -> Scenario {
     match load_scenario_list(TC2) {

@@ -8,7 +8,7 @@ use eddy_sim::{GenerationParams, Mode, Scenario, ScenarioFileError, ScenarioSet,
 use proptest::prelude::*;
 use serde_json::Value;
 
-const REFERENCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference");
+const REFERENCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/reference");
 
 fn reference(name: &str) -> String {
     format!("{REFERENCE}/{name}")

@@ -16,7 +16,7 @@ use eddy_sim::scenario_file::{load_scenario_list, parse_scenarios, scenario_list
 use eddy_sim::{Action, Core, Mode, N_BEAMS, Obstacle, Scenario, ScenarioSet, World, flow_at};
 use proptest::prelude::*;
 
-const REFERENCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference");
+const REFERENCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/reference");
 
 fn protocol(n: u32) -> &'static [Scenario] {
     static SETS: std::sync::OnceLock<[Vec<Scenario>; 2]> = std::sync::OnceLock::new();

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use eddy_sim::scenario_file::parse_scenarios;
 use serde_json::{Map, Value};
 
-const REFERENCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference");
+const REFERENCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/reference");
 
 fn protocol(n: u32) -> Value {
     let path = format!("{REFERENCE}/paper_protocol/scenarios_tc{n}.json");

@@ -10,8 +10,9 @@ use serde_json::Value;
 const TOLERANCE: f64 = 1e-9;
 
 fn golden_path() -> String {
-    std::env::var("EDDY_GOLDEN_ENV")
-        .unwrap_or_else(|_| concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference/golden_env.json").to_owned())
+    std::env::var("EDDY_GOLDEN_ENV").unwrap_or_else(|_| {
+        concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/reference/golden_env.json").to_owned()
+    })
 }
 
 fn load_golden() -> Value {

@@ -7,6 +7,10 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use eddy_core::{ApfPlanner, BugPlanner, IqnPlanner, IqnWeights, Observation, Planner, TauSource, Xoshiro128pp};
+use eddy_hil::FwError;
+use eddy_hil::wire::{
+    FaultSpec, FaultyWire, HOST_FALLBACK, LaneCounts, LinkCounts, LinkPolicy, Transport, WireLink, WirePlanner,
+};
 use eddy_link::{
     BUDGET_CYCLES, BootStatus, CostUnit, DecisionReport, ErrorCode, ErrorReport, MAX_FRAME, Message, PROTOCOL_VERSION,
     Parser, PlannerConfig, PlannerKind, SeqCheck, Stats, Target, TauConfig, WeightsState, WeightsStatus, kind,
@@ -15,10 +19,6 @@ use eddy_sim::harness::{EpisodeRecord, LoopConfig, run_episode};
 use eddy_sim::planner_spec::{LoadedPlanner, TauSpec};
 use eddy_sim::world::{Mode, World};
 use eddy_sim::{Stream, TestCase, test_case_scenarios};
-use eddy_sim_cli::faulty_wire::{
-    FaultSpec, FaultyWire, HOST_FALLBACK, LaneCounts, LinkCounts, LinkPolicy, Transport, WireLink, WirePlanner,
-};
-use eddy_sim_cli::fw_link::FwError;
 
 // ---------------------------------------------------------------------------------------
 // Specifications

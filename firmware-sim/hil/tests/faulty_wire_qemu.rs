@@ -10,12 +10,13 @@
 use std::path::{Path, PathBuf};
 
 use eddy_core::Architecture;
+use eddy_hil::evaluate_over_wire;
+use eddy_hil::wire::{HOST_FALLBACK, LinkPolicy, WireOptions, WireReport};
+use eddy_hil::{FwEvaluation, QemuOptions, firmware_target_dir};
 use eddy_sim::harness::LoopConfig;
 use eddy_sim::planner_spec::PlannerSpec;
 use eddy_sim::world::Mode;
 use eddy_sim::{Stream, TestCase, test_case_scenarios};
-use eddy_sim_cli::faulty_wire::{HOST_FALLBACK, LinkPolicy, WireOptions, WireReport, evaluate_over_wire};
-use eddy_sim_cli::fw_link::{FwEvaluation, QemuOptions, firmware_target_dir};
 
 /// The rates of RELIABILITY.md's table (section 9): about a quarter of the attempts fail.
 const RATES: &str = "drop=3e-4,flip=3e-4,dup=3e-4,delay=3e-4,silence=1e-4";

@@ -12,7 +12,7 @@ use eddy_sim::{Mode, World};
 use proptest::prelude::*;
 use serde_json::{Map, Value};
 
-const REFERENCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/reference");
+const REFERENCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/reference");
 
 const KEYS: [&str; 44] = [
     "env",

@@ -3,13 +3,12 @@
 //! (decision time) from the results.
 
 use std::fmt::Write as _;
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde_json::{Value, json};
 
 use crate::harness::{EpisodeRecord, LoopConfig, Timing, TimingSummary, run_episode};
 use crate::planner_spec::LoadedPlanner;
+use crate::pool;
 use crate::scenario::Scenario;
 use crate::world::{Mode, Outcome, World};
 
@@ -85,42 +84,36 @@ pub fn evaluate_range(
         World::from_scenario(scenario, mode)
             .map_err(|e| EvalError::Scenario { index: first + index, reason: e.to_string() })?;
     }
+    let worker = HostWorker { planners, scenarios, first, mode, config };
     let jobs = planners.len() * scenarios.len();
-    let next = AtomicUsize::new(0);
-    let done = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<EpisodeResult>>> = Mutex::new(vec![None; jobs]);
-    let failure: Mutex<Option<EvalError>> = Mutex::new(None);
-    std::thread::scope(|scope| {
-        for _ in 0..threads.max(1) {
-            scope.spawn(|| {
-                loop {
-                    let job = next.fetch_add(1, Ordering::Relaxed);
-                    if job >= jobs {
-                        break;
-                    }
-                    let (p, s) = (job / scenarios.len(), job % scenarios.len());
-                    match run_one(&planners[p], &scenarios[s], first + s, mode, config) {
-                        Ok(record) => {
-                            if let Ok(mut slots) = results.lock() {
-                                slots[job] = Some(EpisodeResult { planner: p, scenario: first + s, record });
-                            }
-                        }
-                        Err(e) => {
-                            if let Ok(mut slot) = failure.lock() {
-                                slot.get_or_insert(e);
-                            }
-                            next.store(jobs, Ordering::Relaxed);
-                        }
-                    }
-                    progress(done.fetch_add(1, Ordering::Relaxed) + 1);
-                }
-            });
-        }
-    });
-    if let Some(e) = failure.into_inner().ok().flatten() {
-        return Err(e);
+    Ok(pool::run(jobs, threads, || Ok(worker), progress)?.outputs)
+}
+
+/// The host's worker: every job is one (planner, scenario) episode with a planner of its own.
+#[derive(Clone, Copy)]
+struct HostWorker<'a> {
+    planners: &'a [LoadedPlanner],
+    scenarios: &'a [Scenario],
+    first: usize,
+    mode: Mode,
+    config: &'a LoopConfig,
+}
+
+impl pool::Worker for HostWorker<'_> {
+    type Output = EpisodeResult;
+    type Report = ();
+    type Error = EvalError;
+
+    fn run(&mut self, job: usize) -> Result<EpisodeResult, EvalError> {
+        let (p, s) = (job / self.scenarios.len(), job % self.scenarios.len());
+        let (planner, scenario) = (&self.planners[p], &self.scenarios[s]);
+        let record = run_one(planner, scenario, self.first + s, self.mode, self.config)?;
+        Ok(EpisodeResult { planner: p, scenario: self.first + s, record })
     }
-    Ok(results.into_inner().unwrap_or_default().into_iter().flatten().collect())
+
+    fn finish(self) -> Result<(), EvalError> {
+        Ok(())
+    }
 }
 
 fn run_one(

@@ -3,16 +3,17 @@
 
 use std::time::Instant;
 
-use eddy_core::Observation as CoreObservation;
+use eddy_core::{Decision, Observation as CoreObservation, Planner};
 
-use crate::harness::{Timing, TimingSummary};
+use crate::harness::{LoopConfig, Timing, TimingSummary, run_episode};
 use crate::planner_spec::LoadedPlanner;
 use crate::protocol::EvalError;
 use crate::scenario::Scenario;
-use crate::world::{MAX_EPISODE_STEPS, Mode, World};
+use crate::world::{Mode, World};
 
 /// The observations the `driver` planner sees when it runs every scenario (episode `i`
-/// with planner instance `i`), in order.
+/// with planner instance `i`), in order: the episodes are the harness's
+/// ([`run_episode`]), with a planner that keeps what it is shown.
 pub fn record_observations(
     driver: &LoadedPlanner,
     scenarios: &[Scenario],
@@ -22,23 +23,26 @@ pub fn record_observations(
     for (index, scenario) in scenarios.iter().enumerate() {
         let mut world =
             World::from_scenario(scenario, mode).map_err(|e| EvalError::Scenario { index, reason: e.to_string() })?;
-        let mut planner = driver
+        let planner = driver
             .instantiate(index as u64)
             .map_err(|e| EvalError::Planner { spec: driver.spec.text.clone(), reason: e.to_string() })?;
-        let mut obs = world.reset();
-        for _ in 0..MAX_EPISODE_STEPS {
-            let sensed = CoreObservation::from_f64(&obs);
-            observations.push(sensed);
-            let action = planner.decide(&sensed).action.index();
-            let Ok(command) = crate::action::action(action) else { break };
-            let step = world.step(command);
-            if step.done() {
-                break;
-            }
-            obs = step.observation;
-        }
+        let mut recording = Recording { planner, seen: &mut observations };
+        run_episode(&mut world, &mut recording, &LoopConfig::default());
     }
     Ok(observations)
+}
+
+/// A planner that keeps every observation it decides on.
+struct Recording<'a> {
+    planner: Box<dyn Planner + 'a>,
+    seen: &'a mut Vec<CoreObservation>,
+}
+
+impl Planner for Recording<'_> {
+    fn decide(&mut self, obs: &CoreObservation) -> Decision {
+        self.seen.push(*obs);
+        self.planner.decide(obs)
+    }
 }
 
 /// Times `planner` on every observation, one decision at a time, on this thread. The first

@@ -40,6 +40,7 @@ pub mod harness;
 pub mod numpy_rng;
 pub mod paper;
 pub mod planner_spec;
+pub mod pool;
 pub mod protocol;
 pub mod replay;
 pub mod rng;

@@ -1,0 +1,307 @@
+//! The command line's arguments: what every subcommand takes, and their parsers.
+
+use std::path::{Path, PathBuf};
+
+use clap::{Args, Subcommand, ValueEnum};
+use eddy_core::Kernels;
+use eddy_hil::BoardSpec;
+use eddy_hil::wire::{FaultSpec, FaultSpecError};
+use eddy_sim::planner_spec::PlannerSpec;
+use eddy_sim::scenario_file::{ScenarioSet, write_scenario_list};
+use eddy_sim::{Mode, Scenario, Stream, TestCase, test_case_scenarios};
+
+use crate::Failure;
+
+#[derive(Args, Debug)]
+pub(crate) struct RenderArgs {
+    /// Scenario file (eval_config.json or {"scenarios": [...]}).
+    #[arg(long, value_name = "FILE", required_unless_present = "case")]
+    pub(crate) scenarios: Option<PathBuf>,
+    /// Or a test-case scenario (with --stream and --seed).
+    #[arg(long, value_enum, conflicts_with = "scenarios")]
+    pub(crate) case: Option<CaseArg>,
+    #[command(flatten)]
+    pub(crate) source: SourceArgs,
+    /// Scenario index in the file (or in the test case for --case).
+    #[arg(long, default_value_t = 0)]
+    pub(crate) index: usize,
+    /// Planners to draw (SPEC as for eval). With --distribution, the first must be iqn:.
+    #[arg(long = "planner", required = true, value_name = "SPEC")]
+    pub(crate) planners: Vec<PlannerSpec>,
+    /// Output picture, .png or .svg.
+    #[arg(long, value_name = "FIG")]
+    pub(crate) out: PathBuf,
+    /// Draw the return distributions of the first planner's decision number STEP (0-based).
+    #[arg(long, value_name = "STEP")]
+    pub(crate) distribution: Option<u32>,
+    /// World semantics.
+    #[arg(long, value_enum, default_value = "compat")]
+    pub(crate) mode: ModeArg,
+}
+
+#[derive(Args, Debug)]
+pub(crate) struct BenchArgs {
+    /// Planners to time (SPEC as for eval). The observations come from episodes driven by
+    /// the first one.
+    #[arg(long = "planner", required = true, value_name = "SPEC")]
+    pub(crate) planners: Vec<PlannerSpec>,
+    /// Scenario file whose episodes give the observations.
+    #[arg(long, value_name = "FILE", required_unless_present = "cases")]
+    pub(crate) scenarios: Option<PathBuf>,
+    /// Or test-case scenarios (with --stream, --seed, --episodes).
+    #[arg(long = "case", value_enum, conflicts_with = "scenarios")]
+    pub(crate) cases: Vec<CaseArg>,
+    /// Scenarios per test case for --case.
+    #[arg(long, default_value_t = 500)]
+    pub(crate) episodes: usize,
+    #[command(flatten)]
+    pub(crate) source: SourceArgs,
+    /// World semantics for the recorded episodes.
+    #[arg(long, value_enum, default_value = "compat")]
+    pub(crate) mode: ModeArg,
+    /// Write `{"planners": [{"planner", "kernels", "decisions", "median_ns", "p99_ns", "max_ns"}, ...]}`.
+    #[arg(long, value_name = "OUT")]
+    pub(crate) json: Option<PathBuf>,
+    /// Time every planner on each of these IQN kernel sets in turn (comma-separated:
+    /// baseline, avx2, avx512; default: the one in use, see EDDY_KERNELS). A set this CPU
+    /// lacks is an error.
+    #[arg(long, value_name = "LIST", value_delimiter = ',', value_parser = parse_kernels)]
+    pub(crate) kernels: Vec<Kernels>,
+}
+
+/// The `--help` note on `EDDY_KERNELS`.
+pub(crate) const KERNELS_HELP: &str = "Environment: EDDY_KERNELS=baseline|avx2|avx512 runs every IQN forward pass on \
+those kernels (default: the fastest this CPU has; all give the same bits). A set this CPU lacks is refused.";
+
+/// `baseline`, `avx2` or `avx512`.
+pub(crate) fn parse_kernels(text: &str) -> Result<Kernels, String> {
+    Kernels::from_name(text).ok_or_else(|| format!("`{text}` is not one of baseline, avx2, avx512"))
+}
+
+/// Applies `EDDY_KERNELS`, if set: refused if this CPU lacks the kernels named.
+pub(crate) fn select_kernels_from_env() -> Result<(), String> {
+    let Some(name) = std::env::var_os("EDDY_KERNELS") else { return Ok(()) };
+    let name = name.to_string_lossy();
+    let kernels = parse_kernels(&name).map_err(|e| format!("EDDY_KERNELS: {e}"))?;
+    eddy_core::kernels::select(kernels).map_err(|e| format!("EDDY_KERNELS={name}: {e}"))
+}
+
+#[derive(Subcommand, Debug)]
+pub(crate) enum WeightsCommand {
+    /// Convert a JSON state dict (`{name: {"shape", "data"}}`, as in ../shared/reference) to
+    /// eddy-core's `.eddy` format.
+    ImportJson {
+        /// Network architecture.
+        #[arg(long, value_enum)]
+        arch: ArchArg,
+        /// The JSON state dict.
+        #[arg(long)]
+        input: PathBuf,
+        /// Output `.eddy` file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub(crate) enum ArchArg {
+    Iqn,
+    Dqn,
+}
+
+/// Where --case scenarios come from.
+#[derive(Args, Debug, Clone, Copy)]
+pub(crate) struct SourceArgs {
+    /// The scenario stream for --case: `paper` is the paper's own (numpy RandomState(SEED) as
+    /// the authors' run_experiments.py uses it: Test Case 2 = resets 0..499, Test Case 1 =
+    /// resets 500..999; at most 500 per case); `fresh` a new RandomState(SEED) per test case
+    /// (how ../shared/reference/paper_protocol was drawn, seed 2026; any number); `eddy`
+    /// eddy-sim's own per-episode generator (the authors' rules on another stream).
+    #[arg(long, value_enum, default_value = "paper")]
+    pub(crate) stream: StreamArg,
+    /// Seed of the stream (the paper's: 15).
+    #[arg(long, default_value_t = 15)]
+    pub(crate) seed: u64,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub(crate) enum StreamArg {
+    /// The paper's own scenarios (numpy, both cases on one stream).
+    Paper,
+    /// A fresh numpy stream per test case.
+    Fresh,
+    /// eddy-sim's own generator.
+    Eddy,
+}
+
+impl StreamArg {
+    pub(crate) fn stream(self) -> Stream {
+        match self {
+            StreamArg::Paper => Stream::Paper,
+            StreamArg::Fresh => Stream::Fresh,
+            StreamArg::Eddy => Stream::Eddy,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub(crate) enum CaseArg {
+    Tc1,
+    Tc2,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub(crate) enum ModeArg {
+    /// The authors' semantics, quirks included (comparable with the paper).
+    Compat,
+    /// Physically correct sonar and collision.
+    Strict,
+}
+
+#[derive(Args, Debug)]
+pub(crate) struct EvalArgs {
+    /// A planner: apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED][,quant]
+    /// (`,quant`: eddy-core's 12-bit integer IQN); for IQN, risk=MEASURE:ETA or risk=MEASURE:NEAR..FAR[@RANGE]
+    /// in place of phi= (cvar, wang, cpw, pow; see the end of --help); prefix fw: to run it inside the firmware on an
+    /// emulated Cortex-M4 (QEMU), mav: for the same over MAVLink with eddy-sim as the autopilot. Repeat for several.
+    #[arg(long = "planner", required = true, value_name = "SPEC", value_parser = parse_entry)]
+    pub(crate) planners: Vec<Entry>,
+    /// Test case(s): tc1 (4 cores, 6 obstacles), tc2 (8 cores, 10 obstacles); scenarios from
+    /// --stream (default: the paper's own) with --seed (default 15, the paper's).
+    #[arg(long = "case", value_enum, conflicts_with = "scenarios", required_unless_present = "scenarios")]
+    pub(crate) cases: Vec<CaseArg>,
+    /// Scenarios per test case (the first N of the stream).
+    #[arg(long, default_value_t = 500)]
+    pub(crate) episodes: usize,
+    #[command(flatten)]
+    pub(crate) source: SourceArgs,
+    /// A scenario file instead of generated scenarios (eval_config.json or {"scenarios": [...]}).
+    #[arg(long, value_name = "FILE")]
+    pub(crate) scenarios: Option<PathBuf>,
+    /// World semantics.
+    #[arg(long, value_enum, default_value = "compat")]
+    pub(crate) mode: ModeArg,
+    /// Write every episode and the summaries as JSON.
+    #[arg(long, value_name = "OUT")]
+    pub(crate) json: Option<PathBuf>,
+    /// Worker threads (results do not depend on it).
+    #[arg(long, default_value_t = default_threads())]
+    pub(crate) threads: usize,
+    /// Decision budget in milliseconds; slower decisions are counted as overruns.
+    #[arg(long, default_value_t = 20.0, value_parser = parse_budget)]
+    pub(crate) budget_ms: f64,
+    /// No progress bar.
+    #[arg(long)]
+    pub(crate) quiet: bool,
+    /// Put a faulty wire between eddy-sim and every fw: board: `none` or per-byte rates
+    /// drop=R,flip=R,dup=R,delay=R,silence=R[,silence-bytes=N][,delay-frames=N]
+    /// (RELIABILITY.md, section 9). Prints what the wire did and the host's fallbacks.
+    #[arg(long, value_name = "SPEC", value_parser = parse_faults)]
+    pub(crate) faults: Option<FaultSpec>,
+    /// Seed of the faults (each episode's come from this seed and the episode's index).
+    #[arg(long, default_value_t = 1, requires = "faults")]
+    pub(crate) fault_seed: u64,
+    /// A decision's deadline over the faulty wire, in request frames (first + retransmissions).
+    #[arg(long, default_value_t = 3, requires = "faults", value_parser = clap::value_parser!(u32).range(1..=64))]
+    pub(crate) link_attempts: u32,
+    /// For fw: planners, estimate every decision's Cortex-M4 cycles from QEMU's execution log
+    /// (optimistic and pessimistic models, firmware/README.md "Counting cycles") and print
+    /// Table III on the board in cycles; slower emulation.
+    #[arg(long)]
+    pub(crate) cycles: bool,
+    /// Evaluate slice I of N of every scenario set (0 <= I < N; contiguous, in order) and write
+    /// it with --json as a part for `eddy-sim merge` (host planners only).
+    #[arg(long, value_name = "I/N", requires = "json")]
+    pub(crate) shard: Option<eddy_sim::shard::Shard>,
+}
+
+pub(crate) fn parse_faults(text: &str) -> Result<FaultSpec, String> {
+    text.parse().map_err(|e: FaultSpecError| e.to_string())
+}
+
+/// A planner on the command line: on the host, or on a board (`fw:SPEC`, `mav:SPEC`).
+#[derive(Clone, Debug)]
+pub(crate) enum Entry {
+    Host(PlannerSpec),
+    Board(BoardSpec),
+}
+
+impl Entry {
+    /// The planner's label in tables and JSON: its text as given.
+    pub(crate) fn label(&self) -> &str {
+        match self {
+            Entry::Host(spec) => &spec.text,
+            Entry::Board(board) => &board.text,
+        }
+    }
+
+    /// The planner the host or the board runs.
+    pub(crate) fn planner(&self) -> &PlannerSpec {
+        match self {
+            Entry::Host(spec) => spec,
+            Entry::Board(board) => &board.planner,
+        }
+    }
+}
+
+pub(crate) fn parse_entry(text: &str) -> Result<Entry, String> {
+    match BoardSpec::parse(text) {
+        Some(board) => board.map(Entry::Board).map_err(|e| e.to_string()),
+        None => text.parse().map(Entry::Host).map_err(|e: eddy_sim::planner_spec::SpecError| e.to_string()),
+    }
+}
+
+pub(crate) fn parse_risk_arg(text: &str) -> Result<(String, eddy_core::Risk), String> {
+    eddy_sim::planner_spec::parse_risk(text).map(|r| (text.to_owned(), r)).map_err(|e| format!("`{text}`: {e}"))
+}
+
+/// A decision budget: a finite number of milliseconds above 0 (at most a day).
+pub(crate) fn parse_budget(text: &str) -> Result<f64, String> {
+    let ms: f64 = text.parse().map_err(|_| format!("`{text}` is not a number of milliseconds"))?;
+    if ms.is_finite() && ms > 0.0 && ms <= 86_400_000.0 {
+        Ok(ms)
+    } else {
+        Err(format!("the budget must be a finite number of milliseconds in (0, 86400000], not {text}"))
+    }
+}
+
+pub(crate) fn default_threads() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
+pub(crate) fn generated(case: CaseArg, episodes: usize, source: SourceArgs) -> Result<Vec<Scenario>, Failure> {
+    Ok(test_case_scenarios(test_case(case).1, source.stream.stream(), source.seed, episodes)?)
+}
+
+pub(crate) fn source_name(source: SourceArgs) -> String {
+    format!("{} stream, seed {}", source.stream.stream().name(), source.seed)
+}
+
+pub(crate) fn write_scenarios(case: CaseArg, episodes: usize, source: SourceArgs, out: &Path) -> Result<(), Failure> {
+    let set = ScenarioSet {
+        description: Some(format!(
+            "{episodes} scenarios of {}, the paper's test setting (start (5,5), goal (45,45), heading pi/4, \
+             speed 0, N=5, boundary on), {}",
+            test_case(case).0,
+            source_name(source)
+        )),
+        scenarios: generated(case, episodes, source)?,
+    };
+    write_scenario_list(out, &set)?;
+    eprintln!("wrote {} ({episodes} scenarios)", out.display());
+    Ok(())
+}
+
+pub(crate) fn mode_of(arg: ModeArg) -> Mode {
+    match arg {
+        ModeArg::Compat => Mode::Compat,
+        ModeArg::Strict => Mode::Strict,
+    }
+}
+
+pub(crate) fn test_case(case: CaseArg) -> (&'static str, TestCase) {
+    match case {
+        CaseArg::Tc1 => ("Test Case 1 (4 cores, 6 obstacles)", TestCase::Tc1),
+        CaseArg::Tc2 => ("Test Case 2 (8 cores, 10 obstacles)", TestCase::Tc2),
+    }
+}
