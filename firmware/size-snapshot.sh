@@ -4,9 +4,17 @@
 # weights (EDDY_FW_IQN=zeros, see build.rs) and needs no trained model.
 #   usage: firmware/size-snapshot.sh            (needs llvm-size or arm-none-eabi-size)
 # The stack high-water mark is a run-time figure (painted stack, STATS frame): see README.md.
+# The images embed source paths (panic locations of eddy-core, eddy-link and the registry
+# crates, which are not members of this workspace and so are named by absolute path): the
+# snapshot's builds remap the checkout to /eddy and the Cargo home to /cargo, so that the
+# figures do not depend on where the repository or the Cargo home is (.ci/run fails when the
+# committed file differs from a fresh snapshot).
 set -euo pipefail
 cd "$(dirname "$0")"
 export CARGO_TARGET_DIR="${EDDY_FW_TARGET_DIR:-$PWD/../target/firmware}/size-snapshot"
+repo=$(cd .. && pwd)
+cargo_home=$(cd "${CARGO_HOME:-$HOME/.cargo}" && pwd)
+export RUSTFLAGS="--remap-path-prefix=$repo=/eddy --remap-path-prefix=$cargo_home=/cargo"
 size_tool=$(command -v llvm-size || command -v arm-none-eabi-size || true)
 if [ -z "$size_tool" ]; then
   echo "size-snapshot.sh: needs llvm-size (apt-get install llvm) or arm-none-eabi-size" >&2

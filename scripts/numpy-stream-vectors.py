@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Reference sequences of numpy's legacy RandomState, for firmware-sim/tests/paper_stream.rs.
+"""Reference sequences of numpy's legacy RandomState, for firmware-sim/cli/tests/paper_stream.rs.
 
 The authors' simulator draws its scenarios from numpy.random.RandomState(seed) (SPEC section 1);
 eddy-sim reimplements the draws it makes (eddy_sim::numpy_rng). This script asks numpy itself,

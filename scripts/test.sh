@@ -6,7 +6,7 @@
 #   - the Rust target thumbv7em-none-eabihf (rustup): the firmware images the QEMU tests run;
 #   - qemu-system-arm (Debian package, apt-get; needs root or sudo): the emulated Cortex-M4
 #     (mps2-an386) of tests/tests/firmware_parity.rs and tests/tests/end_to_end.rs;
-#   - pymavlink (pip): the MAVLink peer of firmware-sim/cli/tests/mavlink_board.rs (the
+#   - pymavlink (pip): the MAVLink peer of firmware-sim/hil/tests/mavlink_board.rs (the
 #     firmware's MAVLink mode against an independent implementation);
 #   - gcc-arm-none-eabi, libnewlib-arm-none-eabi (Debian packages, apt-get, without their
 #     recommended C++ libraries) and the host's gcc and g++: the C programs of the C library
@@ -55,7 +55,7 @@ if ! command -v arm-none-eabi-gcc >/dev/null 2>&1 || ! command -v gcc >/dev/null
 fi
 arm-none-eabi-gcc --version | head -n 1 >&2
 if ! python3 -c "import pymavlink" >/dev/null 2>&1; then
-  say "installing pymavlink (pip): the independent MAVLink peer of firmware-sim/cli/tests/mavlink_board.rs"
+  say "installing pymavlink (pip): the independent MAVLink peer of firmware-sim/hil/tests/mavlink_board.rs"
   python3 -m pip install --quiet pymavlink
 fi
 if [ "${1:-}" = "--setup-only" ]; then

@@ -2,7 +2,7 @@
 //!
 //! `#![cfg_attr(not(test), no_std)]`, no allocator, no `unsafe`, no panics on any input: the same code runs in
 //! the firmware (feature `mavlink`, `firmware/src/mav.rs`) and in eddy-sim's autopilot
-//! (`eddy_sim_cli::mav_link`), which is how the two agree bit for bit.
+//! (`eddy_hil::mav`), which is how the two agree bit for bit.
 //!
 //! - [`frame`]: MAVLink 2 frames through the `mavlink` crate (ardupilotmega dialect, which
 //!   includes common; CRC_EXTRA per message): [`FrameParser`] refuses bad CRCs, unknown ids,

@@ -1,6 +1,6 @@
 """The authors' environment episodes (golden_env.json) replayed through the Python
 environment, compared to the authors' numbers with the tolerance of the Rust test
-(firmware-sim/tests/golden_env.rs, 1e-9); and the comparison must be able to fail."""
+(firmware-sim/world/tests/golden_env.rs, 1e-9); and the comparison must be able to fail."""
 
 import copy
 import json

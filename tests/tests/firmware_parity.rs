@@ -1,7 +1,7 @@
 //! Firmware in the loop: the planners inside QEMU decide exactly as the host's eddy-core.
 //!
 //! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target; the images are built by
-//! `fw_link::build_image` (cached by weight CRC). The authors' JSON weights are converted to
+//! `eddy_hil::build_image` (cached by weight CRC). The authors' JSON weights are converted to
 //! `.eddy` files under the firmware target directory at run time (never committed);
 //! `EDDY_IQN_WEIGHTS_JSON`, `EDDY_DQN_WEIGHTS_JSON` and `EDDY_PARITY_SCENARIOS` point the
 //! tests at other files of the same formats, `EDDY_PARITY_EPISODES` changes the count.

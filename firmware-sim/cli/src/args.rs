@@ -10,7 +10,8 @@ use eddy_sim::planner_spec::PlannerSpec;
 use eddy_sim::scenario_file::{ScenarioSet, write_scenario_list};
 use eddy_sim::{Mode, Scenario, Stream, TestCase, test_case_scenarios};
 
-use crate::Failure;
+/// What a subcommand fails with.
+pub(crate) type Failure = Box<dyn std::error::Error>;
 
 #[derive(Args, Debug)]
 pub(crate) struct RenderArgs {

@@ -15,8 +15,8 @@ use eddy_sim::scenario_file::load_scenarios;
 use eddy_sim::{Mode, Scenario, TestCase, paper};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::args::{CaseArg, Entry, EvalArgs, StreamArg, generated, mode_of, source_name, test_case};
-use crate::{Failure, cluster};
+use crate::args::{CaseArg, Entry, EvalArgs, Failure, StreamArg, generated, mode_of, source_name, test_case};
+use crate::cluster;
 
 /// Table III on the board, in cycles: per fw: planner, the board's instruction count and the
 /// cycle model's optimistic and pessimistic estimates, milliseconds at 168 MHz, the margin

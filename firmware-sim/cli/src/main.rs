@@ -18,8 +18,8 @@ mod cluster;
 mod eval;
 
 use args::{
-    ArchArg, BenchArgs, CaseArg, EvalArgs, KERNELS_HELP, RenderArgs, SourceArgs, WeightsCommand, generated, mode_of,
-    parse_risk_arg, select_kernels_from_env, write_scenarios,
+    ArchArg, BenchArgs, CaseArg, EvalArgs, Failure, KERNELS_HELP, RenderArgs, SourceArgs, WeightsCommand, generated,
+    mode_of, parse_risk_arg, select_kernels_from_env, write_scenarios,
 };
 
 /// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the
@@ -87,9 +87,6 @@ enum Command {
         command: WeightsCommand,
     },
 }
-
-/// What a subcommand fails with.
-type Failure = Box<dyn std::error::Error>;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();

@@ -225,7 +225,7 @@ impl Board {
 
     /// The board's next bytes exactly as they came, unparsed: bytes read earlier and not yet
     /// parsed first, else the next chunk from the link, waiting up to the reply timeout.
-    /// The faulty wire ([`crate::faulty_wire`]) reads the board here.
+    /// The faulty wire ([`crate::wire`]) reads the board here.
     pub fn read_raw(&mut self) -> Result<Vec<u8>, FwError> {
         if !self.pending.is_empty() {
             return Ok(self.pending.drain(..).collect());

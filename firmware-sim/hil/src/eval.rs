@@ -16,7 +16,7 @@ use eddy_sim::scenario::Scenario;
 use eddy_sim::world::{Mode, World};
 
 use crate::board::{Board, check_weights};
-use crate::cycles::{CycleSummary, DecisionCycles};
+use crate::cycles::{BUDGET_CYCLES, CycleSummary, DecisionCycles, MCU_HZ};
 use crate::error::FwError;
 use crate::image::{build_image, build_mav_image};
 use crate::mav::{MavBoard, MavPlanner};
@@ -24,7 +24,6 @@ use crate::planner::FirmwarePlanner;
 use crate::qemu::QemuOptions;
 use crate::spec::{BoardSpec, Link, planner_config, spec_weights};
 use crate::wire::{FaultyWire, WireLink, WireOptions, WirePlanner, WireReport};
-use crate::{BUDGET_CYCLES, MCU_HZ};
 
 /// Costs of many decisions.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

@@ -51,7 +51,4 @@ pub use planner::{FirmwarePlanner, Recovery};
 pub use qemu::QemuOptions;
 pub use spec::{BoardSpec, Link, planner_config, spec_weights};
 
-/// The firmware's budget per decision, in cycles (20 ms at [`MCU_HZ`]).
-pub const BUDGET_CYCLES: u32 = eddy_link::BUDGET_CYCLES;
-/// The clock the budget is stated for: an STM32F407 at 168 MHz.
-pub const MCU_HZ: f64 = 168e6;
+pub use cycles::{BUDGET_CYCLES, MCU_HZ};

@@ -7,10 +7,10 @@
   pymav_peer.py encode        -> reads JSON {"t": ms, "obs": [26 floats], "seq0": n} on stdin,
                                  writes to stdout one action period of the autopilot's stream
                                  (goal, 11 x OBSTACLE_DISTANCE_3D, HEARTBEAT, ODOMETRY) as
-                                 eddy-sim's autopilot sends it (firmware-sim/cli/src/mav_link.rs),
+                                 eddy-sim's autopilot sends it (firmware-sim/hil/src/mav.rs),
                                  but encoded by pymavlink from system 1, component 1.
 
-Run by firmware-sim/cli/tests/mavlink_board.rs (needs `pip install pymavlink`; scripts/test.sh
+Run by firmware-sim/hil/tests/mavlink_board.rs (needs `pip install pymavlink`; scripts/test.sh
 installs it).
 """
 import io

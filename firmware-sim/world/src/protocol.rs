@@ -157,7 +157,7 @@ pub struct Summary {
     /// Decisions that fell back to the safe action.
     pub fallbacks: u64,
     /// For planners run inside the firmware (`fw:`): the board's cost figures
-    /// (`fw_link::FwEvaluation::cost_json`); `timing` is then the host's round trip.
+    /// (`eddy_hil::FwEvaluation::cost_json`); `timing` is then the host's round trip.
     pub board: Option<Value>,
 }
 

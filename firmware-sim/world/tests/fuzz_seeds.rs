@@ -1,4 +1,4 @@
-//! The fuzz seeds committed in `firmware-sim/fuzz/seeds/parse_scenarios/` are exactly what
+//! The fuzz seeds committed in `firmware-sim/world/fuzz/seeds/parse_scenarios/` are exactly what
 //! this file cuts from the paper-protocol scenario files (`shared/reference/paper_protocol`,
 //! 2 scenarios each, in every layout the loader reads), and each still loads.
 //!

@@ -156,7 +156,7 @@ fn record_resets() -> u32 {
 }
 
 /// Marks the start of a timed decision for the host's cycle model: an empty function at a
-/// symbol the host finds in the ELF (`eddy_sim_cli::cycles`), whose execution QEMU's
+/// symbol the host finds in the ELF (`eddy_hil::cycles`), whose execution QEMU's
 /// `-d exec` log shows. Called just before the stopwatch starts; a few instructions, never
 /// inlined, never merged with [`eddy_decide_end`] (their bodies differ).
 #[unsafe(no_mangle)]

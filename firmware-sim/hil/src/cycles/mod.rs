@@ -46,8 +46,6 @@ mod insn;
 
 use insn::{Eval, Insn, Kind};
 
-pub use crate::MCU_HZ;
-
 /// The assumptions of one cycle model.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct CycleParams {
@@ -75,6 +73,10 @@ pub const OPTIMISTIC: CycleParams =
 pub const PESSIMISTIC: CycleParams =
     CycleParams { vmla: 3, refill: 3, div: 12, fp_pipelined: false, fp_load_use: 1, literal: 1, flash_wait: 5 };
 
+/// The STM32F407's core clock: the clock the budget is stated for.
+pub const MCU_HZ: f64 = 168e6;
+/// The firmware's budget per decision, in cycles (20 ms at [`MCU_HZ`]).
+pub const BUDGET_CYCLES: u32 = eddy_link::BUDGET_CYCLES;
 /// Instruction-cache lines of the ART accelerator (128 bits each).
 pub const ICACHE_LINES: usize = 64;
 /// Data-cache lines of the ART accelerator (128 bits each).

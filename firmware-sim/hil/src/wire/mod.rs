@@ -50,20 +50,9 @@ mod policy;
 mod proxy;
 mod spec;
 
-pub use policy::{LinkCounts, LinkPolicy, Transport, WireLink, WirePlanner};
+pub use policy::{CONTROL_ATTEMPTS, HOST_FALLBACK, LinkCounts, LinkPolicy, Transport, WireLink, WirePlanner};
 pub use proxy::{Accepted, FaultyWire, LaneCounts};
 pub use spec::{FaultSpec, FaultSpecError};
-
-use eddy_core::Action;
-
-/// The host's declared fallback for a decision that missed its deadline.
-pub const HOST_FALLBACK: Action = Action::SAFE;
-/// Attempts for a request outside the control loop (CONFIG, STATS): no deadline, but a bound.
-pub const CONTROL_ATTEMPTS: u32 = 64;
-/// Sequence number of the board's frames that answer no request.
-const UNSOLICITED: u16 = 0xFFFF;
-/// Sent frames remembered per direction to tell an intact delivered frame from a damaged one.
-const RECENT_FRAMES: usize = 32;
 
 /// How to run an evaluation over the faulty wire.
 #[derive(Clone, Copy, Debug, PartialEq)]

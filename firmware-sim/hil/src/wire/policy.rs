@@ -4,14 +4,19 @@
 use std::collections::HashMap;
 use std::fmt;
 
-use eddy_core::{Decision, N_OBS, Observation as CoreObservation, Planner};
+use eddy_core::{Action, Decision, N_OBS, Observation as CoreObservation, Planner};
 use eddy_link::{DecisionReport, ErrorCode, MAX_FRAME, MAX_PAYLOAD, Message, Parser};
 use eddy_sim::planner_spec::LoadedPlanner;
 
-use super::{Accepted, CONTROL_ATTEMPTS, FaultyWire, HOST_FALLBACK, UNSOLICITED};
-use crate::board::{Board, is_link_error};
+use super::proxy::{Accepted, FaultyWire};
+use crate::board::{Board, UNSOLICITED, is_link_error};
 use crate::error::FwError;
 use crate::spec::planner_config;
+
+/// The host's declared fallback for a decision that missed its deadline.
+pub const HOST_FALLBACK: Action = Action::SAFE;
+/// Attempts for a request outside the control loop (CONFIG, STATS): no deadline, but a bound.
+pub const CONTROL_ATTEMPTS: u32 = 64;
 
 // ---------------------------------------------------------------------------------------
 // The host's side

@@ -6,7 +6,10 @@ use std::collections::VecDeque;
 use eddy_link::{MAX_FRAME, Message, Parser, SeqCheck};
 use eddy_sim::Rng;
 
-use super::{FaultSpec, RECENT_FRAMES};
+use super::spec::FaultSpec;
+
+/// Sent frames remembered per direction to tell an intact delivered frame from a damaged one.
+const RECENT_FRAMES: usize = 32;
 
 // ---------------------------------------------------------------------------------------
 // One direction of the wire
