@@ -185,7 +185,9 @@ pub(crate) struct EvalArgs {
     /// Write every episode and the summaries as JSON.
     #[arg(long, value_name = "OUT")]
     pub(crate) json: Option<PathBuf>,
-    /// Worker threads (results do not depend on it).
+    /// Worker threads of the episode pool: N workers, at most one per episode, each running one
+    /// episode at a time (a fw:/mav: planner's worker owns one emulated board). Results do not
+    /// depend on it.
     #[arg(long, default_value_t = default_threads())]
     pub(crate) threads: usize,
     /// Decision budget in milliseconds; slower decisions are counted as overruns.

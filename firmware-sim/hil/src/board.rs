@@ -10,13 +10,8 @@
 //! instruction count with cycles, so it is an optimistic proxy: a decision reported within
 //! budget can still overrun on silicon ([`crate::cycles`] estimates the cycles).
 
-use std::collections::VecDeque;
 use std::fmt;
-use std::io::Write;
 use std::path::Path;
-use std::process::{Child, ChildStdin};
-use std::sync::mpsc::{Receiver, RecvTimeoutError};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use eddy_core::Observation as CoreObservation;
@@ -28,7 +23,7 @@ use eddy_link::{
 use crate::cycles::DecisionCycles;
 use crate::error::{FwError, io};
 use crate::image::file_crc32;
-use crate::qemu::{CYCLES_TIMEOUT_FACTOR, CycleTrace, QemuOptions, QemuProcess, qemu_args, spawn_reader};
+use crate::qemu::{CYCLES_TIMEOUT_FACTOR, CycleTrace, Pipe, QemuOptions, QemuProcess, qemu_args, spawn_reader};
 
 /// Sequence number of the board's frames that answer no request.
 pub const UNSOLICITED: u16 = 0xFFFF;
@@ -63,15 +58,11 @@ pub fn check_weights(boot: &BootStatus, iqn: Option<&Path>, dqn: Option<&Path>) 
 
 /// A connection to a running board: QEMU as a child process, or a serial device.
 pub struct Board {
-    child: Option<Child>,
-    writer: Box<dyn Write + Send>,
-    chunks: Receiver<Vec<u8>>,
-    pending: VecDeque<u8>,
+    // Before `trace`: QEMU ends before its log's FIFO is removed.
+    pipe: Pipe,
     parser: Parser,
     seq: u16,
     boot: BootStatus,
-    timeout: Duration,
-    stderr: Arc<Mutex<Vec<u8>>>,
     trace: Option<CycleTrace>,
     /// Frames from the board that were refused or answered nothing (kept for diagnosis).
     pub stray_frames: u32,
@@ -91,12 +82,11 @@ impl Board {
         if let Some(t) = &trace {
             args.extend(["-d".into(), "in_asm,exec,cpu,nochain".into(), "-D".into(), t.fifo.clone().into_os_string()]);
         }
-        let QemuProcess { child, stdin, chunks, stderr } = QemuProcess::spawn(&options.program, args)?;
-        let writer: Box<dyn Write + Send> = Box::new(stdin as ChildStdin);
+        let process = QemuProcess::spawn(&options.program, args)?;
         // The execution log slows the emulation down (most at boot: the weight checks and the
         // two embedding tables, about 6 M instructions): replies get CYCLES_TIMEOUT_FACTOR x.
         let timeout = if options.cycles { options.timeout * CYCLES_TIMEOUT_FACTOR } else { options.timeout };
-        let mut board = Board::connect(Some(child), writer, chunks, stderr, timeout, true)?;
+        let mut board = Board::connect(Pipe::qemu(process, timeout), true)?;
         board.trace = trace;
         Ok(board)
     }
@@ -105,11 +95,11 @@ impl Board {
     /// [`QemuOptions::cycles`]; else `None`).
     pub fn decision_cycles(&mut self) -> Result<Option<DecisionCycles>, FwError> {
         let Some(trace) = self.trace.as_ref() else { return Ok(None) };
-        match trace.decisions.recv_timeout(self.timeout) {
+        match trace.decisions.recv_timeout(self.pipe.timeout) {
             Ok(d) => Ok(Some(d)),
             Err(_) => Err(FwError::Timeout {
                 waiting_for: "the decision's end in QEMU's execution log".into(),
-                stderr: self.stderr_text(),
+                stderr: self.pipe.stderr_text(),
             }),
         }
     }
@@ -124,23 +114,13 @@ impl Board {
             .open(device)
             .map_err(io(format!("opening {}", device.display())))?;
         let reader = file.try_clone().map_err(io(format!("cloning {}", device.display())))?;
-        Board::connect(None, Box::new(file), spawn_reader(reader), Arc::default(), timeout, false)
+        Board::connect(Pipe::device(Box::new(file), spawn_reader(reader), timeout), false)
     }
 
-    fn connect(
-        child: Option<Child>,
-        writer: Box<dyn Write + Send>,
-        chunks: Receiver<Vec<u8>>,
-        stderr: Arc<Mutex<Vec<u8>>>,
-        timeout: Duration,
-        wait_for_boot: bool,
-    ) -> Result<Board, FwError> {
+    fn connect(pipe: Pipe, wait_for_boot: bool) -> Result<Board, FwError> {
         let placeholder = WeightsStatus { len: 0, crc32: 0, architecture: 0, state: WeightsState::Absent };
         let mut board = Board {
-            child,
-            writer,
-            chunks,
-            pending: VecDeque::new(),
+            pipe,
             parser: Parser::new(),
             seq: 0,
             boot: BootStatus {
@@ -152,8 +132,6 @@ impl Board {
                 dqn: placeholder,
                 reset: eddy_link::ResetInfo::POWER_ON,
             },
-            timeout,
-            stderr,
             trace: None,
             stray_frames: 0,
         };
@@ -182,21 +160,17 @@ impl Board {
         &self.boot
     }
 
-    fn stderr_text(&self) -> String {
-        self.stderr.lock().map(|s| String::from_utf8_lossy(&s).into_owned()).unwrap_or_default()
-    }
-
     /// Writes raw bytes to the link (tests use it to send damaged frames).
     pub fn write(&mut self, bytes: &[u8]) -> Result<(), FwError> {
-        self.writer.write_all(bytes).and_then(|()| self.writer.flush()).map_err(io("writing to the board"))
+        self.pipe.write(bytes)
     }
 
     /// The next frame the board sends, as (sequence number, message). A frame the host's
     /// parser refuses is an error: the link is a pipe, so damage means a bug.
     pub fn next_frame(&mut self, waiting_for: &str) -> Result<(u16, Message), FwError> {
-        let deadline = Instant::now() + self.timeout;
+        let deadline = Instant::now() + self.pipe.timeout;
         loop {
-            while let Some(byte) = self.pending.pop_front() {
+            while let Some(byte) = self.pipe.pending.pop_front() {
                 match self.parser.push(byte) {
                     None => {}
                     Some(Err(e)) => return Err(FwError::Frame(e)),
@@ -207,19 +181,7 @@ impl Board {
                     }
                 }
             }
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.chunks.recv_timeout(left) {
-                Ok(chunk) => self.pending.extend(chunk),
-                Err(RecvTimeoutError::Timeout) => {
-                    return Err(FwError::Timeout { waiting_for: waiting_for.to_owned(), stderr: self.stderr_text() });
-                }
-                Err(RecvTimeoutError::Disconnected) => {
-                    if let Some(child) = self.child.as_mut() {
-                        let _ = child.wait();
-                    }
-                    return Err(FwError::Exited { stderr: self.stderr_text() });
-                }
-            }
+            self.pipe.refill(deadline, waiting_for)?;
         }
     }
 
@@ -227,21 +189,7 @@ impl Board {
     /// parsed first, else the next chunk from the link, waiting up to the reply timeout.
     /// The faulty wire ([`crate::wire`]) reads the board here.
     pub fn read_raw(&mut self) -> Result<Vec<u8>, FwError> {
-        if !self.pending.is_empty() {
-            return Ok(self.pending.drain(..).collect());
-        }
-        match self.chunks.recv_timeout(self.timeout) {
-            Ok(chunk) => Ok(chunk),
-            Err(RecvTimeoutError::Timeout) => {
-                Err(FwError::Timeout { waiting_for: "bytes from the board".to_owned(), stderr: self.stderr_text() })
-            }
-            Err(RecvTimeoutError::Disconnected) => {
-                if let Some(child) = self.child.as_mut() {
-                    let _ = child.wait();
-                }
-                Err(FwError::Exited { stderr: self.stderr_text() })
-            }
-        }
+        self.pipe.read_raw()
     }
 
     /// Sends one request and returns the board's reply (an ERROR reply included).
@@ -331,19 +279,7 @@ impl Board {
     /// Asks the board to stop and waits for QEMU to exit.
     pub fn shutdown(mut self) -> Result<(), FwError> {
         self.expect_ack(&Message::Shutdown)?;
-        if let Some(mut child) = self.child.take() {
-            child.wait().map_err(io("waiting for QEMU"))?;
-        }
-        Ok(())
-    }
-}
-
-impl Drop for Board {
-    fn drop(&mut self) {
-        if let Some(mut child) = self.child.take() {
-            let _ = child.kill();
-            let _ = child.wait();
-        }
+        self.pipe.wait()
     }
 }
 

@@ -163,10 +163,41 @@ struct Episodes<'a> {
 }
 
 impl Episodes<'_> {
-    /// Episode `index`'s world.
-    fn world(&self, index: usize) -> Result<World, FwError> {
+    /// Runs episode `index` with `planner` (configured for it): the link's first failure,
+    /// which the planner keeps, is the episode's error.
+    fn run(&self, index: usize, planner: &mut impl BoardPlanner) -> Result<EpisodeRecord, FwError> {
         let scenario = self.scenarios.get(index).ok_or_else(|| FwError::Spec(format!("no scenario {index}")))?;
-        World::from_scenario(scenario, self.mode).map_err(|e| FwError::Spec(format!("scenario {index}: {e}")))
+        let mut world =
+            World::from_scenario(scenario, self.mode).map_err(|e| FwError::Spec(format!("scenario {index}: {e}")))?;
+        let record = run_episode(&mut world, planner, self.config);
+        match planner.take_error() {
+            Some(e) => Err(e),
+            None => Ok(record),
+        }
+    }
+}
+
+/// A planner that decides on a board and keeps the link's first failure (a failure cannot go
+/// through [`eddy_core::Planner::decide`]).
+trait BoardPlanner: eddy_core::Planner {
+    fn take_error(&mut self) -> Option<FwError>;
+}
+
+impl BoardPlanner for FirmwarePlanner {
+    fn take_error(&mut self) -> Option<FwError> {
+        FirmwarePlanner::take_error(self)
+    }
+}
+
+impl BoardPlanner for MavPlanner {
+    fn take_error(&mut self) -> Option<FwError> {
+        MavPlanner::take_error(self)
+    }
+}
+
+impl<T: crate::wire::Transport> BoardPlanner for WirePlanner<'_, T> {
+    fn take_error(&mut self) -> Option<FwError> {
+        WirePlanner::take_error(self)
     }
 }
 
@@ -208,11 +239,7 @@ impl Worker for FwWorker<'_> {
 
     fn run(&mut self, index: usize) -> Result<FwEpisode, FwError> {
         self.planner.configure(planner_config(self.spec, index as u64))?;
-        let mut world = self.episodes.world(index)?;
-        let record = run_episode(&mut world, &mut self.planner, self.episodes.config);
-        if let Some(e) = self.planner.take_error() {
-            return Err(e);
-        }
+        let record = self.episodes.run(index, &mut self.planner)?;
         Ok(FwEpisode { scenario: index, record, costs: self.planner.take_costs(), cycles: self.planner.take_cycles() })
     }
 
@@ -266,11 +293,7 @@ impl Worker for MavWorker<'_> {
 
     fn run(&mut self, index: usize) -> Result<FwEpisode, FwError> {
         self.planner.configure(&planner_config(self.spec, index as u64))?;
-        let mut world = self.episodes.world(index)?;
-        let record = run_episode(&mut world, &mut self.planner, self.episodes.config);
-        if let Some(e) = self.planner.take_error() {
-            return Err(e);
-        }
+        let record = self.episodes.run(index, &mut self.planner)?;
         Ok(FwEpisode { scenario: index, record, costs: Vec::new(), cycles: Vec::new() })
     }
 
@@ -319,11 +342,7 @@ impl Worker for WireWorker<'_> {
     fn run(&mut self, index: usize) -> Result<(FwEpisode, u64), FwError> {
         self.planner.start_episode(self.options.seed, index as u64)?;
         let lost_before = self.planner.link().counts().lost;
-        let mut world = self.episodes.world(index)?;
-        let record = run_episode(&mut world, &mut self.planner, self.episodes.config);
-        if let Some(e) = self.planner.take_error() {
-            return Err(e);
-        }
+        let record = self.episodes.run(index, &mut self.planner)?;
         self.planner.link().settle()?;
         let lost = self.planner.link().counts().lost - lost_before;
         let costs = self.planner.take_costs();

@@ -22,13 +22,8 @@
 //! Each episode starts with the configure command (MAV_CMD_USER_1, [`eddy_mav::encode_config`]),
 //! the counterpart of eddy-link's CONFIG; the board answers COMMAND_ACK.
 
-use std::collections::VecDeque;
-use std::io::Write;
 use std::path::Path;
-use std::process::Child;
-use std::sync::mpsc::{Receiver, RecvTimeoutError};
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use eddy_core::{Decision, Fallback, Observation, Planner};
 use eddy_link::{FallbackReason, PlannerConfig};
@@ -41,9 +36,9 @@ use eddy_mav::dialect::{
 use eddy_mav::mavlink::MavHeader;
 use eddy_mav::{ACTION_PERIOD_MS, CompanionConfig, Encoded, FrameParser, Received, encode_config};
 
-use crate::error::{FwError, io};
+use crate::error::FwError;
 use crate::image::file_crc32;
-use crate::qemu::{QemuOptions, QemuProcess, qemu_args};
+use crate::qemu::{Pipe, QemuOptions, QemuProcess, qemu_args};
 
 /// The autopilot's ids as eddy-sim plays it (the board's defaults expect them).
 pub const AUTOPILOT: (u8, u8) = (1, 1);
@@ -66,14 +61,9 @@ pub struct MavBoot {
 
 /// A board in MAVLink mode in QEMU, with eddy-sim as its autopilot.
 pub struct MavBoard {
-    child: Option<Child>,
-    writer: Box<dyn Write + Send>,
-    chunks: Receiver<Vec<u8>>,
-    pending: VecDeque<u8>,
+    pipe: Pipe,
     parser: FrameParser,
     sequence: u8,
-    timeout: Duration,
-    stderr: Arc<Mutex<Vec<u8>>>,
     /// Every byte the board sent, in order (for an independent decoder, e.g. pymavlink).
     pub received_bytes: Vec<u8>,
     /// Frames received (accepted) since boot.
@@ -112,16 +102,11 @@ fn hex_after(text: &str, key: &str) -> Option<u32> {
 impl MavBoard {
     /// Boots `image` (a MAVLink image) in QEMU and waits for its HEARTBEAT and boot text.
     pub fn spawn_qemu(image: &Path, options: &QemuOptions) -> Result<MavBoard, FwError> {
-        let QemuProcess { child, stdin, chunks, stderr } = QemuProcess::spawn(&options.program, qemu_args(image))?;
+        let process = QemuProcess::spawn(&options.program, qemu_args(image))?;
         let mut board = MavBoard {
-            child: Some(child),
-            writer: Box::new(stdin),
-            chunks,
-            pending: VecDeque::new(),
+            pipe: Pipe::qemu(process, options.timeout),
             parser: FrameParser::new(),
             sequence: 0,
-            timeout: options.timeout,
-            stderr,
             received_bytes: Vec::new(),
             frames: 0,
             log: Vec::new(),
@@ -143,10 +128,6 @@ impl MavBoard {
         Ok(board)
     }
 
-    fn stderr_text(&self) -> String {
-        self.stderr.lock().map(|s| String::from_utf8_lossy(&s).into_owned()).unwrap_or_default()
-    }
-
     /// Checks that the board embeds and accepted these weight files.
     pub fn check_weights(&self, iqn: Option<&Path>, dqn: Option<&Path>) -> Result<(), FwError> {
         for (name, file, crc) in [("IQN", iqn, self.boot.iqn_crc), ("DQN", dqn, self.boot.dqn_crc)] {
@@ -164,7 +145,7 @@ impl MavBoard {
 
     /// Writes raw bytes (tests send damaged frames with it).
     pub fn write(&mut self, bytes: &[u8]) -> Result<(), FwError> {
-        self.writer.write_all(bytes).and_then(|()| self.writer.flush()).map_err(io("writing to the board"))
+        self.pipe.write(bytes)
     }
 
     /// Sends `message` from `(system, component)`.
@@ -182,9 +163,9 @@ impl MavBoard {
 
     /// The next frame the board sends (refused frames are an error: the link is a pipe).
     pub fn next_message(&mut self, waiting_for: &str) -> Result<Received, FwError> {
-        let deadline = Instant::now() + self.timeout;
+        let deadline = Instant::now() + self.pipe.timeout;
         loop {
-            while let Some(byte) = self.pending.pop_front() {
+            while let Some(byte) = self.pipe.pending.pop_front() {
                 self.received_bytes.push(byte);
                 match self.parser.push(byte) {
                     None => {}
@@ -198,19 +179,7 @@ impl MavBoard {
                     }
                 }
             }
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.chunks.recv_timeout(left) {
-                Ok(chunk) => self.pending.extend(chunk),
-                Err(RecvTimeoutError::Timeout) => {
-                    return Err(FwError::Timeout { waiting_for: waiting_for.to_owned(), stderr: self.stderr_text() });
-                }
-                Err(RecvTimeoutError::Disconnected) => {
-                    if let Some(child) = self.child.as_mut() {
-                        let _ = child.wait();
-                    }
-                    return Err(FwError::Exited { stderr: self.stderr_text() });
-                }
-            }
+            self.pipe.refill(deadline, waiting_for)?;
         }
     }
 
@@ -339,20 +308,8 @@ impl MavBoard {
     }
 
     /// Closes the link and stops QEMU (a MAVLink board has no SHUTDOWN: QEMU is ended).
-    pub fn shutdown(mut self) {
-        if let Some(mut child) = self.child.take() {
-            let _ = child.kill();
-            let _ = child.wait();
-        }
-    }
-}
-
-impl Drop for MavBoard {
-    fn drop(&mut self) {
-        if let Some(mut child) = self.child.take() {
-            let _ = child.kill();
-            let _ = child.wait();
-        }
+    pub fn shutdown(self) {
+        drop(self.pipe);
     }
 }
 

@@ -1,12 +1,13 @@
 //! QEMU: the command line of the emulated board (`mps2-an386`, `-icount shift=0`), the child
 //! process with its pipes, and the execution log that the cycle model reads.
 
-use std::io::Read;
+use std::collections::VecDeque;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::mpsc::{Receiver, channel};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crate::cycles::{DecisionCycles, Markers, TraceParser};
 use crate::error::{FwError, io};
@@ -172,6 +173,92 @@ impl QemuProcess {
             }
         });
         Ok(QemuProcess { child, stdin, chunks: spawn_reader(stdout), stderr })
+    }
+}
+
+/// The byte stream to and from a board, whatever speaks on it (eddy-link or MAVLink): QEMU's
+/// stdin and stdout (or a serial device), the bytes read and not yet parsed, QEMU's stderr
+/// for the error messages, the reply timeout. Dropping it ends QEMU.
+pub(crate) struct Pipe {
+    child: Option<Child>,
+    writer: Box<dyn Write + Send>,
+    chunks: Receiver<Vec<u8>>,
+    /// Bytes read and not yet parsed, oldest first.
+    pub(crate) pending: VecDeque<u8>,
+    stderr: Arc<Mutex<Vec<u8>>>,
+    /// How long to wait for one reply.
+    pub(crate) timeout: Duration,
+}
+
+impl Pipe {
+    /// The pipes of a started QEMU.
+    pub(crate) fn qemu(process: QemuProcess, timeout: Duration) -> Pipe {
+        let QemuProcess { child, stdin, chunks, stderr } = process;
+        Pipe { child: Some(child), writer: Box::new(stdin), chunks, pending: VecDeque::new(), stderr, timeout }
+    }
+
+    /// A serial device (or any byte stream): no child, no stderr.
+    pub(crate) fn device(writer: Box<dyn Write + Send>, chunks: Receiver<Vec<u8>>, timeout: Duration) -> Pipe {
+        Pipe { child: None, writer, chunks, pending: VecDeque::new(), stderr: Arc::default(), timeout }
+    }
+
+    /// QEMU's stderr so far.
+    pub(crate) fn stderr_text(&self) -> String {
+        self.stderr.lock().map(|s| String::from_utf8_lossy(&s).into_owned()).unwrap_or_default()
+    }
+
+    /// Writes raw bytes to the board.
+    pub(crate) fn write(&mut self, bytes: &[u8]) -> Result<(), FwError> {
+        self.writer.write_all(bytes).and_then(|()| self.writer.flush()).map_err(io("writing to the board"))
+    }
+
+    /// Waits until `deadline` for the board's next bytes and appends them to `pending`.
+    pub(crate) fn refill(&mut self, deadline: Instant, waiting_for: &str) -> Result<(), FwError> {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let chunk = self.next_chunk(left, waiting_for)?;
+        self.pending.extend(chunk);
+        Ok(())
+    }
+
+    /// The board's next bytes exactly as they came: bytes read earlier and not yet parsed
+    /// first, else the next chunk, waiting up to the reply timeout.
+    pub(crate) fn read_raw(&mut self) -> Result<Vec<u8>, FwError> {
+        if !self.pending.is_empty() {
+            return Ok(self.pending.drain(..).collect());
+        }
+        self.next_chunk(self.timeout, "bytes from the board")
+    }
+
+    fn next_chunk(&mut self, wait: Duration, waiting_for: &str) -> Result<Vec<u8>, FwError> {
+        match self.chunks.recv_timeout(wait) {
+            Ok(chunk) => Ok(chunk),
+            Err(RecvTimeoutError::Timeout) => {
+                Err(FwError::Timeout { waiting_for: waiting_for.to_owned(), stderr: self.stderr_text() })
+            }
+            Err(RecvTimeoutError::Disconnected) => {
+                if let Some(child) = self.child.as_mut() {
+                    let _ = child.wait();
+                }
+                Err(FwError::Exited { stderr: self.stderr_text() })
+            }
+        }
+    }
+
+    /// Waits for QEMU to exit (after the board was asked to stop).
+    pub(crate) fn wait(&mut self) -> Result<(), FwError> {
+        if let Some(mut child) = self.child.take() {
+            child.wait().map_err(io("waiting for QEMU"))?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Pipe {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
     }
 }
 

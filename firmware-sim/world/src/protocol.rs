@@ -209,13 +209,26 @@ pub fn summarise(labels: &[String], results: &[EpisodeResult]) -> Vec<Summary> {
         .collect()
 }
 
+/// A Markdown table's heading, its header row (the planner column, `width` wide, then
+/// `columns`) and its alignment row (the planner column's dashes, then `align`).
+fn table_head(out: &mut String, heading: &str, width: usize, columns: &str, align: &str) {
+    let _ = writeln!(out, "{heading}");
+    let _ = writeln!(out, "| {:width$} | {columns} |", "planner");
+    let _ = writeln!(out, "|{}|{align}|", "-".repeat(width + 2));
+}
+
 /// Table II (paper layout) and Table III as Markdown.
 pub fn tables(title: &str, summaries: &[Summary]) -> String {
     let mut out = String::new();
     let width = summaries.iter().map(|s| s.planner.len()).max().unwrap_or(7).max(7);
-    let _ = writeln!(out, "### Table II: {title}\n");
-    let _ = writeln!(out, "| {:width$} | episodes | success (95% CI) | out of bounds | time (s) | energy |", "planner");
-    let _ = writeln!(out, "|{}|---:|---|---:|---:|---:|", "-".repeat(width + 2));
+    let head = format!("### Table II: {title}\n");
+    table_head(
+        &mut out,
+        &head,
+        width,
+        "episodes | success (95% CI) | out of bounds | time (s) | energy",
+        "---:|---|---:|---:|---:",
+    );
     for s in summaries {
         let _ = writeln!(
             out,
@@ -223,13 +236,9 @@ pub fn tables(title: &str, summaries: &[Summary]) -> String {
             s.planner, s.episodes, s.success, s.success_ci95.0, s.success_ci95.1, s.out_of_bounds, s.time, s.energy
         );
     }
-    let _ = writeln!(out, "\n### Table III: decision time per action, {title}\n");
-    let _ = writeln!(
-        out,
-        "| {:width$} | decisions | mean (ms) | median (ms) | p99 (ms) | max (ms) | over budget |",
-        "planner"
-    );
-    let _ = writeln!(out, "|{}|---:|---:|---:|---:|---:|---:|", "-".repeat(width + 2));
+    let head = format!("\n### Table III: decision time per action, {title}\n");
+    let columns = "decisions | mean (ms) | median (ms) | p99 (ms) | max (ms) | over budget";
+    table_head(&mut out, &head, width, columns, "---:|---:|---:|---:|---:|---:");
     for s in summaries {
         let t = &s.timing;
         let ms = |ns: f64| ns / 1e6;
@@ -247,16 +256,10 @@ pub fn tables(title: &str, summaries: &[Summary]) -> String {
     }
     let boards: Vec<(&Summary, &Value)> = summaries.iter().filter_map(|s| s.board.as_ref().map(|b| (s, b))).collect();
     if !boards.is_empty() {
-        let _ = writeln!(
-            out,
-            "\n### Table III on the board: per decision inside the firmware (QEMU mps2-an386), {title}\n"
-        );
-        let _ = writeln!(
-            out,
-            "| {:width$} | decisions | unit | mean | max | ms at 168 MHz (mean / max) | margin to 3.36 M (mean / max) | over budget | stack (bytes) |",
-            "planner"
-        );
-        let _ = writeln!(out, "|{}|---:|---|---:|---:|---:|---:|---:|---:|", "-".repeat(width + 2));
+        let head =
+            format!("\n### Table III on the board: per decision inside the firmware (QEMU mps2-an386), {title}\n");
+        let columns = "decisions | unit | mean | max | ms at 168 MHz (mean / max) | margin to 3.36 M (mean / max) | over budget | stack (bytes)";
+        table_head(&mut out, &head, width, columns, "---:|---|---:|---:|---:|---:|---:|---:");
         for (s, b) in boards {
             let f = |k: &str| b.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
             let _ = writeln!(
@@ -285,13 +288,10 @@ pub fn tables(title: &str, summaries: &[Summary]) -> String {
 pub fn table_ii_vs_paper(title: &str, summaries: &[Summary], paper: &[Option<&crate::paper::PaperRow>]) -> String {
     let mut out = String::new();
     let width = summaries.iter().map(|s| s.planner.len()).max().unwrap_or(7).max(7);
-    let _ = writeln!(out, "### Table II beside the paper's: {title}\n");
-    let _ = writeln!(
-        out,
-        "| {:width$} | paper's row | episodes | success | paper | out of bounds | paper | time (s) | paper | energy | paper |",
-        "planner"
-    );
-    let _ = writeln!(out, "|{}|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|", "-".repeat(width + 2));
+    let head = format!("### Table II beside the paper's: {title}\n");
+    let columns =
+        "paper's row | episodes | success | paper | out of bounds | paper | time (s) | paper | energy | paper";
+    table_head(&mut out, &head, width, columns, "---|---:|---:|---:|---:|---:|---:|---:|---:|---:");
     for (i, s) in summaries.iter().enumerate() {
         let p = paper.get(i).copied().flatten();
         let f = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v:.2}"));

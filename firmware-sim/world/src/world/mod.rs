@@ -251,10 +251,11 @@ impl World {
     pub fn sonar_scan(&self) -> [Option<SonarHit>; N_BEAMS] {
         let pose = Pose { x: self.x, y: self.y, theta: self.theta };
         let range = self.robot.sonar.range;
-        match self.mode {
-            Mode::Compat => sonar::scan_compat(&pose, &self.env.obstacles, &self.rel_angles, range),
-            Mode::Strict => sonar::scan_strict(&pose, &self.env.obstacles, &self.rel_angles, range),
-        }
+        let beams: sonar::Beams = match self.mode {
+            Mode::Compat => sonar::compat_beams,
+            Mode::Strict => sonar::strict_beams,
+        };
+        sonar::scan(beams, &pose, &self.env.obstacles, &self.rel_angles, range)
     }
 
     /// The observation of the current state: velocity, goal and sonar points in the robot

@@ -76,6 +76,21 @@ fn with_candidates<R>(pose: &Pose, obstacles: &[Obstacle], range: f64, scan: imp
     }
 }
 
+/// One search of every beam over the candidate obstacles: [`compat_beams`] (the authors') or
+/// [`strict_beams`] (exact).
+pub(crate) type Beams = fn(&Pose, &[Obstacle], &[usize], &[f64; N_BEAMS], f64) -> [Option<SonarHit>; N_BEAMS];
+
+/// The sonar: `beams` over the obstacles that can reflect within `range`.
+pub(crate) fn scan(
+    beams: Beams,
+    pose: &Pose,
+    obstacles: &[Obstacle],
+    rel_angles: &[f64; N_BEAMS],
+    range: f64,
+) -> [Option<SonarHit>; N_BEAMS] {
+    with_candidates(pose, obstacles, range, |candidates| beams(pose, obstacles, candidates, rel_angles, range))
+}
+
 /// The authors' `sonar_reflection`, to the operation.
 ///
 /// Per beam (angle = theta + relative angle, not wrapped), per obstacle in list order:
@@ -84,16 +99,7 @@ fn with_candidates<R>(pose: &Pose, obstacles: &[Obstacle], range: f64, scan: imp
 /// intersection nearer to the vessel; drop it if farther than `range` or behind the vessel.
 /// Once the beam has a reflection, the first later obstacle whose hit is not closer ends the
 /// beam's search (`break`).
-pub(crate) fn scan_compat(
-    pose: &Pose,
-    obstacles: &[Obstacle],
-    rel_angles: &[f64; N_BEAMS],
-    range: f64,
-) -> [Option<SonarHit>; N_BEAMS] {
-    with_candidates(pose, obstacles, range, |candidates| compat_beams(pose, obstacles, candidates, rel_angles, range))
-}
-
-fn compat_beams(
+pub(crate) fn compat_beams(
     pose: &Pose,
     obstacles: &[Obstacle],
     candidates: &[usize],
@@ -157,18 +163,9 @@ fn compat_beams(
     hits
 }
 
-/// Exact sonar: per beam, the nearest point along the ray (distance `t >= 0`, at most
+/// Exact sonar (`strict_beams`): per beam, the nearest point along the ray (distance `t >= 0`, at most
 /// `range`) where it meets any obstacle's circle; from inside a circle that is the exit point.
-pub(crate) fn scan_strict(
-    pose: &Pose,
-    obstacles: &[Obstacle],
-    rel_angles: &[f64; N_BEAMS],
-    range: f64,
-) -> [Option<SonarHit>; N_BEAMS] {
-    with_candidates(pose, obstacles, range, |candidates| strict_beams(pose, obstacles, candidates, rel_angles, range))
-}
-
-fn strict_beams(
+pub(crate) fn strict_beams(
     pose: &Pose,
     obstacles: &[Obstacle],
     candidates: &[usize],
