@@ -21,9 +21,10 @@
 # -m venv; Python 3.9+ is required, the script fails loudly without it), `pip install maturin
 # pytest gymnasium numpy`, `pip install ./python` (maturin builds the PyO3 extension), and
 # pytest python/tests (which runs target/release/eddy-sim, built by the workspace tests).
-# In the same venv, `pip install scipy` and scripts/risk-reference.py --check: the risk
+# In the same venv, `pip install mpmath` and scripts/risk-reference.py --check: the risk
 # measures' reference file (core/tests/data/risk_reference.json, read by
-# core/tests/risk_reference.rs) must be what scipy computes.
+# core/tests/risk_reference.rs) must be, bit for bit, what mpmath computes (60 digits
+# rounded once to f64: the same on every CPU).
 # `EDDY_SKIP_PYTHON=1` skips this block.
 #
 # The golden and fidelity tests read ../shared/reference (the authors' reference data),
@@ -104,8 +105,8 @@ say "pip install maturin pytest gymnasium numpy; pip install ./python"
 pip install -q --disable-pip-version-check maturin pytest gymnasium numpy
 cargo build --release -p eddy-sim-cli # the eddy-sim binary the protocol and render tests run
 pip install -q --disable-pip-version-check --no-build-isolation ./python
-say "pip install scipy; scripts/risk-reference.py --check (the risk measures' scipy reference)"
-pip install -q --disable-pip-version-check scipy
+say "pip install mpmath; scripts/risk-reference.py --check (the risk measures' reference, bit for bit)"
+pip install -q --disable-pip-version-check mpmath
 python scripts/risk-reference.py --check core/tests/data/risk_reference.json
 say "pytest python/tests"
 EDDY_SIM="${CARGO_TARGET_DIR:-$PWD/target}/release/eddy-sim" python -m pytest -q python/tests

@@ -1,9 +1,13 @@
-//! The distortion risk measures against values computed independently: scipy.stats.norm and
-//! numpy in float64 (`scripts/risk-reference.py` wrote `tests/data/risk_reference.json`;
-//! `scripts/test.sh` checks that the file is what the script computes).
+//! The distortion risk measures against values computed independently: mpmath at 200 bits,
+//! each value rounded once to the nearest double, so the file is the same bits on every CPU
+//! (`scripts/risk-reference.py` wrote `tests/data/risk_reference.json`; `scripts/test.sh`
+//! checks, bit for bit, that the file is what the script computes).
 //!
 //! The tolerances are the measured maxima rounded up (2026-12-15, x86-64; the M4 computes
 //! the same f32 operations, `tests/tests/firmware_parity.rs` compares the decisions' bits).
+//! Measured again against the mpmath file (issue 26: the earlier float64 reference of Pow
+//! for eta < 0 cancelled, up to 3.5e-9 relative at tau = 1.5e-7): the same maxima to 1e-16,
+//! none of them at a cancelling tau, so the bounds stand.
 
 use eddy_core::{Distortion, GRID_TAUS, K, PAPER_TAUS, normal};
 use serde_json::Value;
@@ -74,7 +78,7 @@ fn the_reference_covers_the_planners_fraction_sets_and_every_measure() {
 }
 
 #[test]
-fn every_measure_matches_scipy() {
+fn every_measure_matches_the_reference() {
     let doc = reference();
     let taus = f32s(&doc["taus"]);
     let mut worst = std::collections::BTreeMap::new();
@@ -98,7 +102,7 @@ fn every_measure_matches_scipy() {
             }
         }
     }
-    eprintln!("largest |beta - scipy| (error, eta, tau): {worst:?}");
+    eprintln!("largest |beta - reference| (error, eta, tau): {worst:?}");
     for (name, bound) in [("wang", WANG_ABS), ("cpw", CPW_ABS), ("pow", POW_ABS)] {
         let (err, eta, tau) = worst[name];
         assert!(err <= bound, "{name}({eta}) at tau {tau}: |error| {err:e} > {bound:e}");
@@ -117,7 +121,7 @@ fn neutral_parameters_change_no_bit() {
 }
 
 #[test]
-fn the_normal_cdf_and_its_inverse_match_scipy() {
+fn the_normal_cdf_and_its_inverse_match_the_reference() {
     let doc = reference();
     let (x, want) = (f32s(&doc["normal_cdf"]["x"]), f64s(&doc["normal_cdf"]["cdf"]));
     let (mut abs, mut rel) = (0.0f64, 0.0f64);
