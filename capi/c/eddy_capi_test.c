@@ -127,6 +127,12 @@ static uint64_t get_u64(void) { uint64_t lo = get_u32(); return lo | ((uint64_t)
 static float get_f32(void) { uint32_t b = get_u32(); float f; memcpy(&f, &b, 4); return f; }
 
 static FILE *out;
+/* Opens the output file the Rust test reads back; 0 (and a message) if it cannot. */
+static int open_out(const char *path) {
+    out = fopen(path, "wb");
+    if (!out) printf("cannot create %s\n", path);
+    return out != NULL;
+}
 static void put_u32(uint32_t v) { fwrite(&v, 4, 1, out); }
 static void put_f32s(const float *v, size_t n) { fwrite(v, 4, n, out); }
 
@@ -144,8 +150,7 @@ static int replay(const char *weights_path, const char *cases_path, const char *
     size_t wlen, clen;
     uint8_t *weights = read_file(weights_path, &wlen);
     uint8_t *cases = read_file(cases_path, &clen);
-    out = fopen(out_path, "wb");
-    if (!out) { printf("cannot create %s\n", out_path); return 2; }
+    if (!open_out(out_path)) return 2;
     CHECK_EQ("ABI version", eddy_abi_version(), EDDY_ABI_VERSION);
     CHECK_EQ("sizeof(eddy_iqn_state)", sizeof(eddy_iqn_state), eddy_iqn_state_size());
     CHECK_EQ("state alignment", _Alignof(eddy_iqn_state), eddy_iqn_state_align());
@@ -236,18 +241,23 @@ static int replay(const char *weights_path, const char *cases_path, const char *
 /* The header's varints: skip one, returning the position after it. */
 static size_t skip_varint(const uint8_t *p, size_t at) { while (p[at] & 0x80) at++; return at + 1; }
 
+/* A load's status and every field of its eddy_load_info, for the Rust test to compare. */
+static void put_load_result(eddy_status s, const eddy_load_info *info) {
+    put_u32((uint32_t)s);
+    put_u32(info->file_len);
+    put_u32(info->file_crc32);
+    put_u32(info->expected);
+    put_u32(info->found);
+    put_u32(info->tensor);
+    put_u32(info->index);
+}
+
 static void load_and_log(const char *what, const uint8_t *file, size_t len, eddy_status want) {
     eddy_load_info info;
     memset(&info, 0xA5, sizeof info);
     eddy_status s = eddy_iqn_load(&state, file, len, &info);
     if (want >= 0) CHECK_EQ(what, s, want);
-    put_u32((uint32_t)s);
-    put_u32(info.file_len);
-    put_u32(info.file_crc32);
-    put_u32(info.expected);
-    put_u32(info.found);
-    put_u32(info.tensor);
-    put_u32(info.index);
+    put_load_result(s, &info);
 }
 
 static void decide_expect(const char *what, eddy_iqn_state *st, const float *obs, eddy_status want,
@@ -270,8 +280,7 @@ static int bad_inputs(const char *iqn_path, const char *dqn_path, const char *ou
     size_t len, dqn_len;
     uint8_t *file = read_file(iqn_path, &len);
     uint8_t *dqn = read_file(dqn_path, &dqn_len);
-    out = fopen(out_path, "wb");
-    if (!out) { printf("cannot create %s\n", out_path); return 2; }
+    if (!open_out(out_path)) return 2;
     float obs[EDDY_N_OBS] = {1.0f, 0.0f, 20.0f, 5.0f};
     eddy_iqn_config config = eddy_iqn_config_paper();
     eddy_decision d;
@@ -473,13 +482,7 @@ static int bad_inputs(const char *iqn_path, const char *dqn_path, const char *ou
         copy[at] ^= 0x10;
         memset(&info, 0xA5, sizeof info);
         eddy_status fs = eddy_iqn_flash_init(&flash_state, &image, copy, prefix_len, &info);
-        put_u32((uint32_t)fs);
-        put_u32(info.file_len);
-        put_u32(info.file_crc32);
-        put_u32(info.expected);
-        put_u32(info.found);
-        put_u32(info.tensor);
-        put_u32(info.index);
+        put_load_result(fs, &info);
         if (fs != EDDY_OK) {
             eddy_decision fd;
             CHECK_EQ("flash decide after a refused init", eddy_iqn_flash_decide(&flash_state, obs, &fd), EDDY_ERR_NO_WEIGHTS);

@@ -120,17 +120,22 @@ fn programs() -> &'static Programs {
         let include = manifest_dir().join("include");
         let host_lib = staticlib(None);
         let m4_lib = staticlib(Some("thumbv7em-none-eabihf"));
-        let host = dir.join("eddy_capi_test");
-        run(
-            Command::new(tool("EDDY_CC", "gcc"))
-                .args(["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-I"])
-                .arg(&include)
-                .arg(c.join("eddy_capi_test.c"))
-                .arg(&host_lib)
-                .args(["-lpthread", "-ldl", "-lm", "-o"])
-                .arg(&host),
-            "gcc (host)",
-        );
+        // A host program: one C source linked with the host staticlib.
+        let host_program = |source: &str, name: &str, what: &str| {
+            let program = dir.join(name);
+            run(
+                Command::new(tool("EDDY_CC", "gcc"))
+                    .args(["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-I"])
+                    .arg(&include)
+                    .arg(c.join(source))
+                    .arg(&host_lib)
+                    .args(["-lpthread", "-ldl", "-lm", "-o"])
+                    .arg(&program),
+                what,
+            );
+            program
+        };
+        let host = host_program("eddy_capi_test.c", "eddy_capi_test", "gcc (host)");
         let m4 = dir.join("eddy_capi_test.elf");
         run(
             Command::new(tool("EDDY_ARM_CC", "arm-none-eabi-gcc"))
@@ -146,17 +151,7 @@ fn programs() -> &'static Programs {
                 .arg(&m4),
             "arm-none-eabi-gcc (Cortex-M4)",
         );
-        let image_tool = dir.join("eddy_image");
-        run(
-            Command::new(tool("EDDY_CC", "gcc"))
-                .args(["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-I"])
-                .arg(&include)
-                .arg(c.join("eddy_image.c"))
-                .arg(&host_lib)
-                .args(["-lpthread", "-ldl", "-lm", "-o"])
-                .arg(&image_tool),
-            "gcc (eddy_image)",
-        );
+        let image_tool = host_program("eddy_image.c", "eddy_image", "gcc (eddy_image)");
         Programs { host, m4, m4_lib, image_tool }
     })
 }

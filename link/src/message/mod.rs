@@ -12,8 +12,6 @@
 
 use eddy_core::{Action, AdaptiveRule, Decision, DecodeError, Distortion, Fallback, N_ACTIONS, N_OBS, Risk};
 
-use crate::frame::FrameTooLong;
-
 mod codec;
 
 /// Frame type codes. Host-to-board requests are below 0x80, board-to-host replies above.
@@ -120,8 +118,6 @@ impl RiskConfig {
         matches!(self, RiskConfig::Adaptive | RiskConfig::Fixed(_))
     }
 }
-
-/// The measure's code in CONFIG (protocol 3).
 
 /// Where the IQN's quantile fractions come from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
