@@ -2,9 +2,12 @@
 
 use crate::action::{N_ACTIONS, argmax_first};
 use crate::dense::{Dense, relu_in_place};
-use crate::iqn::{Encoders, N_FEAT, N_HIDDEN};
+use crate::net::{Encoders, GoalEncoder, Hidden, Hidden2, N_FEAT, N_HIDDEN, Output, SensorEncoder, VelocityEncoder};
 use crate::observation::Observation;
 use crate::planner::{Decision, Fallback, Planner};
+
+/// The DQN head's first layer, `q_net.q_net.0`.
+pub type Head0 = Dense<N_ACTIONS, N_HIDDEN>;
 
 /// The DQN's parameters in SB3's tensor order: the feature extractor
 /// (encoders -> 208 -> ReLU 64 -> ReLU 64 -> 9, no activation), then SB3's default Q head
@@ -14,18 +17,31 @@ pub struct DqnWeights {
     /// `q_net.features_extractor.{velocity,goal,sensor}_encoder`.
     pub encoders: Encoders,
     /// `q_net.features_extractor.hidden_layer`, 208 -> 64, ReLU.
-    pub hidden_layer: crate::iqn::Hidden,
+    pub hidden_layer: Hidden,
     /// `q_net.features_extractor.hidden_layer_2`, 64 -> 64, ReLU.
-    pub hidden_layer_2: crate::iqn::Hidden2,
+    pub hidden_layer_2: Hidden2,
     /// `q_net.features_extractor.output_layer`, 64 -> 9, no activation.
-    pub output_layer: crate::iqn::Output,
+    pub output_layer: Output,
     /// `q_net.q_net.0`, 9 -> 64, ReLU.
-    pub head_0: crate::iqn::Head0,
+    pub head_0: Head0,
     /// `q_net.q_net.2`, 64 -> 64, ReLU.
-    pub head_2: crate::iqn::Hidden2,
+    pub head_2: Hidden2,
     /// `q_net.q_net.4`, 64 -> 9: the Q values.
-    pub head_4: crate::iqn::Output,
+    pub head_4: Output,
 }
+
+// The tensor table: the weight file's tensors in SB3's order (`crate::weights`).
+crate::weights::network_weights! { DqnWeights, Dqn, [
+    0 "q_net.features_extractor.velocity_encoder": VelocityEncoder = encoders.velocity_encoder,
+    1 "q_net.features_extractor.goal_encoder": GoalEncoder = encoders.goal_encoder,
+    2 "q_net.features_extractor.sensor_encoder": SensorEncoder = encoders.sensor_encoder,
+    3 "q_net.features_extractor.hidden_layer": Hidden = hidden_layer,
+    4 "q_net.features_extractor.hidden_layer_2": Hidden2 = hidden_layer_2,
+    5 "q_net.features_extractor.output_layer": Output = output_layer,
+    6 "q_net.q_net.0": Head0 = head_0,
+    7 "q_net.q_net.2": Hidden2 = head_2,
+    8 "q_net.q_net.4": Output = head_4,
+]}
 
 impl DqnWeights {
     /// Every parameter zero; `const` so that the weights can live in a `static`.
@@ -89,5 +105,19 @@ impl Planner for DqnPlanner<'_> {
             }
             _ => Decision::fallback(Fallback::NonFiniteOutput),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::weights::NetworkWeights;
+
+    #[test]
+    fn parameter_count() {
+        assert_eq!(
+            DqnWeights::PARAMS,
+            16 * 3 + 16 * 3 + 176 * 23 + 64 * 209 + 64 * 65 + 9 * 65 + 64 * 10 + 64 * 65 + 9 * 65
+        );
     }
 }

@@ -7,14 +7,16 @@
 //!
 //! 1. [`observation`]: the 26 floats the vessel sees (velocity, goal, 11 sonar points),
 //!    robot frame.
-//! 2. [`iqn`]: the authors' IQN network and [`IqnPlanner`]: 32 quantile fractions from a
+//! 2. [`net`]: what the two networks share: the observation encoders, the layers after
+//!    them and their widths.
+//! 3. [`iqn`]: the authors' IQN network and [`IqnPlanner`]: 32 quantile fractions from a
 //!    fixed set or a seeded generator, a risk rule ([`Risk`]: CVaR as the paper, or Wang,
 //!    CPW, Pow, each at a fixed parameter or one that follows the nearest sonar return)
 //!    applied to the fractions, Q = mean of the quantiles, first maximum wins.
-//! 3. [`dqn`]: the DQN network and [`DqnPlanner`].
-//! 4. [`classic`]: Artificial Potential Field ([`ApfPlanner`]) and Bug ([`BugPlanner`]).
-//! 5. [`planner`]: the [`Planner`] trait all four implement, and [`Decision`].
-//! 6. [`weights`]: the weight file (postcard, checked header, CRC-32), decoded into
+//! 4. [`dqn`]: the DQN network and [`DqnPlanner`].
+//! 5. [`classic`]: Artificial Potential Field ([`ApfPlanner`]) and Bug ([`BugPlanner`]).
+//! 6. [`planner`]: the [`Planner`] trait all four implement, and [`Decision`].
+//! 7. [`weights`]: the weight file (postcard, checked header, CRC-32), decoded into
 //!    caller-owned storage without allocation.
 //!
 //! Behaviour follows the authors' published code (`SPEC.md` section 5); golden tests pin it.
@@ -68,6 +70,7 @@ pub mod kernels;
 #[cfg(all(target_arch = "arm", feature = "m4-asm"))]
 #[allow(unsafe_code)]
 mod m4;
+pub mod net;
 pub mod normal;
 pub mod observation;
 pub mod planner;
@@ -81,10 +84,10 @@ pub use classic::{ApfPlanner, BugPlanner};
 pub use dqn::{DqnPlanner, DqnWeights};
 pub use iqn::{
     AdaptiveRule, ConfigError, Distortion, EmbeddingTable, GRID_TAUS, IqnPlanner, IqnScratch, IqnWeights, K, N_COS,
-    N_FEAT, N_GOAL_FEAT, N_GOAL_IN, N_HIDDEN, N_SONAR_FEAT, N_SONAR_IN, N_VEL_FEAT, N_VEL_IN, PAPER_TAUS, Risk,
-    TauSource, adaptive_phi, nearest_return,
+    PAPER_TAUS, Risk, TauSource, adaptive_phi, nearest_return,
 };
 pub use kernels::{Kernels, KernelsUnavailable};
+pub use net::{N_FEAT, N_GOAL_FEAT, N_GOAL_IN, N_HIDDEN, N_SONAR_FEAT, N_SONAR_IN, N_VEL_FEAT, N_VEL_IN};
 pub use observation::{N_BEAMS, N_OBS, Observation};
 pub use planner::{Decision, Fallback, Planner};
 pub use rng::Xoshiro128pp;

@@ -20,8 +20,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::crc32::Crc32;
 use crate::dense::Dense;
-use crate::dqn::DqnWeights;
-use crate::iqn::IqnWeights;
 
 /// The first four bytes of every weight file.
 pub const MAGIC: [u8; 4] = *b"EDDY";
@@ -269,136 +267,64 @@ pub trait NetworkWeights {
     }
 }
 
-const fn weight(name: &'static str, rows: u32, cols: u32) -> TensorSpec {
-    TensorSpec { name, rows, cols }
+/// The `[out, in]` weight tensor of layer type `L` (for [`network_weights!`]).
+pub(crate) const fn weight_of<L: Shape2>(name: &'static str) -> TensorSpec {
+    TensorSpec { name, rows: L::OUT, cols: L::IN }
 }
 
-const fn bias(name: &'static str, rows: u32) -> TensorSpec {
-    TensorSpec { name, rows, cols: 0 }
-}
-
-/// The `[out, in]` weight tensor of layer type `L`.
-const fn weight_of<L: Shape2>(name: &'static str) -> TensorSpec {
-    weight(name, L::OUT, L::IN)
-}
-
-/// The `[out]` bias tensor of layer type `L`.
-const fn bias_of<L: Shape2>(name: &'static str) -> TensorSpec {
-    bias(name, L::OUT)
+/// The `[out]` bias tensor of layer type `L` (for [`network_weights!`]).
+pub(crate) const fn bias_of<L: Shape2>(name: &'static str) -> TensorSpec {
+    TensorSpec { name, rows: L::OUT, cols: 0 }
 }
 
 /// A layer's shape as the weight file stores it.
-trait Shape2 {
+pub(crate) trait Shape2 {
     const IN: u32;
     const OUT: u32;
 }
 
-impl<const IN: usize, const OUT: usize> Shape2 for crate::dense::Dense<IN, OUT> {
+impl<const IN: usize, const OUT: usize> Shape2 for Dense<IN, OUT> {
     const IN: u32 = IN as u32;
     const OUT: u32 = OUT as u32;
 }
 
-use crate::iqn::{CosEmbedding, GoalEncoder, Head0, Hidden, Hidden2, Output, SensorEncoder, VelocityEncoder};
+/// Implements [`NetworkWeights`] for a network from its tensor table, one line a layer in
+/// file order: index, PyTorch name (the tensors are `<name>.weight` and `<name>.bias`),
+/// layer type, and the field below `self` that holds it. `TENSORS`, `layer` and
+/// `layer_mut` are all made from that one list, and a field whose type is not the listed
+/// layer type does not compile.
+macro_rules! network_weights {
+    ($net:ty, $arch:ident, [$($index:literal $name:literal: $layer:ty = $($field:ident).+),+ $(,)?]) => {
+        impl $crate::weights::NetworkWeights for $net {
+            const ARCH: $crate::weights::Architecture = $crate::weights::Architecture::$arch;
+            const TENSORS: &'static [$crate::weights::TensorSpec] = &[$(
+                $crate::weights::weight_of::<$layer>(concat!($name, ".weight")),
+                $crate::weights::bias_of::<$layer>(concat!($name, ".bias")),
+            )+];
 
-impl NetworkWeights for IqnWeights {
-    const ARCH: Architecture = Architecture::Iqn;
-    const TENSORS: &'static [TensorSpec] = &[
-        weight_of::<VelocityEncoder>("velocity_encoder.weight"),
-        bias_of::<VelocityEncoder>("velocity_encoder.bias"),
-        weight_of::<GoalEncoder>("goal_encoder.weight"),
-        bias_of::<GoalEncoder>("goal_encoder.bias"),
-        weight_of::<SensorEncoder>("sensor_encoder.weight"),
-        bias_of::<SensorEncoder>("sensor_encoder.bias"),
-        weight_of::<CosEmbedding>("cos_embedding.weight"),
-        bias_of::<CosEmbedding>("cos_embedding.bias"),
-        weight_of::<Hidden>("hidden_layer.weight"),
-        bias_of::<Hidden>("hidden_layer.bias"),
-        weight_of::<Hidden2>("hidden_layer_2.weight"),
-        bias_of::<Hidden2>("hidden_layer_2.bias"),
-        weight_of::<Output>("output_layer.weight"),
-        bias_of::<Output>("output_layer.bias"),
-    ];
+            fn layer(&self, index: usize) -> Option<&dyn $crate::weights::LayerParams> {
+                Some(match index {
+                    $($index => {
+                        let layer: &$layer = &self.$($field).+;
+                        layer
+                    })+
+                    _ => return None,
+                })
+            }
 
-    fn layer(&self, index: usize) -> Option<&dyn LayerParams> {
-        Some(match index {
-            0 => &self.encoders.velocity_encoder,
-            1 => &self.encoders.goal_encoder,
-            2 => &self.encoders.sensor_encoder,
-            3 => &self.cos_embedding,
-            4 => &self.hidden_layer,
-            5 => &self.hidden_layer_2,
-            6 => &self.output_layer,
-            _ => return None,
-        })
-    }
-
-    fn layer_mut(&mut self, index: usize) -> Option<&mut dyn LayerParams> {
-        Some(match index {
-            0 => &mut self.encoders.velocity_encoder,
-            1 => &mut self.encoders.goal_encoder,
-            2 => &mut self.encoders.sensor_encoder,
-            3 => &mut self.cos_embedding,
-            4 => &mut self.hidden_layer,
-            5 => &mut self.hidden_layer_2,
-            6 => &mut self.output_layer,
-            _ => return None,
-        })
-    }
+            fn layer_mut(&mut self, index: usize) -> Option<&mut dyn $crate::weights::LayerParams> {
+                Some(match index {
+                    $($index => {
+                        let layer: &mut $layer = &mut self.$($field).+;
+                        layer
+                    })+
+                    _ => return None,
+                })
+            }
+        }
+    };
 }
-
-impl NetworkWeights for DqnWeights {
-    const ARCH: Architecture = Architecture::Dqn;
-    const TENSORS: &'static [TensorSpec] = &[
-        weight_of::<VelocityEncoder>("q_net.features_extractor.velocity_encoder.weight"),
-        bias_of::<VelocityEncoder>("q_net.features_extractor.velocity_encoder.bias"),
-        weight_of::<GoalEncoder>("q_net.features_extractor.goal_encoder.weight"),
-        bias_of::<GoalEncoder>("q_net.features_extractor.goal_encoder.bias"),
-        weight_of::<SensorEncoder>("q_net.features_extractor.sensor_encoder.weight"),
-        bias_of::<SensorEncoder>("q_net.features_extractor.sensor_encoder.bias"),
-        weight_of::<Hidden>("q_net.features_extractor.hidden_layer.weight"),
-        bias_of::<Hidden>("q_net.features_extractor.hidden_layer.bias"),
-        weight_of::<Hidden2>("q_net.features_extractor.hidden_layer_2.weight"),
-        bias_of::<Hidden2>("q_net.features_extractor.hidden_layer_2.bias"),
-        weight_of::<Output>("q_net.features_extractor.output_layer.weight"),
-        bias_of::<Output>("q_net.features_extractor.output_layer.bias"),
-        weight_of::<Head0>("q_net.q_net.0.weight"),
-        bias_of::<Head0>("q_net.q_net.0.bias"),
-        weight_of::<Hidden2>("q_net.q_net.2.weight"),
-        bias_of::<Hidden2>("q_net.q_net.2.bias"),
-        weight_of::<Output>("q_net.q_net.4.weight"),
-        bias_of::<Output>("q_net.q_net.4.bias"),
-    ];
-
-    fn layer(&self, index: usize) -> Option<&dyn LayerParams> {
-        Some(match index {
-            0 => &self.encoders.velocity_encoder,
-            1 => &self.encoders.goal_encoder,
-            2 => &self.encoders.sensor_encoder,
-            3 => &self.hidden_layer,
-            4 => &self.hidden_layer_2,
-            5 => &self.output_layer,
-            6 => &self.head_0,
-            7 => &self.head_2,
-            8 => &self.head_4,
-            _ => return None,
-        })
-    }
-
-    fn layer_mut(&mut self, index: usize) -> Option<&mut dyn LayerParams> {
-        Some(match index {
-            0 => &mut self.encoders.velocity_encoder,
-            1 => &mut self.encoders.goal_encoder,
-            2 => &mut self.encoders.sensor_encoder,
-            3 => &mut self.hidden_layer,
-            4 => &mut self.hidden_layer_2,
-            5 => &mut self.output_layer,
-            6 => &mut self.head_0,
-            7 => &mut self.head_2,
-            8 => &mut self.head_4,
-            _ => return None,
-        })
-    }
-}
+pub(crate) use network_weights;
 
 type Shape = heapless::Vec<u32, 2>;
 
@@ -625,18 +551,4 @@ pub fn encode_into<W: NetworkWeights>(weights: &W, buf: &mut [u8]) -> Result<usi
         }
     });
     Ok(total)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn parameter_counts() {
-        assert_eq!(IqnWeights::PARAMS, 35_785);
-        assert_eq!(
-            DqnWeights::PARAMS,
-            16 * 3 + 16 * 3 + 176 * 23 + 64 * 209 + 64 * 65 + 9 * 65 + 64 * 10 + 64 * 65 + 9 * 65
-        );
-    }
 }

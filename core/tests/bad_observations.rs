@@ -7,32 +7,14 @@
 //! finite input overflows the arithmetic the answer is `Action::SAFE` with
 //! `Fallback::NonFiniteOutput`. Each case below is an exact input, so a failure names it.
 
-use std::sync::OnceLock;
-
 use eddy_core::{
     Action, ApfPlanner, BugPlanner, ConfigError, Decision, DqnPlanner, DqnWeights, Fallback, IqnPlanner, IqnWeights, K,
-    N_ACTIONS, N_BEAMS, N_OBS, NetworkWeights, Observation, Planner, Risk, TauSource, Xoshiro128pp, adaptive_phi,
+    N_ACTIONS, N_BEAMS, N_OBS, Observation, Planner, Risk, TauSource, Xoshiro128pp, adaptive_phi,
 };
 
-/// Uniform +-0.3 from a fixed seed: the scale of a trained network.
-fn random_weights<W: NetworkWeights>(seed: u64, mut w: Box<W>) -> Box<W> {
-    let mut rng = Xoshiro128pp::seed_from_u64(seed);
-    for spec in W::TENSORS {
-        let values: Vec<f32> = (0..spec.len()).map(|_| (rng.next_unit_f32() - 0.5) * 0.6).collect();
-        w.set_tensor(spec.name, &values).unwrap();
-    }
-    w
-}
-
-fn iqn() -> &'static IqnWeights {
-    static W: OnceLock<Box<IqnWeights>> = OnceLock::new();
-    W.get_or_init(|| random_weights(11, Box::new(IqnWeights::zeroed())))
-}
-
-fn dqn() -> &'static DqnWeights {
-    static W: OnceLock<Box<DqnWeights>> = OnceLock::new();
-    W.get_or_init(|| random_weights(12, Box::new(DqnWeights::zeroed())))
-}
+#[allow(dead_code)]
+mod common;
+use common::{dqn, iqn};
 
 static IQN_ZERO: IqnWeights = IqnWeights::zeroed();
 static DQN_ZERO: DqnWeights = DqnWeights::zeroed();

@@ -7,29 +7,16 @@
 
 use std::path::PathBuf;
 
-use eddy_core::weights::{NetworkWeights, decode_into, encode_into};
-use eddy_core::{DqnWeights, IqnWeights, Xoshiro128pp};
+use eddy_core::weights::{NetworkWeights, decode_into};
+use eddy_core::{DqnWeights, IqnWeights};
 
-/// Uniform +-0.3 from a fixed seed (as in `properties.rs`).
-fn random_weights<W: NetworkWeights>(seed: u64, mut w: Box<W>) -> Box<W> {
-    let mut rng = Xoshiro128pp::seed_from_u64(seed);
-    for spec in W::TENSORS {
-        let values: Vec<f32> = (0..spec.len()).map(|_| (rng.next_unit_f32() - 0.5) * 0.6).collect();
-        w.set_tensor(spec.name, &values).unwrap();
-    }
-    w
-}
-
-fn encoded<W: NetworkWeights>(w: &W) -> Vec<u8> {
-    let mut buf = vec![0u8; W::ENCODED_LEN_MAX];
-    let n = encode_into(w, &mut buf).unwrap();
-    buf.truncate(n);
-    buf
-}
+#[allow(dead_code)]
+mod common;
+use common::{dqn, encoded, iqn};
 
 fn seeds() -> Vec<(&'static str, Vec<u8>)> {
-    let iqn = encoded(random_weights(11, Box::new(IqnWeights::zeroed())).as_ref());
-    let dqn = encoded(random_weights(12, Box::new(DqnWeights::zeroed())).as_ref());
+    let iqn = encoded(iqn());
+    let dqn = encoded(dqn());
     let iqn_header = iqn[..iqn.len() - 4 * IqnWeights::PARAMS].to_vec();
     let dqn_header = dqn[..dqn.len() - 4 * DqnWeights::PARAMS].to_vec();
     vec![

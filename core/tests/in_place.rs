@@ -10,25 +10,13 @@
 
 use eddy_core::crc32::crc32;
 use eddy_core::weights::{
-    DecodeError, FileId, NetworkWeights, check_in_place, decode_into, encode_into, in_place_id, payload_offset,
+    DecodeError, FileId, NetworkWeights, check_in_place, decode_into, in_place_id, payload_offset,
 };
 use eddy_core::{DqnWeights, IqnWeights, Xoshiro128pp};
 
-fn random_weights<W: NetworkWeights>(seed: u64, mut w: Box<W>) -> Box<W> {
-    let mut rng = Xoshiro128pp::seed_from_u64(seed);
-    for spec in W::TENSORS {
-        let values: Vec<f32> = (0..spec.len()).map(|_| (rng.next_unit_f32() - 0.5) * 0.6).collect();
-        w.set_tensor(spec.name, &values).unwrap();
-    }
-    w
-}
-
-fn encoded<W: NetworkWeights>(w: &W) -> Vec<u8> {
-    let mut buf = vec![0u8; W::ENCODED_LEN_MAX];
-    let n = encode_into(w, &mut buf).unwrap();
-    buf.truncate(n);
-    buf
-}
+#[allow(dead_code)]
+mod common;
+use common::{encoded, random_weights};
 
 /// The payload's values as they stand, checked for nothing (what a build that embeds a
 /// refused file for a test puts in flash).

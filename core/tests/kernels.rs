@@ -9,15 +9,18 @@
 
 use eddy_core::kernels::{self, Kernels, KernelsUnavailable};
 use eddy_core::{
-    EmbeddingTable, GRID_TAUS, IqnPlanner, IqnScratch, IqnWeights, K, N_ACTIONS, NetworkWeights, Observation,
-    PAPER_TAUS, Planner, Risk, TauSource, Xoshiro128pp, adaptive_phi,
+    EmbeddingTable, GRID_TAUS, IqnPlanner, IqnScratch, IqnWeights, K, N_ACTIONS, Observation, PAPER_TAUS, Planner,
+    Risk, TauSource, Xoshiro128pp, adaptive_phi,
 };
 use proptest::prelude::*;
 use serde_json::Value;
 use std::sync::{Mutex, OnceLock};
 
 #[allow(dead_code)]
+mod common;
+#[allow(dead_code)]
 mod reference;
+use common::random_weights;
 use reference::{authors_iqn, f32s, load_json};
 
 /// Held by the tests that change the process-wide choice.
@@ -121,20 +124,15 @@ fn every_path_gives_the_baseline_bits_on_the_golden_inputs() {
     assert!(cached > 0, "no golden case at phi = 1 with fixed fractions: the cached path went untested");
 }
 
-/// Random weights of a trained network's scale (uniform +-0.3), from a seed.
-fn random_weights(seed: u64) -> Box<IqnWeights> {
-    let mut w = Box::new(IqnWeights::zeroed());
-    let mut rng = Xoshiro128pp::seed_from_u64(seed);
-    for spec in IqnWeights::TENSORS {
-        let values: Vec<f32> = (0..spec.len()).map(|_| (rng.next_unit_f32() - 0.5) * 0.6).collect();
-        w.set_tensor(spec.name, &values).unwrap();
-    }
-    w
-}
-
 fn weights_pool() -> &'static [Box<IqnWeights>] {
     static W: OnceLock<Vec<Box<IqnWeights>>> = OnceLock::new();
-    W.get_or_init(|| vec![authors_iqn(), random_weights(21), random_weights(22)])
+    W.get_or_init(|| {
+        vec![
+            authors_iqn(),
+            random_weights(21, Box::new(IqnWeights::zeroed())),
+            random_weights(22, Box::new(IqnWeights::zeroed())),
+        ]
+    })
 }
 
 /// Observations over the physical range: speed up to ~12 m/s, goal within the map's
@@ -175,7 +173,7 @@ proptest! {
 /// Non-finite weights: the dense pass (every input read, `0 * inf` = NaN) on every path.
 #[test]
 fn every_path_gives_the_baseline_bits_with_non_finite_weights() {
-    let mut w = random_weights(23);
+    let mut w = random_weights(23, Box::new(IqnWeights::zeroed()));
     w.hidden_layer.weight_t[5][7] = f32::INFINITY;
     w.cos_embedding.weight_t[0][3] = f32::NEG_INFINITY;
     w.output_layer.weight_t[60][8] = f32::INFINITY;

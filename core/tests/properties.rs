@@ -4,37 +4,14 @@ use eddy_core::weights::{self, FORMAT_VERSION, MAGIC, inspect};
 use eddy_core::{
     ApfPlanner, BugPlanner, ConfigError, DecodeError, DqnPlanner, DqnWeights, EmbeddingTable, GRID_TAUS, IqnPlanner,
     IqnWeights, K, N_ACTIONS, N_OBS, NetworkWeights, Observation, PAPER_TAUS, Planner, Risk, TauSource, Xoshiro128pp,
-    adaptive_phi, decode_into, encode_into,
+    adaptive_phi, decode_into,
 };
 use proptest::prelude::*;
 use std::sync::OnceLock;
 
-/// Random weights of the scale a trained network has (uniform +-0.3), from a fixed seed.
-fn random_weights<W: NetworkWeights>(seed: u64, mut w: Box<W>) -> Box<W> {
-    let mut rng = Xoshiro128pp::seed_from_u64(seed);
-    for spec in W::TENSORS {
-        let values: Vec<f32> = (0..spec.len()).map(|_| (rng.next_unit_f32() - 0.5) * 0.6).collect();
-        w.set_tensor(spec.name, &values).unwrap();
-    }
-    w
-}
-
-fn iqn() -> &'static IqnWeights {
-    static W: OnceLock<Box<IqnWeights>> = OnceLock::new();
-    W.get_or_init(|| random_weights(11, Box::new(IqnWeights::zeroed())))
-}
-
-fn dqn() -> &'static DqnWeights {
-    static W: OnceLock<Box<DqnWeights>> = OnceLock::new();
-    W.get_or_init(|| random_weights(12, Box::new(DqnWeights::zeroed())))
-}
-
-fn encoded<W: NetworkWeights>(w: &W) -> Vec<u8> {
-    let mut buf = vec![0u8; W::ENCODED_LEN_MAX];
-    let n = encode_into(w, &mut buf).unwrap();
-    buf.truncate(n);
-    buf
-}
+#[allow(dead_code)]
+mod common;
+use common::{dqn, encoded, iqn, random_weights};
 
 /// The cosine-embedding table of the paper's fractions at phi = 1 for [`iqn`].
 fn paper_table() -> &'static EmbeddingTable {

@@ -10,30 +10,17 @@
 //! The header is everything before the payload's first byte: magic, version, architecture,
 //! shapes, payload length, CRC-32, and the payload's length prefix.
 
-use eddy_core::weights::{DecodeError, NetworkWeights, decode_into, encode_into, inspect};
+use eddy_core::weights::{DecodeError, NetworkWeights, decode_into, inspect};
 use eddy_core::{Architecture, DqnWeights, IqnWeights, Xoshiro128pp};
 
 #[allow(dead_code)]
+mod common;
+#[allow(dead_code)]
 mod reference;
+use common::{dqn, encoded, iqn};
 
 /// Payload bits sampled per file (distinct positions, seeded).
 const PAYLOAD_SAMPLES: usize = 1500;
-
-fn random_weights<W: NetworkWeights>(seed: u64, mut w: Box<W>) -> Box<W> {
-    let mut rng = Xoshiro128pp::seed_from_u64(seed);
-    for spec in W::TENSORS {
-        let values: Vec<f32> = (0..spec.len()).map(|_| (rng.next_unit_f32() - 0.5) * 0.6).collect();
-        w.set_tensor(spec.name, &values).unwrap();
-    }
-    w
-}
-
-fn encoded<W: NetworkWeights>(w: &W) -> Vec<u8> {
-    let mut buf = vec![0u8; W::ENCODED_LEN_MAX];
-    let n = encode_into(w, &mut buf).unwrap();
-    buf.truncate(n);
-    buf
-}
 
 #[derive(Default, Debug)]
 struct Tally {
@@ -95,7 +82,7 @@ fn flip_all<W: NetworkWeights + PartialEq + Clone>(file: &[u8], zeroed: fn() -> 
 
 #[test]
 fn every_header_bit_and_sampled_payload_bits_of_an_iqn_file_are_refused() {
-    let file = encoded(random_weights(11, Box::new(IqnWeights::zeroed())).as_ref());
+    let file = encoded(iqn());
     let tally = flip_all(&file, IqnWeights::zeroed, 1);
     assert_eq!(tally.header_bits, 8 * (file.len() - 4 * IqnWeights::PARAMS));
     assert!(tally.header_bits >= 8 * 50 && tally.payload_bits >= 1000, "{tally:?}");
@@ -104,7 +91,7 @@ fn every_header_bit_and_sampled_payload_bits_of_an_iqn_file_are_refused() {
 
 #[test]
 fn every_header_bit_and_sampled_payload_bits_of_a_dqn_file_are_refused() {
-    let file = encoded(random_weights(12, Box::new(DqnWeights::zeroed())).as_ref());
+    let file = encoded(dqn());
     let tally = flip_all(&file, DqnWeights::zeroed, 2);
     assert!(tally.header_bits >= 8 * 50 && tally.payload_bits >= 1000, "{tally:?}");
     println!("DQN file of {} bytes: {tally:?}", file.len());

@@ -22,14 +22,77 @@
 //! fraction) ran at 73 % of the multiply-add peak against 95 % for the shared tile: slower
 //! overall.
 
-use super::{
-    CosEmbedding, EmbeddingTable, IqnWeights, K, N_COS, N_FEAT, N_GOAL_FEAT, N_GOAL_IN, N_HIDDEN, N_SONAR_FEAT,
-    N_SONAR_IN, N_VEL_FEAT, N_VEL_IN, PIS, TAU_BLOCK,
-};
+use super::{CosEmbedding, EmbeddingTable, IqnWeights, K, N_COS, PIS, TAU_BLOCK};
 use crate::action::N_ACTIONS;
 use crate::dense::Dense;
-use crate::kernels::avx::{Simd, cos};
+use crate::kernels::Kernels;
+use crate::kernels::avx::{Avx2, Avx512, Simd, cos, v3, v4};
+use crate::net::{N_FEAT, N_GOAL_FEAT, N_GOAL_IN, N_HIDDEN, N_SONAR_FEAT, N_SONAR_IN, N_VEL_FEAT, N_VEL_IN};
 use crate::observation::Observation;
+
+/// The arguments of one IQN forward pass ([`IqnWeights::forward_with`]).
+pub(crate) struct IqnPass<'a> {
+    pub w: &'a IqnWeights,
+    pub obs: &'a Observation,
+    pub taus: &'a [f32; K],
+    pub phi: f32,
+    pub table: Option<&'a EmbeddingTable>,
+    pub skip_zeros: bool,
+    pub quantiles: &'a mut [[f32; N_ACTIONS]; K],
+    pub q: &'a mut [f32; N_ACTIONS],
+}
+
+/// The pass on AVX-512, as the function `vectorize` compiles with the token's features:
+/// `call` is `inline(always)`, so that the whole pass is inlined into it (a closure would
+/// be compiled on its own, without them, each intrinsic a call).
+struct OnAvx512<'a>(Avx512, IqnPass<'a>);
+
+impl pulp::NullaryFnOnce for OnAvx512<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn call(self) {
+        let OnAvx512(s, p) = self;
+        // Tiles (x 4 fractions): embedding 208 = 5 + 4 + 4 registers of 16 (20 and 16
+        // accumulators), hidden layers 4 (16), output 1; sonar encoder 11 (176 outputs).
+        forward::<Avx512, 5, 4, 4, 1, 11>(s, p.w, p.obs, p.taus, p.phi, p.table, p.skip_zeros, p.quantiles, p.q);
+    }
+}
+
+/// The pass on AVX2 (see [`OnAvx512`]).
+struct OnAvx2<'a>(Avx2, IqnPass<'a>);
+
+impl pulp::NullaryFnOnce for OnAvx2<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn call(self) {
+        let OnAvx2(s, p) = self;
+        // 16 registers: tiles of 2 registers of 8 x 4 fractions (8 accumulators) for the
+        // embedding, the hidden layers and the output layer; sonar encoder 11 (88 outputs).
+        forward::<Avx2, 2, 2, 2, 2, 11>(s, p.w, p.obs, p.taus, p.phi, p.table, p.skip_zeros, p.quantiles, p.q);
+    }
+}
+
+/// Runs `pass` on `kernels` if this CPU has them and gives `None`; gives the pass back for
+/// [`Kernels::Baseline`] or kernels the CPU lacks: those are never run.
+pub(crate) fn iqn_forward(kernels: Kernels, pass: IqnPass<'_>) -> Option<IqnPass<'_>> {
+    match kernels {
+        Kernels::Avx512 => match v4() {
+            Some(t) => {
+                t.vectorize(OnAvx512(Avx512(t), pass));
+                None
+            }
+            None => Some(pass),
+        },
+        Kernels::Avx2 => match v3() {
+            Some(t) => {
+                t.vectorize(OnAvx2(Avx2(t), pass));
+                None
+            }
+            None => Some(pass),
+        },
+        Kernels::Baseline => Some(pass),
+    }
+}
 
 /// Fractions per block (the baseline's block).
 const B: usize = TAU_BLOCK;

@@ -1,8 +1,11 @@
 //! The IQN network (the authors' `ObsEncoder`) and the risk-aware planner around it, one
 //! file per part:
 //!
-//! - this file: the network (shapes, the layer types, `IqnWeights`, its forward pass and
-//!   scratch buffers);
+//! - this file: the network (its own widths and layer, `IqnWeights` and its tensor table,
+//!   its forward pass and scratch buffers; the parts it shares with the DQN are in
+//!   [`crate::net`]);
+//! - `avx`: the same forward pass on the run-time selected x86-64 kernels
+//!   ([`crate::kernels`]);
 //! - [`embedding`]: the cached cosine embedding of fixed fractions (`EmbeddingTable`);
 //! - [`risk`]: the risk rule (`Risk`: the distortion measure, `Distortion`, fixed or
 //!   adaptive, `AdaptiveRule`; the paper's `adaptive_phi`);
@@ -12,10 +15,10 @@
 use crate::action::N_ACTIONS;
 use crate::dense::{ActiveInputs, Dense, Epilogue, Lanes, ReluLanes, Store, relu_times};
 use crate::kernels::{Kernels, KernelsUnavailable};
-use crate::observation::{N_BEAMS, Observation};
+use crate::observation::Observation;
 
 #[cfg(target_arch = "x86_64")]
-pub(crate) mod avx;
+mod avx;
 mod embedding;
 mod planner;
 mod risk;
@@ -29,26 +32,21 @@ pub use risk::{AdaptiveRule, Distortion, Risk, adaptive_phi, nearest_return};
 pub(crate) use taus::draw_taus;
 pub use taus::{GRID_TAUS, PAPER_TAUS, TauSource};
 
-/// Features per encoder output: velocity 16 + goal 16 + sonar 176.
-pub const N_FEAT: usize = 208;
+// Their paths before `net.rs` existed, kept so that no user of eddy-core has to change
+// (`firmware/build.rs` writes `eddy_core::iqn::Encoders` into generated code).
+pub use crate::dqn::Head0;
+pub use crate::net::{
+    Encoders, GoalEncoder, Hidden, Hidden2, N_FEAT, N_GOAL_FEAT, N_GOAL_IN, N_HIDDEN, N_SONAR_FEAT, N_SONAR_IN,
+    N_VEL_FEAT, N_VEL_IN, Output, SensorEncoder, VelocityEncoder,
+};
+
 /// Cosine features per quantile fraction.
 pub const N_COS: usize = 64;
-/// Hidden layer width.
-pub const N_HIDDEN: usize = 64;
 /// Quantile fractions per decision.
 pub const K: usize = 32;
-/// Velocity inputs (the observation's first two values).
-pub const N_VEL_IN: usize = 2;
-/// Goal inputs (the observation's next two values).
-pub const N_GOAL_IN: usize = 2;
-/// Sonar inputs (two per beam, the rest of the observation).
-pub const N_SONAR_IN: usize = 2 * N_BEAMS;
-/// Velocity encoder width.
-pub const N_VEL_FEAT: usize = 16;
-/// Goal encoder width.
-pub const N_GOAL_FEAT: usize = 16;
-/// Sonar encoder width.
-pub const N_SONAR_FEAT: usize = 176;
+
+/// `cos_embedding`, the IQN's own layer (the others are in [`crate::net`]).
+pub type CosEmbedding = Dense<N_COS, N_FEAT>;
 
 /// `float32(pi * i)` for i = 0..63, computed in f64 then rounded, as the authors' `pis`.
 // Evaluated at compile time: an out-of-range index would be a build error, not a panic.
@@ -109,77 +107,6 @@ fn fill_cosines<const B: usize>(t: &[f32; B], cosines: &mut Lanes<N_COS, B>) {
     }
 }
 
-/// The three observation encoders shared by IQN and DQN: velocity 2->16, goal 2->16,
-/// sonar 22->176, no activation, concatenated in that order into 208 features.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Encoders {
-    /// `velocity_encoder`, 2 -> 16.
-    pub velocity_encoder: VelocityEncoder,
-    /// `goal_encoder`, 2 -> 16.
-    pub goal_encoder: GoalEncoder,
-    /// `sensor_encoder`, 22 -> 176.
-    pub sensor_encoder: SensorEncoder,
-}
-
-// The layer types, named once: the structs below, the weight file's shape table
-// (`weights.rs`) and the trainer's burn mirror all take their shapes from these, so a shape
-// change is a compile error where they disagree, not a decode error at run time.
-/// `velocity_encoder`.
-pub type VelocityEncoder = Dense<N_VEL_IN, N_VEL_FEAT>;
-/// `goal_encoder`.
-pub type GoalEncoder = Dense<N_GOAL_IN, N_GOAL_FEAT>;
-/// `sensor_encoder`.
-pub type SensorEncoder = Dense<N_SONAR_IN, N_SONAR_FEAT>;
-/// `cos_embedding`.
-pub type CosEmbedding = Dense<N_COS, N_FEAT>;
-/// `hidden_layer` (IQN and DQN).
-pub type Hidden = Dense<N_FEAT, N_HIDDEN>;
-/// `hidden_layer_2` (IQN and DQN), and the DQN head's middle layer.
-pub type Hidden2 = Dense<N_HIDDEN, N_HIDDEN>;
-/// `output_layer` (IQN and DQN), and the DQN head's last layer.
-pub type Output = Dense<N_HIDDEN, N_ACTIONS>;
-/// The DQN head's first layer, `q_net.q_net.0`.
-pub type Head0 = Dense<N_ACTIONS, N_HIDDEN>;
-
-impl Encoders {
-    /// All parameters zero.
-    pub const fn zeroed() -> Self {
-        Encoders { velocity_encoder: Dense::zeroed(), goal_encoder: Dense::zeroed(), sensor_encoder: Dense::zeroed() }
-    }
-
-    /// The 208 state features of one observation.
-    pub fn features(&self, obs: &Observation, out: &mut [f32; N_FEAT]) {
-        self.features_with(obs, out, false);
-    }
-
-    /// The features with compensated sums ([`Dense::forward_compensated`]), for the DQN.
-    pub fn features_compensated(&self, obs: &Observation, out: &mut [f32; N_FEAT]) {
-        self.features_with(obs, out, true);
-    }
-
-    fn features_with(&self, obs: &Observation, out: &mut [f32; N_FEAT], wide: bool) {
-        let mut velocity = [0.0f32; N_VEL_FEAT];
-        let mut goal = [0.0f32; N_GOAL_FEAT];
-        let mut sonar = [0.0f32; N_SONAR_FEAT];
-        let mut sonar_in = [0.0f32; 2 * N_BEAMS];
-        for (dst, src) in sonar_in.iter_mut().zip(obs.sonar.iter().flatten()) {
-            *dst = *src;
-        }
-        if wide {
-            self.velocity_encoder.forward_compensated(&obs.velocity, &mut velocity);
-            self.goal_encoder.forward_compensated(&obs.goal, &mut goal);
-            self.sensor_encoder.forward_compensated(&sonar_in, &mut sonar);
-        } else {
-            self.velocity_encoder.forward(&obs.velocity, &mut velocity);
-            self.goal_encoder.forward(&obs.goal, &mut goal);
-            self.sensor_encoder.forward(&sonar_in, &mut sonar);
-        }
-        for (dst, src) in out.iter_mut().zip(velocity.iter().chain(goal.iter()).chain(sonar.iter())) {
-            *dst = *src;
-        }
-    }
-}
-
 /// The IQN network's parameters (35,785 f32), in PyTorch's tensor order.
 #[derive(Clone, Debug, PartialEq)]
 pub struct IqnWeights {
@@ -194,6 +121,17 @@ pub struct IqnWeights {
     /// `output_layer`, 64 -> 9: one quantile value per action.
     pub output_layer: Output,
 }
+
+// The tensor table: the weight file's tensors in PyTorch's order (`crate::weights`).
+crate::weights::network_weights! { IqnWeights, Iqn, [
+    0 "velocity_encoder": VelocityEncoder = encoders.velocity_encoder,
+    1 "goal_encoder": GoalEncoder = encoders.goal_encoder,
+    2 "sensor_encoder": SensorEncoder = encoders.sensor_encoder,
+    3 "cos_embedding": CosEmbedding = cos_embedding,
+    4 "hidden_layer": Hidden = hidden_layer,
+    5 "hidden_layer_2": Hidden2 = hidden_layer_2,
+    6 "output_layer": Output = output_layer,
+]}
 
 impl IqnWeights {
     /// Every parameter zero; `const` so that a firmware can keep the weights in a `static`.
@@ -316,7 +254,7 @@ impl IqnWeights {
         // AVX2 / AVX-512 where the CPU has them (`crate::kernels`; the same bits).
         #[cfg(target_arch = "x86_64")]
         let (quantiles, q) = {
-            use crate::kernels::avx::{IqnPass, iqn_forward};
+            use avx::{IqnPass, iqn_forward};
             let skip_zeros = scratch.skip_zeros;
             let pass = IqnPass { w: self, obs, taus, phi, table, skip_zeros, quantiles, q };
             match iqn_forward(scratch.kernels(), pass) {
@@ -540,6 +478,12 @@ const _: () = assert!(K.is_multiple_of(TAU_BLOCK));
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn parameter_count() {
+        use crate::weights::NetworkWeights;
+        assert_eq!(IqnWeights::PARAMS, 35_785);
+    }
 
     #[test]
     fn tau_sets() {

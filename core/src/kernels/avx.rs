@@ -1,8 +1,9 @@
 //! The AVX2 and AVX-512 vectors behind one small trait, [`Simd`], over pulp's feature
 //! tokens: each method is one intrinsic (or a few), safe to call because the token proves
-//! the CPU has the instructions. The forward pass (`iqn/avx.rs`) is written once over the
-//! trait and compiled twice, inside the token's `vectorize` (a function compiled with the
-//! token's target features, into which everything here is inlined).
+//! the CPU has the instructions. The primitives only: the IQN forward pass (`iqn/avx.rs`)
+//! is written once over the trait and compiled twice, inside the token's `vectorize` (a
+//! function compiled with the token's target features, into which everything here is
+//! inlined).
 //!
 //! Same operations as the scalar code, in the same order: a multiply then an add (never a
 //! fused multiply-add, although the V3 and V4 levels include FMA), the cosine's steps one
@@ -10,11 +11,6 @@
 
 use core::arch::x86_64::{__m256, __m512, _CMP_GE_OQ, _CMP_GT_OQ, _CMP_NEQ_UQ};
 use pulp::x86::{V3, V4};
-
-use super::Kernels;
-use crate::action::N_ACTIONS;
-use crate::iqn::{EmbeddingTable, IqnWeights, K};
-use crate::observation::Observation;
 
 /// The AVX2 token, if the CPU has x86-64-v3 (and eddy-core may detect it at run time).
 #[inline]
@@ -290,90 +286,6 @@ impl Simd for Avx512 {
         let flipped =
             f._mm512_castsi512_ps(f._mm512_xor_si512(f._mm512_castps_si512(v), f._mm512_set1_epi32(i32::MIN)));
         f._mm512_mask_mov_ps(v, m, flipped)
-    }
-}
-
-/// The arguments of one IQN forward pass ([`IqnWeights::forward_with`]).
-pub(crate) struct IqnPass<'a> {
-    pub w: &'a IqnWeights,
-    pub obs: &'a Observation,
-    pub taus: &'a [f32; K],
-    pub phi: f32,
-    pub table: Option<&'a EmbeddingTable>,
-    pub skip_zeros: bool,
-    pub quantiles: &'a mut [[f32; N_ACTIONS]; K],
-    pub q: &'a mut [f32; N_ACTIONS],
-}
-
-/// The pass on AVX-512, as the function `vectorize` compiles with the token's features:
-/// `call` is `inline(always)`, so that the whole pass is inlined into it (a closure would
-/// be compiled on its own, without them, each intrinsic a call).
-struct OnAvx512<'a>(Avx512, IqnPass<'a>);
-
-impl pulp::NullaryFnOnce for OnAvx512<'_> {
-    type Output = ();
-    #[inline(always)]
-    fn call(self) {
-        let OnAvx512(s, p) = self;
-        // Tiles (x 4 fractions): embedding 208 = 5 + 4 + 4 registers of 16 (20 and 16
-        // accumulators), hidden layers 4 (16), output 1; sonar encoder 11 (176 outputs).
-        crate::iqn::avx::forward::<Avx512, 5, 4, 4, 1, 11>(
-            s,
-            p.w,
-            p.obs,
-            p.taus,
-            p.phi,
-            p.table,
-            p.skip_zeros,
-            p.quantiles,
-            p.q,
-        );
-    }
-}
-
-/// The pass on AVX2 (see [`OnAvx512`]).
-struct OnAvx2<'a>(Avx2, IqnPass<'a>);
-
-impl pulp::NullaryFnOnce for OnAvx2<'_> {
-    type Output = ();
-    #[inline(always)]
-    fn call(self) {
-        let OnAvx2(s, p) = self;
-        // 16 registers: tiles of 2 registers of 8 x 4 fractions (8 accumulators) for the
-        // embedding, the hidden layers and the output layer; sonar encoder 11 (88 outputs).
-        crate::iqn::avx::forward::<Avx2, 2, 2, 2, 2, 11>(
-            s,
-            p.w,
-            p.obs,
-            p.taus,
-            p.phi,
-            p.table,
-            p.skip_zeros,
-            p.quantiles,
-            p.q,
-        );
-    }
-}
-
-/// Runs `pass` on `kernels` if this CPU has them and gives `None`; gives the pass back for
-/// [`Kernels::Baseline`] or kernels the CPU lacks: those are never run.
-pub(crate) fn iqn_forward(kernels: Kernels, pass: IqnPass<'_>) -> Option<IqnPass<'_>> {
-    match kernels {
-        Kernels::Avx512 => match v4() {
-            Some(t) => {
-                t.vectorize(OnAvx512(Avx512(t), pass));
-                None
-            }
-            None => Some(pass),
-        },
-        Kernels::Avx2 => match v3() {
-            Some(t) => {
-                t.vectorize(OnAvx2(Avx2(t), pass));
-                None
-            }
-            None => Some(pass),
-        },
-        Kernels::Baseline => Some(pass),
     }
 }
 
