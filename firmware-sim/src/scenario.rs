@@ -13,7 +13,7 @@ use crate::numpy_rng::{RandomState, SeedOutOfRange};
 use crate::rng::Rng;
 
 /// Number of sonar beams the observation has room for.
-pub const N_BEAMS: usize = 11;
+pub use eddy_core::N_BEAMS;
 
 /// Most sub-steps per action a scenario may ask for ([`Scenario::validate`]): the world keeps
 /// each action's sub-step trajectory, so `N` bounds memory and time per action (the paper
