@@ -12,7 +12,7 @@
 //!
 //! ## Panics
 //! None can happen: eddy-core and this crate keep no panic path on the Cortex-M4
-//! (`core/nopanic` calls every function below and links only if no panic path is live, its
+//! (`proofs/nopanic` calls every function below and links only if no panic path is live, its
 //! panic handler being this crate's with feature `nopanic-proof`; and the C size images of
 //! `tests/c_programs.rs` are linked with `--gc-sections` and must not contain
 //! `rust_begin_unwind`). The no_std staticlib still needs a `#[panic_handler]` to
@@ -1133,7 +1133,7 @@ fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
     }
 }
 
-/// The link-time proof's handler (`core/nopanic`): a live reference to an undefined symbol.
+/// The link-time proof's handler (`proofs/nopanic`): a live reference to an undefined symbol.
 #[cfg(all(target_os = "none", feature = "nopanic-proof"))]
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo<'_>) -> ! {

@@ -2,7 +2,7 @@
 # The numbers of ARCHITECTURE.md's "Dependencies" section for micromath, nalgebra and the
 # CRC-32 crates (host, x86-64 default target). Instruction counts by callgrind, as
 # core/count-instructions.sh: (I(13 runs) - I(3 runs)) / 10, so the setup cancels out.
-#   core/card-measure/measure.sh        (from anywhere; needs valgrind and ../shared)
+#   proofs/card-measure/measure.sh        (from anywhere; needs valgrind and ../shared)
 set -eu
 cd "$(dirname "$0")"
 cargo build --release -q

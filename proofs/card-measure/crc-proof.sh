@@ -1,21 +1,21 @@
 #!/bin/sh
 # The CRC-32 candidates in the no-panic proof (RELIABILITY.md, section 2): each file of
 # crc-variants/ in place of core/src/crc32.rs (the crates added to eddy-core), then
-# core/nopanic at the firmware's profile and at "s" (decode-only); prints whether it links
+# proofs/nopanic at the firmware's profile and at "s" (decode-only); prints whether it links
 # and .text / .rodata (llvm-size). Restores core/src/crc32.rs and core/Cargo.toml at exit.
-#   core/card-measure/crc-proof.sh      (needs rustup target thumbv7em-none-eabihf)
+#   proofs/card-measure/crc-proof.sh      (needs rustup target thumbv7em-none-eabihf)
 set -eu
 cd "$(dirname "$0")/../.."
 backup=$(mktemp -d)
-cp core/src/crc32.rs core/Cargo.toml core/nopanic/Cargo.lock "$backup/"
-trap 'cp "$backup/crc32.rs" core/src/; cp "$backup/Cargo.toml" core/; cp "$backup/Cargo.lock" core/nopanic/; rm -r "$backup"' EXIT
+cp core/src/crc32.rs core/Cargo.toml proofs/nopanic/Cargo.lock "$backup/"
+trap 'cp "$backup/crc32.rs" core/src/; cp "$backup/Cargo.toml" core/; cp "$backup/Cargo.lock" proofs/nopanic/; rm -r "$backup"' EXIT
 sed -i 's/^heapless.workspace = true$/heapless.workspace = true\ncrc = "3.4"\ncrc32fast = { version = "1.5", default-features = false }/' core/Cargo.toml
-for variant in ours core/card-measure/crc-variants/*.rs; do
+for variant in ours proofs/card-measure/crc-variants/*.rs; do
     if [ "$variant" = ours ]; then cp "$backup/crc32.rs" core/src/crc32.rs; else cp "$variant" core/src/crc32.rs; fi
     for profile in release size; do
         features=""; [ "$profile" = size ] && features="--features decode-only"
-        if (cd core/nopanic && cargo build -q --profile "$profile" $features >/dev/null 2>&1); then
-            sizes=$(llvm-size -A core/nopanic/target/thumbv7em-none-eabihf/$profile/eddy-core-nopanic |
+        if (cd proofs/nopanic && cargo build -q --profile "$profile" $features >/dev/null 2>&1); then
+            sizes=$(llvm-size -A proofs/nopanic/target/thumbv7em-none-eabihf/$profile/eddy-core-nopanic |
                 awk '$1==".text"{t=$2} $1==".rodata"{r=$2} END{print ".text " t ", .rodata " r}')
             echo "$(basename "$variant" .rs) $profile: links, $sizes"
         else

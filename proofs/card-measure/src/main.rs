@@ -10,7 +10,7 @@
 //!   or four at a time (the planner's `TAU_BLOCK`);
 //! - `crc IMPL N`: N CRC-32s of an IQN weight file's payload (what `decode_into` checks).
 //!
-//! Instruction counts: `core/card-measure/measure.sh` (callgrind, N = 13 minus N = 3).
+//! Instruction counts: `proofs/card-measure/measure.sh` (callgrind, N = 13 minus N = 3).
 
 use std::hint::black_box;
 

@@ -3,7 +3,7 @@
 //! instructions; each case is repeated so that the resolution is a few instructions).
 //!
 //! ```text
-//! cd core/card-measure/m4 && cargo run --release
+//! cd proofs/card-measure/m4 && cargo run --release
 //! ```
 //! Weights and inputs are zeros behind `black_box`: no measured code branches on values,
 //! so the counts are those of any weights.
