@@ -15,16 +15,21 @@
 
 use core::arch::asm;
 
-/// One input of the tile: its 4 values (`x`, post-incremented), the 4 weights of the row
-/// (`w`, then moved to the next row by `stride` bytes), and the 16 multiply-accumulates
+/// The loads of one input of the tile: its 4 values (`x`, post-incremented) into s16-s19,
+/// the 4 weights of the row (`w`, then moved to the next row by `stride` bytes) into s20-s23.
+macro_rules! load_input {
+    () => {
+        concat!("vldmia {x}!, {{s16-s19}}\n", "vldm {w}, {{s20-s23}}\n", "add {w}, {w}, {stride}\n")
+    };
+}
+
+/// One input of the tile: its loads, and the 16 multiply-accumulates
 /// `s(4 b + k) += s(16 + b) * s(20 + k)`, as `VMLA` (feature `m4-vmla`).
 #[cfg(feature = "m4-vmla")]
 macro_rules! one_input {
     () => {
         concat!(
-            "vldmia {x}!, {{s16-s19}}\n",
-            "vldm {w}, {{s20-s23}}\n",
-            "add {w}, {w}, {stride}\n",
+            load_input!(),
             "vmla.f32 s0, s16, s20\n",
             "vmla.f32 s1, s16, s21\n",
             "vmla.f32 s2, s16, s22\n",
@@ -54,9 +59,7 @@ macro_rules! one_input {
 macro_rules! one_input {
     () => {
         concat!(
-            "vldmia {x}!, {{s16-s19}}\n",
-            "vldm {w}, {{s20-s23}}\n",
-            "add {w}, {w}, {stride}\n",
+            load_input!(),
             "vmul.f32 s24, s16, s20\n",
             "vmul.f32 s25, s16, s21\n",
             "vmul.f32 s26, s16, s22\n",

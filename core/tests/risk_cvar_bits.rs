@@ -89,8 +89,6 @@ fn weights() -> &'static IqnWeights {
 fn cvar_decisions_are_bit_for_bit_those_before_issue_19() {
     let observations = observations(400);
     let w = weights();
-    let mut table = Box::new(EmbeddingTable::zeroed());
-    table.fill(w, &PAPER_TAUS, 1.0);
     let mut got = Vec::new();
     for (name, risk) in [("adaptive", Risk::Adaptive), ("0.25", Risk::Fixed(0.25)), ("1", Risk::Fixed(1.0))] {
         for (source_name, source) in sources() {

@@ -29,20 +29,17 @@ fn reference() -> Value {
     serde_json::from_str(&text).expect("risk_reference.json")
 }
 
+/// A JSON array of hexadecimal bit patterns.
+fn hex(v: &Value) -> impl Iterator<Item = &str> {
+    v.as_array().expect("array").iter().map(|h| h.as_str().expect("hex"))
+}
+
 fn f32s(v: &Value) -> Vec<f32> {
-    v.as_array()
-        .expect("array")
-        .iter()
-        .map(|h| f32::from_bits(u32::from_str_radix(h.as_str().expect("hex"), 16).expect("f32 bits")))
-        .collect()
+    hex(v).map(|h| f32::from_bits(u32::from_str_radix(h, 16).expect("f32 bits"))).collect()
 }
 
 fn f64s(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .expect("array")
-        .iter()
-        .map(|h| f64::from_bits(u64::from_str_radix(h.as_str().expect("hex"), 16).expect("f64 bits")))
-        .collect()
+    hex(v).map(|h| f64::from_bits(u64::from_str_radix(h, 16).expect("f64 bits"))).collect()
 }
 
 fn f32_of(v: &Value) -> f32 {

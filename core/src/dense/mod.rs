@@ -502,6 +502,19 @@ pub fn relu_in_place(values: &mut [f32]) {
 mod tests {
     use super::*;
 
+    impl<const IN: usize, const OUT: usize> Dense<IN, OUT> {
+        /// A layer of arbitrary values in [-0.5, 0.5], the same every time.
+        fn scrambled() -> Self {
+            let mut layer = Dense::zeroed();
+            let mut k = 0u32;
+            layer.fill_with(|| {
+                k += 1;
+                ((k * 2_654_435_761) % 1000) as f32 / 997.0 - 0.5
+            });
+            layer
+        }
+    }
+
     #[test]
     fn forward_matches_pytorch_convention() {
         // weight [[1, 2, 3], [4, 5, 6]] in PyTorch layout, bias [0.5, -0.5]
@@ -521,12 +534,7 @@ mod tests {
 
     #[test]
     fn block_forward_is_bit_identical() {
-        let mut layer = Dense::<13, 19>::zeroed();
-        let mut k = 0u32;
-        layer.fill_with(|| {
-            k += 1;
-            ((k * 2_654_435_761) % 1000) as f32 / 997.0 - 0.5
-        });
+        let layer = Dense::<13, 19>::scrambled();
         let x: [[f32; 13]; 3] = core::array::from_fn(|b| core::array::from_fn(|i| (b * 13 + i) as f32 * 0.37 - 3.0));
         let mut block = [[0.0f32; 19]; 3];
         layer.forward_block(&x, &mut block);
@@ -539,12 +547,7 @@ mod tests {
 
     #[test]
     fn skipping_zero_inputs_is_bit_identical() {
-        let mut layer = Dense::<37, 21>::zeroed();
-        let mut k = 0u32;
-        layer.fill_with(|| {
-            k += 1;
-            ((k * 2_654_435_761) % 1000) as f32 / 997.0 - 0.5
-        });
+        let layer = Dense::<37, 21>::scrambled();
         let mut x = Lanes::<37, 4>::new();
         for i in 0..37 {
             for b in 0..4 {

@@ -42,33 +42,23 @@ pub(crate) struct IqnPass<'a> {
     pub q: &'a mut [f32; N_ACTIONS],
 }
 
-/// The pass on AVX-512, as the function `vectorize` compiles with the token's features:
-/// `call` is `inline(always)`, so that the whole pass is inlined into it (a closure would
-/// be compiled on its own, without them, each intrinsic a call).
-struct OnAvx512<'a>(Avx512, IqnPass<'a>);
+/// The pass on `S` in tiles of the given widths ([`forward`]), as the function `vectorize`
+/// compiles with the token's features: `call` is `inline(always)`, so that the whole pass is
+/// inlined into it (a closure would be compiled on its own, without them, each intrinsic a
+/// call).
+struct Pass<'a, S, const EMB0: usize, const EMB: usize, const HID: usize, const OUT: usize, const ENC: usize>(
+    S,
+    IqnPass<'a>,
+);
 
-impl pulp::NullaryFnOnce for OnAvx512<'_> {
+impl<S: Simd, const EMB0: usize, const EMB: usize, const HID: usize, const OUT: usize, const ENC: usize>
+    pulp::NullaryFnOnce for Pass<'_, S, EMB0, EMB, HID, OUT, ENC>
+{
     type Output = ();
     #[inline(always)]
     fn call(self) {
-        let OnAvx512(s, p) = self;
-        // Tiles (x 4 fractions): embedding 208 = 5 + 4 + 4 registers of 16 (20 and 16
-        // accumulators), hidden layers 4 (16), output 1; sonar encoder 11 (176 outputs).
-        forward::<Avx512, 5, 4, 4, 1, 11>(s, p.w, p.obs, p.taus, p.phi, p.table, p.skip_zeros, p.quantiles, p.q);
-    }
-}
-
-/// The pass on AVX2 (see [`OnAvx512`]).
-struct OnAvx2<'a>(Avx2, IqnPass<'a>);
-
-impl pulp::NullaryFnOnce for OnAvx2<'_> {
-    type Output = ();
-    #[inline(always)]
-    fn call(self) {
-        let OnAvx2(s, p) = self;
-        // 16 registers: tiles of 2 registers of 8 x 4 fractions (8 accumulators) for the
-        // embedding, the hidden layers and the output layer; sonar encoder 11 (88 outputs).
-        forward::<Avx2, 2, 2, 2, 2, 11>(s, p.w, p.obs, p.taus, p.phi, p.table, p.skip_zeros, p.quantiles, p.q);
+        let Pass(s, p) = self;
+        forward::<S, EMB0, EMB, HID, OUT, ENC>(s, p.w, p.obs, p.taus, p.phi, p.table, p.skip_zeros, p.quantiles, p.q);
     }
 }
 
@@ -78,14 +68,18 @@ pub(crate) fn iqn_forward(kernels: Kernels, pass: IqnPass<'_>) -> Option<IqnPass
     match kernels {
         Kernels::Avx512 => match v4() {
             Some(t) => {
-                t.vectorize(OnAvx512(Avx512(t), pass));
+                // Tiles (x 4 fractions): embedding 208 = 5 + 4 + 4 registers of 16 (20 and 16
+                // accumulators), hidden layers 4 (16), output 1; sonar encoder 11 (176 outputs).
+                t.vectorize(Pass::<_, 5, 4, 4, 1, 11>(Avx512(t), pass));
                 None
             }
             None => Some(pass),
         },
         Kernels::Avx2 => match v3() {
             Some(t) => {
-                t.vectorize(OnAvx2(Avx2(t), pass));
+                // 16 registers: tiles of 2 registers of 8 x 4 fractions (8 accumulators) for the
+                // embedding, the hidden layers and the output layer; sonar encoder 11 (88 outputs).
+                t.vectorize(Pass::<_, 2, 2, 2, 2, 11>(Avx2(t), pass));
                 None
             }
             None => Some(pass),
