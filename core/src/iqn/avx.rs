@@ -58,7 +58,7 @@ impl<S: Simd, const EMB0: usize, const EMB: usize, const HID: usize, const OUT: 
     #[inline(always)]
     fn call(self) {
         let Pass(s, p) = self;
-        forward::<S, EMB0, EMB, HID, OUT, ENC>(s, p.w, p.obs, p.taus, p.phi, p.table, p.skip_zeros, p.quantiles, p.q);
+        forward::<S, EMB0, EMB, HID, OUT, ENC>(s, p);
     }
 }
 
@@ -175,26 +175,12 @@ impl List {
 /// cosine embedding a first tile of `EMB0` registers of outputs, then tiles of `EMB`; the
 /// hidden layers `HID`; the output layer `OUT` (16 lanes for its 9 outputs); all x 4
 /// fractions; the sonar encoder (one input vector) `ENC`.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-pub(crate) fn forward<
-    S: Simd,
-    const EMB0: usize,
-    const EMB: usize,
-    const HID: usize,
-    const OUT: usize,
-    const ENC: usize,
->(
+fn forward<S: Simd, const EMB0: usize, const EMB: usize, const HID: usize, const OUT: usize, const ENC: usize>(
     s: S,
-    w: &IqnWeights,
-    obs: &Observation,
-    taus: &[f32; K],
-    phi: f32,
-    table: Option<&EmbeddingTable>,
-    skip: bool,
-    quantiles: &mut [[f32; N_ACTIONS]; K],
-    q: &mut [f32; N_ACTIONS],
+    pass: IqnPass<'_>,
 ) {
+    let IqnPass { w, obs, taus, phi, table, skip_zeros: skip, quantiles, q } = pass;
     let mut features = [0.0f32; N_FEAT];
     encode::<S, ENC>(s, w, obs, &mut features);
     let table = table.filter(|t| t.matches(taus, phi));
