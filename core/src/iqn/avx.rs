@@ -214,7 +214,7 @@ fn forward<S: Simd, const EMB0: usize, const EMB: usize, const HID: usize, const
     }
 }
 
-/// The 208 state features ([`crate::iqn::Encoders::features`]): each encoder's outputs
+/// The 208 state features ([`crate::net::Encoders::features`]): each encoder's outputs
 /// summed in input order from zero, bias last, `NV` registers of the sonar encoder at once.
 #[inline(always)]
 fn encode<S: Simd, const NV: usize>(s: S, w: &IqnWeights, obs: &Observation, out: &mut [f32; N_FEAT]) {
