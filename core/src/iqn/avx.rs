@@ -22,14 +22,71 @@
 //! fraction) ran at 73 % of the multiply-add peak against 95 % for the shared tile: slower
 //! overall.
 
-use super::{
-    CosEmbedding, EmbeddingTable, IqnWeights, K, N_COS, N_FEAT, N_GOAL_FEAT, N_GOAL_IN, N_HIDDEN, N_SONAR_FEAT,
-    N_SONAR_IN, N_VEL_FEAT, N_VEL_IN, PIS, TAU_BLOCK,
-};
+use super::{CosEmbedding, EmbeddingTable, IqnWeights, K, N_COS, PIS, TAU_BLOCK};
 use crate::action::N_ACTIONS;
 use crate::dense::Dense;
-use crate::kernels::avx::{Simd, cos};
+use crate::kernels::Kernels;
+use crate::kernels::avx::{Avx2, Avx512, Simd, cos, v3, v4};
+use crate::net::{N_FEAT, N_GOAL_FEAT, N_GOAL_IN, N_HIDDEN, N_SONAR_FEAT, N_SONAR_IN, N_VEL_FEAT, N_VEL_IN};
 use crate::observation::Observation;
+
+/// The arguments of one IQN forward pass ([`IqnWeights::forward_with`]).
+pub(crate) struct IqnPass<'a> {
+    pub w: &'a IqnWeights,
+    pub obs: &'a Observation,
+    pub taus: &'a [f32; K],
+    pub phi: f32,
+    pub table: Option<&'a EmbeddingTable>,
+    pub skip_zeros: bool,
+    pub quantiles: &'a mut [[f32; N_ACTIONS]; K],
+    pub q: &'a mut [f32; N_ACTIONS],
+}
+
+/// The pass on `S` in tiles of the given widths ([`forward`]), as the function `vectorize`
+/// compiles with the token's features: `call` is `inline(always)`, so that the whole pass is
+/// inlined into it (a closure would be compiled on its own, without them, each intrinsic a
+/// call).
+struct Pass<'a, S, const EMB0: usize, const EMB: usize, const HID: usize, const OUT: usize, const ENC: usize>(
+    S,
+    IqnPass<'a>,
+);
+
+impl<S: Simd, const EMB0: usize, const EMB: usize, const HID: usize, const OUT: usize, const ENC: usize>
+    pulp::NullaryFnOnce for Pass<'_, S, EMB0, EMB, HID, OUT, ENC>
+{
+    type Output = ();
+    #[inline(always)]
+    fn call(self) {
+        let Pass(s, p) = self;
+        forward::<S, EMB0, EMB, HID, OUT, ENC>(s, p);
+    }
+}
+
+/// Runs `pass` on `kernels` if this CPU has them and gives `None`; gives the pass back for
+/// [`Kernels::Baseline`] or kernels the CPU lacks: those are never run.
+pub(crate) fn iqn_forward(kernels: Kernels, pass: IqnPass<'_>) -> Option<IqnPass<'_>> {
+    match kernels {
+        Kernels::Avx512 => match v4() {
+            Some(t) => {
+                // Tiles (x 4 fractions): embedding 208 = 5 + 4 + 4 registers of 16 (20 and 16
+                // accumulators), hidden layers 4 (16), output 1; sonar encoder 11 (176 outputs).
+                t.vectorize(Pass::<_, 5, 4, 4, 1, 11>(Avx512(t), pass));
+                None
+            }
+            None => Some(pass),
+        },
+        Kernels::Avx2 => match v3() {
+            Some(t) => {
+                // 16 registers: tiles of 2 registers of 8 x 4 fractions (8 accumulators) for the
+                // embedding, the hidden layers and the output layer; sonar encoder 11 (88 outputs).
+                t.vectorize(Pass::<_, 2, 2, 2, 2, 11>(Avx2(t), pass));
+                None
+            }
+            None => Some(pass),
+        },
+        Kernels::Baseline => Some(pass),
+    }
+}
 
 /// Fractions per block (the baseline's block).
 const B: usize = TAU_BLOCK;
@@ -118,26 +175,12 @@ impl List {
 /// cosine embedding a first tile of `EMB0` registers of outputs, then tiles of `EMB`; the
 /// hidden layers `HID`; the output layer `OUT` (16 lanes for its 9 outputs); all x 4
 /// fractions; the sonar encoder (one input vector) `ENC`.
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-pub(crate) fn forward<
-    S: Simd,
-    const EMB0: usize,
-    const EMB: usize,
-    const HID: usize,
-    const OUT: usize,
-    const ENC: usize,
->(
+fn forward<S: Simd, const EMB0: usize, const EMB: usize, const HID: usize, const OUT: usize, const ENC: usize>(
     s: S,
-    w: &IqnWeights,
-    obs: &Observation,
-    taus: &[f32; K],
-    phi: f32,
-    table: Option<&EmbeddingTable>,
-    skip: bool,
-    quantiles: &mut [[f32; N_ACTIONS]; K],
-    q: &mut [f32; N_ACTIONS],
+    pass: IqnPass<'_>,
 ) {
+    let IqnPass { w, obs, taus, phi, table, skip_zeros: skip, quantiles, q } = pass;
     let mut features = [0.0f32; N_FEAT];
     encode::<S, ENC>(s, w, obs, &mut features);
     let table = table.filter(|t| t.matches(taus, phi));
@@ -171,7 +214,7 @@ pub(crate) fn forward<
     }
 }
 
-/// The 208 state features ([`crate::iqn::Encoders::features`]): each encoder's outputs
+/// The 208 state features ([`crate::net::Encoders::features`]): each encoder's outputs
 /// summed in input order from zero, bias last, `NV` registers of the sonar encoder at once.
 #[inline(always)]
 fn encode<S: Simd, const NV: usize>(s: S, w: &IqnWeights, obs: &Observation, out: &mut [f32; N_FEAT]) {
