@@ -180,37 +180,26 @@ fn main() {
          use eddy_core::dense::Dense;\nuse eddy_core::iqn::Encoders;\n\
          use eddy_core::{DqnWeights, IqnWeights};\n",
     );
-    let _ = writeln!(code, "/// The IQN weights decoded from `EDDY_FW_IQN` (none if unset).");
-    match &iqn {
-        Some(e) => {
-            let _ = writeln!(code, "static IQN_WEIGHTS: IqnWeights = {};", iqn_literal(&e.weights));
-            let _ = writeln!(code, "pub static IQN: Option<&IqnWeights> = Some(&IQN_WEIGHTS);");
-        }
-        None => {
-            let _ = writeln!(code, "pub static IQN: Option<&IqnWeights> = None;");
-        }
-    }
-    let _ = writeln!(code, "/// The IQN file's bytes before its payload (empty if none).");
-    let _ = writeln!(
-        code,
-        "pub static IQN_PREFIX: &[u8] = {};",
-        prefix_literal(iqn.as_ref().map_or(&[][..], |e| &e.prefix))
-    );
-    let _ = writeln!(code, "/// The DQN weights decoded from `EDDY_FW_DQN` (none if unset).");
-    match &dqn {
-        Some(e) => {
-            let _ = writeln!(code, "static DQN_WEIGHTS: DqnWeights = {};", dqn_literal(&e.weights));
-            let _ = writeln!(code, "pub static DQN: Option<&DqnWeights> = Some(&DQN_WEIGHTS);");
-        }
-        None => {
-            let _ = writeln!(code, "pub static DQN: Option<&DqnWeights> = None;");
-        }
-    }
-    let _ = writeln!(code, "/// The DQN file's bytes before its payload (empty if none).");
-    let _ = writeln!(
-        code,
-        "pub static DQN_PREFIX: &[u8] = {};",
-        prefix_literal(dqn.as_ref().map_or(&[][..], |e| &e.prefix))
-    );
+    let iqn_prefix = iqn.as_ref().map_or(&[][..], |e| &e.prefix[..]);
+    network_statics(&mut code, "IQN", "IqnWeights", iqn.as_ref().map(|e| iqn_literal(&e.weights)), iqn_prefix);
+    let dqn_prefix = dqn.as_ref().map_or(&[][..], |e| &e.prefix[..]);
+    network_statics(&mut code, "DQN", "DqnWeights", dqn.as_ref().map(|e| dqn_literal(&e.weights)), dqn_prefix);
     std::fs::write(out_dir.join("weights.rs"), code).unwrap_or_else(|e| panic!("writing weights.rs: {e}"));
+}
+
+/// One network's statics in the generated code: `NAME: Option<&TY>` (the decoded weights as a
+/// flash literal, or none) and `NAME_PREFIX` (the file's bytes before its payload).
+fn network_statics(code: &mut String, name: &str, ty: &str, literal: Option<String>, prefix: &[u8]) {
+    let _ = writeln!(code, "/// The {name} weights decoded from `EDDY_FW_{name}` (none if unset).");
+    match literal {
+        Some(literal) => {
+            let _ = writeln!(code, "static {name}_WEIGHTS: {ty} = {literal};");
+            let _ = writeln!(code, "pub static {name}: Option<&{ty}> = Some(&{name}_WEIGHTS);");
+        }
+        None => {
+            let _ = writeln!(code, "pub static {name}: Option<&{ty}> = None;");
+        }
+    }
+    let _ = writeln!(code, "/// The {name} file's bytes before its payload (empty if none).");
+    let _ = writeln!(code, "pub static {name}_PREFIX: &[u8] = {};", prefix_literal(prefix));
 }

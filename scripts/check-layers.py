@@ -5,7 +5,7 @@
    are on a strictly lower floor of FLOORS. A crate that lives inside another crate's folder
    (a fuzzer, say) depends on that crate and on nothing that crate may not depend on.
 2. Files: inside every crate, the files' `use` / path imports (`crate::a::b`, `super::x`,
-   `self::y`) form no circle.
+   `self::y`) form no circle (test modules, `#[cfg(test)] mod ... { }`, left out).
 
 Reads every Cargo.toml git tracks and every .rs file under a crate's src/. Exits 1 with one
 line per broken rule; prints a one-line summary otherwise. Run by .ci/run.
@@ -148,7 +148,7 @@ def check_files(repo, crates, problems):
         module_of = {f: m for m, f in files.items()}
         edges = {f: set() for f in files.values()}
         for path, module in module_of.items():
-            text = re.sub(r"//[^\n]*", "", path.read_text())
+            text = strip_tests(re.sub(r"//[^\n]*", "", path.read_text()))
             paths = []
             for tree in USE.findall(text):
                 for p in expand(tree):
@@ -168,6 +168,22 @@ def check_files(repo, crates, problems):
             names = ", ".join(sorted(str(f.relative_to(repo)) for f in cycle))
             problems.append(f"{name}: files import each other in a circle: {names}")
     return circles
+
+
+def strip_tests(text):
+    """The text without its `#[cfg(test)]` items (a test module may use anything)."""
+    out, i = [], 0
+    for m in re.finditer(r"#\[cfg\(test\)\]\s*(?:pub(?:\([^)]*\))?\s+)?mod\s+\w+\s*\{", text):
+        if m.start() < i:
+            continue
+        out.append(text[i : m.start()])
+        depth, j = 1, m.end()
+        while j < len(text) and depth:
+            depth += {"{": 1, "}": -1}.get(text[j], 0)
+            j += 1
+        i = j
+    out.append(text[i:])
+    return "".join(out)
 
 
 def strongly_connected(edges):

@@ -8,12 +8,12 @@
 //!   evaluated in f32. libm has no inverse of the normal CDF and no inverse error function;
 //!   the no_std crates that have one work in f64, which is software on the Cortex-M4.
 //!
-//! Accuracy, measured against scipy's `norm.cdf` / `norm.ppf` in f64
-//! (`scripts/risk-reference.py`, `core/tests/risk_reference.rs`, which asserts the bounds):
+//! Accuracy, measured against the normal CDF and its inverse in 200-bit arithmetic (mpmath),
+//! rounded once to f64 (`scripts/risk-reference.py`, `core/tests/risk_reference.rs`, which asserts the bounds):
 //! `cdf` within 4.5e-8 absolute on x in [-10, 10] (2,001 points), and 4.8e-6 relative (at
 //! x = -10; the relative error grows as about x^2 * 2^-24 in the lower tail, from the
 //! rounding of x / sqrt(2)); `quantile` within 2.9e-7 relative on 155 fractions from 6e-8
-//! to 1 - 6e-8. Wang's fractions `cdf(quantile(tau) + eta)` are within 3.9e-7 of scipy's.
+//! to 1 - 6e-8. Wang's fractions `cdf(quantile(tau) + eta)` are within 3.9e-7 of the reference's.
 //! Both functions are total: NaN in, NaN out; `quantile(p)` is -inf for p <= 0 and +inf for
 //! p >= 1.
 
