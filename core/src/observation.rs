@@ -28,6 +28,28 @@ impl Observation {
     /// An observation with zero velocity, zero goal vector and no sonar returns.
     pub const ZERO: Observation = Observation { velocity: [0.0; 2], goal: [0.0; 2], sonar: [[0.0; 2]; N_BEAMS] };
 
+    /// The observation every cost measurement decides on (the benches, the firmware's
+    /// profiling examples, the trainer's comparison with burn): under way, the goal ahead to
+    /// the left, three sonar returns ahead, the nearest at 4.1 m (the adaptive IQN runs at
+    /// phi = 0.41).
+    pub const NEAR_OBSTACLE: Observation = Observation {
+        velocity: [1.2, -0.3],
+        goal: [28.0, 9.5],
+        sonar: [
+            [0.0, 0.0],
+            [0.0, 0.0],
+            [0.0, 0.0],
+            [0.0, 0.0],
+            [4.0, -0.9],
+            [4.3, 0.0],
+            [4.9, 1.1],
+            [0.0, 0.0],
+            [0.0, 0.0],
+            [0.0, 0.0],
+            [0.0, 0.0],
+        ],
+    };
+
     /// From the flat layout `[vx, vy, gx, gy, s0x, s0y, ..., s10x, s10y]`.
     pub fn from_array(values: &[f32; N_OBS]) -> Observation {
         let mut obs = Observation::ZERO;

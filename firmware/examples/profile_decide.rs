@@ -14,32 +14,17 @@
 #![no_std]
 #![no_main]
 
-#[allow(unused_imports, dead_code)]
-mod weights {
-    include!(concat!(env!("OUT_DIR"), "/weights.rs"));
-}
-
-/// Stand-ins when the image has no weights (the counts do not depend on the values).
-static ZERO_IQN: eddy_core::IqnWeights = eddy_core::IqnWeights::zeroed();
-static ZERO_DQN: eddy_core::DqnWeights = eddy_core::DqnWeights::zeroed();
+mod common;
 
 use core::hint::black_box;
 
-use cortex_m::peripheral::SYST;
-use cortex_m::peripheral::syst::SystClkSource;
+use common::{instructions, start_systick};
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use eddy_core::{
     ApfPlanner, BugPlanner, DqnPlanner, EmbeddingTable, IqnPlanner, Observation, PAPER_TAUS, Planner, Risk, TauSource,
     Xoshiro128pp,
 };
-
-fn instructions(f: &mut dyn FnMut()) -> u32 {
-    let start = SYST::get_current();
-    f();
-    let end = SYST::get_current();
-    (start.wrapping_sub(end) & 0x00FF_FFFF) * 40
-}
 
 /// The cycle model's markers (as in the firmware's `hw` module): `eddy-sim cycles IMAGE`
 /// estimates the cycles of what runs between them.
@@ -68,23 +53,13 @@ fn report(name: &str, planner: &mut dyn Planner, obs: &Observation) {
 
 #[entry]
 fn main() -> ! {
-    let Some(peripherals) = cortex_m::Peripherals::take() else { panic!("peripherals") };
-    let mut syst = peripherals.SYST;
-    syst.set_clock_source(SystClkSource::Core);
-    syst.set_reload(0x00FF_FFFF);
-    syst.clear_current();
-    syst.enable_counter();
+    start_systick();
 
-    let mut obstacle = Observation::ZERO;
-    obstacle.velocity = [1.2, -0.3];
-    obstacle.goal = [28.0, 9.5];
-    obstacle.sonar[4] = [4.0, -0.9];
-    obstacle.sonar[5] = [4.3, 0.0];
-    obstacle.sonar[6] = [4.9, 1.1];
+    let obstacle = Observation::NEAR_OBSTACLE;
     let mut open = obstacle;
     open.sonar = [[0.0; 2]; 11];
 
-    let w: &eddy_core::IqnWeights = weights::IQN.unwrap_or(&ZERO_IQN);
+    let w: &eddy_core::IqnWeights = common::iqn();
     let mut table = EmbeddingTable::zeroed();
     let fill = instructions(&mut || table.fill(w, &PAPER_TAUS, 1.0));
     hprintln!("instructions per decision (resolution 40); table fill {}", fill);
@@ -112,7 +87,7 @@ fn main() -> ! {
     risk_measures(w, table, &obstacle, &open);
     quant(w, &obstacle, &open);
     stages(w, &obstacle);
-    report("dqn", &mut DqnPlanner::new(weights::DQN.unwrap_or(&ZERO_DQN)), &obstacle);
+    report("dqn", &mut DqnPlanner::new(common::dqn()), &obstacle);
     report("apf", &mut ApfPlanner::new(), &obstacle);
     report("bug", &mut BugPlanner::new(), &obstacle);
     debug::exit(debug::EXIT_SUCCESS);

@@ -9,19 +9,11 @@
 #![no_std]
 #![no_main]
 
-#[allow(unused_imports, dead_code)]
-mod weights {
-    include!(concat!(env!("OUT_DIR"), "/weights.rs"));
-}
-
-/// Stand-ins when the image has no weights (the counts do not depend on the values).
-static ZERO_IQN: eddy_core::IqnWeights = eddy_core::IqnWeights::zeroed();
-static ZERO_DQN: eddy_core::DqnWeights = eddy_core::DqnWeights::zeroed();
+mod common;
 
 use core::hint::black_box;
 
-use cortex_m::peripheral::SYST;
-use cortex_m::peripheral::syst::SystClkSource;
+use common::{instructions, start_systick};
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use eddy_core::iqn::TAU_BLOCK;
@@ -66,29 +58,12 @@ fn forward_block_tiled<const IN: usize, const OUT: usize, const B: usize, const 
     }
 }
 
-fn instructions(f: &mut dyn FnMut()) -> u32 {
-    let start = SYST::get_current();
-    f();
-    let end = SYST::get_current();
-    (start.wrapping_sub(end) & 0x00FF_FFFF) * 40
-}
-
 #[entry]
 fn main() -> ! {
-    let Some(peripherals) = cortex_m::Peripherals::take() else { panic!("peripherals") };
-    let mut syst = peripherals.SYST;
-    syst.set_clock_source(SystClkSource::Core);
-    syst.set_reload(0x00FF_FFFF);
-    syst.clear_current();
-    syst.enable_counter();
+    start_systick();
 
-    let mut obs = Observation::ZERO;
-    obs.velocity = [1.2, -0.3];
-    obs.goal = [28.0, 9.5];
-    obs.sonar[4] = [4.0, -0.9];
-    obs.sonar[5] = [4.3, 0.0];
-    obs.sonar[6] = [4.9, 1.1];
-    let w: &IqnWeights = weights::IQN.unwrap_or(&ZERO_IQN);
+    let obs = Observation::NEAR_OBSTACLE;
+    let w: &IqnWeights = common::iqn();
     let phi = adaptive_phi(&obs);
 
     hprintln!("stage: instructions (resolution 40)");
@@ -167,7 +142,7 @@ fn main() -> ! {
             instructions(&mut || _ = black_box(planner.decide(black_box(&obs))))
         );
     }
-    let mut dqn = DqnPlanner::new(weights::DQN.unwrap_or(&ZERO_DQN));
+    let mut dqn = DqnPlanner::new(common::dqn());
     hprintln!("DqnPlanner::decide: {}", instructions(&mut || _ = black_box(dqn.decide(black_box(&obs)))));
     hprintln!("ApfPlanner::decide: {}", instructions(&mut || _ = black_box(ApfPlanner.decide(black_box(&obs)))));
     hprintln!("BugPlanner::decide: {}", instructions(&mut || _ = black_box(BugPlanner.decide(black_box(&obs)))));

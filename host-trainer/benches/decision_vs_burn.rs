@@ -49,12 +49,7 @@ fn weights() -> Box<IqnWeights> {
 }
 
 fn observations() -> [(&'static str, Observation); 2] {
-    let mut obstacle = Observation::ZERO;
-    obstacle.velocity = [1.2, -0.3];
-    obstacle.goal = [28.0, 9.5];
-    obstacle.sonar[4] = [4.0, -0.9];
-    obstacle.sonar[5] = [4.3, 0.0];
-    obstacle.sonar[6] = [4.9, 1.1];
+    let obstacle = Observation::NEAR_OBSTACLE;
     let mut open_water = obstacle;
     open_water.sonar = [[0.0; 2]; eddy_core::N_BEAMS];
     [("obstacle_phi_0.41", obstacle), ("open_water_phi_1", open_water)]

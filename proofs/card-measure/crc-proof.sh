@@ -10,16 +10,23 @@ backup=$(mktemp -d)
 cp core/src/crc32.rs core/Cargo.toml proofs/nopanic/Cargo.lock "$backup/"
 trap 'cp "$backup/crc32.rs" core/src/; cp "$backup/Cargo.toml" core/; cp "$backup/Cargo.lock" proofs/nopanic/; rm -r "$backup"' EXIT
 sed -i 's/^heapless.workspace = true$/heapless.workspace = true\ncrc = "3.4"\ncrc32fast = { version = "1.5", default-features = false }/' core/Cargo.toml
-for variant in ours proofs/card-measure/crc-variants/*.rs; do
-    if [ "$variant" = ours ]; then cp "$backup/crc32.rs" core/src/crc32.rs; else cp "$variant" core/src/crc32.rs; fi
+# the crc crate's three table implementations come from one file (crc-variants/crc-crate.rs)
+for variant in ours crc-table1 crc-table16 crc-notable crc32fast; do
+    case $variant in
+        ours) cp "$backup/crc32.rs" core/src/crc32.rs ;;
+        crc-table1) sed 's/^type Table = .*/type Table = crc::Table<1>;/' proofs/card-measure/crc-variants/crc-crate.rs > core/src/crc32.rs ;;
+        crc-table16) sed 's/^type Table = .*/type Table = crc::Table<16>;/' proofs/card-measure/crc-variants/crc-crate.rs > core/src/crc32.rs ;;
+        crc-notable) sed 's/^type Table = .*/type Table = crc::NoTable;/' proofs/card-measure/crc-variants/crc-crate.rs > core/src/crc32.rs ;;
+        crc32fast) cp proofs/card-measure/crc-variants/crc32fast.rs core/src/crc32.rs ;;
+    esac
     for profile in release size; do
         features=""; [ "$profile" = size ] && features="--features decode-only"
         if (cd proofs/nopanic && cargo build -q --profile "$profile" $features >/dev/null 2>&1); then
             sizes=$(llvm-size -A proofs/nopanic/target/thumbv7em-none-eabihf/$profile/eddy-core-nopanic |
                 awk '$1==".text"{t=$2} $1==".rodata"{r=$2} END{print ".text " t ", .rodata " r}')
-            echo "$(basename "$variant" .rs) $profile: links, $sizes"
+            echo "$variant $profile: links, $sizes"
         else
-            echo "$(basename "$variant" .rs) $profile: FAILS (a panic path survives)"
+            echo "$variant $profile: FAILS (a panic path survives)"
         fi
     done
 done

@@ -39,13 +39,7 @@ pub fn load<W: NetworkWeights>(file: &str, mut w: Box<W>) -> Box<W> {
 
 /// Three sonar returns, the nearest at 4.1 m: the adaptive IQN runs at phi = 0.41.
 pub fn obstacle_observation() -> Observation {
-    let mut obs = Observation::ZERO;
-    obs.velocity = [1.2, -0.3];
-    obs.goal = [28.0, 9.5];
-    obs.sonar[4] = [4.0, -0.9];
-    obs.sonar[5] = [4.3, 0.0];
-    obs.sonar[6] = [4.9, 1.1];
-    obs
+    Observation::NEAR_OBSTACLE
 }
 
 /// No return within sonar range: the adaptive IQN runs at phi = 1.

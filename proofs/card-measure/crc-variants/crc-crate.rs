@@ -1,10 +1,14 @@
-//! CRC-32 (IEEE 802.3, CRC-32/ISO-HDLC), the crc crate (crc::Table<1>).
+//! CRC-32 (IEEE 802.3, CRC-32/ISO-HDLC), the crc crate. `crc-proof.sh` runs this file once
+//! per table implementation, with the `Table` line below set to `crc::Table<1>`,
+//! `crc::Table<16>` or `crc::NoTable`.
 
-static CRC: crc::Crc<u32, crc::Table<1>> = crc::Crc::<u32, crc::Table<1>>::new(&crc::CRC_32_ISO_HDLC);
+type Table = crc::Table<1>;
+
+static CRC: crc::Crc<u32, Table> = crc::Crc::<u32, Table>::new(&crc::CRC_32_ISO_HDLC);
 
 /// A running CRC-32.
 #[derive(Clone)]
-pub struct Crc32(crc::Digest<'static, u32, crc::Table<1>>);
+pub struct Crc32(crc::Digest<'static, u32, Table>);
 
 impl core::fmt::Debug for Crc32 {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
