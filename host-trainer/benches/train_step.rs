@@ -12,22 +12,11 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use eddy_core::{DqnWeights, IqnWeights, K, N_ACTIONS, Observation};
 use eddy_trainer::convert::pytorch_default_init;
-use eddy_trainer::env::{Curriculum, TrainEnv};
-use eddy_trainer::learner::{DqnLearner, IqnLearner, LearnConfig, TargetRule, first_argmax};
+use eddy_trainer::env::{Curriculum, Obs, TrainEnv};
+use eddy_trainer::learner::{DqnLearner, IqnLearner, LearnConfig, first_argmax};
 use eddy_trainer::replay::{Batch, ReplayBuffer};
 use eddy_trainer::rng::TrainRng;
 
-fn config(max_grad_norm: f32) -> LearnConfig {
-    LearnConfig {
-        gamma: 0.99,
-        learning_rate: 1e-4,
-        adam_epsilon: 1e-8,
-        max_grad_norm,
-        n_tau: 8,
-        n_tau_target: 8,
-        target_rule: TargetRule::Paper,
-    }
-}
 
 /// A replay buffer filled with real transitions of the paper curriculum (random actions).
 fn filled_replay() -> ReplayBuffer {
@@ -53,7 +42,7 @@ fn gradient_steps(c: &mut Criterion) {
 
     let mut iqn_init = Box::new(IqnWeights::zeroed());
     pytorch_default_init(iqn_init.as_mut(), &mut rng);
-    let mut iqn = IqnLearner::new(&iqn_init, config(0.5));
+    let mut iqn = IqnLearner::new(&iqn_init, LearnConfig::spec(0.5));
     let mut sync = Box::new(IqnWeights::zeroed());
     c.bench_function("iqn_gradient_step", |b| {
         b.iter(|| {
@@ -65,7 +54,7 @@ fn gradient_steps(c: &mut Criterion) {
 
     let mut dqn_init = Box::new(DqnWeights::zeroed());
     pytorch_default_init(dqn_init.as_mut(), &mut rng);
-    let mut dqn = DqnLearner::new(&dqn_init, config(10.0));
+    let mut dqn = DqnLearner::new(&dqn_init, LearnConfig::spec(10.0));
     let mut sync = Box::new(DqnWeights::zeroed());
     c.bench_function("dqn_gradient_step", |b| {
         b.iter(|| {
@@ -83,54 +72,46 @@ fn env_steps(c: &mut Criterion) {
     let mut dqn = Box::new(DqnWeights::zeroed());
     pytorch_default_init(dqn.as_mut(), &mut rng);
     let mut replay = ReplayBuffer::new(100_000);
+    let mut step = 0u64;
+    // One environment step with `act`'s action, its transition stored, the next episode on an end.
+    let mut env_step = |env: &mut TrainEnv, act: &mut dyn FnMut(&Obs) -> usize| {
+        let obs = *env.obs();
+        let action = act(&obs);
+        let t = env.step(action);
+        replay.push(&obs, action, t.reward, &t.next_obs, t.done);
+        step += 1;
+        if t.done {
+            env.reset_next(step).unwrap();
+        }
+    };
 
     let mut env = TrainEnv::new(5, Curriculum::Paper).unwrap();
-    let mut step = 0u64;
     c.bench_function("env_step_with_iqn_acting", |b| {
         b.iter(|| {
-            let obs = *env.obs();
-            let taus: [f32; K] = std::array::from_fn(|_| rng.next_f32());
-            let mut z = [[0.0f32; N_ACTIONS]; K];
-            let mut q = [0.0f32; N_ACTIONS];
-            iqn.forward(&Observation::from_array(&obs), &taus, 1.0, &mut z, &mut q);
-            let action = first_argmax(&q);
-            let t = env.step(action);
-            replay.push(&obs, action, t.reward, &t.next_obs, t.done);
-            step += 1;
-            if t.done {
-                env.reset_next(step).unwrap();
-            }
+            env_step(&mut env, &mut |obs| {
+                let taus: [f32; K] = std::array::from_fn(|_| rng.next_f32());
+                let mut z = [[0.0f32; N_ACTIONS]; K];
+                let mut q = [0.0f32; N_ACTIONS];
+                iqn.forward(&Observation::from_array(obs), &taus, 1.0, &mut z, &mut q);
+                first_argmax(&q)
+            })
         })
     });
 
     let mut env = TrainEnv::new(6, Curriculum::Paper).unwrap();
     c.bench_function("env_step_with_dqn_acting", |b| {
         b.iter(|| {
-            let obs = *env.obs();
-            let mut q = [0.0f32; N_ACTIONS];
-            dqn.forward(&Observation::from_array(&obs), &mut q);
-            let action = first_argmax(&q);
-            let t = env.step(action);
-            replay.push(&obs, action, t.reward, &t.next_obs, t.done);
-            step += 1;
-            if t.done {
-                env.reset_next(step).unwrap();
-            }
+            env_step(&mut env, &mut |obs| {
+                let mut q = [0.0f32; N_ACTIONS];
+                dqn.forward(&Observation::from_array(obs), &mut q);
+                first_argmax(&q)
+            })
         })
     });
 
     let mut env = TrainEnv::new(7, Curriculum::Paper).unwrap();
     c.bench_function("env_step_random_action", |b| {
-        b.iter(|| {
-            let obs = *env.obs();
-            let action = rng.below(9) as usize;
-            let t = env.step(action);
-            replay.push(&obs, action, t.reward, &t.next_obs, t.done);
-            step += 1;
-            if t.done {
-                env.reset_next(step).unwrap();
-            }
-        })
+        b.iter(|| env_step(&mut env, &mut |_| rng.below(9) as usize))
     });
 }
 

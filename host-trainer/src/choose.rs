@@ -29,7 +29,7 @@ use crate::env::load_validation_set;
 use crate::eval::{EvalSummary, evaluate_dqn, evaluate_iqn};
 use crate::export::{encode, sha256_hex, write_weight_file};
 use crate::learner::TargetRule;
-use crate::train::{Algo, TrainConfig, ValidationSet, config_path, read_validation_log};
+use crate::config::{Algo, TrainConfig, ValidationSet, config_path, read_validation_log};
 
 /// One validated network.
 #[derive(Clone, Debug, Serialize)]

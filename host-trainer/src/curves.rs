@@ -16,7 +16,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::eval::{EvalSummary, mean_se};
-use crate::train::{Algo, EvalRecord, TrainConfig, ValidationRecord, config_path, read_eval_log, read_validation_log};
+use crate::config::{Algo, EvalRecord, TrainConfig, ValidationRecord, config_path, read_eval_log, read_validation_log};
 
 /// One curve: label and, per step, the values of every seed.
 #[derive(Clone, Debug, PartialEq)]

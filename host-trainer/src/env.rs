@@ -1,6 +1,12 @@
 //! The adapter between the trainer and eddy-sim: every use of the simulator's API is in this
 //! file, so that a rename in eddy-sim is a one-file change.
 //!
+//! The trainer runs the evaluator's tick: evaluation episodes are
+//! `eddy_sim::harness::run_episode` itself (the planner sees `eddy_core::Observation::from_f64`
+//! of the world's observation, its action goes to `World::step`), and a training step is the
+//! same `World::step` and the same conversion, with the exploring policy deciding between
+//! ticks.
+//!
 //! Training episodes are drawn with eddy-sim's `generate_episode(params, seed, episode)`,
 //! which derives each scenario from `(seed, episode index)` alone; a checkpoint therefore
 //! only stores the episode index, the step count at its reset (which fixed its curriculum
@@ -10,12 +16,14 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
+use eddy_core::Planner;
+use eddy_sim::harness::LoopConfig;
 use eddy_sim::scenario_file::load_eval_config;
-use eddy_sim::{Action, GenerationParams, MAX_EPISODE_STEPS, Mode, Outcome, Scenario, StartGoal, World};
+use eddy_sim::{Action, GenerationParams, Mode, Outcome, Scenario, StartGoal, World};
 use serde::{Deserialize, Serialize};
 
 /// Observation as the networks see it (the f64 observation rounded to f32, as
-/// `torch.from_numpy(o).float()`).
+/// `torch.from_numpy(o).float()`), in eddy-core's flat order.
 pub type Obs = [f32; eddy_core::N_OBS];
 
 /// Which worlds training episodes are drawn from.
@@ -48,12 +56,10 @@ impl Curriculum {
     }
 }
 
-fn to_f32(obs: &eddy_sim::Observation) -> Obs {
-    let mut out = [0.0f32; eddy_core::N_OBS];
-    for (dst, src) in out.iter_mut().zip(obs.iter()) {
-        *dst = *src as f32;
-    }
-    out
+/// What the board senses of the world's observation: the harness's conversion
+/// (`eddy_core::Observation::from_f64`), flattened for the replay buffer.
+fn sensed(obs: &eddy_sim::Observation) -> Obs {
+    eddy_core::Observation::from_f64(obs).to_array()
 }
 
 fn action_index(action: usize) -> Action {
@@ -148,12 +154,12 @@ impl TrainEnv {
         }
         let mut world = World::from_scenario(&scenario, Mode::Compat)
             .with_context(|| format!("generated training episode {} is invalid", cursor.episode))?;
-        let mut obs = to_f32(&world.reset());
+        let mut obs = sensed(&world.reset());
         let mut episode_return = 0.0;
         for &a in &cursor.actions {
             let step = world.step(action_index(a.into()));
             episode_return += step.reward;
-            obs = to_f32(&step.observation);
+            obs = sensed(&step.observation);
             if step.done() {
                 bail!("checkpointed episode {} ended during its replay: the simulator changed", cursor.episode);
             }
@@ -187,7 +193,7 @@ impl TrainEnv {
         }
         self.cursor.actions.push(action as u8);
         self.cursor.episode_return += reward;
-        self.obs = to_f32(&step.observation);
+        self.obs = sensed(&step.observation);
         Transition { next_obs: self.obs, reward: reward as f32, done: step.done(), outcome: step.outcome }
     }
 
@@ -221,29 +227,22 @@ pub struct EpisodeResult {
     pub outcome: Option<Outcome>,
 }
 
-/// Runs one evaluation episode of at most 1000 actions (the authors' evaluation loop, which
-/// stops before the simulator's own time limit fires).
-pub fn run_episode(scenario: &Scenario, policy: &mut dyn FnMut(&Obs) -> usize) -> Result<EpisodeResult> {
+/// Runs one evaluation episode through the simulated firmware loop
+/// (`eddy_sim::harness::run_episode`, compat mode): at most 1000 actions, the authors'
+/// evaluation loop, which stops before the simulator's own time limit fires.
+pub fn run_episode(scenario: &Scenario, planner: &mut dyn Planner) -> Result<EpisodeResult> {
     let mut world = World::from_scenario(scenario, Mode::Compat).context("evaluation scenario is invalid")?;
-    let action_time = scenario.robot.dt * f64::from(scenario.robot.n_substeps);
-    let mut obs = to_f32(&world.reset());
-    let mut result =
-        EpisodeResult { episode_return: 0.0, success: false, steps: 0, time: 0.0, energy: 0.0, outcome: None };
-    while world.step_count() < MAX_EPISODE_STEPS {
-        let action = action_index(policy(&obs));
-        let step = world.step(action);
-        result.episode_return += step.reward;
-        result.steps += 1;
-        result.energy += f64::from(action.energy());
-        obs = to_f32(&step.observation);
-        if step.done() {
-            result.success = step.outcome == Some(Outcome::Goal);
-            result.outcome = step.outcome;
-            break;
-        }
-    }
-    result.time = f64::from(result.steps) * action_time;
-    Ok(result)
+    let record = eddy_sim::harness::run_episode(&mut world, planner, &LoopConfig::default());
+    // The loop's own limit comes first (the world's Timeout fires at the 1001st action only).
+    let outcome = (record.outcome != Outcome::Timeout).then_some(record.outcome);
+    Ok(EpisodeResult {
+        episode_return: record.total_reward,
+        success: outcome == Some(Outcome::Goal),
+        steps: record.steps,
+        time: record.time,
+        energy: record.energy,
+        outcome,
+    })
 }
 
 /// The 30 training-evaluation scenarios of the authors' `eval_config.json`.

@@ -2,7 +2,7 @@
 //! planners: exactly the code path the vessel runs.
 
 use anyhow::{Result, anyhow};
-use eddy_core::{DqnPlanner, DqnWeights, IqnPlanner, IqnWeights, Observation, Planner, Risk, TauSource};
+use eddy_core::{Action, Decision, DqnPlanner, DqnWeights, IqnPlanner, IqnWeights, Observation, Planner, Risk, TauSource};
 use eddy_sim::{Outcome, Scenario};
 use serde::{Deserialize, Serialize};
 
@@ -81,7 +81,7 @@ pub fn evaluate_iqn(weights: &IqnWeights, risk: Risk, scenarios: &[Scenario]) ->
     let mut results = Vec::with_capacity(scenarios.len());
     for scenario in scenarios {
         let mut planner = IqnPlanner::new(weights, risk, TauSource::Paper).map_err(|e| anyhow!("{e}"))?;
-        results.push(run_episode(scenario, &mut |obs| planner.decide(&Observation::from_array(obs)).action.index())?);
+        results.push(run_episode(scenario, &mut planner)?);
     }
     Ok(EvalSummary::from_results(&results))
 }
@@ -91,17 +91,27 @@ pub fn evaluate_dqn(weights: &DqnWeights, scenarios: &[Scenario]) -> Result<Eval
     let mut results = Vec::with_capacity(scenarios.len());
     for scenario in scenarios {
         let mut planner = DqnPlanner::new(weights);
-        results.push(run_episode(scenario, &mut |obs| planner.decide(&Observation::from_array(obs)).action.index())?);
+        results.push(run_episode(scenario, &mut planner)?);
     }
     Ok(EvalSummary::from_results(&results))
 }
 
+/// A uniformly random action each decision, whatever it observes.
+struct RandomPlanner(crate::rng::TrainRng);
+
+impl Planner for RandomPlanner {
+    fn decide(&mut self, _: &Observation) -> Decision {
+        let index = self.0.below(Action::ALL.len() as u64) as usize;
+        Decision::action_only(Action::ALL[index])
+    }
+}
+
 /// Runs a uniformly random policy (the baseline the learning tests compare against).
 pub fn evaluate_random(scenarios: &[Scenario], seed: u64) -> Result<EvalSummary> {
-    let mut rng = crate::rng::TrainRng::for_stream(seed, 99);
+    let mut planner = RandomPlanner(crate::rng::TrainRng::for_stream(seed, 99));
     let mut results = Vec::with_capacity(scenarios.len());
     for scenario in scenarios {
-        results.push(run_episode(scenario, &mut |_| rng.below(9) as usize)?);
+        results.push(run_episode(scenario, &mut planner)?);
     }
     Ok(EvalSummary::from_results(&results))
 }

@@ -49,6 +49,22 @@ pub struct LearnConfig {
     pub target_rule: TargetRule,
 }
 
+impl LearnConfig {
+    /// The SPEC's constants (section 6), with the gradient-norm bound of the algorithm
+    /// (IQN 0.5, DQN 10).
+    pub fn spec(max_grad_norm: f32) -> Self {
+        LearnConfig {
+            gamma: 0.99,
+            learning_rate: 1e-4,
+            adam_epsilon: 1e-8,
+            max_grad_norm,
+            n_tau: 8,
+            n_tau_target: 8,
+            target_rule: TargetRule::Paper,
+        }
+    }
+}
+
 /// What one update measured.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct UpdateStats {
@@ -149,6 +165,39 @@ pub struct LearnerState {
     pub target: Vec<u8>,
     /// Adam's moments and step counts.
     pub optimizer: Vec<u8>,
+}
+
+/// A learner's parts as [`LearnerState::load`] rebuilds them.
+struct Loaded<M> {
+    device: Device,
+    inner: Device,
+    model: M,
+    target: M,
+    optim: ModuleOptimizer,
+}
+
+impl LearnerState {
+    /// The bytes of an online network, its target and their optimizer.
+    fn of<M: Module>(model: &M, target: &M, optim: &ModuleOptimizer) -> Result<Self> {
+        Ok(LearnerState {
+            model: bytes_of(model)?,
+            target: bytes_of(target)?,
+            optimizer: optim.into_bytes().map_err(|e| anyhow!("optimizer state: {e}"))?.to_vec(),
+        })
+    }
+
+    /// The networks (online on the training device, target on its inner one) and the
+    /// optimizer back; `empty` builds an untrained network, `name` names it in errors.
+    fn load<M: Module>(&self, config: &LearnConfig, empty: impl Fn(&Device) -> M, name: &str) -> Result<Loaded<M>> {
+        let device = training_device();
+        let inner = device.clone().inner();
+        let model = load_module(empty(&device), &self.model, &format!("online {name}"))?;
+        let target = load_module(empty(&inner), &self.target, &format!("target {name}"))?;
+        let optim = adam(config)
+            .from_bytes(Bytes::from_bytes_vec(self.optimizer.clone()))
+            .map_err(|e| anyhow!("optimizer state: {e}"))?;
+        Ok(Loaded { device, inner, model, target, optim })
+    }
 }
 
 fn tensor_values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
@@ -277,22 +326,12 @@ impl IqnLearner {
 
     /// Serialises networks and optimizer.
     pub fn state(&self) -> Result<LearnerState> {
-        Ok(LearnerState {
-            model: bytes_of(&self.model)?,
-            target: bytes_of(&self.target)?,
-            optimizer: self.optim.into_bytes().map_err(|e| anyhow!("optimizer state: {e}"))?.to_vec(),
-        })
+        LearnerState::of(&self.model, &self.target, &self.optim)
     }
 
     /// Rebuilds a learner from [`IqnLearner::state`].
     pub fn from_state(state: &LearnerState, config: LearnConfig) -> Result<Self> {
-        let device = training_device();
-        let inner = device.clone().inner();
-        let model = load_module(IqnNet::new(&device), &state.model, "online IQN")?;
-        let target = load_module(IqnNet::new(&inner), &state.target, "target IQN")?;
-        let optim = adam(&config)
-            .from_bytes(Bytes::from_bytes_vec(state.optimizer.clone()))
-            .map_err(|e| anyhow!("optimizer state: {e}"))?;
+        let Loaded { device, inner, model, target, optim } = state.load(&config, IqnNet::new, "IQN")?;
         Ok(IqnLearner { config, device, inner, model, target, optim })
     }
 }
@@ -368,22 +407,12 @@ impl DqnLearner {
 
     /// Serialises networks and optimizer.
     pub fn state(&self) -> Result<LearnerState> {
-        Ok(LearnerState {
-            model: bytes_of(&self.model)?,
-            target: bytes_of(&self.target)?,
-            optimizer: self.optim.into_bytes().map_err(|e| anyhow!("optimizer state: {e}"))?.to_vec(),
-        })
+        LearnerState::of(&self.model, &self.target, &self.optim)
     }
 
     /// Rebuilds a learner from [`DqnLearner::state`].
     pub fn from_state(state: &LearnerState, config: LearnConfig) -> Result<Self> {
-        let device = training_device();
-        let inner = device.clone().inner();
-        let model = load_module(DqnNet::new(&device), &state.model, "online DQN")?;
-        let target = load_module(DqnNet::new(&inner), &state.target, "target DQN")?;
-        let optim = adam(&config)
-            .from_bytes(Bytes::from_bytes_vec(state.optimizer.clone()))
-            .map_err(|e| anyhow!("optimizer state: {e}"))?;
+        let Loaded { device, inner, model, target, optim } = state.load(&config, DqnNet::new, "DQN")?;
         Ok(DqnLearner { config, device, inner, model, target, optim })
     }
 }

@@ -12,12 +12,14 @@
 //! 4. [`convert`]: burn <-> eddy-core weights, bit for bit.
 //! 5. [`learner`]: one gradient step (quantile Huber / Huber, global gradient-norm clipping,
 //!    Adam), the target rules.
-//! 6. [`train`]: the schedule (epsilon, learning starts, update and target periods),
+//! 6. [`config`]: what defines a run ([`config::TrainConfig`]) and what it leaves in its
+//!    directory (checkpoint metadata, the evaluation and validation records, file names).
+//! 7. [`train`]: the schedule (epsilon, learning starts, update and target periods),
 //!    acting through eddy-core, evaluation, checkpoints, resumption.
-//! 7. [`eval`]: greedy and adaptive evaluation through eddy-core's planners.
-//! 8. [`checkpoint`]: atomic, checksummed checkpoint files.
-//! 9. [`import`] and [`export`]: PyTorch state dicts in, `.eddy` weight files (+ JSON) out.
-//! 10. [`curves`] and [`sweep`]: learning-curve plots over seeds, parallel seed runs.
+//! 8. [`eval`]: greedy and adaptive evaluation through eddy-core's planners.
+//! 9. [`checkpoint`]: atomic, checksummed checkpoint files.
+//! 10. [`import`] and [`export`]: PyTorch state dicts in, `.eddy` weight files (+ JSON) out.
+//! 11. [`curves`] and [`sweep`]: learning-curve plots over seeds, parallel seed runs.
 //!
 //! ## Commands (`eddy-train`)
 //!
@@ -31,8 +33,8 @@
 //! eddy-train sweep --algo iqn --seeds 0..5 --jobs 2 --out RUNS [-- TRAIN OPTIONS]
 //! ```
 //!
-//! A run directory holds `config.json` (the [`train::TrainConfig`]), `eval.jsonl` (one
-//! [`train::EvalRecord`] per evaluation) and `checkpoint.bin` (the last checkpoint, replay
+//! A run directory holds `config.json` (the [`config::TrainConfig`]), `eval.jsonl` (one
+//! [`config::EvalRecord`] per evaluation) and `checkpoint.bin` (the last checkpoint, replay
 //! buffer included: 215 MB when full, 0.5 s to write).
 //!
 //! Architecture invariant: acting never calls burn. After every gradient step the online
@@ -41,6 +43,7 @@
 
 pub mod checkpoint;
 pub mod choose;
+pub mod config;
 pub mod convert;
 pub mod curves;
 pub mod env;

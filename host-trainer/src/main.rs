@@ -10,7 +10,8 @@ use eddy_trainer::env::Curriculum;
 use eddy_trainer::export::{encode, export_checkpoint, write_weight_file};
 use eddy_trainer::import::{import_dqn, import_iqn};
 use eddy_trainer::learner::TargetRule;
-use eddy_trainer::train::{Algo, DEFAULT_EVAL_SEED, EvalSet, RunOptions, TrainConfig, Trainer, Validation};
+use eddy_trainer::config::{Algo, DEFAULT_EVAL_SEED, EvalSet, TrainConfig, Validation};
+use eddy_trainer::train::{RunOptions, Trainer};
 use eddy_trainer::{choose, curves, sweep, sweep_cluster};
 
 #[derive(Parser)]
@@ -98,6 +99,11 @@ enum Command {
     },
     /// Run several seeds (and configurations) as parallel processes, or write them as a Slurm
     /// array job (--slurm) or a Kubernetes Indexed Job (--kubernetes), one run per index.
+    #[command(
+        mut_arg("job_name", |a| a.default_value("eddy-sweep")),
+        mut_arg("slurm", |a| a.help("Write a Slurm batch script (one array task per configuration and seed) instead of running the sweep here; sbatch it")),
+        mut_arg("kubernetes", |a| a.help("Write a Kubernetes Indexed Job manifest instead of running here (needs --image)")),
+    )]
     Sweep {
         /// The learner.
         #[arg(long, value_enum)]
@@ -116,7 +122,7 @@ enum Command {
         #[arg(long = "variant", value_name = "NAME=ARGS")]
         variants: Vec<String>,
         #[command(flatten)]
-        cluster: sweep_cluster::ClusterOptions,
+        cluster: eddy_jobs::args::SchedulerArgs,
         /// Further `train` arguments, after `--`.
         #[arg(last = true)]
         train_args: Vec<String>,

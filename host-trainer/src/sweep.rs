@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 
-use crate::train::{Algo, config_path};
+use crate::config::{Algo, config_path};
 
 /// Parses `0..5` (5 excluded), `0..=4`, `1,3,7` or `3`.
 pub fn parse_seeds(text: &str) -> Result<Vec<u64>> {

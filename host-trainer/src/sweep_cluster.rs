@@ -8,63 +8,13 @@
 //! `scripts/slurm-test.sh`). The job text is `eddy_jobs`.
 
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{Context, Result};
-use eddy_jobs::{ArrayJob, KubernetesOptions, SlurmOptions, kubernetes_manifest, shell_quote, shell_words};
+use eddy_jobs::args::{KUBERNETES_RETRIES_PER_INDEX, SchedulerArgs};
+use eddy_jobs::{kubernetes_manifest, shell_quote, shell_words};
 
 use crate::sweep::Sweep;
-
-/// Where and how the array job runs.
-#[derive(clap::Args, Clone, Debug, Default)]
-pub struct ClusterOptions {
-    /// Write a Slurm batch script (one array task per configuration and seed) instead of
-    /// running the sweep here; sbatch it.
-    #[arg(long, value_name = "FILE")]
-    pub slurm: Option<PathBuf>,
-    /// Write a Kubernetes Indexed Job manifest instead of running here (needs --image).
-    #[arg(long, value_name = "FILE", requires = "image")]
-    pub kubernetes: Option<PathBuf>,
-    /// CPUs per task.
-    #[arg(long, default_value_t = 2)]
-    pub cpus_per_task: usize,
-    /// A further `#SBATCH` option, e.g. `--sbatch=--partition=cpu --sbatch=--time=2-00:00:00`.
-    #[arg(long = "sbatch", value_name = "OPTION", allow_hyphen_values = true)]
-    pub sbatch: Vec<String>,
-    /// Slurm: at most this many tasks at once.
-    #[arg(long)]
-    pub max_running: Option<usize>,
-    /// The eddy-train the tasks run (default: this one's absolute path; on Kubernetes
-    /// `eddy-train` from the image's PATH).
-    #[arg(long)]
-    pub exe: Option<String>,
-    /// Job name.
-    #[arg(long, default_value = "eddy-sweep")]
-    pub job_name: String,
-    /// Kubernetes: the container image with eddy-train.
-    #[arg(long)]
-    pub image: Option<String>,
-    /// Kubernetes: the PersistentVolumeClaim (ReadWriteMany) holding the runs, mounted at
-    /// --mount, the tasks' working directory.
-    #[arg(long, default_value = "eddy-data")]
-    pub claim: String,
-    /// Kubernetes: where the claim is mounted; OUT and scenario files are relative to it.
-    #[arg(long, default_value = "/data")]
-    pub mount: String,
-    /// Kubernetes: pods at once.
-    #[arg(long, default_value_t = 8)]
-    pub parallelism: usize,
-    /// Kubernetes: memory per pod (a 1,000,000-transition replay buffer needs about 0.3 GB).
-    #[arg(long, default_value = "2Gi")]
-    pub memory: String,
-}
-
-impl ClusterOptions {
-    /// Whether a job is to be written rather than the sweep run here.
-    pub fn writes(&self) -> bool {
-        self.slurm.is_some() || self.kubernetes.is_some()
-    }
-}
 
 /// The task of every index: `case` picks the seed, run directory and new-run arguments; then
 /// resume or start.
@@ -115,10 +65,10 @@ fn write_file(path: &Path, text: &str) -> Result<()> {
 }
 
 /// Writes the Slurm script and/or Kubernetes manifest of `sweep`; `exe` is this program.
-pub fn write(exe: &Path, sweep: &Sweep, options: &ClusterOptions) -> Result<()> {
+pub fn write(exe: &Path, sweep: &Sweep, options: &SchedulerArgs) -> Result<()> {
     let tasks = sweep.tasks().len();
     if let Some(path) = &options.slurm {
-        let exe = shell_quote(&options.exe.clone().unwrap_or_else(|| exe.display().to_string()));
+        let exe = options.slurm_exe(exe);
         std::fs::create_dir_all(&sweep.out).with_context(|| format!("cannot create {}", sweep.out.display()))?;
         let chdir = std::env::current_dir().context("the current directory")?.display().to_string();
         let mut header = header(sweep, "a Slurm array job");
@@ -129,46 +79,21 @@ pub fn write(exe: &Path, sweep: &Sweep, options: &ClusterOptions) -> Result<()> 
         ));
         header
             .push("A requeued task (preemption, node failure, scontrol requeue) continues from its checkpoint.".into());
-        let job = ArrayJob {
-            name: options.job_name.clone(),
-            tasks,
-            cpus: options.cpus_per_task,
-            header,
-            task: task(sweep, &exe),
-        };
-        let slurm = SlurmOptions {
-            chdir,
-            log_dir: sweep.out.display().to_string(),
-            extra: options.sbatch.clone(),
-            max_running: options.max_running,
-        };
+        let job = options.array_job(tasks, header, task(sweep, &exe));
+        let slurm = options.slurm_options(chdir, sweep.out.display().to_string());
         write_file(path, &eddy_jobs::slurm_script(&job, &slurm))?;
         eprintln!("wrote {} ({tasks} array tasks): sbatch it", path.display());
     }
     if let Some(path) = &options.kubernetes {
-        let exe = shell_quote(options.exe.as_deref().unwrap_or("eddy-train"));
+        let exe = options.kubernetes_exe("eddy-train");
         let mut header = header(sweep, "a Kubernetes Indexed Job");
         header.push(format!("Paths are relative to the claim {} mounted at {}.", options.claim, options.mount));
         header.push(format!(
-            "Apply: kubectl apply -f {}; a failed index is retried (3 times) and resumes.",
+            "Apply: kubectl apply -f {}; a failed index is retried ({KUBERNETES_RETRIES_PER_INDEX} times) and resumes.",
             path.display()
         ));
-        let job = ArrayJob {
-            name: options.job_name.clone(),
-            tasks,
-            cpus: options.cpus_per_task,
-            header,
-            task: task(sweep, &exe),
-        };
-        let k8s = KubernetesOptions {
-            image: options.image.clone().unwrap_or_default(),
-            claim: options.claim.clone(),
-            mount: options.mount.clone(),
-            parallelism: options.parallelism,
-            retries_per_index: 3,
-            memory: options.memory.clone(),
-        };
-        write_file(path, &kubernetes_manifest(&job, &k8s))?;
+        let job = options.array_job(tasks, header, task(sweep, &exe));
+        write_file(path, &kubernetes_manifest(&job, &options.kubernetes_options()))?;
         eprintln!("wrote {} ({tasks} indices): kubectl apply -f it", path.display());
     }
     Ok(())
@@ -178,7 +103,7 @@ pub fn write(exe: &Path, sweep: &Sweep, options: &ClusterOptions) -> Result<()> 
 mod tests {
     use super::*;
     use crate::sweep::parse_variant;
-    use crate::train::Algo;
+    use crate::config::Algo;
 
     /// The script's task with a stand-in for eddy-train that prints its arguments.
     #[test]

@@ -16,10 +16,10 @@ use eddy_trainer::env::{Curriculum, tiny_eval_scenarios};
 use eddy_trainer::eval::evaluate_random;
 use eddy_trainer::export::export_checkpoint;
 use eddy_trainer::learner::{DqnLearner, IqnLearner, TargetRule};
-use eddy_trainer::train::{
-    Algo, EvalSet, Meta, RunOptions, TrainConfig, Trainer, Validation, ValidationRecord, read_eval_log,
-    read_validation_log,
+use eddy_trainer::config::{
+    Algo, EvalSet, Meta, TrainConfig, Validation, ValidationRecord, read_eval_log, read_validation_log,
 };
+use eddy_trainer::train::{RunOptions, Trainer};
 
 /// The tiny test worlds' evaluation set: 30 scenarios (the size of the real set).
 const EVAL_COUNT: u64 = 30;

@@ -8,8 +8,12 @@
 //! A task is a POSIX `sh` fragment that reads the index from `$i` and the CPUs it may use
 //! from `$threads`; the Slurm script sets them from `SLURM_ARRAY_TASK_ID` and
 //! `SLURM_CPUS_PER_TASK`, the Kubernetes Job from `JOB_COMPLETION_INDEX` and its CPU request.
+//!
+//! [`args::SchedulerArgs`] is the command-line side (clap), flattened by both programs.
 
 use std::fmt::Write as _;
+
+pub mod args;
 
 /// Quotes `text` for `sh` (single quotes; a single quote inside becomes `'\''`). Plain words
 /// (letters, digits and `-_./:=,+@%`) are left as they are.

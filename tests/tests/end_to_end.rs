@@ -14,7 +14,8 @@ use eddy_core::{DqnWeights, IqnWeights, NetworkWeights, decode_into};
 use eddy_sim::{Stream, TestCase, test_case_scenarios};
 use eddy_trainer::env::Curriculum;
 use eddy_trainer::export::export_checkpoint;
-use eddy_trainer::train::{Algo, EvalSet, RunOptions, TrainConfig, Trainer};
+use eddy_trainer::config::{Algo, EvalSet, TrainConfig};
+use eddy_trainer::train::{RunOptions, Trainer};
 
 fn tmp(name: &str) -> PathBuf {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("e2e-{name}-{}", std::process::id()));

@@ -7,7 +7,8 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use clap::Args;
-use eddy_jobs::{ArrayJob, KubernetesOptions, SlurmOptions, kubernetes_manifest, shell_quote, shell_words};
+use eddy_jobs::args::SchedulerArgs;
+use eddy_jobs::{kubernetes_manifest, shell_quote, shell_words};
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::protocol::{table_ii_vs_paper, tables};
 use eddy_sim::shard::{Merger, PartInfo, PartPlanner, Shard, compare, file_sha256};
@@ -101,6 +102,11 @@ pub fn merge(args: &MergeArgs) -> Result<(), Failure> {
 
 /// `eddy-sim cluster`.
 #[derive(Args, Debug)]
+#[command(
+    mut_arg("job_name", |a| a.default_value("eddy-eval")),
+    mut_arg("slurm", |a| a.required_unless_present("kubernetes")),
+    mut_arg("cpus_per_task", |a| a.help("CPUs per task (the evaluation's --threads)")),
+)]
 pub struct ClusterArgs {
     /// Shards (array tasks).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=100_000))]
@@ -109,44 +115,9 @@ pub struct ClusterArgs {
     /// the Slurm logs).
     #[arg(long, value_name = "OUT.json")]
     pub json: PathBuf,
-    /// Write a Slurm batch script (sbatch it).
-    #[arg(long, value_name = "FILE", required_unless_present = "kubernetes")]
-    pub slurm: Option<PathBuf>,
-    /// Write a Kubernetes Indexed Job manifest (kubectl apply -f it).
-    #[arg(long, value_name = "FILE", requires = "image")]
-    pub kubernetes: Option<PathBuf>,
-    /// CPUs per task (the evaluation's --threads).
-    #[arg(long, default_value_t = 2)]
-    pub cpus_per_task: usize,
-    /// A further `#SBATCH` option, e.g. `--sbatch=--partition=cpu --sbatch=--time=2:00:00`.
-    #[arg(long = "sbatch", value_name = "OPTION", allow_hyphen_values = true)]
-    pub sbatch: Vec<String>,
-    /// Slurm: at most this many tasks at once.
-    #[arg(long)]
-    pub max_running: Option<usize>,
-    /// The eddy-sim the tasks run (default: this one's absolute path; on Kubernetes `eddy-sim`
-    /// from the image's PATH).
-    #[arg(long)]
-    pub exe: Option<String>,
-    /// Job name.
-    #[arg(long, default_value = "eddy-eval")]
-    pub job_name: String,
-    /// Kubernetes: the container image with eddy-sim.
-    #[arg(long)]
-    pub image: Option<String>,
-    /// Kubernetes: the PersistentVolumeClaim (ReadWriteMany) holding weights, scenario files
-    /// and results; mounted at --mount, the tasks' working directory.
-    #[arg(long, default_value = "eddy-data")]
-    pub claim: String,
-    /// Kubernetes: where the claim is mounted; paths in the evaluation are relative to it.
-    #[arg(long, default_value = "/data")]
-    pub mount: String,
-    /// Kubernetes: pods at once.
-    #[arg(long, default_value_t = 8)]
-    pub parallelism: usize,
-    /// Kubernetes: memory per pod.
-    #[arg(long, default_value = "2Gi")]
-    pub memory: String,
+    // Where the job runs (--slurm FILE, --kubernetes FILE: one at least) and how.
+    #[command(flatten)]
+    pub scheduler: SchedulerArgs,
     /// The evaluation, as `eddy-sim eval` takes it, after `--` (without --json, --shard,
     /// --threads, --quiet: each task sets them).
     #[arg(last = true, required = true, value_name = "EVAL ARGS")]
@@ -182,70 +153,42 @@ pub fn write_job(args: &ClusterArgs) -> Result<(), Failure> {
         )
     };
     let merge = |exe: &str| format!("{exe} merge {out_q} {parts_q}/part-*.json");
-    if let Some(path) = &args.slurm {
-        let exe = match &args.exe {
-            Some(exe) => exe.clone(),
-            None => std::env::current_exe()?.display().to_string(),
-        };
-        let exe = shell_quote(&exe);
+    let scheduler = &args.scheduler;
+    if let Some(path) = &scheduler.slurm {
+        let exe = scheduler.slurm_exe(&std::env::current_exe()?);
         let chdir = std::env::current_dir()?.display().to_string();
-        let job = ArrayJob {
-            name: args.job_name.clone(),
-            tasks: n as usize,
-            cpus: args.cpus_per_task,
-            header: vec![
-                format!("eddy-sim evaluation in {n} shards (written by `eddy-sim cluster`):"),
-                format!("  eddy-sim eval {eval}"),
-                "Submit, then merge when every task is done:".to_owned(),
-                format!("  job=$(sbatch --parsable {})", shell_quote(&path.display().to_string())),
-                format!(
-                    "  sbatch --dependency=afterok:$job --chdir={} --wrap {}",
-                    shell_quote(&chdir),
-                    shell_quote(&merge(&exe))
-                ),
-                format!("Parts and logs: {}/ (a task rewrites its part when requeued).", parts.display()),
-            ],
-            task: task(&exe),
-        };
-        let slurm = SlurmOptions {
-            chdir: chdir.clone(),
-            log_dir: parts.display().to_string(),
-            extra: args.sbatch.clone(),
-            max_running: args.max_running,
-        };
+        let header = vec![
+            format!("eddy-sim evaluation in {n} shards (written by `eddy-sim cluster`):"),
+            format!("  eddy-sim eval {eval}"),
+            "Submit, then merge when every task is done:".to_owned(),
+            format!("  job=$(sbatch --parsable {})", shell_quote(&path.display().to_string())),
+            format!(
+                "  sbatch --dependency=afterok:$job --chdir={} --wrap {}",
+                shell_quote(&chdir),
+                shell_quote(&merge(&exe))
+            ),
+            format!("Parts and logs: {}/ (a task rewrites its part when requeued).", parts.display()),
+        ];
+        let job = scheduler.array_job(n as usize, header, task(&exe));
+        let slurm = scheduler.slurm_options(chdir, parts.display().to_string());
         write_file(path, &eddy_jobs::slurm_script(&job, &slurm))?;
         eprintln!("wrote {}: sbatch it, then: {}", path.display(), merge(&exe));
     }
-    if let Some(path) = &args.kubernetes {
-        let exe = shell_quote(args.exe.as_deref().unwrap_or("eddy-sim"));
-        let job = ArrayJob {
-            name: args.job_name.clone(),
-            tasks: n as usize,
-            cpus: args.cpus_per_task,
-            header: vec![
-                format!(
-                    "eddy-sim evaluation in {n} shards as a Kubernetes Indexed Job (written by `eddy-sim cluster`):"
-                ),
-                format!("  eddy-sim eval {eval}"),
-                format!("Paths are relative to the claim {} mounted at {}.", args.claim, args.mount),
-                format!(
-                    "Apply: kubectl apply -f {}; wait: kubectl wait --for=condition=complete job/{} --timeout=24h",
-                    path.display(),
-                    args.job_name
-                ),
-                format!("Then merge (in a pod on the claim): {}", merge(&exe)),
-            ],
-            task: task(&exe),
-        };
-        let k8s = KubernetesOptions {
-            image: args.image.clone().unwrap_or_default(),
-            claim: args.claim.clone(),
-            mount: args.mount.clone(),
-            parallelism: args.parallelism,
-            retries_per_index: 3,
-            memory: args.memory.clone(),
-        };
-        write_file(path, &kubernetes_manifest(&job, &k8s))?;
+    if let Some(path) = &scheduler.kubernetes {
+        let exe = scheduler.kubernetes_exe("eddy-sim");
+        let header = vec![
+            format!("eddy-sim evaluation in {n} shards as a Kubernetes Indexed Job (written by `eddy-sim cluster`):"),
+            format!("  eddy-sim eval {eval}"),
+            format!("Paths are relative to the claim {} mounted at {}.", scheduler.claim, scheduler.mount),
+            format!(
+                "Apply: kubectl apply -f {}; wait: kubectl wait --for=condition=complete job/{} --timeout=24h",
+                path.display(),
+                scheduler.job_name
+            ),
+            format!("Then merge (in a pod on the claim): {}", merge(&exe)),
+        ];
+        let job = scheduler.array_job(n as usize, header, task(&exe));
+        write_file(path, &kubernetes_manifest(&job, &scheduler.kubernetes_options()))?;
         eprintln!("wrote {}: kubectl apply -f it, then: {}", path.display(), merge(&exe));
     }
     Ok(())
