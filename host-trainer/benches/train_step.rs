@@ -17,7 +17,6 @@ use eddy_trainer::learner::{DqnLearner, IqnLearner, LearnConfig, first_argmax};
 use eddy_trainer::replay::{Batch, ReplayBuffer};
 use eddy_trainer::rng::TrainRng;
 
-
 /// A replay buffer filled with real transitions of the paper curriculum (random actions).
 fn filled_replay() -> ReplayBuffer {
     let mut replay = ReplayBuffer::new(20_000);
@@ -110,9 +109,7 @@ fn env_steps(c: &mut Criterion) {
     });
 
     let mut env = TrainEnv::new(7, Curriculum::Paper).unwrap();
-    c.bench_function("env_step_random_action", |b| {
-        b.iter(|| env_step(&mut env, &mut |_| rng.below(9) as usize))
-    });
+    c.bench_function("env_step_random_action", |b| b.iter(|| env_step(&mut env, &mut |_| rng.below(9) as usize)));
 }
 
 criterion_group! {

@@ -25,11 +25,11 @@ use anyhow::{Context, Result, anyhow, bail};
 use eddy_core::{DqnWeights, IqnWeights, NetworkWeights, Risk, decode_into};
 use serde::Serialize;
 
+use crate::config::{Algo, TrainConfig, ValidationSet, config_path, read_validation_log};
 use crate::env::load_validation_set;
 use crate::eval::{EvalSummary, evaluate_dqn, evaluate_iqn};
 use crate::export::{encode, sha256_hex, write_weight_file};
 use crate::learner::TargetRule;
-use crate::config::{Algo, TrainConfig, ValidationSet, config_path, read_validation_log};
 
 /// One validated network.
 #[derive(Clone, Debug, Serialize)]

@@ -15,8 +15,8 @@ use anyhow::{Context, Result, anyhow, bail};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::eval::{EvalSummary, mean_se};
 use crate::config::{Algo, EvalRecord, TrainConfig, ValidationRecord, config_path, read_eval_log, read_validation_log};
+use crate::eval::{EvalSummary, mean_se};
 
 /// One curve: label and, per step, the values of every seed.
 #[derive(Clone, Debug, PartialEq)]

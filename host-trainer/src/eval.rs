@@ -2,7 +2,9 @@
 //! planners: exactly the code path the vessel runs.
 
 use anyhow::{Result, anyhow};
-use eddy_core::{Action, Decision, DqnPlanner, DqnWeights, IqnPlanner, IqnWeights, Observation, Planner, Risk, TauSource};
+use eddy_core::{
+    Action, Decision, DqnPlanner, DqnWeights, IqnPlanner, IqnWeights, Observation, Planner, Risk, TauSource,
+};
 use eddy_sim::{Outcome, Scenario};
 use serde::{Deserialize, Serialize};
 

@@ -8,8 +8,8 @@ use serde::Serialize;
 use sha2::{Digest, Sha256};
 
 use crate::checkpoint::{self, write_atomic};
-use crate::learner::{DqnLearner, IqnLearner, TargetRule};
 use crate::config::{Algo, EvalRecord, Meta, TrainConfig};
+use crate::learner::{DqnLearner, IqnLearner, TargetRule};
 
 /// Encodes weights into eddy-core's format and checks that they decode to the same bits
 /// (eddy-sim's `weights_io::encode_verified`, the one encoder of the workspace).

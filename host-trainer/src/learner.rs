@@ -142,6 +142,25 @@ pub fn clip_global_norm<M: Module>(model: &M, grads: &mut GradientsParams, max_n
     total
 }
 
+/// How both learners' updates end: the loss's gradients, clipped to the global norm, one Adam
+/// step on `model` (`placeholder` stands in for it meanwhile).
+fn descend<M: Module>(
+    model: &mut M,
+    placeholder: M,
+    optim: &mut ModuleOptimizer,
+    config: &LearnConfig,
+    loss: Tensor<1>,
+) -> UpdateStats {
+    let loss_value = loss.clone().into_scalar::<f32>();
+    let mut grads = GradientsParams::from_grads(loss.backward(), &*model);
+    let grad_norm = clip_global_norm(&*model, &mut grads, config.max_grad_norm);
+    // Moving the module in (not a clone) lets Adam update parameters whose buffers
+    // nothing else holds.
+    let online = std::mem::replace(model, placeholder);
+    *model = optim.step(config.learning_rate, online, grads);
+    UpdateStats { loss: loss_value, grad_norm }
+}
+
 fn adam(config: &LearnConfig) -> ModuleOptimizer {
     AdamConfig::new().with_epsilon(config.adam_epsilon).init()
 }
@@ -294,14 +313,7 @@ impl IqnLearner {
         let weight = tau.sub(below).abs();
         // Sum over i, mean over j, mean over the batch.
         let loss = weight.mul(huber(td)).sum().mul_scalar(1.0 / (b * n2) as f32);
-        let loss_value = loss.clone().into_scalar::<f32>();
-        let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
-        let grad_norm = clip_global_norm(&self.model, &mut grads, self.config.max_grad_norm);
-        // Moving the module in (not a clone) lets Adam update parameters whose buffers
-        // nothing else holds.
-        let model = std::mem::replace(&mut self.model, self.target.clone());
-        self.model = self.optim.step(self.config.learning_rate, model, grads);
-        Ok(UpdateStats { loss: loss_value, grad_norm })
+        Ok(descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss))
     }
 
     /// Hard copy online -> target.
@@ -380,14 +392,7 @@ impl DqnLearner {
         let q_a = q.mul(mask).sum_dim(1); // [B, 1]
         let target = Tensor::<2>::from_data(TensorData::new(targets, [b, 1]), dev);
         let loss = huber(q_a.sub(target)).mean();
-        let loss_value = loss.clone().into_scalar::<f32>();
-        let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
-        let grad_norm = clip_global_norm(&self.model, &mut grads, self.config.max_grad_norm);
-        // Moving the module in (not a clone) lets Adam update parameters whose buffers
-        // nothing else holds.
-        let model = std::mem::replace(&mut self.model, self.target.clone());
-        self.model = self.optim.step(self.config.learning_rate, model, grads);
-        Ok(UpdateStats { loss: loss_value, grad_norm })
+        Ok(descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss))
     }
 
     /// Hard copy online -> target.

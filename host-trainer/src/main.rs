@@ -6,11 +6,11 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use eddy_core::NetworkWeights;
+use eddy_trainer::config::{Algo, DEFAULT_EVAL_SEED, EvalSet, TrainConfig, Validation};
 use eddy_trainer::env::Curriculum;
 use eddy_trainer::export::{encode, export_checkpoint, write_weight_file};
 use eddy_trainer::import::{import_dqn, import_iqn};
 use eddy_trainer::learner::TargetRule;
-use eddy_trainer::config::{Algo, DEFAULT_EVAL_SEED, EvalSet, TrainConfig, Validation};
 use eddy_trainer::train::{RunOptions, Trainer};
 use eddy_trainer::{choose, curves, sweep, sweep_cluster};
 
@@ -101,8 +101,9 @@ enum Command {
     /// array job (--slurm) or a Kubernetes Indexed Job (--kubernetes), one run per index.
     #[command(
         mut_arg("job_name", |a| a.default_value("eddy-sweep")),
-        mut_arg("slurm", |a| a.help("Write a Slurm batch script (one array task per configuration and seed) instead of running the sweep here; sbatch it")),
-        mut_arg("kubernetes", |a| a.help("Write a Kubernetes Indexed Job manifest instead of running here (needs --image)")),
+        mut_arg("slurm", |a| a.help(SWEEP_HELP_SLURM)),
+        mut_arg("kubernetes", |a| a.help(SWEEP_HELP_KUBERNETES)),
+        mut_arg("memory", |a| a.help(SWEEP_HELP_MEMORY)),
     )]
     Sweep {
         /// The learner.
@@ -128,6 +129,11 @@ enum Command {
         train_args: Vec<String>,
     },
 }
+
+// The sweep's own words for three of eddy-jobs' scheduler options.
+const SWEEP_HELP_SLURM: &str = "Write a Slurm batch script (one array task per configuration and seed) instead of running the sweep here; sbatch it";
+const SWEEP_HELP_KUBERNETES: &str = "Write a Kubernetes Indexed Job manifest instead of running here (needs --image)";
+const SWEEP_HELP_MEMORY: &str = "Kubernetes: memory per pod (a 1,000,000-transition replay buffer needs about 0.3 GB)";
 
 #[derive(clap::Args)]
 struct TrainArgs {

@@ -102,8 +102,8 @@ pub fn write(exe: &Path, sweep: &Sweep, options: &SchedulerArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sweep::parse_variant;
     use crate::config::Algo;
+    use crate::sweep::parse_variant;
 
     /// The script's task with a stand-in for eddy-train that prints its arguments.
     #[test]

@@ -147,7 +147,6 @@ impl Agent {
     }
 }
 
-
 /// Options that do not change what is learned.
 #[derive(Clone, Debug, Default)]
 pub struct RunOptions {

@@ -12,13 +12,13 @@ use std::time::{Duration, Instant};
 use eddy_core::{DqnWeights, IqnWeights, NetworkWeights};
 use eddy_trainer::checkpoint;
 use eddy_trainer::choose;
+use eddy_trainer::config::{
+    Algo, EvalSet, Meta, TrainConfig, Validation, ValidationRecord, read_eval_log, read_validation_log,
+};
 use eddy_trainer::env::{Curriculum, tiny_eval_scenarios};
 use eddy_trainer::eval::evaluate_random;
 use eddy_trainer::export::export_checkpoint;
 use eddy_trainer::learner::{DqnLearner, IqnLearner, TargetRule};
-use eddy_trainer::config::{
-    Algo, EvalSet, Meta, TrainConfig, Validation, ValidationRecord, read_eval_log, read_validation_log,
-};
 use eddy_trainer::train::{RunOptions, Trainer};
 
 /// The tiny test worlds' evaluation set: 30 scenarios (the size of the real set).

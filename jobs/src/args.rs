@@ -3,9 +3,10 @@
 //! (`#[command(flatten)]`), and their translation into [`ArrayJob`], [`SlurmOptions`] and
 //! [`KubernetesOptions`].
 //!
-//! `--job-name` has no default here: each program sets its own with
+//! Each program names its jobs: it sets the `--job-name` default with
 //! `#[command(mut_arg("job_name", |a| a.default_value("...")))]` on the struct that flattens
-//! this one (clap applies it after the flattened arguments are added).
+//! this one (clap applies it after the flattened arguments are added), and can sharpen a help
+//! text the same way.
 
 use std::path::{Path, PathBuf};
 
@@ -34,7 +35,7 @@ pub struct SchedulerArgs {
     #[arg(long)]
     pub exe: Option<String>,
     /// Job name.
-    #[arg(long)]
+    #[arg(long, default_value = "eddy")]
     pub job_name: String,
     /// Kubernetes: the container image with this program.
     #[arg(long)]
@@ -49,8 +50,7 @@ pub struct SchedulerArgs {
     /// Kubernetes: pods at once.
     #[arg(long, default_value_t = 8)]
     pub parallelism: usize,
-    /// Kubernetes: memory per pod (a 1,000,000-transition replay buffer of a training run
-    /// needs about 0.3 GB).
+    /// Kubernetes: memory per pod.
     #[arg(long, default_value = "2Gi")]
     pub memory: String,
 }
@@ -119,7 +119,10 @@ mod tests {
         assert_eq!(cli.scheduler.cpus_per_task, 2);
         assert!(cli.scheduler.writes());
         let cli = Cli::try_parse_from(["x", "--job-name", "mine", "--sbatch=--time=1:00:00"]).unwrap();
-        assert_eq!((cli.scheduler.job_name.as_str(), cli.scheduler.sbatch.as_slice()), ("mine", &["--time=1:00:00".to_owned()][..]));
+        assert_eq!(
+            (cli.scheduler.job_name.as_str(), cli.scheduler.sbatch.as_slice()),
+            ("mine", &["--time=1:00:00".to_owned()][..])
+        );
         assert!(!cli.scheduler.writes());
     }
 

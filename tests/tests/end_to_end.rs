@@ -12,9 +12,9 @@ use std::path::PathBuf;
 
 use eddy_core::{DqnWeights, IqnWeights, NetworkWeights, decode_into};
 use eddy_sim::{Stream, TestCase, test_case_scenarios};
+use eddy_trainer::config::{Algo, EvalSet, TrainConfig};
 use eddy_trainer::env::Curriculum;
 use eddy_trainer::export::export_checkpoint;
-use eddy_trainer::config::{Algo, EvalSet, TrainConfig};
 use eddy_trainer::train::{RunOptions, Trainer};
 
 fn tmp(name: &str) -> PathBuf {

@@ -115,7 +115,7 @@ pub struct ClusterArgs {
     /// the Slurm logs).
     #[arg(long, value_name = "OUT.json")]
     pub json: PathBuf,
-    // Where the job runs (--slurm FILE, --kubernetes FILE: one at least) and how.
+    /// Where the job runs (--slurm FILE, --kubernetes FILE: one at least) and how.
     #[command(flatten)]
     pub scheduler: SchedulerArgs,
     /// The evaluation, as `eddy-sim eval` takes it, after `--` (without --json, --shard,
