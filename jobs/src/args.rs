@@ -21,7 +21,7 @@ pub struct SchedulerArgs {
     /// Write a Kubernetes Indexed Job manifest (needs --image); kubectl apply -f it.
     #[arg(long, value_name = "FILE", requires = "image")]
     pub kubernetes: Option<PathBuf>,
-    /// CPUs per task (`$threads` in the task).
+    /// CPUs per task.
     #[arg(long, default_value_t = 2)]
     pub cpus_per_task: usize,
     /// A further `#SBATCH` option, e.g. `--sbatch=--partition=cpu --sbatch=--time=2:00:00`.
