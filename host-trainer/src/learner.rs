@@ -49,6 +49,22 @@ pub struct LearnConfig {
     pub target_rule: TargetRule,
 }
 
+impl LearnConfig {
+    /// The SPEC's constants (section 6), with the gradient-norm bound of the algorithm
+    /// (IQN 0.5, DQN 10).
+    pub fn spec(max_grad_norm: f32) -> Self {
+        LearnConfig {
+            gamma: 0.99,
+            learning_rate: 1e-4,
+            adam_epsilon: 1e-8,
+            max_grad_norm,
+            n_tau: 8,
+            n_tau_target: 8,
+            target_rule: TargetRule::Paper,
+        }
+    }
+}
+
 /// What one update measured.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct UpdateStats {
@@ -126,6 +142,25 @@ pub fn clip_global_norm<M: Module>(model: &M, grads: &mut GradientsParams, max_n
     total
 }
 
+/// How both learners' updates end: the loss's gradients, clipped to the global norm, one Adam
+/// step on `model` (`placeholder` stands in for it meanwhile).
+fn descend<M: Module>(
+    model: &mut M,
+    placeholder: M,
+    optim: &mut ModuleOptimizer,
+    config: &LearnConfig,
+    loss: Tensor<1>,
+) -> UpdateStats {
+    let loss_value = loss.clone().into_scalar::<f32>();
+    let mut grads = GradientsParams::from_grads(loss.backward(), &*model);
+    let grad_norm = clip_global_norm(&*model, &mut grads, config.max_grad_norm);
+    // Moving the module in (not a clone) lets Adam update parameters whose buffers
+    // nothing else holds.
+    let online = std::mem::replace(model, placeholder);
+    *model = optim.step(config.learning_rate, online, grads);
+    UpdateStats { loss: loss_value, grad_norm }
+}
+
 fn adam(config: &LearnConfig) -> ModuleOptimizer {
     AdamConfig::new().with_epsilon(config.adam_epsilon).init()
 }
@@ -149,6 +184,39 @@ pub struct LearnerState {
     pub target: Vec<u8>,
     /// Adam's moments and step counts.
     pub optimizer: Vec<u8>,
+}
+
+/// A learner's parts as [`LearnerState::load`] rebuilds them.
+struct Loaded<M> {
+    device: Device,
+    inner: Device,
+    model: M,
+    target: M,
+    optim: ModuleOptimizer,
+}
+
+impl LearnerState {
+    /// The bytes of an online network, its target and their optimizer.
+    fn of<M: Module>(model: &M, target: &M, optim: &ModuleOptimizer) -> Result<Self> {
+        Ok(LearnerState {
+            model: bytes_of(model)?,
+            target: bytes_of(target)?,
+            optimizer: optim.into_bytes().map_err(|e| anyhow!("optimizer state: {e}"))?.to_vec(),
+        })
+    }
+
+    /// The networks (online on the training device, target on its inner one) and the
+    /// optimizer back; `empty` builds an untrained network, `name` names it in errors.
+    fn load<M: Module>(&self, config: &LearnConfig, empty: impl Fn(&Device) -> M, name: &str) -> Result<Loaded<M>> {
+        let device = training_device();
+        let inner = device.clone().inner();
+        let model = load_module(empty(&device), &self.model, &format!("online {name}"))?;
+        let target = load_module(empty(&inner), &self.target, &format!("target {name}"))?;
+        let optim = adam(config)
+            .from_bytes(Bytes::from_bytes_vec(self.optimizer.clone()))
+            .map_err(|e| anyhow!("optimizer state: {e}"))?;
+        Ok(Loaded { device, inner, model, target, optim })
+    }
 }
 
 fn tensor_values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
@@ -245,14 +313,7 @@ impl IqnLearner {
         let weight = tau.sub(below).abs();
         // Sum over i, mean over j, mean over the batch.
         let loss = weight.mul(huber(td)).sum().mul_scalar(1.0 / (b * n2) as f32);
-        let loss_value = loss.clone().into_scalar::<f32>();
-        let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
-        let grad_norm = clip_global_norm(&self.model, &mut grads, self.config.max_grad_norm);
-        // Moving the module in (not a clone) lets Adam update parameters whose buffers
-        // nothing else holds.
-        let model = std::mem::replace(&mut self.model, self.target.clone());
-        self.model = self.optim.step(self.config.learning_rate, model, grads);
-        Ok(UpdateStats { loss: loss_value, grad_norm })
+        Ok(descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss))
     }
 
     /// Hard copy online -> target.
@@ -277,22 +338,12 @@ impl IqnLearner {
 
     /// Serialises networks and optimizer.
     pub fn state(&self) -> Result<LearnerState> {
-        Ok(LearnerState {
-            model: bytes_of(&self.model)?,
-            target: bytes_of(&self.target)?,
-            optimizer: self.optim.into_bytes().map_err(|e| anyhow!("optimizer state: {e}"))?.to_vec(),
-        })
+        LearnerState::of(&self.model, &self.target, &self.optim)
     }
 
     /// Rebuilds a learner from [`IqnLearner::state`].
     pub fn from_state(state: &LearnerState, config: LearnConfig) -> Result<Self> {
-        let device = training_device();
-        let inner = device.clone().inner();
-        let model = load_module(IqnNet::new(&device), &state.model, "online IQN")?;
-        let target = load_module(IqnNet::new(&inner), &state.target, "target IQN")?;
-        let optim = adam(&config)
-            .from_bytes(Bytes::from_bytes_vec(state.optimizer.clone()))
-            .map_err(|e| anyhow!("optimizer state: {e}"))?;
+        let Loaded { device, inner, model, target, optim } = state.load(&config, IqnNet::new, "IQN")?;
         Ok(IqnLearner { config, device, inner, model, target, optim })
     }
 }
@@ -341,14 +392,7 @@ impl DqnLearner {
         let q_a = q.mul(mask).sum_dim(1); // [B, 1]
         let target = Tensor::<2>::from_data(TensorData::new(targets, [b, 1]), dev);
         let loss = huber(q_a.sub(target)).mean();
-        let loss_value = loss.clone().into_scalar::<f32>();
-        let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
-        let grad_norm = clip_global_norm(&self.model, &mut grads, self.config.max_grad_norm);
-        // Moving the module in (not a clone) lets Adam update parameters whose buffers
-        // nothing else holds.
-        let model = std::mem::replace(&mut self.model, self.target.clone());
-        self.model = self.optim.step(self.config.learning_rate, model, grads);
-        Ok(UpdateStats { loss: loss_value, grad_norm })
+        Ok(descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss))
     }
 
     /// Hard copy online -> target.
@@ -368,22 +412,12 @@ impl DqnLearner {
 
     /// Serialises networks and optimizer.
     pub fn state(&self) -> Result<LearnerState> {
-        Ok(LearnerState {
-            model: bytes_of(&self.model)?,
-            target: bytes_of(&self.target)?,
-            optimizer: self.optim.into_bytes().map_err(|e| anyhow!("optimizer state: {e}"))?.to_vec(),
-        })
+        LearnerState::of(&self.model, &self.target, &self.optim)
     }
 
     /// Rebuilds a learner from [`DqnLearner::state`].
     pub fn from_state(state: &LearnerState, config: LearnConfig) -> Result<Self> {
-        let device = training_device();
-        let inner = device.clone().inner();
-        let model = load_module(DqnNet::new(&device), &state.model, "online DQN")?;
-        let target = load_module(DqnNet::new(&inner), &state.target, "target DQN")?;
-        let optim = adam(&config)
-            .from_bytes(Bytes::from_bytes_vec(state.optimizer.clone()))
-            .map_err(|e| anyhow!("optimizer state: {e}"))?;
+        let Loaded { device, inner, model, target, optim } = state.load(&config, DqnNet::new, "DQN")?;
         Ok(DqnLearner { config, device, inner, model, target, optim })
     }
 }
