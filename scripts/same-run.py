@@ -4,9 +4,10 @@
   usage: scripts/same-run.py BEFORE.txt AFTER.txt [BEFORE.json AFTER.json]
 
 The text (what `eval` printed, e.g. the main job's `scripts/paper-tables.sh`) must be equal
-byte for byte outside the rows of Table III, whose mean / median / p99 / max columns are host
-wall-clock decision times (no two runs share them); in Table III the planner, the decision
-count and the overruns at the 20 ms budget must be equal. The JSON (`--json`) must be equal in
+byte for byte outside the rows of Table III, whose mean / median / p99 / max and over-budget
+columns are host wall-clock decision times (no two runs share them, and a descheduled thread
+can push one decision past the 20 ms budget); in Table III the planner and the decision count
+must be equal. The JSON (`--json`) must be equal in
 every value but `decision_ns` (the same wall-clock times), compared as parsed numbers and
 strings, in order. Prints what it compared; exits 1 at the first difference, naming it.
 """
@@ -16,14 +17,14 @@ import sys
 
 
 def table_iii_row(line):
-    """(planner, decisions, overruns) of a Table III row, else None."""
+    """(planner, decisions) of a Table III row, else None."""
     cells = [c.strip() for c in line.strip().strip("|").split("|")]
     if len(cells) == 7:
         try:
             int(cells[1]), float(cells[2]), int(cells[6])
         except ValueError:
             return None
-        return (cells[0], cells[1], cells[6])
+        return (cells[0], cells[1])
     return None
 
 

@@ -177,27 +177,145 @@ impl Episodes<'_> {
     }
 }
 
-/// A planner that decides on a board and keeps the link's first failure (a failure cannot go
-/// through [`eddy_core::Planner::decide`]).
-trait BoardPlanner: eddy_core::Planner {
+/// What a board worker needs of its planner besides decisions: a planner that decides on
+/// a board, keeps the link's first failure (a failure cannot go through
+/// [`eddy_core::Planner::decide`]), starts each episode on the board and hands back the
+/// board's counters at the end.
+trait BoardPlanner: eddy_core::Planner + Sized {
+    /// One episode's result.
+    type Output: Send;
+    /// The board's counters at the end.
+    type Report: Send;
+    /// Configures the board for episode `index` of `spec` (its own seed).
+    fn start(&mut self, spec: &PlannerSpec, index: usize) -> Result<(), FwError>;
+    /// The link's first failure since the last call.
     fn take_error(&mut self) -> Option<FwError>;
+    /// The episode's result from its record (and what the board counted over it).
+    fn episode(&mut self, index: usize, record: EpisodeRecord) -> Result<Self::Output, FwError>;
+    /// The board's last counters; shuts it down.
+    fn finish(self) -> Result<Self::Report, FwError>;
+}
+
+/// One worker of a board evaluation: a booted board's planner, the SPEC it runs, the episodes.
+struct BoardWorker<'a, P> {
+    planner: P,
+    spec: &'a PlannerSpec,
+    episodes: Episodes<'a>,
+}
+
+impl<P: BoardPlanner> Worker for BoardWorker<'_, P> {
+    type Output = P::Output;
+    type Report = P::Report;
+    type Error = FwError;
+
+    fn run(&mut self, index: usize) -> Result<P::Output, FwError> {
+        self.planner.start(self.spec, index)?;
+        let record = self.episodes.run(index, &mut self.planner)?;
+        self.planner.episode(index, record)
+    }
+
+    fn finish(self) -> Result<P::Report, FwError> {
+        self.planner.finish()
+    }
 }
 
 impl BoardPlanner for FirmwarePlanner {
+    type Output = FwEpisode;
+    type Report = BoardReport;
+
+    fn start(&mut self, spec: &PlannerSpec, index: usize) -> Result<(), FwError> {
+        self.configure(planner_config(spec, index as u64))
+    }
+
     fn take_error(&mut self) -> Option<FwError> {
         FirmwarePlanner::take_error(self)
+    }
+
+    fn episode(&mut self, index: usize, record: EpisodeRecord) -> Result<FwEpisode, FwError> {
+        Ok(FwEpisode { scenario: index, record, costs: self.take_costs(), cycles: self.take_cycles() })
+    }
+
+    fn finish(mut self) -> Result<BoardReport, FwError> {
+        let stats = self.board().stats()?;
+        let unit = self.board().boot_status().cost_unit;
+        self.into_board().shutdown()?;
+        Ok(BoardReport { stack_used: stats.stack_used, unit })
     }
 }
 
 impl BoardPlanner for MavPlanner {
+    type Output = FwEpisode;
+    type Report = BoardReport;
+
+    fn start(&mut self, spec: &PlannerSpec, index: usize) -> Result<(), FwError> {
+        self.configure(&planner_config(spec, index as u64))
+    }
+
     fn take_error(&mut self) -> Option<FwError> {
         MavPlanner::take_error(self)
     }
+
+    fn episode(&mut self, index: usize, record: EpisodeRecord) -> Result<FwEpisode, FwError> {
+        Ok(FwEpisode { scenario: index, record, costs: Vec::new(), cycles: Vec::new() })
+    }
+
+    fn finish(self) -> Result<BoardReport, FwError> {
+        self.into_board().shutdown();
+        Ok(BoardReport { stack_used: 0, unit: CostUnit::Instructions })
+    }
 }
 
-impl<T: crate::wire::Transport> BoardPlanner for WirePlanner<'_, T> {
+/// A planner over the faulty wire, with the faults' seed and the lost decisions so far.
+struct WireBoard<'a> {
+    planner: WirePlanner<'a, Board>,
+    seed: u64,
+    lost_before: u64,
+}
+
+impl eddy_core::Planner for WireBoard<'_> {
+    fn decide(&mut self, obs: &eddy_core::Observation) -> eddy_core::Decision {
+        self.planner.decide(obs)
+    }
+}
+
+impl BoardPlanner for WireBoard<'_> {
+    /// The episode and the decisions lost in it.
+    type Output = (FwEpisode, u64);
+    type Report = (BoardReport, WireReport);
+
+    fn start(&mut self, _spec: &PlannerSpec, index: usize) -> Result<(), FwError> {
+        self.planner.start_episode(self.seed, index as u64)?;
+        self.lost_before = self.planner.link().counts().lost;
+        Ok(())
+    }
+
     fn take_error(&mut self) -> Option<FwError> {
-        WirePlanner::take_error(self)
+        self.planner.take_error()
+    }
+
+    fn episode(&mut self, index: usize, record: EpisodeRecord) -> Result<(FwEpisode, u64), FwError> {
+        self.planner.link().settle()?;
+        let lost = self.planner.link().counts().lost - self.lost_before;
+        let costs = self.planner.take_costs();
+        Ok((FwEpisode { scenario: index, record, costs, cycles: Vec::new() }, lost))
+    }
+
+    fn finish(self) -> Result<(BoardReport, WireReport), FwError> {
+        let mut link = self.planner.into_link();
+        link.finish_faults()?;
+        let stats = match link.control(&Message::StatsRequest)? {
+            Message::Stats(stats) => stats,
+            other => return Err(FwError::Protocol(format!("expected STATS, got {other:?}"))),
+        };
+        let mut report = WireReport::default();
+        report.add_board(&link, (u64::from(stats.frames_ok), u64::from(stats.frames_bad)));
+        match link.control(&Message::Shutdown)? {
+            // SHUTDOWN on the clean wire; the board's process then ends (dropping the board reaps it).
+            Message::Ack(k) if k == eddy_link::kind::SHUTDOWN => {}
+            other => return Err(FwError::Protocol(format!("expected ACK of SHUTDOWN, got {other:?}"))),
+        }
+        let unit = link.into_transport().boot_status().cost_unit;
+        Ok((BoardReport { stack_used: stats.stack_used, unit }, report))
     }
 }
 
@@ -225,32 +343,6 @@ fn evaluation(
     })
 }
 
-/// A board over eddy-link, for [`evaluate_fw`].
-struct FwWorker<'a> {
-    planner: FirmwarePlanner,
-    spec: &'a PlannerSpec,
-    episodes: Episodes<'a>,
-}
-
-impl Worker for FwWorker<'_> {
-    type Output = FwEpisode;
-    type Report = BoardReport;
-    type Error = FwError;
-
-    fn run(&mut self, index: usize) -> Result<FwEpisode, FwError> {
-        self.planner.configure(planner_config(self.spec, index as u64))?;
-        let record = self.episodes.run(index, &mut self.planner)?;
-        Ok(FwEpisode { scenario: index, record, costs: self.planner.take_costs(), cycles: self.planner.take_cycles() })
-    }
-
-    fn finish(mut self) -> Result<BoardReport, FwError> {
-        let stats = self.planner.board().stats()?;
-        let unit = self.planner.board().boot_status().cost_unit;
-        self.planner.into_board().shutdown()?;
-        Ok(BoardReport { stack_used: stats.stack_used, unit })
-    }
-}
-
 /// Boots `image`, checks that it embeds `spec`'s weights.
 fn boot(image: &Path, spec: &PlannerSpec, options: &QemuOptions) -> Result<Board, FwError> {
     let (iqn, dqn) = spec_weights(spec);
@@ -275,32 +367,8 @@ pub fn evaluate_fw(
     let (iqn, dqn) = spec_weights(spec);
     let image = build_image(iqn, dqn)?;
     let episodes = Episodes { scenarios, mode, config };
-    let make = || Ok(FwWorker { planner: FirmwarePlanner::new(boot(&image, spec, options)?), spec, episodes });
+    let make = || Ok(BoardWorker { planner: FirmwarePlanner::new(boot(&image, spec, options)?), spec, episodes });
     evaluation(spec, pool::run(scenarios.len(), threads, make, progress)?, scenarios.len())
-}
-
-/// A board in MAVLink mode, for [`evaluate_mav`].
-struct MavWorker<'a> {
-    planner: MavPlanner,
-    spec: &'a PlannerSpec,
-    episodes: Episodes<'a>,
-}
-
-impl Worker for MavWorker<'_> {
-    type Output = FwEpisode;
-    type Report = BoardReport;
-    type Error = FwError;
-
-    fn run(&mut self, index: usize) -> Result<FwEpisode, FwError> {
-        self.planner.configure(&planner_config(self.spec, index as u64))?;
-        let record = self.episodes.run(index, &mut self.planner)?;
-        Ok(FwEpisode { scenario: index, record, costs: Vec::new(), cycles: Vec::new() })
-    }
-
-    fn finish(self) -> Result<BoardReport, FwError> {
-        self.planner.into_board().shutdown();
-        Ok(BoardReport { stack_used: 0, unit: CostUnit::Instructions })
-    }
 }
 
 /// Runs `spec` on every scenario with every decision made by the firmware in QEMU over
@@ -321,50 +389,9 @@ pub fn evaluate_mav(
     let make = || {
         let board = MavBoard::spawn_qemu(&image, options)?;
         board.check_weights(iqn, dqn)?;
-        Ok(MavWorker { planner: MavPlanner::new(board), spec, episodes })
+        Ok(BoardWorker { planner: MavPlanner::new(board), spec, episodes })
     };
     evaluation(spec, pool::run(scenarios.len(), threads, make, progress)?, scenarios.len())
-}
-
-/// A board behind a faulty wire, for [`evaluate_over_wire`].
-struct WireWorker<'a> {
-    planner: WirePlanner<'a, Board>,
-    unit: CostUnit,
-    options: &'a WireOptions,
-    episodes: Episodes<'a>,
-}
-
-impl Worker for WireWorker<'_> {
-    type Output = (FwEpisode, u64);
-    type Report = (BoardReport, WireReport);
-    type Error = FwError;
-
-    fn run(&mut self, index: usize) -> Result<(FwEpisode, u64), FwError> {
-        self.planner.start_episode(self.options.seed, index as u64)?;
-        let lost_before = self.planner.link().counts().lost;
-        let record = self.episodes.run(index, &mut self.planner)?;
-        self.planner.link().settle()?;
-        let lost = self.planner.link().counts().lost - lost_before;
-        let costs = self.planner.take_costs();
-        Ok((FwEpisode { scenario: index, record, costs, cycles: Vec::new() }, lost))
-    }
-
-    fn finish(self) -> Result<(BoardReport, WireReport), FwError> {
-        let mut link = self.planner.into_link();
-        link.finish_faults()?;
-        let stats = match link.control(&Message::StatsRequest)? {
-            Message::Stats(stats) => stats,
-            other => return Err(FwError::Protocol(format!("expected STATS, got {other:?}"))),
-        };
-        let mut report = WireReport::default();
-        report.add_board(&link, (u64::from(stats.frames_ok), u64::from(stats.frames_bad)));
-        match link.control(&Message::Shutdown)? {
-            // SHUTDOWN on the clean wire; the board's process then ends (dropping the board reaps it).
-            Message::Ack(k) if k == eddy_link::kind::SHUTDOWN => {}
-            other => return Err(FwError::Protocol(format!("expected ACK of SHUTDOWN, got {other:?}"))),
-        }
-        Ok((BoardReport { stack_used: stats.stack_used, unit: self.unit }, report))
-    }
 }
 
 /// [`evaluate_fw`] over a faulty wire: every decision made inside QEMU, the wire between each
@@ -388,10 +415,10 @@ pub fn evaluate_over_wire(
     let image = build_image(iqn, dqn)?;
     let episodes = Episodes { scenarios, mode, config };
     let make = || {
-        let board = boot(&image, spec, qemu)?;
-        let unit = board.boot_status().cost_unit;
-        let link = WireLink::new(board, FaultyWire::new(options.faults, options.seed), options.policy);
-        Ok(WireWorker { planner: WirePlanner::new(link, &loaded), unit, options, episodes })
+        let link =
+            WireLink::new(boot(&image, spec, qemu)?, FaultyWire::new(options.faults, options.seed), options.policy);
+        let planner = WireBoard { planner: WirePlanner::new(link, &loaded), seed: options.seed, lost_before: 0 };
+        Ok(BoardWorker { planner, spec, episodes })
     };
     let pooled = pool::run(scenarios.len(), threads, make, progress)?;
     let mut report = WireReport {

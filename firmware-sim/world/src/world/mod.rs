@@ -251,11 +251,11 @@ impl World {
     pub fn sonar_scan(&self) -> [Option<SonarHit>; N_BEAMS] {
         let pose = Pose { x: self.x, y: self.y, theta: self.theta };
         let range = self.robot.sonar.range;
-        let beams: sonar::Beams = match self.mode {
-            Mode::Compat => sonar::compat_beams,
-            Mode::Strict => sonar::strict_beams,
+        let beam: sonar::Beam = match self.mode {
+            Mode::Compat => sonar::compat_beam,
+            Mode::Strict => sonar::strict_beam,
         };
-        sonar::scan(beams, &pose, &self.env.obstacles, &self.rel_angles, range)
+        sonar::scan(beam, &pose, &self.env.obstacles, &self.rel_angles, range)
     }
 
     /// The observation of the current state: velocity, goal and sonar points in the robot

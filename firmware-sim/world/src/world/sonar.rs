@@ -76,131 +76,121 @@ fn with_candidates<R>(pose: &Pose, obstacles: &[Obstacle], range: f64, scan: imp
     }
 }
 
-/// One search of every beam over the candidate obstacles: [`compat_beams`] (the authors') or
-/// [`strict_beams`] (exact).
-pub(crate) type Beams = fn(&Pose, &[Obstacle], &[usize], &[f64; N_BEAMS], f64) -> [Option<SonarHit>; N_BEAMS];
+/// One beam's search over the candidate obstacles, at `angle` (theta + the beam's relative
+/// angle, not wrapped): [`compat_beam`] (the authors') or [`strict_beam`] (exact).
+pub(crate) type Beam = fn(&Pose, &[Obstacle], &[usize], f64, f64) -> Option<SonarHit>;
 
-/// The sonar: `beams` over the obstacles that can reflect within `range`.
+/// The sonar: every beam searched by `beam` over the obstacles that can reflect within `range`.
 pub(crate) fn scan(
-    beams: Beams,
+    beam: Beam,
     pose: &Pose,
     obstacles: &[Obstacle],
     rel_angles: &[f64; N_BEAMS],
     range: f64,
 ) -> [Option<SonarHit>; N_BEAMS] {
-    with_candidates(pose, obstacles, range, |candidates| beams(pose, obstacles, candidates, rel_angles, range))
+    with_candidates(pose, obstacles, range, |candidates| {
+        let mut hits = [None; N_BEAMS];
+        if candidates.is_empty() {
+            return hits;
+        }
+        for (hit, rel) in hits.iter_mut().zip(rel_angles.iter()) {
+            *hit = beam(pose, obstacles, candidates, pose.theta + rel, range);
+        }
+        hits
+    })
 }
 
 /// The authors' `sonar_reflection`, to the operation.
 ///
-/// Per beam (angle = theta + relative angle, not wrapped), per obstacle in list order:
+/// Per obstacle in list order:
 /// intersect the beam's infinite line with the circle (`y = y0 + K (x - x0)`, K = tan(angle),
 /// or the vertical line `x = x0` within [`VERTICAL_TOLERANCE`] of pi/2 or 3 pi/2); keep the
 /// intersection nearer to the vessel; drop it if farther than `range` or behind the vessel.
 /// Once the beam has a reflection, the first later obstacle whose hit is not closer ends the
 /// beam's search (`break`).
-pub(crate) fn compat_beams(
+pub(crate) fn compat_beam(
     pose: &Pose,
     obstacles: &[Obstacle],
     candidates: &[usize],
-    rel_angles: &[f64; N_BEAMS],
+    angle: f64,
     range: f64,
-) -> [Option<SonarHit>; N_BEAMS] {
-    let mut hits = [None; N_BEAMS];
-    if candidates.is_empty() {
-        return hits;
-    }
+) -> Option<SonarHit> {
     let (x0, y0) = (pose.x, pose.y);
-    for (hit, rel) in hits.iter_mut().zip(rel_angles.iter()) {
-        let angle = pose.theta + rel;
-        let vertical =
-            (angle - PI / 2.0).abs() < VERTICAL_TOLERANCE || (angle - 3.0 * PI / 2.0).abs() < VERTICAL_TOLERANCE;
-        let (dir_x, dir_y) = (angle.cos(), angle.sin());
-        let k = if vertical { 0.0 } else { angle.tan() };
-        let mut best: Option<SonarHit> = None;
-        for &i in candidates {
-            let obs = &obstacles[i];
-            let (p1, p2) = if vertical {
-                let m = obs.r * obs.r - (x0 - obs.x) * (x0 - obs.x);
-                if m < 0.0 {
-                    continue;
-                }
-                let s = m.sqrt();
-                ([x0, obs.y - s], [x0, obs.y + s])
-            } else {
-                let a = 1.0 + k * k;
-                let offset = y0 - k * x0 - obs.y;
-                let b = 2.0 * k * offset - 2.0 * obs.x;
-                let c = obs.x * obs.x + offset * offset - obs.r * obs.r;
-                let delta = b * b - 4.0 * a * c;
-                if delta < 0.0 {
-                    continue;
-                }
-                let s = delta.sqrt();
-                let xa = (-b - s) / (2.0 * a);
-                let xb = (-b + s) / (2.0 * a);
-                ([xa, y0 + k * (xa - x0)], [xb, y0 + k * (xb - x0)])
-            };
-            let v1 = [p1[0] - x0, p1[1] - y0];
-            let v2 = [p2[0] - x0, p2[1] - y0];
-            let (n1, n2) = (norm(v1), norm(v2));
-            let (v, dist) = if n1 < n2 { (v1, n1) } else { (v2, n2) };
-            if dist > range {
+    let vertical = (angle - PI / 2.0).abs() < VERTICAL_TOLERANCE || (angle - 3.0 * PI / 2.0).abs() < VERTICAL_TOLERANCE;
+    let (dir_x, dir_y) = (angle.cos(), angle.sin());
+    let k = if vertical { 0.0 } else { angle.tan() };
+    let mut best: Option<SonarHit> = None;
+    for &i in candidates {
+        let obs = &obstacles[i];
+        let (p1, p2) = if vertical {
+            let m = obs.r * obs.r - (x0 - obs.x) * (x0 - obs.x);
+            if m < 0.0 {
                 continue;
             }
-            if v[0] * dir_x + v[1] * dir_y < 0.0 {
+            let s = m.sqrt();
+            ([x0, obs.y - s], [x0, obs.y + s])
+        } else {
+            let a = 1.0 + k * k;
+            let offset = y0 - k * x0 - obs.y;
+            let b = 2.0 * k * offset - 2.0 * obs.x;
+            let c = obs.x * obs.x + offset * offset - obs.r * obs.r;
+            let delta = b * b - 4.0 * a * c;
+            if delta < 0.0 {
                 continue;
             }
-            if let Some(found) = best
-                && dist >= found.distance
-            {
-                break;
-            }
-            best = Some(SonarHit { point: [v[0] + x0, v[1] + y0], distance: dist });
+            let s = delta.sqrt();
+            let xa = (-b - s) / (2.0 * a);
+            let xb = (-b + s) / (2.0 * a);
+            ([xa, y0 + k * (xa - x0)], [xb, y0 + k * (xb - x0)])
+        };
+        let v1 = [p1[0] - x0, p1[1] - y0];
+        let v2 = [p2[0] - x0, p2[1] - y0];
+        let (n1, n2) = (norm(v1), norm(v2));
+        let (v, dist) = if n1 < n2 { (v1, n1) } else { (v2, n2) };
+        if dist > range {
+            continue;
         }
-        *hit = best;
+        if v[0] * dir_x + v[1] * dir_y < 0.0 {
+            continue;
+        }
+        if let Some(found) = best
+            && dist >= found.distance
+        {
+            break;
+        }
+        best = Some(SonarHit { point: [v[0] + x0, v[1] + y0], distance: dist });
     }
-    hits
+    best
 }
 
-/// Exact sonar (`strict_beams`): per beam, the nearest point along the ray (distance `t >= 0`, at most
-/// `range`) where it meets any obstacle's circle; from inside a circle that is the exit point.
-pub(crate) fn strict_beams(
+/// Exact sonar: the nearest point along the beam's ray (distance `t >= 0`, at most `range`)
+/// where it meets any obstacle's circle; from inside a circle that is the exit point.
+pub(crate) fn strict_beam(
     pose: &Pose,
     obstacles: &[Obstacle],
     candidates: &[usize],
-    rel_angles: &[f64; N_BEAMS],
+    angle: f64,
     range: f64,
-) -> [Option<SonarHit>; N_BEAMS] {
-    let mut hits = [None; N_BEAMS];
-    if candidates.is_empty() {
-        return hits;
-    }
-    for (hit, rel) in hits.iter_mut().zip(rel_angles.iter()) {
-        let angle = pose.theta + rel;
-        let (dx, dy) = (angle.cos(), angle.sin());
-        let mut nearest = f64::INFINITY;
-        for &i in candidates {
-            let obs = &obstacles[i];
-            // |f + t d|^2 = r^2 with f = pose - centre, |d| = 1: t^2 + 2 b t + c = 0.
-            let fx = pose.x - obs.x;
-            let fy = pose.y - obs.y;
-            let b = fx * dx + fy * dy;
-            let c = fx * fx + fy * fy - obs.r * obs.r;
-            let disc = b * b - c;
-            if disc < 0.0 {
-                continue;
-            }
-            let s = disc.sqrt();
-            let t_near = -b - s;
-            let t = if t_near >= 0.0 { t_near } else { -b + s };
-            if t >= 0.0 && t <= range && t < nearest {
-                nearest = t;
-            }
+) -> Option<SonarHit> {
+    let (dx, dy) = (angle.cos(), angle.sin());
+    let mut nearest = f64::INFINITY;
+    for &i in candidates {
+        let obs = &obstacles[i];
+        // |f + t d|^2 = r^2 with f = pose - centre, |d| = 1: t^2 + 2 b t + c = 0.
+        let fx = pose.x - obs.x;
+        let fy = pose.y - obs.y;
+        let b = fx * dx + fy * dy;
+        let c = fx * fx + fy * fy - obs.r * obs.r;
+        let disc = b * b - c;
+        if disc < 0.0 {
+            continue;
         }
-        if nearest.is_finite() {
-            *hit = Some(SonarHit { point: [pose.x + nearest * dx, pose.y + nearest * dy], distance: nearest });
+        let s = disc.sqrt();
+        let t_near = -b - s;
+        let t = if t_near >= 0.0 { t_near } else { -b + s };
+        if t >= 0.0 && t <= range && t < nearest {
+            nearest = t;
         }
     }
-    hits
+    nearest.is_finite().then_some(SonarHit { point: [pose.x + nearest * dx, pose.y + nearest * dy], distance: nearest })
 }
