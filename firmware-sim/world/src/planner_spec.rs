@@ -372,8 +372,7 @@ mod tests {
             "dqn:",
             "pid",
         ] {
-            let e = bad.parse::<PlannerSpec>().unwrap_err();
-            assert!(e.0.contains(&format!("`{bad}`")), "{e}");
+            refused_naming_itself(bad);
         }
     }
 
@@ -414,9 +413,14 @@ mod tests {
             "iqn:w,risk=wang:-1,phi=0.5",
             "iqn:w,phi=0.5,phi=adaptive",
         ] {
-            let e = bad.parse::<PlannerSpec>().unwrap_err();
-            assert!(e.0.contains(&format!("`{bad}`")), "{e}");
+            refused_naming_itself(bad);
         }
+    }
+
+    /// `bad` does not parse, and the error quotes it.
+    fn refused_naming_itself(bad: &str) {
+        let e = bad.parse::<PlannerSpec>().unwrap_err();
+        assert!(e.0.contains(&format!("`{bad}`")), "{e}");
     }
 
     #[test]

@@ -144,21 +144,26 @@ pub fn parse_scenarios(text: &str, name: &str) -> Result<ScenarioSet, ScenarioFi
 
 /// Parses the authors' `eval_config.json` layout; `name` is used in error messages.
 pub fn parse_eval_config(text: &str, name: &str) -> Result<ScenarioSet, ScenarioFileError> {
-    let root = parse_json(text, name)?;
-    let at = |kind| ScenarioFileError { file: name.to_owned(), kind };
-    match &root {
-        Value::Object(map) => eval_config_from_value(map).map_err(at),
-        other => Err(at(field_error("(root)", "an object of env_<n> records", other))),
-    }
+    parse_object(text, name, "an object of env_<n> records", eval_config_from_value)
 }
 
 /// Parses the `{"scenarios": [...]}` layout; `name` is used in error messages.
 pub fn parse_scenario_list(text: &str, name: &str) -> Result<ScenarioSet, ScenarioFileError> {
+    parse_object(text, name, "an object with a \"scenarios\" array", list_from_value)
+}
+
+/// Parses `text` as a JSON object (`expected` says which, in the error) read by `read`.
+fn parse_object(
+    text: &str,
+    name: &str,
+    expected: &str,
+    read: fn(&Map<String, Value>) -> Read<ScenarioSet>,
+) -> Result<ScenarioSet, ScenarioFileError> {
     let root = parse_json(text, name)?;
     let at = |kind| ScenarioFileError { file: name.to_owned(), kind };
     match &root {
-        Value::Object(map) => list_from_value(map).map_err(at),
-        other => Err(at(field_error("(root)", "an object with a \"scenarios\" array", other))),
+        Value::Object(map) => read(map).map_err(at),
+        other => Err(at(field_error("(root)", expected, other))),
     }
 }
 

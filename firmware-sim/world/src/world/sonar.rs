@@ -76,9 +76,19 @@ fn with_candidates<R>(pose: &Pose, obstacles: &[Obstacle], range: f64, scan: imp
     }
 }
 
-/// One beam's search over the candidate obstacles, at `angle` (theta + the beam's relative
-/// angle, not wrapped): [`compat_beam`] (the authors') or [`strict_beam`] (exact).
-pub(crate) type Beam = fn(&Pose, &[Obstacle], &[usize], f64, f64) -> Option<SonarHit>;
+/// What every beam of one scan searches: the vessel's pose, the obstacles, the indices of
+/// those that can reflect, the sonar's range.
+#[derive(Clone, Copy)]
+pub(crate) struct Search<'a> {
+    pose: &'a Pose,
+    obstacles: &'a [Obstacle],
+    candidates: &'a [usize],
+    range: f64,
+}
+
+/// One beam's search at `angle` (theta + the beam's relative angle, not wrapped):
+/// [`compat_beam`] (the authors') or [`strict_beam`] (exact).
+pub(crate) type Beam = fn(&Search<'_>, f64) -> Option<SonarHit>;
 
 /// The sonar: every beam searched by `beam` over the obstacles that can reflect within `range`.
 pub(crate) fn scan(
@@ -94,7 +104,7 @@ pub(crate) fn scan(
             return hits;
         }
         for (hit, rel) in hits.iter_mut().zip(rel_angles.iter()) {
-            *hit = beam(pose, obstacles, candidates, pose.theta + rel, range);
+            *hit = beam(&Search { pose, obstacles, candidates, range }, pose.theta + rel);
         }
         hits
     })
@@ -108,13 +118,8 @@ pub(crate) fn scan(
 /// intersection nearer to the vessel; drop it if farther than `range` or behind the vessel.
 /// Once the beam has a reflection, the first later obstacle whose hit is not closer ends the
 /// beam's search (`break`).
-pub(crate) fn compat_beam(
-    pose: &Pose,
-    obstacles: &[Obstacle],
-    candidates: &[usize],
-    angle: f64,
-    range: f64,
-) -> Option<SonarHit> {
+pub(crate) fn compat_beam(search: &Search<'_>, angle: f64) -> Option<SonarHit> {
+    let Search { pose, obstacles, candidates, range } = *search;
     let (x0, y0) = (pose.x, pose.y);
     let vertical = (angle - PI / 2.0).abs() < VERTICAL_TOLERANCE || (angle - 3.0 * PI / 2.0).abs() < VERTICAL_TOLERANCE;
     let (dir_x, dir_y) = (angle.cos(), angle.sin());
@@ -165,13 +170,8 @@ pub(crate) fn compat_beam(
 
 /// Exact sonar: the nearest point along the beam's ray (distance `t >= 0`, at most `range`)
 /// where it meets any obstacle's circle; from inside a circle that is the exit point.
-pub(crate) fn strict_beam(
-    pose: &Pose,
-    obstacles: &[Obstacle],
-    candidates: &[usize],
-    angle: f64,
-    range: f64,
-) -> Option<SonarHit> {
+pub(crate) fn strict_beam(search: &Search<'_>, angle: f64) -> Option<SonarHit> {
+    let Search { pose, obstacles, candidates, range } = *search;
     let (dx, dy) = (angle.cos(), angle.sin());
     let mut nearest = f64::INFINITY;
     for &i in candidates {
