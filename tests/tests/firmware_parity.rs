@@ -18,8 +18,8 @@ use common::{Parity, parity};
 
 use eddy_core::{Action, AdaptiveRule, Architecture, Distortion, Observation};
 use eddy_hil::{
-    BUDGET_CYCLES, Board, CostSummary, FwError, QemuOptions, build_image, build_image_refused_weights, check_weights,
-    evaluate_fw, firmware_target_dir,
+    BUDGET_CYCLES, Board, CostSummary, FwError, Link, QemuOptions, build_image, build_image_refused_weights,
+    check_weights, evaluate_fw, firmware_target_dir,
 };
 use eddy_link::{
     ConfigRejection, CostUnit, ErrorCode, FallbackReason, MAX_FRAME, Message, PlannerConfig, PlannerKind, RiskConfig,
@@ -301,9 +301,17 @@ fn instruction_budget_report() {
     eprintln!("|---|---|---|---|---|---|---|---|");
     for (spec, name) in specs.iter().zip(names) {
         let spec: PlannerSpec = spec.parse().expect("spec");
-        let eval =
-            evaluate_fw(&spec, &scenarios, Mode::Compat, &LoopConfig::default(), 2, &QemuOptions::default(), &|_| {})
-                .unwrap_or_else(|e| panic!("{e}"));
+        let eval = evaluate_fw(
+            &spec,
+            Link::Uart,
+            &scenarios,
+            Mode::Compat,
+            &LoopConfig::default(),
+            2,
+            &QemuOptions::default(),
+            &|_| {},
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(eval.cost_unit, CostUnit::Instructions);
         let s = eval.summary();
         assert_eq!(eval.results(0).len(), scenarios.len());

@@ -351,12 +351,15 @@ fn boot(image: &Path, spec: &PlannerSpec, options: &QemuOptions) -> Result<Board
     Ok(board)
 }
 
-/// Runs `spec` (without the `fw:` prefix) on every scenario with every decision made inside
-/// QEMU over eddy-link: `threads` boards in parallel ([`eddy_sim::pool::workers`]), each
-/// episode configured with its own seed (so the results equal the host's `evaluate` for the
-/// same SPEC, whatever the thread count).
+/// Runs `spec` (the SPEC after `fw:` or `mav:`) on every scenario with every decision made
+/// inside QEMU, over eddy-link (`Link::Uart`) or MAVLink with eddy-sim as the autopilot
+/// (`Link::Mavlink`, which reports no cost: `costs` are empty): `threads` boards in parallel
+/// ([`eddy_sim::pool::workers`]), each episode configured with its own seed (so the results
+/// equal the host's `evaluate` for the same SPEC, whatever the thread count).
+#[allow(clippy::too_many_arguments)]
 pub fn evaluate_fw(
     spec: &PlannerSpec,
+    link: Link,
     scenarios: &[Scenario],
     mode: Mode,
     config: &LoopConfig,
@@ -365,33 +368,25 @@ pub fn evaluate_fw(
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<FwEvaluation, FwError> {
     let (iqn, dqn) = spec_weights(spec);
-    let image = build_image(iqn, dqn)?;
     let episodes = Episodes { scenarios, mode, config };
-    let make = || Ok(BoardWorker { planner: FirmwarePlanner::new(boot(&image, spec, options)?), spec, episodes });
-    evaluation(spec, pool::run(scenarios.len(), threads, make, progress)?, scenarios.len())
-}
-
-/// Runs `spec` on every scenario with every decision made by the firmware in QEMU over
-/// MAVLink (`eddy-sim eval --planner mav:SPEC`), as [`evaluate_fw`]. The board reports no
-/// cost over MAVLink: `costs` are empty.
-pub fn evaluate_mav(
-    spec: &PlannerSpec,
-    scenarios: &[Scenario],
-    mode: Mode,
-    config: &LoopConfig,
-    threads: usize,
-    options: &QemuOptions,
-    progress: &(dyn Fn(usize) + Sync),
-) -> Result<FwEvaluation, FwError> {
-    let (iqn, dqn) = spec_weights(spec);
-    let image = build_mav_image(iqn, dqn)?;
-    let episodes = Episodes { scenarios, mode, config };
-    let make = || {
-        let board = MavBoard::spawn_qemu(&image, options)?;
-        board.check_weights(iqn, dqn)?;
-        Ok(BoardWorker { planner: MavPlanner::new(board), spec, episodes })
+    let pooled = match link {
+        Link::Uart => {
+            let image = build_image(iqn, dqn)?;
+            let make =
+                || Ok(BoardWorker { planner: FirmwarePlanner::new(boot(&image, spec, options)?), spec, episodes });
+            pool::run(scenarios.len(), threads, make, progress)?
+        }
+        Link::Mavlink => {
+            let image = build_mav_image(iqn, dqn)?;
+            let make = || {
+                let board = MavBoard::spawn_qemu(&image, options)?;
+                board.check_weights(iqn, dqn)?;
+                Ok(BoardWorker { planner: MavPlanner::new(board), spec, episodes })
+            };
+            pool::run(scenarios.len(), threads, make, progress)?
+        }
     };
-    evaluation(spec, pool::run(scenarios.len(), threads, make, progress)?, scenarios.len())
+    evaluation(spec, pooled, scenarios.len())
 }
 
 /// [`evaluate_fw`] over a faulty wire: every decision made inside QEMU, the wire between each
@@ -482,8 +477,7 @@ pub fn evaluate_board(
 ) -> Result<BoardEvaluation, FwError> {
     let planner = &spec.planner;
     let (evaluation, wire) = match (spec.link, wire) {
-        (Link::Uart, None) => (evaluate_fw(planner, scenarios, mode, config, threads, qemu, progress)?, None),
-        (Link::Mavlink, None) => (evaluate_mav(planner, scenarios, mode, config, threads, qemu, progress)?, None),
+        (link, None) => (evaluate_fw(planner, link, scenarios, mode, config, threads, qemu, progress)?, None),
         (Link::Uart, Some(options)) => {
             let (evaluation, report) =
                 evaluate_over_wire(planner, scenarios, mode, config, threads, qemu, options, progress)?;

@@ -41,8 +41,7 @@ pub mod wire;
 pub use board::{Board, check_weights, is_link_error};
 pub use error::FwError;
 pub use eval::{
-    BoardEvaluation, CostSummary, FwEpisode, FwEvaluation, evaluate_board, evaluate_fw, evaluate_mav,
-    evaluate_over_wire,
+    BoardEvaluation, CostSummary, FwEpisode, FwEvaluation, evaluate_board, evaluate_fw, evaluate_over_wire,
 };
 pub use image::{
     build_image, build_image_features, build_image_refused_weights, build_mav_image, firmware_dir, firmware_target_dir,

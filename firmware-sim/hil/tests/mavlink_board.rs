@@ -19,8 +19,7 @@ use std::process::Command;
 
 use eddy_core::{Action, ApfPlanner, Architecture, Observation, Planner};
 use eddy_hil::mav::MavBoard;
-use eddy_hil::{FwEvaluation, QemuOptions, evaluate_fw, firmware_target_dir};
-use eddy_hil::{build_mav_image, evaluate_mav};
+use eddy_hil::{FwEvaluation, Link, QemuOptions, build_mav_image, evaluate_fw, firmware_target_dir};
 use eddy_link::{PlannerConfig, PlannerKind, RiskConfig, TauConfig};
 use eddy_mav::dialect::{MavMessage, SET_POSITION_TARGET_LOCAL_NED_DATA};
 use eddy_mav::mavlink::MavHeader;
@@ -77,8 +76,8 @@ fn compare(spec: &str, scenarios: &[Scenario]) {
     let config = LoopConfig::default();
     let options = QemuOptions::default();
     let (fw, mav) = std::thread::scope(|s| {
-        let fw = s.spawn(|| evaluate_fw(&spec, scenarios, Mode::Compat, &config, 1, &options, &|_| {}));
-        let mav = evaluate_mav(&spec, scenarios, Mode::Compat, &config, 1, &options, &|_| {});
+        let fw = s.spawn(|| evaluate_fw(&spec, Link::Uart, scenarios, Mode::Compat, &config, 1, &options, &|_| {}));
+        let mav = evaluate_fw(&spec, Link::Mavlink, scenarios, Mode::Compat, &config, 1, &options, &|_| {});
         (fw.join().expect("fw thread").unwrap_or_else(|e| panic!("fw:{}: {e}", spec.text)), mav)
     });
     let mav = mav.unwrap_or_else(|e| panic!("mav:{}: {e}", spec.text));
