@@ -24,11 +24,11 @@ use pyo3::exceptions::{PyFileNotFoundError, PyIndexError, PyRuntimeError, PyValu
 use pyo3::prelude::*;
 
 use eddy_core::{IqnPlanner, Observation as CoreObservation, Planner as CorePlanner};
+use eddy_plot::render::{FIELD_SIZE, Track, field_rgb, track_label};
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerKind, PlannerSpec};
 use eddy_sim::scenario_file::{ScenarioFileError, load_scenarios, parse_scenarios};
 use eddy_sim::weights_io::{self, WeightsError};
 use eddy_sim::{GenerationParams, MAX_EPISODE_STEPS, Mode, N_OBS, Outcome, Scenario, Stream, TestCase, World};
-use eddy_plot::render::{FIELD_SIZE, Track, field_rgb, track_label};
 
 type Obs = [f64; N_OBS];
 
