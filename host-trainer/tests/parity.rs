@@ -11,7 +11,7 @@
 mod common;
 
 use burn::tensor::Device;
-use eddy_core::{DqnWeights, IqnWeights, K, N_ACTIONS, NetworkWeights, Observation};
+use eddy_core::{DqnWeights, IqnWeights, K, N_ACTIONS, Observation};
 use eddy_trainer::convert::{dqn_from_core, dqn_to_core, iqn_from_core, iqn_to_core, pytorch_default_init};
 use eddy_trainer::model::{iqn_forward_one, obs_tensor};
 use eddy_trainer::rng::TrainRng;
@@ -148,21 +148,15 @@ fn dqn_random_and_authors_weights() {
     assert!(worst_authors.1 <= DQN_AUTHORS_TOLERANCE, "{worst_authors:?}");
 }
 
-fn bits<W: NetworkWeights>(w: &W) -> Vec<u32> {
-    let mut out = Vec::new();
-    w.for_each_param(&mut |v| out.push(v.to_bits()));
-    out
-}
-
 #[test]
 fn core_burn_core_round_trip_is_bit_exact() {
     let device = Device::flex().autodiff();
     let iqn = common::authors_iqn();
     let mut back = Box::new(IqnWeights::zeroed());
     iqn_to_core(&iqn_from_core(&iqn, &device), &mut back).unwrap();
-    assert_eq!(bits(iqn.as_ref()), bits(back.as_ref()));
+    assert_eq!(common::bits(iqn.as_ref()), common::bits(back.as_ref()));
     let dqn = common::authors_dqn();
     let mut back = Box::new(DqnWeights::zeroed());
     dqn_to_core(&dqn_from_core(&dqn, &device), &mut back).unwrap();
-    assert_eq!(bits(dqn.as_ref()), bits(back.as_ref()));
+    assert_eq!(common::bits(dqn.as_ref()), common::bits(back.as_ref()));
 }

@@ -9,7 +9,7 @@ use std::process::{Child, Command};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-use eddy_core::{DqnWeights, IqnWeights, NetworkWeights};
+use eddy_core::{DqnWeights, IqnWeights};
 use eddy_trainer::checkpoint;
 use eddy_trainer::choose;
 use eddy_trainer::config::{
@@ -81,12 +81,6 @@ fn dqn_learns_on_the_tiny_curriculum() {
     learns(Algo::Dqn, 0);
 }
 
-fn bits<W: NetworkWeights>(w: &W) -> Vec<u32> {
-    let mut out = Vec::new();
-    w.for_each_param(&mut |v| out.push(v.to_bits()));
-    out
-}
-
 #[test]
 fn export_writes_what_the_checkpoint_holds() {
     for (algo, rule) in
@@ -118,7 +112,7 @@ fn export_writes_what_the_checkpoint_holds() {
                 eddy_core::decode_into(&bytes, decoded.as_mut()).unwrap();
                 let mut expected = Box::new(IqnWeights::zeroed());
                 IqnLearner::from_state(&loaded.learner, config.learn).unwrap().weights(&mut expected).unwrap();
-                assert_eq!(bits(decoded.as_ref()), bits(expected.as_ref()));
+                assert_eq!(common::bits(decoded.as_ref()), common::bits(expected.as_ref()));
             }
             Algo::Dqn => {
                 assert_eq!(json["architecture"], "dqn");
@@ -126,7 +120,7 @@ fn export_writes_what_the_checkpoint_holds() {
                 eddy_core::decode_into(&bytes, decoded.as_mut()).unwrap();
                 let mut expected = Box::new(DqnWeights::zeroed());
                 DqnLearner::from_state(&loaded.learner, config.learn).unwrap().weights(&mut expected).unwrap();
-                assert_eq!(bits(decoded.as_ref()), bits(expected.as_ref()));
+                assert_eq!(common::bits(decoded.as_ref()), common::bits(expected.as_ref()));
             }
         }
         std::fs::remove_dir_all(&dir).ok();
@@ -539,7 +533,7 @@ fn the_mean_of_snapshots_is_elementwise() {
     let mean = choose::average_snapshots(Algo::Iqn, &paths).unwrap();
     let mut m = Box::new(IqnWeights::zeroed());
     eddy_core::decode_into(&mean, m.as_mut()).unwrap();
-    let (va, vb, vm) = (bits(a.as_ref()), bits(b.as_ref()), bits(m.as_ref()));
+    let (va, vb, vm) = (common::bits(a.as_ref()), common::bits(b.as_ref()), common::bits(m.as_ref()));
     for i in 0..va.len() {
         let want = ((f64::from(f32::from_bits(va[i])) + f64::from(f32::from_bits(vb[i]))) / 2.0) as f32;
         assert_eq!(vm[i], want.to_bits(), "parameter {i}");

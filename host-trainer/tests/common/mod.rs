@@ -87,3 +87,10 @@ pub fn golden_dqn() -> Vec<([f32; 26], usize, f64, Vec<f32>)> {
         })
         .collect()
 }
+
+/// Every parameter of `w`, as bits, in the format's order.
+pub fn bits<W: NetworkWeights>(w: &W) -> Vec<u32> {
+    let mut out = Vec::new();
+    w.for_each_param(&mut |v| out.push(v.to_bits()));
+    out
+}
