@@ -46,49 +46,38 @@ fn dense<const IN: usize, const OUT: usize>(layer: &Dense<IN, OUT>, out: &mut St
     out.push_str("] }");
 }
 
-fn encoders(e: &Encoders, out: &mut String) {
-    out.push_str("Encoders { velocity_encoder: ");
-    dense(&e.velocity_encoder, out);
-    out.push_str(", goal_encoder: ");
-    dense(&e.goal_encoder, out);
-    out.push_str(", sensor_encoder: ");
-    dense(&e.sensor_encoder, out);
-    out.push_str(" }");
+/// A value of the planner's layout as a Rust literal.
+trait Literal {
+    fn literal(&self) -> String;
+}
+
+impl<const IN: usize, const OUT: usize> Literal for Dense<IN, OUT> {
+    fn literal(&self) -> String {
+        let mut out = String::new();
+        dense(self, &mut out);
+        out
+    }
+}
+
+/// `TYPE { field: literal, ... }` of the named fields of `value` (each a [`Literal`]).
+macro_rules! struct_literal {
+    ($ty:literal, $value:expr; $($field:ident),+) => {
+        format!("{} {{ {} }}", $ty, [$(format!("{}: {}", stringify!($field), Literal::literal(&$value.$field))),+].join(", "))
+    };
+}
+
+impl Literal for Encoders {
+    fn literal(&self) -> String {
+        struct_literal!("Encoders", self; velocity_encoder, goal_encoder, sensor_encoder)
+    }
 }
 
 fn iqn_literal(w: &IqnWeights) -> String {
-    let mut out = String::from("IqnWeights { encoders: ");
-    encoders(&w.encoders, &mut out);
-    for (name, layer) in [("cos_embedding", 0), ("hidden_layer", 1), ("hidden_layer_2", 2), ("output_layer", 3)] {
-        let _ = write!(out, ", {name}: ");
-        match layer {
-            0 => dense(&w.cos_embedding, &mut out),
-            1 => dense(&w.hidden_layer, &mut out),
-            2 => dense(&w.hidden_layer_2, &mut out),
-            _ => dense(&w.output_layer, &mut out),
-        }
-    }
-    out.push_str(" }");
-    out
+    struct_literal!("IqnWeights", w; encoders, cos_embedding, hidden_layer, hidden_layer_2, output_layer)
 }
 
 fn dqn_literal(w: &DqnWeights) -> String {
-    let mut out = String::from("DqnWeights { encoders: ");
-    encoders(&w.encoders, &mut out);
-    out.push_str(", hidden_layer: ");
-    dense(&w.hidden_layer, &mut out);
-    out.push_str(", hidden_layer_2: ");
-    dense(&w.hidden_layer_2, &mut out);
-    out.push_str(", output_layer: ");
-    dense(&w.output_layer, &mut out);
-    out.push_str(", head_0: ");
-    dense(&w.head_0, &mut out);
-    out.push_str(", head_2: ");
-    dense(&w.head_2, &mut out);
-    out.push_str(", head_4: ");
-    dense(&w.head_4, &mut out);
-    out.push_str(" }");
-    out
+    struct_literal!("DqnWeights", w; encoders, hidden_layer, hidden_layer_2, output_layer, head_0, head_2, head_4)
 }
 
 /// One embedded network: the decoded weights (the planner's layout) and the file's bytes
