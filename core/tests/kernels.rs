@@ -247,40 +247,24 @@ fn a_path_the_cpu_lacks_is_refused_and_never_run() {
     {
         let v3 = ["avx", "avx2", "fma", "bmi1", "bmi2", "lzcnt", "popcnt", "sse4.2"];
         let v4 = ["avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"];
-        #[cfg(feature = "std")]
-        let has = |f: &str| match f {
-            "avx" => std::is_x86_feature_detected!("avx"),
-            "avx2" => std::is_x86_feature_detected!("avx2"),
-            "fma" => std::is_x86_feature_detected!("fma"),
-            "bmi1" => std::is_x86_feature_detected!("bmi1"),
-            "bmi2" => std::is_x86_feature_detected!("bmi2"),
-            "lzcnt" => std::is_x86_feature_detected!("lzcnt"),
-            "popcnt" => std::is_x86_feature_detected!("popcnt"),
-            "sse4.2" => std::is_x86_feature_detected!("sse4.2"),
-            "avx512f" => std::is_x86_feature_detected!("avx512f"),
-            "avx512bw" => std::is_x86_feature_detected!("avx512bw"),
-            "avx512cd" => std::is_x86_feature_detected!("avx512cd"),
-            "avx512dq" => std::is_x86_feature_detected!("avx512dq"),
-            "avx512vl" => std::is_x86_feature_detected!("avx512vl"),
-            _ => unreachable!(),
-        };
-        #[cfg(not(feature = "std"))]
-        let has = |f: &str| match f {
-            "avx" => cfg!(target_feature = "avx"),
-            "avx2" => cfg!(target_feature = "avx2"),
-            "fma" => cfg!(target_feature = "fma"),
-            "bmi1" => cfg!(target_feature = "bmi1"),
-            "bmi2" => cfg!(target_feature = "bmi2"),
-            "lzcnt" => cfg!(target_feature = "lzcnt"),
-            "popcnt" => cfg!(target_feature = "popcnt"),
-            "sse4.2" => cfg!(target_feature = "sse4.2"),
-            "avx512f" => cfg!(target_feature = "avx512f"),
-            "avx512bw" => cfg!(target_feature = "avx512bw"),
-            "avx512cd" => cfg!(target_feature = "avx512cd"),
-            "avx512dq" => cfg!(target_feature = "avx512dq"),
-            "avx512vl" => cfg!(target_feature = "avx512vl"),
-            _ => unreachable!(),
-        };
+        // The CPU's answer (run-time detection with `std`), else the build's target features.
+        macro_rules! has {
+            ($($feature:tt),+) => {
+                |f: &str| match f {
+                    $(
+                        #[cfg(feature = "std")]
+                        $feature => std::is_x86_feature_detected!($feature),
+                        #[cfg(not(feature = "std"))]
+                        $feature => cfg!(target_feature = $feature),
+                    )+
+                    _ => unreachable!(),
+                }
+            };
+        }
+        let has = has!(
+            "avx", "avx2", "fma", "bmi1", "bmi2", "lzcnt", "popcnt", "sse4.2", "avx512f", "avx512bw", "avx512cd",
+            "avx512dq", "avx512vl"
+        );
         // With `fma` the build's own tiles fuse: the run-time kernels (which never do) are
         // not offered.
         let avx2 = !cfg!(feature = "fma") && v3.iter().all(|f| has(f));
