@@ -34,6 +34,23 @@ fn filled_replay() -> ReplayBuffer {
     replay
 }
 
+/// Times `step` (a gradient step and the weight sync) on batches of 32 sampled from `replay`.
+fn time_steps(
+    c: &mut Criterion,
+    name: &str,
+    replay: &ReplayBuffer,
+    rng: &mut TrainRng,
+    batch: &mut Batch,
+    step: &mut dyn FnMut(&Batch, &mut TrainRng),
+) {
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            replay.sample(32, rng, batch);
+            step(batch, rng);
+        })
+    });
+}
+
 fn gradient_steps(c: &mut Criterion) {
     let replay = filled_replay();
     let mut rng = TrainRng::for_stream(0, 0);
@@ -43,24 +60,18 @@ fn gradient_steps(c: &mut Criterion) {
     pytorch_default_init(iqn_init.as_mut(), &mut rng);
     let mut iqn = IqnLearner::new(&iqn_init, LearnConfig::spec(0.5));
     let mut sync = Box::new(IqnWeights::zeroed());
-    c.bench_function("iqn_gradient_step", |b| {
-        b.iter(|| {
-            replay.sample(32, &mut rng, &mut batch);
-            iqn.update(&batch, &mut rng).unwrap();
-            iqn.weights(&mut sync).unwrap();
-        })
+    time_steps(c, "iqn_gradient_step", &replay, &mut rng, &mut batch, &mut |batch, rng| {
+        iqn.update(batch, rng).unwrap();
+        iqn.weights(&mut sync).unwrap();
     });
 
     let mut dqn_init = Box::new(DqnWeights::zeroed());
     pytorch_default_init(dqn_init.as_mut(), &mut rng);
     let mut dqn = DqnLearner::new(&dqn_init, LearnConfig::spec(10.0));
     let mut sync = Box::new(DqnWeights::zeroed());
-    c.bench_function("dqn_gradient_step", |b| {
-        b.iter(|| {
-            replay.sample(32, &mut rng, &mut batch);
-            dqn.update(&batch).unwrap();
-            dqn.weights(&mut sync).unwrap();
-        })
+    time_steps(c, "dqn_gradient_step", &replay, &mut rng, &mut batch, &mut |batch, _| {
+        dqn.update(batch).unwrap();
+        dqn.weights(&mut sync).unwrap();
     });
 }
 
