@@ -109,6 +109,17 @@ fn normal() -> [f32; N_OBS] {
     v
 }
 
+/// Every (slot, value, observation) with `value` in that one slot of [`normal`].
+fn each_slot(values: &[f32]) -> impl Iterator<Item = (usize, f32, [f32; N_OBS])> + '_ {
+    (0..N_OBS).flat_map(move |slot| {
+        values.iter().map(move |&value| {
+            let mut v = normal();
+            v[slot] = value;
+            (slot, value, v)
+        })
+    })
+}
+
 const NON_FINITE: [f32; 7] = [
     f32::NAN,
     f32::INFINITY,
@@ -138,17 +149,13 @@ const EXTREME_FINITE: [f32; 12] = [
 #[test]
 fn a_nan_or_infinity_in_any_slot_gives_the_safe_action() {
     for (name, mut planner) in all_planners() {
-        for slot in 0..N_OBS {
-            for bad in NON_FINITE {
-                let mut v = normal();
-                v[slot] = bad;
-                let case = format!("slot {slot} = {:#010x}", bad.to_bits());
-                let d = planner.decide(&Observation::from_array(&v));
-                check_defined(&name, &case, &d);
-                assert_eq!(d.action, Action::SAFE, "{name} on {case}");
-                assert_eq!(d.fallback, Some(Fallback::NonFiniteObservation), "{name} on {case}");
-                assert_eq!((d.q_values, d.phi), (None, None), "{name} on {case}");
-            }
+        for (slot, bad, v) in each_slot(&NON_FINITE) {
+            let case = format!("slot {slot} = {:#010x}", bad.to_bits());
+            let d = planner.decide(&Observation::from_array(&v));
+            check_defined(&name, &case, &d);
+            assert_eq!(d.action, Action::SAFE, "{name} on {case}");
+            assert_eq!(d.fallback, Some(Fallback::NonFiniteObservation), "{name} on {case}");
+            assert_eq!((d.q_values, d.phi), (None, None), "{name} on {case}");
         }
     }
 }
@@ -168,13 +175,9 @@ fn every_value_non_finite_gives_the_safe_action() {
 #[test]
 fn extreme_finite_values_in_any_slot_give_a_defined_action() {
     for (name, mut planner) in some_planners() {
-        for slot in 0..N_OBS {
-            for value in EXTREME_FINITE {
-                let mut v = normal();
-                v[slot] = value;
-                let d = planner.decide(&Observation::from_array(&v));
-                check_finite_input(&name, &format!("slot {slot} = {value:e}"), &d);
-            }
+        for (slot, value, v) in each_slot(&EXTREME_FINITE) {
+            let d = planner.decide(&Observation::from_array(&v));
+            check_finite_input(&name, &format!("slot {slot} = {value:e}"), &d);
         }
     }
 }
