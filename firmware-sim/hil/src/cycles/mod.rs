@@ -582,6 +582,11 @@ mod tests {
         p.take_done()
     }
 
+    /// The log of one decision: BEGIN, `body` at 0x300 entered with `regs`, END.
+    fn one_block(body: &[&str], regs: &[(usize, u32)]) -> Vec<DecisionCycles> {
+        log(&[BEGIN, (0x300, body), END], &[(0, &[]), (1, regs), (2, &[])])
+    }
+
     const BEGIN: (u32, &[&str]) = (0x100, &["0x00000100:  4770       bx       lr"]);
     const END: (u32, &[&str]) = (0x200, &["0x00000200:  4770       bx       lr"]);
 
@@ -670,8 +675,7 @@ mod tests {
             "0x00000308:  bf00       nop",
             "0x0000030a:  bf00       nop",
         ];
-        let blocks = [BEGIN, (0x300, &body[..]), END];
-        let d = log(&blocks, &[(0, &[]), (1, &[(0, 0x2000_0000), (1, 0x1000)]), (2, &[])]);
+        let d = one_block(&body, &[(0, 0x2000_0000), (1, 0x1000)]);
         // Optimistic: 2 + 1 + 1 (pipelined) + 3 nops; the block falls through to END: no branch.
         assert_eq!(d[0].optimistic, 7);
         // Pessimistic: the same, + 5 for the cold fetch (entered by a branch) + 5 for the data
@@ -683,8 +687,7 @@ mod tests {
     #[test]
     fn an_address_through_a_loaded_register_is_unresolved_and_does_not_pipeline() {
         let body = ["0x00000300:  680b       ldr      r3, [r1]", "0x00000302:  681c       ldr      r4, [r3]"];
-        let blocks = [BEGIN, (0x300, &body[..]), END];
-        let d = log(&blocks, &[(0, &[]), (1, &[(1, 0x2000_0000)]), (2, &[])]);
+        let d = one_block(&body, &[(1, 0x2000_0000)]);
         assert_eq!(d[0].optimistic, 4);
         assert_eq!(d[0].unresolved_loads, 1);
     }
@@ -697,8 +700,7 @@ mod tests {
             "0x00000304:  ec92 0a04  vldm     r2, {s0, s1, s2, s3}",
             "0x00000308:  ee20 1a00  vmul.f32 s2, s0, s0",
         ];
-        let blocks = [BEGIN, (0x300, &body[..]), END];
-        let d = log(&blocks, &[(0, &[]), (1, &[(0, 0x8), (1, 0x4000)]), (2, &[])]);
+        let d = one_block(&body, &[(0, 0x8), (1, 0x4000)]);
         assert_eq!(d[0].optimistic, 1 + 5 + 1);
         // + cold fetch 5, + two data lines 10, + load-use 1 (s0 read right after the VLDM).
         assert_eq!(d[0].pessimistic, 7 + 5 + 10 + 1);
