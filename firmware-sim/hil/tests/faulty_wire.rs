@@ -3,6 +3,8 @@
 //! firmware's receive path (eddy-link's parser and sequence check, `firmware/src/service.rs`'s
 //! replies) and eddy-core's planners. `tests/faulty_wire_qemu.rs` runs the real image.
 
+mod common;
+
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -345,31 +347,11 @@ const RATES: &str = "drop=6e-4,flip=6e-4,dup=6e-4,delay=6e-4,silence=1.5e-4";
 fn check(name: &str, r: &Run) {
     let (l, b, h) = (&r.link, &r.to_board, &r.to_host);
     eprintln!("{name}: host {l:?}\n  to board {b:?}\n  to host {h:?}\n  board {:?}", r.board);
-    assert_eq!(l.wrong_actions, 0, "{name}: a wrong action was applied");
-    assert_eq!(l.report_mismatches, 0, "{name}");
-    assert_eq!(l.fallbacks, l.lost, "{name}: every lost decision became the declared fallback");
-    assert_eq!(l.answered + l.lost, l.decisions, "{name}");
     let steps: u64 = r.records.iter().map(|e| u64::from(e.steps)).sum();
-    assert_eq!(steps, l.decisions, "{name}: one decision per action");
-    for lane in [b, h] {
-        assert_eq!(lane.damaged_accepted, 0, "{name}: a damaged frame was accepted");
-        assert_eq!(lane.damaged_refused, lane.frames_damaged, "{name}: every damaged frame refused");
-        assert_eq!(lane.intact_refused, 0, "{name}");
-    }
-    assert_eq!(l.refused, h.damaged_refused, "{name}: the host's refusals are the damaged frames");
-    assert_eq!((u64::from(r.board.frames_ok), u64::from(r.board.frames_bad)), r.shadow, "{name}: the wire's shadow");
-    // The rates are meaningful: every class fired, decisions were lost, numbers went stale.
-    for (class, n) in [
-        ("drop", b.dropped + h.dropped),
-        ("flip", b.flipped + h.flipped),
-        ("dup", b.duplicated + h.duplicated),
-        ("delay", b.delays + h.delays),
-        ("delay past the deadline", b.delays_past_deadline + h.delays_past_deadline),
-        ("silence", b.silences + h.silences),
-    ] {
-        assert!(n > 0, "{name}: no {class} fault injected");
-    }
-    assert!(l.lost > 0 && l.retransmissions > 0 && l.gap_answers > 0 && l.stale_frames > 0, "{name}: {l:?}");
+    let board = (u64::from(r.board.frames_ok), u64::from(r.board.frames_bad));
+    common::check_wire(name, l, b, h, steps, board, r.shadow);
+    let past = b.delays_past_deadline + h.delays_past_deadline;
+    assert!(past > 0, "{name}: no delay past the deadline injected");
 }
 
 #[test]

@@ -7,6 +7,8 @@
 //! `EDDY_WIRE_EPISODES` changes the episode count, `EDDY_WIRE_SEED` the fault seed;
 //! `--nocapture` prints the figures.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use eddy_core::Architecture;
@@ -68,32 +70,11 @@ fn run(spec: &str, episodes: usize, threads: usize, seed: u64) -> (FwEvaluation,
 /// What every run over the faulty wire must show, from the counters alone.
 fn check(name: &str, eval: &FwEvaluation, r: &WireReport) {
     let (l, b, h) = (&r.link, &r.to_board, &r.to_host);
-    assert_eq!(l.wrong_actions, 0, "{name}: a wrong action was applied");
-    assert_eq!(l.report_mismatches, 0, "{name}: Q values or phi differ from the host's copy of the board's planner");
-    assert_eq!(l.fallbacks, l.lost, "{name}: every lost decision became the declared fallback");
-    assert_eq!(l.answered + l.lost, l.decisions, "{name}");
     let steps: u64 = eval.episodes.iter().map(|e| u64::from(e.record.steps)).sum();
-    assert_eq!(steps, l.decisions, "{name}: one decision per action");
+    common::check_wire(name, l, b, h, steps, r.board_frames, r.shadow_frames);
     assert_eq!(eval.episodes.iter().map(|e| e.costs.len() as u64).sum::<u64>(), l.answered, "{name}");
     assert_eq!(r.lost_per_episode.iter().sum::<u64>(), l.lost, "{name}");
-    for (direction, lane) in [("host -> board", b), ("board -> host", h)] {
-        assert_eq!(lane.damaged_accepted, 0, "{name}, {direction}: a damaged frame was accepted");
-        assert_eq!(lane.damaged_refused, lane.frames_damaged, "{name}, {direction}: a damaged frame was not refused");
-        assert_eq!(lane.intact_refused, 0, "{name}, {direction}: an intact frame was refused");
-    }
-    assert_eq!(l.refused, h.damaged_refused, "{name}: the host's refusals are the damaged frames");
-    assert_eq!(r.board_frames, r.shadow_frames, "{name}: the board's STATS agree with the wire's shadow of it");
-    for (class, n) in [
-        ("drop", b.dropped + h.dropped),
-        ("flip", b.flipped + h.flipped),
-        ("dup", b.duplicated + h.duplicated),
-        ("delay", b.delays + h.delays),
-        ("silence", b.silences + h.silences),
-    ] {
-        assert!(n > 0, "{name}: no {class} fault was injected: the rates are not meaningful");
-    }
     assert!(b.frames_damaged > 0 && h.frames_damaged > 0, "{name}");
-    assert!(l.lost > 0 && l.retransmissions > 0 && l.gap_answers > 0 && l.stale_frames > 0, "{name}: {l:?}");
     let fallbacks_applied: usize = eval
         .episodes
         .iter()
