@@ -46,6 +46,32 @@
 //! parity tests' result) to count wrong actions: an applied action that is not what the
 //! board's planner decided for the observation being decided.
 
+/// A struct of `u64` counters, each field named once: the struct, `add` (another's counts,
+/// field by field) and `fields` (the counters as a JSON object, by name).
+macro_rules! counters {
+    ($(#[$meta:meta])* pub struct $name:ident { $($(#[$fmeta:meta])* pub $field:ident: u64,)+ }) => {
+        $(#[$meta])*
+        #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+        pub struct $name {
+            $($(#[$fmeta])* pub $field: u64,)+
+        }
+
+        impl $name {
+            /// Adds another's counts, field by field.
+            pub(crate) fn add(&mut self, o: &$name) {
+                $(self.$field += o.$field;)+
+            }
+
+            /// The counters as a JSON object, by name.
+            pub(crate) fn fields(&self) -> serde_json::Map<String, serde_json::Value> {
+                let mut map = serde_json::Map::new();
+                $(map.insert(stringify!($field).to_owned(), self.$field.into());)+
+                map
+            }
+        }
+    };
+}
+
 mod policy;
 mod proxy;
 mod spec;

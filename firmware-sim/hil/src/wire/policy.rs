@@ -53,69 +53,47 @@ impl Default for LinkPolicy {
     }
 }
 
-/// What the host saw and did.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct LinkCounts {
-    /// Observations sent for a decision.
-    pub decisions: u64,
-    /// Of which answered by the board in time, and applied.
-    pub answered: u64,
-    /// Of which lost: no answer within the deadline.
-    pub lost: u64,
-    /// Host fallbacks applied ([`HOST_FALLBACK`]); equal to `lost`.
-    pub fallbacks: u64,
-    /// Request frames written (first attempts and retransmissions, CONFIG included).
-    pub frames_written: u64,
-    /// Of which retransmissions.
-    pub retransmissions: u64,
-    /// Attempts that ended at the quiet point without an answer.
-    pub quiet_attempts: u64,
-    /// Attempts the board answered with a sequence gap.
-    pub gap_answers: u64,
-    /// Intact frames from the board with another request's number (dropped).
-    pub stale_frames: u64,
-    /// Of which DECISION frames (a stale decision: never applied).
-    pub stale_decisions: u64,
-    /// Of which the board's refusals of damaged bytes (ERROR with number 0xFFFF).
-    pub board_refusals: u64,
-    /// Frames from the board the host's parser refused.
-    pub refused: u64,
-    /// Applied actions that differ from the board's planner's decision for the observation
-    /// being decided (fallbacks excluded). Must be 0.
-    pub wrong_actions: u64,
-    /// Applied decisions whose action agrees but whose Q values, phi or fallback reason
-    /// differ in any bit from the host's copy of the board's planner. Must be 0.
-    pub report_mismatches: u64,
+counters! {
+    /// What the host saw and did.
+    pub struct LinkCounts {
+        /// Observations sent for a decision.
+        pub decisions: u64,
+        /// Of which answered by the board in time, and applied.
+        pub answered: u64,
+        /// Of which lost: no answer within the deadline.
+        pub lost: u64,
+        /// Host fallbacks applied ([`HOST_FALLBACK`]); equal to `lost`.
+        pub fallbacks: u64,
+        /// Request frames written (first attempts and retransmissions, CONFIG included).
+        pub frames_written: u64,
+        /// Of which retransmissions.
+        pub retransmissions: u64,
+        /// Attempts that ended at the quiet point without an answer.
+        pub quiet_attempts: u64,
+        /// Attempts the board answered with a sequence gap.
+        pub gap_answers: u64,
+        /// Intact frames from the board with another request's number (dropped).
+        pub stale_frames: u64,
+        /// Of which DECISION frames (a stale decision: never applied).
+        pub stale_decisions: u64,
+        /// Of which the board's refusals of damaged bytes (ERROR with number 0xFFFF).
+        pub board_refusals: u64,
+        /// Frames from the board the host's parser refused.
+        pub refused: u64,
+        /// Applied actions that differ from the board's planner's decision for the observation
+        /// being decided (fallbacks excluded). Must be 0.
+        pub wrong_actions: u64,
+        /// Applied decisions whose action agrees but whose Q values, phi or fallback reason
+        /// differ in any bit from the host's copy of the board's planner. Must be 0.
+        pub report_mismatches: u64,
+    }
 }
 
 impl LinkCounts {
-    pub(crate) fn add(&mut self, o: &LinkCounts) {
-        self.decisions += o.decisions;
-        self.answered += o.answered;
-        self.lost += o.lost;
-        self.fallbacks += o.fallbacks;
-        self.frames_written += o.frames_written;
-        self.retransmissions += o.retransmissions;
-        self.quiet_attempts += o.quiet_attempts;
-        self.gap_answers += o.gap_answers;
-        self.stale_frames += o.stale_frames;
-        self.stale_decisions += o.stale_decisions;
-        self.board_refusals += o.board_refusals;
-        self.refused += o.refused;
-        self.wrong_actions += o.wrong_actions;
-        self.report_mismatches += o.report_mismatches;
-    }
-
     pub(crate) fn json(&self) -> serde_json::Value {
-        serde_json::json!({
-            "decisions": self.decisions, "answered": self.answered, "lost": self.lost,
-            "fallbacks": self.fallbacks, "fallback_action": HOST_FALLBACK.index(),
-            "frames_written": self.frames_written, "retransmissions": self.retransmissions,
-            "quiet_attempts": self.quiet_attempts, "gap_answers": self.gap_answers,
-            "stale_frames": self.stale_frames, "stale_decisions": self.stale_decisions,
-            "board_refusals": self.board_refusals, "refused": self.refused,
-            "wrong_actions": self.wrong_actions, "report_mismatches": self.report_mismatches,
-        })
+        let mut fields = self.fields();
+        fields.insert("fallback_action".to_owned(), HOST_FALLBACK.index().into());
+        serde_json::Value::Object(fields)
     }
 }
 

@@ -14,45 +14,46 @@ const RECENT_FRAMES: usize = 32;
 // ---------------------------------------------------------------------------------------
 // One direction of the wire
 
-/// What one direction of the wire carried and did. Faults are counted as events (a silence
-/// or a delay once, however many bytes it took); the frame counts are over frames that end
-/// with a delimiter (empty ones, e.g. a duplicated delimiter, are not frames).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct LaneCounts {
-    /// Bytes the sender wrote while faults were on.
-    pub bytes_in: u64,
-    /// Bytes delivered to the receiver (from those).
-    pub bytes_out: u64,
-    /// Frames the sender wrote.
-    pub frames_sent: u64,
-    /// Bytes dropped.
-    pub dropped: u64,
-    /// Bytes with one bit flipped.
-    pub flipped: u64,
-    /// Bytes duplicated.
-    pub duplicated: u64,
-    /// Delays (the stream held back).
-    pub delays: u64,
-    /// Of which released only at a later host frame (past the deadline of the attempt).
-    pub delays_past_deadline: u64,
-    /// Bytes held back by the delays.
-    pub delayed_bytes: u64,
-    /// Silences.
-    pub silences: u64,
-    /// Bytes swallowed by them.
-    pub silenced_bytes: u64,
-    /// Frames delivered to the receiver's parser.
-    pub frames_delivered: u64,
-    /// Of which not byte-identical to any frame the sender wrote: damaged.
-    pub frames_damaged: u64,
-    /// Damaged frames the receiver's parser refused (CRC, length, COBS).
-    pub damaged_refused: u64,
-    /// Damaged frames the receiver's parser accepted. Must be 0.
-    pub damaged_accepted: u64,
-    /// Intact frames the receiver's parser refused. Must be 0 (a check of the wire's model).
-    pub intact_refused: u64,
-    /// Frames cut short (their delimiter lost) that the host dropped at the quiet point.
-    pub partial_dropped: u64,
+counters! {
+    /// What one direction of the wire carried and did. Faults are counted as events (a silence
+    /// or a delay once, however many bytes it took); the frame counts are over frames that end
+    /// with a delimiter (empty ones, e.g. a duplicated delimiter, are not frames).
+    pub struct LaneCounts {
+        /// Bytes the sender wrote while faults were on.
+        pub bytes_in: u64,
+        /// Bytes delivered to the receiver (from those).
+        pub bytes_out: u64,
+        /// Frames the sender wrote.
+        pub frames_sent: u64,
+        /// Bytes dropped.
+        pub dropped: u64,
+        /// Bytes with one bit flipped.
+        pub flipped: u64,
+        /// Bytes duplicated.
+        pub duplicated: u64,
+        /// Delays (the stream held back).
+        pub delays: u64,
+        /// Of which released only at a later host frame (past the deadline of the attempt).
+        pub delays_past_deadline: u64,
+        /// Bytes held back by the delays.
+        pub delayed_bytes: u64,
+        /// Silences.
+        pub silences: u64,
+        /// Bytes swallowed by them.
+        pub silenced_bytes: u64,
+        /// Frames delivered to the receiver's parser.
+        pub frames_delivered: u64,
+        /// Of which not byte-identical to any frame the sender wrote: damaged.
+        pub frames_damaged: u64,
+        /// Damaged frames the receiver's parser refused (CRC, length, COBS).
+        pub damaged_refused: u64,
+        /// Damaged frames the receiver's parser accepted. Must be 0.
+        pub damaged_accepted: u64,
+        /// Intact frames the receiver's parser refused. Must be 0 (a check of the wire's model).
+        pub intact_refused: u64,
+        /// Frames cut short (their delimiter lost) that the host dropped at the quiet point.
+        pub partial_dropped: u64,
+    }
 }
 
 impl LaneCounts {
@@ -61,37 +62,8 @@ impl LaneCounts {
         self.dropped + self.flipped + self.duplicated + self.delays + self.silences
     }
 
-    pub(crate) fn add(&mut self, o: &LaneCounts) {
-        self.bytes_in += o.bytes_in;
-        self.bytes_out += o.bytes_out;
-        self.frames_sent += o.frames_sent;
-        self.dropped += o.dropped;
-        self.flipped += o.flipped;
-        self.duplicated += o.duplicated;
-        self.delays += o.delays;
-        self.delays_past_deadline += o.delays_past_deadline;
-        self.delayed_bytes += o.delayed_bytes;
-        self.silences += o.silences;
-        self.silenced_bytes += o.silenced_bytes;
-        self.frames_delivered += o.frames_delivered;
-        self.frames_damaged += o.frames_damaged;
-        self.damaged_refused += o.damaged_refused;
-        self.damaged_accepted += o.damaged_accepted;
-        self.intact_refused += o.intact_refused;
-        self.partial_dropped += o.partial_dropped;
-    }
-
     pub(crate) fn json(&self) -> serde_json::Value {
-        serde_json::json!({
-            "bytes_in": self.bytes_in, "bytes_out": self.bytes_out, "frames_sent": self.frames_sent,
-            "dropped": self.dropped, "flipped": self.flipped, "duplicated": self.duplicated,
-            "delays": self.delays, "delays_past_deadline": self.delays_past_deadline,
-            "delayed_bytes": self.delayed_bytes, "silences": self.silences,
-            "silenced_bytes": self.silenced_bytes, "frames_delivered": self.frames_delivered,
-            "frames_damaged": self.frames_damaged, "damaged_refused": self.damaged_refused,
-            "damaged_accepted": self.damaged_accepted, "intact_refused": self.intact_refused,
-            "partial_dropped": self.partial_dropped,
-        })
+        serde_json::Value::Object(self.fields())
     }
 }
 
