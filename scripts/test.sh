@@ -31,7 +31,8 @@
 # next to the repository, as CI lays it out. `scripts/test.sh --setup-only` installs and stops.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-say() { echo "== test.sh: $*" >&2; }
+t0=$(date +%s)
+say() { echo "== test.sh: $* ($(( $(date +%s) - t0 )) s)" >&2; }
 
 if ! rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf; then
   say "installing the Rust target thumbv7em-none-eabihf"
