@@ -63,15 +63,6 @@ impl BoardSpec {
     }
 }
 
-impl std::str::FromStr for BoardSpec {
-    type Err = SpecError;
-
-    fn from_str(text: &str) -> Result<Self, SpecError> {
-        Self::parse(text)
-            .unwrap_or_else(|| Err(SpecError(format!("planner `{text}`: a board planner starts with fw: or mav:"))))
-    }
-}
-
 /// The CONFIG of `spec` for episode `episode` (`taus=random:SEED` draws from the same
 /// per-episode seed as the host's planner).
 pub fn planner_config(spec: &PlannerSpec, episode: u64) -> PlannerConfig {

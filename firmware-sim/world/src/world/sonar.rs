@@ -192,5 +192,10 @@ pub(crate) fn strict_beam(search: &Search<'_>, angle: f64) -> Option<SonarHit> {
             nearest = t;
         }
     }
-    nearest.is_finite().then_some(SonarHit { point: [pose.x + nearest * dx, pose.y + nearest * dy], distance: nearest })
+    // The hit point only for a hit (a miss costs no arithmetic).
+    if nearest.is_finite() {
+        Some(SonarHit { point: [pose.x + nearest * dx, pose.y + nearest * dy], distance: nearest })
+    } else {
+        None
+    }
 }
