@@ -5,6 +5,8 @@
 # are left alone and count against JOBS.
 #   scripts/train-queue.sh QUEUE RUNS_DIR [JOBS]
 # QUEUE: one job a line, "NAME TRAIN-ARGS..." (without --out); '#' starts a comment.
+# "NAME --extend-from OTHER STEPS" lengthens a finished run: RUNS_DIR/OTHER is copied to
+# RUNS_DIR/NAME once (OTHER itself is kept) and continued with --resume --extend-to STEPS.
 # Logs: RUNS_DIR/NAME/train.log. Binary: RUNS_DIR/bin/eddy-train (copied once, so that a
 # rebuild of the tree cannot change a running job's program).
 set -uo pipefail
@@ -22,17 +24,34 @@ is_running() { pgrep -f "eddy-train train.*(--out|--resume) $runs/$1( |\$)" >/de
 finished() { grep -q "\"step\":$(sed -n 's/.*"total_steps": *\([0-9]*\).*/\1/p' "$runs/$1/config.json")," "$runs/$1/eval.jsonl" 2>/dev/null; }
 grep -v '^\s*#' "$queue" | grep -v '^\s*$' | while read -r name args; do
   dir="$runs/$name"
+  # shellcheck disable=SC2086
+  set -- $args
   if is_running "$name"; then echo "$(date -u +%T) $name: already running"; continue; fi
-  if [ -f "$dir/config.json" ] && finished "$name"; then echo "$(date -u +%T) $name: finished"; continue; fi
+  if [ "${1:-}" = "--extend-from" ]; then
+    if grep -q "\"step\":$3," "$dir/eval.jsonl" 2>/dev/null; then echo "$(date -u +%T) $name: finished"; continue; fi
+    if [ ! -f "$dir/config.json" ] && ! finished "$2"; then echo "$(date -u +%T) $name: $2 has not finished, skipped"; continue; fi
+  elif [ -f "$dir/config.json" ] && finished "$name"; then echo "$(date -u +%T) $name: finished"; continue; fi
   while [ "$(running)" -ge "$jobs" ]; do sleep 20; done
-  mkdir -p "$dir"
-  if [ -f "$dir/config.json" ]; then
+  if [ "${1:-}" = "--extend-from" ]; then
+    if [ ! -f "$dir/config.json" ]; then
+      echo "$(date -u +%T) $name: copying $2"
+      cp -a "$runs/$2" "$dir" || exit 1
+    fi
+    if grep -q "\"total_steps\": *$3," "$dir/config.json"; then
+      echo "$(date -u +%T) $name: resuming (extended to $3 steps)"
+      nohup "$runs/bin/eddy-train" train --resume "$dir" >> "$dir/train.log" 2>&1 &
+    else
+      echo "$(date -u +%T) $name: extending to $3 steps"
+      nohup "$runs/bin/eddy-train" train --resume "$dir" --extend-to "$3" >> "$dir/train.log" 2>&1 &
+    fi
+  elif [ -f "$dir/config.json" ]; then
+    mkdir -p "$dir"
     echo "$(date -u +%T) $name: resuming"
     nohup "$runs/bin/eddy-train" train --resume "$dir" >> "$dir/train.log" 2>&1 &
   else
+    mkdir -p "$dir"
     echo "$(date -u +%T) $name: starting"
-    # shellcheck disable=SC2086
-    nohup "$runs/bin/eddy-train" train $args --out "$dir" >> "$dir/train.log" 2>&1 &
+    nohup "$runs/bin/eddy-train" train "$@" --out "$dir" >> "$dir/train.log" 2>&1 &
   fi
   sleep 5
 done
