@@ -11,6 +11,15 @@
 //! 3. the out-of-bounds rate over both (lower first);
 //! 4. the later step, then the run name.
 //!
+//! With [`Key::SuccessThenEnergy`] (`choose --energy-tie T`, issue 28) success still comes
+//! first, but within a tolerance: a candidate's *shortfall* is its largest lag behind the
+//! best candidate's success over the two test cases (0 for a candidate that is best in
+//! both); every candidate whose shortfall is within `T` of the smallest one is tied on
+//! success, and the tied ones are ordered by their energy per successful episode (the mean
+//! of the two test cases'), lowest first, then by the key above. The rest follow by the key
+//! above. A tolerance of about one standard error of a success rate (0.01-0.02 for 500
+//! episodes) treats differences the validation cannot resolve as ties.
+//!
 //! Taking the maximum of many noisy candidates overrates the winner (its validation success
 //! is the largest of ~100 draws, each with a standard error of ~0.017). With `--confirm
 //! FILE...` the choice has a second stage ([`confirm`]): the best `--confirm-top N` candidates
@@ -104,6 +113,29 @@ impl Candidate {
         ["TC1", "TC2"].iter().filter_map(|c| self.pooled(c)).map(|(_, o, n)| o / n).sum()
     }
 
+    /// Energy per successful episode of `case`, over both stages (weighted by successes).
+    fn pooled_energy(&self, case: &str) -> Option<f64> {
+        let stages = [self.policy(case), self.confirmed(case)];
+        let (mut energy, mut wins) = (0.0, 0.0);
+        for p in stages.into_iter().flatten() {
+            let w = p.success_rate * p.episodes as f64;
+            if let Some(e) = p.energy_mean {
+                energy += e * w;
+                wins += w;
+            }
+        }
+        (wins > 0.0).then(|| energy / wins)
+    }
+
+    /// The mean over TC1 and TC2 of [`Candidate::pooled_energy`] (infinite without a
+    /// success in either).
+    pub fn energy(&self) -> f64 {
+        match (self.pooled_energy("TC1"), self.pooled_energy("TC2")) {
+            (Some(a), Some(b)) => 0.5 * (a + b),
+            _ => f64::INFINITY,
+        }
+    }
+
     fn order(&self, other: &Candidate) -> Ordering {
         // Confirmed candidates first (the second stage's ranking), then the rest.
         self.confirm
@@ -114,6 +146,56 @@ impl Candidate {
             .then(self.out_of_bounds().total_cmp(&other.out_of_bounds()))
             .then(other.step.cmp(&self.step))
             .then(self.run.cmp(&other.run))
+    }
+}
+
+/// How candidates are ranked (module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub enum Key {
+    /// TC2 success, TC1 success, out of bounds, the later step.
+    Success,
+    /// Success within `tie` of the best, then energy, then [`Key::Success`].
+    SuccessThenEnergy {
+        /// Shortfalls within this of the smallest count as tied on success.
+        tie: f64,
+    },
+}
+
+impl Key {
+    /// The rule as written into the shipped metadata.
+    pub fn describe(self) -> String {
+        match self {
+            Key::Success => "TC2 success of the shipped policy, then TC1 success, then out of bounds, then the later \
+                             step"
+                .to_owned(),
+            Key::SuccessThenEnergy { tie } => format!(
+                "success within {tie} of the best (the largest lag behind the best candidate over TC1 and TC2), then \
+                 energy per successful episode (mean of TC1 and TC2), then TC2 success, TC1 success, out of bounds, \
+                 the later step"
+            ),
+        }
+    }
+}
+
+/// Sorts `all` best first by `key`; confirmed candidates (the second stage's) come first
+/// and are ranked among themselves, on both stages' episodes pooled.
+pub fn sort(all: &mut [Candidate], key: Key) {
+    all.sort_by(Candidate::order);
+    let Key::SuccessThenEnergy { tie } = key else { return };
+    let confirmed = all.iter().take_while(|c| !c.confirm.is_empty()).count();
+    let (first, rest) = all.split_at_mut(confirmed);
+    for group in [first, rest] {
+        let best = |case: &str| group.iter().map(|c| c.success(case)).fold(f64::NEG_INFINITY, f64::max);
+        let (best1, best2) = (best("TC1"), best("TC2"));
+        let shortfall = |c: &Candidate| (best1 - c.success("TC1")).max(best2 - c.success("TC2"));
+        let least = group.iter().map(shortfall).fold(f64::INFINITY, f64::min);
+        let tied = |c: &Candidate| shortfall(c) <= least + tie;
+        group.sort_by(|a, b| {
+            tied(b).cmp(&tied(a)).then_with(|| {
+                if tied(a) && tied(b) { a.energy().total_cmp(&b.energy()) } else { Ordering::Equal }
+            })
+            .then_with(|| a.order(b))
+        });
     }
 }
 
@@ -251,7 +333,7 @@ pub fn averaged(dir: &Path, snaps: &[Candidate], k: usize) -> Result<Option<Cand
 
 /// Ranks the validated snapshots of `dirs` (all of one learner), best first; with
 /// `average = Some(k)`, each run's mean of its last k snapshots competes too.
-pub fn rank(dirs: &[PathBuf], average: Option<usize>) -> Result<Vec<Candidate>> {
+pub fn rank(dirs: &[PathBuf], average: Option<usize>, key: Key) -> Result<Vec<Candidate>> {
     let mut all = Vec::new();
     for dir in dirs {
         let snaps = snapshots(dir)?;
@@ -266,7 +348,7 @@ pub fn rank(dirs: &[PathBuf], average: Option<usize>) -> Result<Vec<Candidate>> 
     if let Some(other) = all.iter().find(|c| c.algo != first.algo) {
         bail!("{} and {} hold different learners; choose per learner", first.dir.display(), other.dir.display());
     }
-    all.sort_by(Candidate::order);
+    sort(&mut all, key);
     Ok(all)
 }
 
@@ -278,6 +360,7 @@ pub fn confirm(
     mut ranked: Vec<Candidate>,
     files: &[PathBuf],
     top: usize,
+    key: Key,
     mut progress: impl FnMut(usize, &Candidate),
 ) -> Result<Vec<Candidate>> {
     if files.is_empty() {
@@ -299,7 +382,7 @@ pub fn confirm(
         }
         c.confirm = done.get(&c.sha256).cloned().unwrap_or_default();
     }
-    ranked.sort_by(Candidate::order);
+    sort(&mut ranked, key);
     Ok(ranked)
 }
 
@@ -311,13 +394,17 @@ fn oob(p: Option<&EvalSummary>) -> String {
     p.map_or("-".to_owned(), |p| format!("{:.3}", p.out_of_bounds_rate))
 }
 
+fn energy(p: Option<&EvalSummary>) -> String {
+    p.and_then(|p| p.energy_mean).map_or("-".to_owned(), |e| format!("{e:.2}"))
+}
+
 /// The ranking as a Markdown table (the first `top` rows, and each run's best).
 pub fn table(ranked: &[Candidate], top: usize) -> String {
     let policy = if ranked.first().is_some_and(|c| c.algo == Algo::Iqn) { "adaptive" } else { "greedy" };
     let mut out = format!(
         "Validation success ({policy} policy; +- one standard error, sqrt(p (1 - p) / n)), best first.\n\n\
-         | rank | run | candidate | target rule | boundary | seed | TC2 success | TC2 out of bounds | TC1 success | TC1 out of bounds | TC2 greedy | TC1 greedy |\n\
-         |---:|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|\n"
+         | rank | run | candidate | target rule | boundary | seed | TC2 success | TC2 out of bounds | TC2 energy | TC1 success | TC1 out of bounds | TC1 energy | TC2 greedy | TC1 greedy |\n\
+         |---:|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
     );
     let mut seen = std::collections::BTreeSet::new();
     for (i, c) in ranked.iter().enumerate() {
@@ -333,7 +420,7 @@ pub fn table(ranked: &[Candidate], top: usize) -> String {
             }
         };
         out.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             i + 1,
             c.run,
             c.label,
@@ -342,8 +429,10 @@ pub fn table(ranked: &[Candidate], top: usize) -> String {
             c.seed,
             cell(c.policy("TC2")),
             oob(c.policy("TC2")),
+            energy(c.policy("TC2")),
             cell(c.policy("TC1")),
             oob(c.policy("TC1")),
+            energy(c.policy("TC1")),
             greedy("TC2"),
             greedy("TC1"),
         ));
@@ -356,8 +445,8 @@ pub fn confirm_table(ranked: &[Candidate]) -> String {
     let mut out = String::from(
         "Second stage (--confirm): the first stage's best, validated again on independent files; \
          ranked by success pooled over both stages (+- one standard error).\n\n\
-         | rank | run | candidate | TC2 first | TC2 confirm | TC2 pooled | TC1 first | TC1 confirm | TC1 pooled | out of bounds pooled (TC1 + TC2) |\n\
-         |---:|---|---|---:|---:|---:|---:|---:|---:|---:|\n",
+         | rank | run | candidate | TC2 first | TC2 confirm | TC2 pooled | TC1 first | TC1 confirm | TC1 pooled | out of bounds pooled (TC1 + TC2) | energy pooled (TC2 / TC1) |\n\
+         |---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     let rate = |p: Option<&EvalSummary>| p.map_or("-".to_owned(), |p| format!("{:.3}", p.success_rate));
     let pooled = |c: &Candidate, case: &str| match c.pooled(case) {
@@ -369,7 +458,7 @@ pub fn confirm_table(ranked: &[Candidate]) -> String {
     };
     for (i, c) in ranked.iter().take_while(|c| !c.confirm.is_empty()).enumerate() {
         out.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.3} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.3} | {} / {} |\n",
             i + 1,
             c.run,
             c.label,
@@ -380,6 +469,8 @@ pub fn confirm_table(ranked: &[Candidate]) -> String {
             rate(c.confirmed("TC1")),
             pooled(c, "TC1"),
             c.out_of_bounds(),
+            c.pooled_energy("TC2").map_or("-".to_owned(), |e| format!("{e:.2}")),
+            c.pooled_energy("TC1").map_or("-".to_owned(), |e| format!("{e:.2}")),
         ));
     }
     out
@@ -401,23 +492,28 @@ pub struct ChosenMeta<'a> {
     /// The run's training configuration.
     pub training_config: TrainConfig,
     /// The rule that chose it.
-    pub rule: &'static str,
+    pub rule: String,
     /// The exporting program.
     pub exported_by: String,
 }
 
-/// The selection rule, as written into the metadata.
-pub const RULE: &str = "validation only (scripts/validation-sets.sh): TC2 success of the shipped policy, then TC1 \
-                        success, then out of bounds, then the later step";
-
-/// The selection rule with a second stage.
-pub const RULE_CONFIRMED: &str = "validation only (scripts/validation-sets.sh), two stages: the first stage's best \
-                                  candidates (TC2 success of the shipped policy, then TC1, then out of bounds) \
-                                  validated again on independent files (another seed), ranked by the same key over \
-                                  both stages' episodes pooled";
+/// The selection rule, as written into the metadata: `key` on validation files only, in one
+/// stage or (`confirmed`) two.
+pub fn rule(key: Key, confirmed: bool) -> String {
+    if confirmed {
+        format!(
+            "validation only (scripts/validation-sets.sh), two stages: the first stage's best candidates ({}) \
+             validated again on independent files (another seed), ranked by the same key over both stages' \
+             episodes pooled",
+            key.describe()
+        )
+    } else {
+        format!("validation only (scripts/validation-sets.sh): {}", key.describe())
+    }
+}
 
 /// Copies the chosen candidate's weights to `out` and writes `out` with `.json`.
-pub fn export(c: &Candidate, out: &Path) -> Result<String> {
+pub fn export(c: &Candidate, out: &Path, key: Key) -> Result<String> {
     let bytes = std::fs::read(&c.weights).with_context(|| format!("cannot read {}", c.weights.display()))?;
     if sha256_hex(&bytes) != c.sha256 {
         bail!("{}: its SHA-256 is not the validated one (the file changed after validation)", c.weights.display());
@@ -430,10 +526,95 @@ pub fn export(c: &Candidate, out: &Path) -> Result<String> {
         bytes: bytes.len(),
         chosen: c,
         training_config: run_config(&c.dir)?,
-        rule: if c.confirm.is_empty() { RULE } else { RULE_CONFIRMED },
+        rule: rule(key, !c.confirm.is_empty()),
         exported_by: format!("eddy-trainer {}", env!("CARGO_PKG_VERSION")),
     };
     let json = serde_json::to_vec_pretty(&meta)?;
     crate::checkpoint::write_atomic(&out.with_extension("json"), |w| Ok(w.write_all(&json)?))?;
     Ok(sha256)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A candidate with these adaptive-policy validation results per test case: (success,
+    /// energy per successful episode), 500 episodes each, and `confirm` as a second stage.
+    fn candidate(run: &str, tc1: (f64, f64), tc2: (f64, f64), confirm: Option<((f64, f64), (f64, f64))>) -> Candidate {
+        let summary = |(success, energy): (f64, f64)| EvalSummary {
+            episodes: 500,
+            return_mean: 0.0,
+            return_se: 0.0,
+            success_rate: success,
+            success_se: (success * (1.0 - success) / 500.0).sqrt(),
+            out_of_bounds_rate: 0.0,
+            collision_rate: 1.0 - success,
+            time_mean: Some(35.0),
+            energy_mean: Some(energy),
+        };
+        let sets = |a, b| {
+            [("TC1", a), ("TC2", b)]
+                .into_iter()
+                .map(|(case, r)| ValidationSet {
+                    file: PathBuf::from(format!("{case}.json")),
+                    test_case: Some(case.to_owned()),
+                    greedy: summary(r),
+                    adaptive: Some(summary(r)),
+                })
+                .collect::<Vec<_>>()
+        };
+        Candidate {
+            dir: PathBuf::from(run),
+            run: run.to_owned(),
+            label: "step 1".to_owned(),
+            algo: Algo::Iqn,
+            target_rule: None,
+            boundary_penalty: None,
+            seed: 0,
+            step: 1,
+            weights: PathBuf::from(format!("{run}.eddy")),
+            sha256: run.to_owned(),
+            sets: sets(tc1, tc2),
+            confirm: confirm.map(|(a, b)| sets(a, b)).unwrap_or_default(),
+        }
+    }
+
+    fn runs(all: &[Candidate]) -> Vec<&str> {
+        all.iter().map(|c| c.run.as_str()).collect()
+    }
+
+    #[test]
+    fn success_then_energy_breaks_near_ties_by_energy() {
+        // best: 0.96 / 0.82; b lags by 0.005 at 80 % of a's energy; c lags by 0.06.
+        let all = [
+            candidate("a", (0.96, 100.0), (0.82, 110.0), None),
+            candidate("b", (0.955, 80.0), (0.815, 90.0), None),
+            candidate("c", (0.90, 60.0), (0.80, 70.0), None),
+            candidate("d", (0.97, 95.0), (0.70, 95.0), None),
+        ];
+        let ranked = |key| {
+            let mut v = all.to_vec();
+            sort(&mut v, key);
+            v
+        };
+        assert_eq!(runs(&ranked(Key::Success)), ["a", "b", "c", "d"]);
+        // d is best in TC1 (0.97), so a lags by 0.01 there and b by 0.015: both within 0.02.
+        assert_eq!(runs(&ranked(Key::SuccessThenEnergy { tie: 0.02 })), ["b", "a", "c", "d"]);
+        // With a tolerance of 0.004 b (0.015 behind) is no longer tied with a (0.01).
+        assert_eq!(runs(&ranked(Key::SuccessThenEnergy { tie: 0.004 })), ["a", "b", "c", "d"]);
+        // A wide tolerance ties everyone: energy alone.
+        assert_eq!(runs(&ranked(Key::SuccessThenEnergy { tie: 1.0 })), ["c", "b", "d", "a"]);
+    }
+
+    #[test]
+    fn energy_is_pooled_over_both_stages_by_successes() {
+        let c = candidate("a", (0.5, 100.0), (1.0, 50.0), Some(((1.0, 40.0), (1.0, 50.0))));
+        // TC1: 250 wins at 100 and 500 at 40: 60; TC2: 50 throughout.
+        assert!((c.pooled_energy("TC1").unwrap() - 60.0).abs() < 1e-12);
+        assert!((c.energy() - 55.0).abs() < 1e-12);
+        // confirmed candidates stay first and are ranked among themselves.
+        let mut v = vec![candidate("x", (0.99, 1.0), (0.99, 1.0), None), c];
+        sort(&mut v, Key::SuccessThenEnergy { tie: 1.0 });
+        assert_eq!(runs(&v), ["a", "x"]);
+    }
 }

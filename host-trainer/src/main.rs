@@ -47,7 +47,8 @@ enum Command {
     /// Train a learner (SPEC section 6), or continue a killed run with --resume.
     Train(TrainArgs),
     /// Rank the validated snapshots of runs of one learner by their validation results
-    /// (never the test scenarios): TC2 success, then TC1, then out of bounds. Export the best.
+    /// (never the test scenarios): TC2 success, then TC1, then out of bounds (or, with
+    /// --energy-tie, success within a tolerance and then energy). Export the best.
     Choose {
         /// Run directories, all of one learner, trained with --validate.
         #[arg(required = true)]
@@ -71,6 +72,12 @@ enum Command {
         /// of taking the maximum of many noisy candidates).
         #[arg(long, value_name = "FILE", num_args = 1..)]
         confirm: Vec<PathBuf>,
+        /// Success first, then energy (issue 28): candidates whose success is within T of
+        /// the best (their largest lag behind the best over TC1 and TC2, against the least
+        /// such lag) are tied and ordered by energy per successful episode, lowest first.
+        /// About one standard error of a validation success rate (0.01-0.02) is a sensible T.
+        #[arg(long, value_name = "T")]
+        energy_tie: Option<f64>,
         /// Candidates (distinct weights) the second stage validates.
         #[arg(long, value_name = "N", default_value_t = 20)]
         confirm_top: usize,
@@ -284,15 +291,20 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Train(args) => train(args),
-        Command::Choose { dirs, out, average, top, json, confirm, confirm_top } => {
-            let mut ranked = choose::rank(&dirs, average)?;
+        Command::Choose { dirs, out, average, top, json, confirm, confirm_top, energy_tie } => {
+            let key = match energy_tie {
+                None => choose::Key::Success,
+                Some(tie) if tie.is_finite() && (0.0..=1.0).contains(&tie) => choose::Key::SuccessThenEnergy { tie },
+                Some(tie) => bail!("--energy-tie {tie}: give a success-rate tolerance in [0, 1]"),
+            };
+            let mut ranked = choose::rank(&dirs, average, key)?;
             print!("{}", choose::table(&ranked, top));
             if !confirm.is_empty() {
                 let files = confirm
                     .iter()
                     .map(|f| std::fs::canonicalize(f).with_context(|| format!("{}: cannot open", f.display())))
                     .collect::<Result<Vec<_>>>()?;
-                ranked = choose::confirm(ranked, &files, confirm_top, |i, c| {
+                ranked = choose::confirm(ranked, &files, confirm_top, key, |i, c| {
                     eprintln!("confirming {i}/{confirm_top}: {} {}", c.run, c.label)
                 })?;
                 print!("\n{}", choose::confirm_table(&ranked));
@@ -303,7 +315,7 @@ fn run(cli: Cli) -> Result<()> {
                     .with_context(|| format!("cannot write {}", path.display()))?;
             }
             if let Some(out) = out {
-                let sha = choose::export(best, &out)?;
+                let sha = choose::export(best, &out, key)?;
                 println!(
                     "chose {} {} ({}): {}, sha256 {sha}",
                     best.run,

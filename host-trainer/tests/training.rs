@@ -465,22 +465,22 @@ fn validation_writes_snapshots_survives_resume_and_chooses() {
         assert_eq!(without_seconds(&read_validation_log(&split).unwrap()), without_seconds(&log));
 
         // choose: best first by TC2 success, and the export is the validated file.
-        let ranked = choose::rank(std::slice::from_ref(&whole), Some(2)).unwrap();
+        let ranked = choose::rank(std::slice::from_ref(&whole), Some(2), choose::Key::Success).unwrap();
         assert_eq!(ranked.len(), 4, "three snapshots and one mean");
         let success = |c: &choose::Candidate| c.policy("TC2").unwrap().success_rate;
         assert!(ranked.windows(2).all(|w| success(&w[0]) >= success(&w[1])));
         let out = root.join(format!("{algo:?}-chosen.eddy"));
-        let sha = choose::export(&ranked[0], &out).unwrap();
+        let sha = choose::export(&ranked[0], &out, choose::Key::Success).unwrap();
         assert_eq!(sha, ranked[0].sha256);
         assert!(out.with_extension("json").exists());
 
         // The second stage: the first ranking's best 2 (distinct weights) validated again on
         // an independent file, ranked first by their success pooled over both stages.
         let second = validation_file_at(&root, 8, 9);
-        assert!(choose::confirm(ranked.clone(), std::slice::from_ref(&file), 2, |_, _| ()).is_err(), "same file");
-        assert!(choose::confirm(ranked.clone(), &[], 2, |_, _| ()).is_err());
+        assert!(choose::confirm(ranked.clone(), std::slice::from_ref(&file), 2, choose::Key::Success, |_, _| ()).is_err(), "same file");
+        assert!(choose::confirm(ranked.clone(), &[], 2, choose::Key::Success, |_, _| ()).is_err());
         let mut heard = 0;
-        let confirmed = choose::confirm(ranked.clone(), std::slice::from_ref(&second), 2, |_, _| heard += 1).unwrap();
+        let confirmed = choose::confirm(ranked.clone(), std::slice::from_ref(&second), 2, choose::Key::Success, |_, _| heard += 1).unwrap();
         let top2: std::collections::BTreeSet<_> = {
             let mut shas = Vec::new();
             for c in &ranked {
@@ -508,10 +508,10 @@ fn validation_writes_snapshots_survives_resume_and_chooses() {
         let pooled = |c: &choose::Candidate| c.pooled_success("TC2").unwrap();
         assert!(confirmed[..n_confirmed].windows(2).all(|w| pooled(&w[0]) >= pooled(&w[1])));
         assert!(choose::confirm_table(&confirmed).lines().count() >= 4 + n_confirmed);
-        choose::export(&confirmed[0], &out).unwrap();
+        choose::export(&confirmed[0], &out, choose::Key::Success).unwrap();
         let meta: serde_json::Value =
             serde_json::from_slice(&std::fs::read(out.with_extension("json")).unwrap()).unwrap();
-        assert_eq!(meta["rule"], choose::RULE_CONFIRMED);
+        assert_eq!(meta["rule"], choose::rule(choose::Key::Success, true));
     }
     std::fs::remove_dir_all(&root).ok();
 }
