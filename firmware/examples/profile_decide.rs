@@ -90,6 +90,7 @@ fn main() -> ! {
     report("dqn", &mut DqnPlanner::new(common::dqn()), &obstacle);
     report("apf", &mut ApfPlanner::new(), &obstacle);
     report("bug", &mut BugPlanner::new(), &obstacle);
+    f32_in_ram(w, &obstacle);
     debug::exit(debug::EXIT_SUCCESS);
     loop {
         cortex_m::asm::wfi();
@@ -221,5 +222,30 @@ fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
     debug::exit(debug::EXIT_FAILURE);
     loop {
         cortex_m::asm::wfi();
+    }
+}
+
+/// Issue 27, item 3: the f32 decision near an obstacle with every IQN weight in RAM instead
+/// of flash (QEMU only: its 4 MiB of RAM hold a copy, 143 KB; the STM32F4's 192 KB would have
+/// to share it with everything else), to measure what moving the weights out of flash can
+/// save in the cycle model. The last region of the image.
+fn f32_in_ram(w: &'static eddy_core::IqnWeights, obstacle: &Observation) {
+    use core::mem::MaybeUninit;
+    #[allow(unsafe_code)]
+    static mut RAM: MaybeUninit<eddy_core::IqnWeights> = MaybeUninit::uninit();
+    // SAFETY: this function runs once (from `main`), so this is the only reference ever made
+    // to `RAM`; the copy initialises every byte of it from a valid `IqnWeights` (plain f32
+    // arrays) before the reference is made, and the two do not overlap (flash and RAM).
+    #[allow(unsafe_code)]
+    let ram: &eddy_core::IqnWeights = unsafe {
+        let p = (&raw mut RAM).cast::<eddy_core::IqnWeights>();
+        core::ptr::copy_nonoverlapping(w as *const eddy_core::IqnWeights, p, 1);
+        &*p
+    };
+    let mut table = EmbeddingTable::zeroed();
+    table.fill(ram, &PAPER_TAUS, 1.0);
+    match IqnPlanner::with_embedding(ram, Risk::Adaptive, TauSource::Paper, &table) {
+        Ok(mut p) => report("iqn_adaptive_phi_lt_1_weights_in_ram", &mut p, obstacle),
+        Err(_) => hprintln!("iqn_adaptive_phi_lt_1_weights_in_ram: refused"),
     }
 }
