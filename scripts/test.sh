@@ -102,8 +102,8 @@ if [ ! -x "$venv/bin/python" ]; then
   "$python" -m venv "$venv"
 fi
 export PATH="$PWD/$venv/bin:$PATH" # maturin's build backend calls the maturin binary
-say "pip install maturin pytest gymnasium numpy; pip install ./python"
-pip install -q --disable-pip-version-check maturin pytest gymnasium numpy
+say "pip install maturin pytest gymnasium numpy cloudpickle; pip install ./python"
+pip install -q --disable-pip-version-check maturin pytest gymnasium numpy cloudpickle
 cargo build --release -p eddy-sim-cli # the eddy-sim binary the protocol and render tests run
 pip install -q --disable-pip-version-check --no-build-isolation ./python
 say "pip install mpmath; scripts/risk-reference.py --check (the risk measures' reference, bit for bit)"

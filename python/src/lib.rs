@@ -22,22 +22,59 @@ use numpy::ndarray::{Array2, Array3};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyFileNotFoundError, PyIndexError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyTuple};
+use serde::{Deserialize, Serialize};
 
 use eddy_core::{IqnPlanner, Observation as CoreObservation, Planner as CorePlanner};
 use eddy_plot::render::{FIELD_SIZE, Track, field_rgb, track_label};
-use eddy_sim::planner_spec::{LoadedPlanner, PlannerKind, PlannerSpec};
-use eddy_sim::scenario_file::{ScenarioFileError, load_scenarios, parse_scenarios};
+use eddy_sim::planner_spec::{LoadedPlanner, PlannerKind, PlannerSpec, TauSpec};
+use eddy_sim::scenario_file::{ScenarioFileError, load_scenarios, parse_scenarios, scenario_list_to_string};
 use eddy_sim::weights_io::{self, WeightsError};
-use eddy_sim::{GenerationParams, MAX_EPISODE_STEPS, Mode, N_OBS, Outcome, Scenario, Stream, TestCase, World};
+use eddy_sim::{
+    GenerationParams, MAX_EPISODE_STEPS, Mode, N_OBS, Outcome, Scenario, ScenarioSet, Stream, TestCase, World,
+};
 
 type Obs = [f64; N_OBS];
+
+/// Which step count picks a generated episode's curriculum stage (on top of `total_steps`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Clock {
+    /// None: the stage of `total_steps`, fixed.
+    Fixed,
+    /// The actions this environment (or sub-environment) has taken.
+    Instance,
+    /// The actions all sub-environments of a vector environment have taken together (a
+    /// single environment: its own).
+    Shared,
+}
+
+impl Clock {
+    fn parse(text: &str) -> PyResult<Clock> {
+        match text {
+            "fixed" => Ok(Clock::Fixed),
+            "instance" => Ok(Clock::Instance),
+            "shared" => Ok(Clock::Shared),
+            other => Err(PyValueError::new_err(format!(
+                "curriculum must be True, False, 'instance', 'shared' or 'fixed', got {other:?}"
+            ))),
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Clock::Fixed => "fixed",
+            Clock::Instance => "instance",
+            Clock::Shared => "shared",
+        }
+    }
+}
 
 /// Where an environment's scenarios come from.
 #[derive(Clone, Debug)]
 enum Source {
     /// Drawn per episode with eddy-sim's generator: the training setting (curriculum stage by
-    /// total steps), counts overridable.
-    Generated { curriculum: bool, total_steps: u64, num_cores: Option<usize>, num_obstacles: Option<usize> },
+    /// `total_steps` plus the clock's steps), counts overridable.
+    Generated { clock: Clock, total_steps: u64, num_cores: Option<usize>, num_obstacles: Option<usize> },
     /// A fixed list (test case, scenario file), taken in order.
     List(Arc<Vec<Scenario>>),
 }
@@ -92,6 +129,10 @@ struct EnvState {
     last_obs: Obs,
     record: bool,
     trajectory: Vec<[f64; 2]>,
+    /// The running episode's scenario (with the overrides applied) and its actions so far:
+    /// what a pickled environment replays to rebuild its world bit for bit.
+    current: Option<Scenario>,
+    actions: Vec<u8>,
 }
 
 impl EnvState {
@@ -118,6 +159,8 @@ impl EnvState {
             last_obs: [0.0; N_OBS],
             record: false,
             trajectory: Vec::new(),
+            current: None,
+            actions: Vec::new(),
         }
     }
 
@@ -134,14 +177,19 @@ impl EnvState {
         }
     }
 
-    /// The next episode's scenario (or scenario `index` of a list).
-    fn scenario(&mut self, index: Option<usize>) -> Result<Scenario, String> {
+    /// The next episode's scenario (or scenario `index` of a list); `shared`: the vector
+    /// environment's step count, for [`Clock::Shared`].
+    fn scenario(&mut self, index: Option<usize>, shared: Option<u64>) -> Result<Scenario, String> {
         let scenario = match &self.source {
-            Source::Generated { curriculum, total_steps, num_cores, num_obstacles } => {
+            Source::Generated { clock, total_steps, num_cores, num_obstacles } => {
                 if index.is_some() {
                     return Err("options['index'] needs a scenario list (case= or scenarios=)".into());
                 }
-                let at = if *curriculum { total_steps.saturating_add(self.total_env_steps) } else { *total_steps };
+                let at = match clock {
+                    Clock::Fixed => *total_steps,
+                    Clock::Instance => total_steps.saturating_add(self.total_env_steps),
+                    Clock::Shared => total_steps.saturating_add(shared.unwrap_or(self.total_env_steps)),
+                };
                 let mut params = GenerationParams::training(at);
                 if let Some(n) = num_cores {
                     params.num_cores = *n;
@@ -168,8 +216,8 @@ impl EnvState {
         Ok(scenario)
     }
 
-    fn reset(&mut self, index: Option<usize>) -> Result<Obs, String> {
-        let mut scenario = self.scenario(index)?;
+    fn reset(&mut self, index: Option<usize>, shared: Option<u64>) -> Result<Obs, String> {
+        let mut scenario = self.scenario(index, shared)?;
         self.episode = self.episode.wrapping_add(1);
         if let Some(n) = self.n_substeps {
             scenario.robot.n_substeps = n;
@@ -177,8 +225,15 @@ impl EnvState {
         if let Some(b) = self.boundary {
             scenario.set_boundary = b;
         }
+        self.start(scenario)
+    }
+
+    /// Starts an episode on `scenario` (the overrides already applied).
+    fn start(&mut self, scenario: Scenario) -> Result<Obs, String> {
         let mut world = World::from_scenario(&scenario, self.mode).map_err(|e| format!("invalid scenario: {e}"))?;
         let obs = world.reset();
+        self.current = Some(scenario);
+        self.actions.clear();
         self.trajectory.clear();
         if self.record {
             self.trajectory.push(world.position());
@@ -200,6 +255,7 @@ impl EnvState {
         }
         let world = self.world.as_mut().ok_or("call reset() before step()")?;
         let step = world.step(command);
+        self.actions.push(action as u8);
         self.steps += 1;
         self.total_env_steps += 1;
         self.episode_return += step.reward;
@@ -218,12 +274,293 @@ impl EnvState {
         Ok(StepOut { obs: step.observation, reward: step.reward, terminated, truncated, outcome })
     }
 
+    /// The largest |value| of each of the 26 observation components over every episode this
+    /// environment can run (its `observation_space`): velocity over ground at most the
+    /// vessel's top speed plus every core's edge speed (a Rankine core is fastest at its
+    /// radius, and the flow is their sum); the goal at most its distance at the start plus
+    /// that speed times the episode's length (without a boundary) or, with one, the map's
+    /// farthest corner plus one action's travel (the episode ends on leaving the map); a
+    /// sonar point within the sonar's range.
+    fn obs_bounds(&self) -> [f64; N_OBS] {
+        struct Case {
+            v_max: f64,
+            start_goal: f64,
+            corner: f64,
+            action_s: f64,
+            boundary: bool,
+            range: f64,
+        }
+        let cases: Vec<Case> = match &self.source {
+            Source::Generated { num_cores, .. } => {
+                let env = eddy_sim::EnvConfig::default();
+                let robot = eddy_sim::RobotConfig::default();
+                let cores = num_cores
+                    .unwrap_or_else(|| eddy_sim::scenario::CURRICULUM.iter().map(|s| s.num_cores).max().unwrap_or(0));
+                let n = self.n_substeps.unwrap_or(eddy_sim::scenario::TRAINING_N_SUBSTEPS);
+                let diag = env.width.hypot(env.height);
+                vec![Case {
+                    v_max: robot.max_speed + cores as f64 * env.v_range[1],
+                    start_goal: diag,
+                    corner: diag,
+                    action_s: robot.dt * f64::from(n),
+                    boundary: self.boundary.unwrap_or(false),
+                    range: robot.sonar.range,
+                }]
+            }
+            Source::List(list) => list
+                .iter()
+                .map(|sc| {
+                    let (env, robot) = (&sc.env, &sc.robot);
+                    let edge: f64 =
+                        env.cores.iter().map(|c| c.gamma / (2.0 * std::f64::consts::PI * env.core_radius)).sum();
+                    let [gx, gy] = env.goal;
+                    let corner = [(0.0, 0.0), (env.width, 0.0), (0.0, env.height), (env.width, env.height)]
+                        .iter()
+                        .map(|&(x, y)| (x - gx).hypot(y - gy))
+                        .fold(0.0, f64::max);
+                    Case {
+                        v_max: robot.max_speed.max(robot.init_speed) + edge,
+                        start_goal: (env.start[0] - gx).hypot(env.start[1] - gy),
+                        corner,
+                        action_s: robot.dt * f64::from(self.n_substeps.unwrap_or(robot.n_substeps)),
+                        boundary: self.boundary.unwrap_or(sc.set_boundary),
+                        range: robot.sonar.range,
+                    }
+                })
+                .collect(),
+        };
+        let mut high = [0.0f64; N_OBS];
+        for c in cases {
+            let goal = if c.boundary {
+                c.start_goal.max(c.corner) + c.v_max * c.action_s
+            } else {
+                c.start_goal + c.v_max * c.action_s * f64::from(self.max_steps)
+            };
+            for (i, h) in high.iter_mut().enumerate() {
+                let v = match i {
+                    0 | 1 => c.v_max,
+                    2 | 3 => goal,
+                    _ => c.range,
+                };
+                *h = h.max(v);
+            }
+        }
+        high
+    }
+
     fn render(&self, label: &str) -> Result<Vec<u8>, String> {
         let world = self.world.as_ref().ok_or("call reset() before render()")?;
         let points = if self.record { &self.trajectory[..] } else { &[] };
         let tracks = [Track { label: track_label(label, self.outcome, self.steps), points }];
         field_rgb(world, &tracks).map_err(|e| e.to_string())
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// Saved state (pickle, copy.deepcopy): an environment is its settings, its counters, and
+// the running episode as (scenario, actions so far); restoring replays the actions on a
+// new world, which is deterministic, so the restored environment continues bit for bit.
+// ---------------------------------------------------------------------------------------
+
+/// The format of [`SavedEnv`] and [`SavedVecEnv`]; a state of another version is refused.
+const STATE_VERSION: u32 = 1;
+
+fn scenarios_text(scenarios: &[Scenario]) -> Result<String, String> {
+    let set = ScenarioSet { description: None, scenarios: scenarios.to_vec() };
+    scenario_list_to_string(&set).map_err(|e| e.to_string())
+}
+
+fn scenarios_of(text: &str) -> Result<Vec<Scenario>, String> {
+    parse_scenarios(text, "(a saved environment)").map(|set| set.scenarios).map_err(|e| e.to_string())
+}
+
+fn mode_name(mode: Mode) -> &'static str {
+    match mode {
+        Mode::Compat => "compat",
+        Mode::Strict => "strict",
+    }
+}
+
+/// A [`Source`], saved.
+#[derive(Serialize, Deserialize)]
+struct SavedSource {
+    /// `None` for a list.
+    clock: Option<String>,
+    total_steps: u64,
+    num_cores: Option<usize>,
+    num_obstacles: Option<usize>,
+    /// A list's scenarios (an `eddy-sim scenarios` file's text).
+    scenarios: Option<String>,
+}
+
+impl SavedSource {
+    fn of(source: &Source) -> Result<SavedSource, String> {
+        Ok(match source {
+            Source::Generated { clock, total_steps, num_cores, num_obstacles } => SavedSource {
+                clock: Some(clock.name().to_owned()),
+                total_steps: *total_steps,
+                num_cores: *num_cores,
+                num_obstacles: *num_obstacles,
+                scenarios: None,
+            },
+            Source::List(list) => SavedSource {
+                clock: None,
+                total_steps: 0,
+                num_cores: None,
+                num_obstacles: None,
+                scenarios: Some(scenarios_text(list)?),
+            },
+        })
+    }
+
+    fn source(&self) -> Result<Source, String> {
+        match (&self.clock, &self.scenarios) {
+            (Some(clock), None) => Ok(Source::Generated {
+                clock: Clock::parse(clock).map_err(|_| format!("unknown curriculum clock {clock:?}"))?,
+                total_steps: self.total_steps,
+                num_cores: self.num_cores,
+                num_obstacles: self.num_obstacles,
+            }),
+            (None, Some(text)) => Ok(Source::List(Arc::new(scenarios_of(text)?))),
+            _ => Err("a saved source is either generated or a list".into()),
+        }
+    }
+}
+
+/// An [`EnvState`] without its source, saved; the last six fields are what replaying the
+/// episode must give back (checked).
+#[derive(Serialize, Deserialize)]
+struct SavedEnvState {
+    mode: String,
+    n_substeps: Option<u32>,
+    boundary: Option<bool>,
+    max_steps: u32,
+    offset: usize,
+    stride: usize,
+    base_seed: u64,
+    episode: u64,
+    next_index: usize,
+    scenario_index: Option<usize>,
+    total_env_steps: u64,
+    record: bool,
+    /// The running episode's scenario (its own list), if an episode was started.
+    scenario: Option<String>,
+    actions: Vec<u8>,
+    steps: u32,
+    done: bool,
+    outcome: i8,
+    episode_return: u64,
+    energy: u64,
+    last_obs: Vec<u64>,
+}
+
+impl SavedEnvState {
+    fn of(e: &EnvState) -> Result<SavedEnvState, String> {
+        let scenario = match &e.current {
+            Some(sc) => Some(scenarios_text(std::slice::from_ref(sc))?),
+            None => None,
+        };
+        Ok(SavedEnvState {
+            mode: mode_name(e.mode).to_owned(),
+            n_substeps: e.n_substeps,
+            boundary: e.boundary,
+            max_steps: e.max_steps,
+            offset: e.offset,
+            stride: e.stride,
+            base_seed: e.base_seed,
+            episode: e.episode,
+            next_index: e.next_index,
+            scenario_index: e.scenario_index,
+            total_env_steps: e.total_env_steps,
+            record: e.record,
+            scenario,
+            actions: e.actions.clone(),
+            steps: e.steps,
+            done: e.done,
+            outcome: outcome_code(e.outcome),
+            episode_return: e.episode_return.to_bits(),
+            energy: e.energy.to_bits(),
+            last_obs: e.last_obs.iter().map(|v| v.to_bits()).collect(),
+        })
+    }
+
+    /// The environment, its episode replayed; refused if the replay does not give back the
+    /// saved counters and observation bit for bit (a state from another build of eddy).
+    fn restore(&self, source: Source) -> Result<EnvState, String> {
+        let mode = match self.mode.as_str() {
+            "compat" => Mode::Compat,
+            "strict" => Mode::Strict,
+            other => return Err(format!("unknown mode {other:?}")),
+        };
+        let mut e = EnvState::new(source, mode, self.n_substeps, self.boundary, self.max_steps);
+        e.offset = self.offset;
+        e.stride = self.stride;
+        e.record = self.record;
+        if let Some(text) = &self.scenario {
+            let mut list = scenarios_of(text)?;
+            let scenario = list.pop().filter(|_| list.is_empty()).ok_or("a saved episode has one scenario")?;
+            let replayed = u64::try_from(self.actions.len()).map_err(|e| e.to_string())?;
+            e.total_env_steps = self.total_env_steps.checked_sub(replayed).ok_or("more actions than steps")?;
+            e.start(scenario)?;
+            for &action in &self.actions {
+                e.step(usize::from(action))?;
+            }
+        }
+        e.total_env_steps = self.total_env_steps;
+        e.base_seed = self.base_seed;
+        e.episode = self.episode;
+        e.next_index = self.next_index;
+        e.scenario_index = self.scenario_index;
+        let same = e.steps == self.steps
+            && e.done == self.done
+            && outcome_code(e.outcome) == self.outcome
+            && e.episode_return.to_bits() == self.episode_return
+            && e.energy.to_bits() == self.energy
+            && e.last_obs.iter().map(|v| v.to_bits()).eq(self.last_obs.iter().copied());
+        if !same {
+            return Err("the saved episode does not replay to its saved state (saved by another build of eddy?)".into());
+        }
+        Ok(e)
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+struct SavedEnv {
+    version: u32,
+    source: SavedSource,
+    env: SavedEnvState,
+    f64_obs: bool,
+}
+
+#[derive(Serialize, Deserialize)]
+struct SavedVecEnv {
+    version: u32,
+    /// Shared by every sub-environment.
+    source: SavedSource,
+    envs: Vec<SavedEnvState>,
+    f64_obs: bool,
+    autoreset: u8,
+    pending: Vec<bool>,
+    shared_steps: u64,
+}
+
+fn check_version(version: u32) -> Result<(), String> {
+    if version == STATE_VERSION {
+        Ok(())
+    } else {
+        Err(format!("a saved state of format {version}; this eddy reads format {STATE_VERSION}"))
+    }
+}
+
+fn state_error(what: &str) -> impl Fn(String) -> PyErr + '_ {
+    move |e| PyValueError::new_err(format!("cannot restore the {what}: {e}"))
+}
+
+/// `(restore function of this module, (bytes,))`: what `__reduce__` returns.
+fn reduce<'py>(py: Python<'py>, restore: &str, bytes: &[u8]) -> PyResult<Bound<'py, PyTuple>> {
+    let f = py.import("eddy._eddy")?.getattr(restore)?;
+    let args = PyTuple::new(py, [PyBytes::new(py, bytes)])?;
+    PyTuple::new(py, [f, args.into_any()])
 }
 
 fn mode_of(mode: &str) -> PyResult<Mode> {
@@ -252,11 +589,12 @@ fn source_of(
     episodes: Option<usize>,
     scenarios_path: Option<&str>,
     scenarios_json: Option<&str>,
-    curriculum: bool,
+    curriculum: &str,
     total_steps: u64,
     num_cores: Option<usize>,
     num_obstacles: Option<usize>,
 ) -> PyResult<Source> {
+    let clock = Clock::parse(curriculum)?;
     let given = [case.is_some(), scenarios_path.is_some(), scenarios_json.is_some()];
     if given.iter().filter(|&&g| g).count() > 1 {
         return Err(PyValueError::new_err("give at most one of case= and scenarios="));
@@ -298,7 +636,7 @@ fn source_of(
         }
         return Ok(Source::List(Arc::new(list)));
     }
-    Ok(Source::Generated { curriculum, total_steps, num_cores, num_obstacles })
+    Ok(Source::Generated { clock, total_steps, num_cores, num_obstacles })
 }
 
 fn check_settings(n_substeps: Option<u32>, max_steps: u32) -> PyResult<()> {
@@ -334,6 +672,7 @@ fn rgb_array(py: Python<'_>, rgb: Vec<u8>) -> PyResult<Bound<'_, PyArray3<u8>>> 
 
 /// One environment (the Python class `eddy.MarineNavEnv` wraps it).
 #[pyclass(module = "eddy._eddy")]
+#[derive(Clone)]
 struct EnvCore {
     state: EnvState,
     f64_obs: bool,
@@ -356,7 +695,7 @@ impl EnvCore {
         episodes: Option<usize>,
         scenarios_path: Option<&str>,
         scenarios_json: Option<&str>,
-        curriculum: bool,
+        curriculum: &str,
         total_steps: u64,
         num_cores: Option<usize>,
         num_obstacles: Option<usize>,
@@ -386,10 +725,37 @@ impl EnvCore {
         self.state.seed(base_seed);
     }
 
+    /// The whole state as bytes (`pickle`): settings, counters, and the running episode as
+    /// its scenario and actions, replayed bit for bit by `_restore_env`.
+    fn save<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        let saved = SavedEnv {
+            version: STATE_VERSION,
+            source: SavedSource::of(&self.state.source).map_err(PyRuntimeError::new_err)?,
+            env: SavedEnvState::of(&self.state).map_err(PyRuntimeError::new_err)?,
+            f64_obs: self.f64_obs,
+        };
+        let bytes = serde_json::to_vec(&saved).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        Ok(PyBytes::new(py, &bytes))
+    }
+
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        let bytes = self.save(py)?;
+        reduce(py, "_restore_env", bytes.as_bytes())
+    }
+
+    /// An independent copy (its own world and counters).
+    fn __copy__(&self) -> Self {
+        self.clone()
+    }
+
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.clone()
+    }
+
     /// The next episode (or scenario `index` of a list); returns the first observation.
     #[pyo3(signature = (index=None))]
     fn reset<'py>(&mut self, py: Python<'py>, index: Option<usize>) -> PyResult<Bound<'py, PyAny>> {
-        let obs = self.state.reset(index).map_err(PyValueError::new_err)?;
+        let obs = self.state.reset(index, None).map_err(PyValueError::new_err)?;
         Ok(obs_array(py, &obs, self.f64_obs))
     }
 
@@ -413,6 +779,21 @@ impl EnvCore {
     #[getter]
     fn steps(&self) -> u32 {
         self.state.steps
+    }
+    /// The largest |value| of each observation component (`EnvState::obs_bounds`).
+    fn obs_bounds(&self) -> Vec<f64> {
+        self.state.obs_bounds().to_vec()
+    }
+    /// The episode's action limit (`truncated`, outcome "timeout" when reached).
+    #[getter]
+    fn max_steps(&self) -> u32 {
+        self.state.max_steps
+    }
+    #[setter]
+    fn set_max_steps(&mut self, max_steps: u32) -> PyResult<()> {
+        check_settings(None, max_steps)?;
+        self.state.max_steps = max_steps;
+        Ok(())
     }
     /// Actions taken since the environment was made (the curriculum's clock).
     #[getter]
@@ -482,12 +863,15 @@ impl EnvCore {
 /// Many environments stepped in one call, the GIL released (the Python class
 /// `eddy.MarineNavVectorEnv` wraps it).
 #[pyclass(module = "eddy._eddy")]
+#[derive(Clone)]
 struct VecEnvCore {
     envs: Vec<EnvState>,
     f64_obs: bool,
     /// 0 next-step, 1 same-step, 2 disabled.
     autoreset: u8,
     pending: Vec<bool>,
+    /// Actions of all sub-environments together: the curriculum clock `shared`.
+    shared_steps: u64,
 }
 
 type VecStep<'py> = (
@@ -538,7 +922,7 @@ impl VecEnvCore {
         episodes: Option<usize>,
         scenarios_path: Option<&str>,
         scenarios_json: Option<&str>,
-        curriculum: bool,
+        curriculum: &str,
         total_steps: u64,
         num_cores: Option<usize>,
         num_obstacles: Option<usize>,
@@ -579,7 +963,7 @@ impl VecEnvCore {
                 e
             })
             .collect();
-        Ok(VecEnvCore { envs, f64_obs, autoreset, pending: vec![false; num_envs] })
+        Ok(VecEnvCore { envs, f64_obs, autoreset, pending: vec![false; num_envs], shared_steps: 0 })
     }
 
     /// Starts sub-environment `i`'s episode stream again from `base_seed`.
@@ -587,6 +971,37 @@ impl VecEnvCore {
         let env = self.envs.get_mut(i).ok_or_else(|| PyIndexError::new_err(format!("no sub-environment {i}")))?;
         env.seed(base_seed);
         Ok(())
+    }
+
+    /// The whole state as bytes (`pickle`), as `EnvCore.save` for every sub-environment.
+    fn save<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        let first = self.envs.first().ok_or_else(|| PyRuntimeError::new_err("no sub-environment"))?;
+        let envs = self.envs.iter().map(SavedEnvState::of).collect::<Result<Vec<_>, _>>();
+        let saved = SavedVecEnv {
+            version: STATE_VERSION,
+            source: SavedSource::of(&first.source).map_err(PyRuntimeError::new_err)?,
+            envs: envs.map_err(PyRuntimeError::new_err)?,
+            f64_obs: self.f64_obs,
+            autoreset: self.autoreset,
+            pending: self.pending.clone(),
+            shared_steps: self.shared_steps,
+        };
+        let bytes = serde_json::to_vec(&saved).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        Ok(PyBytes::new(py, &bytes))
+    }
+
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        let bytes = self.save(py)?;
+        reduce(py, "_restore_vec_env", bytes.as_bytes())
+    }
+
+    /// An independent copy (its own worlds and counters).
+    fn __copy__(&self) -> Self {
+        self.clone()
+    }
+
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.clone()
     }
 
     /// Resets the sub-environments in `mask` (all if None); returns every sub-environment's
@@ -608,7 +1023,7 @@ impl VecEnvCore {
         }
         for (i, env) in self.envs.iter_mut().enumerate() {
             if mask[i] {
-                env.reset(index).map_err(PyValueError::new_err)?;
+                env.reset(index, Some(self.shared_steps)).map_err(PyValueError::new_err)?;
                 self.pending[i] = false;
             }
         }
@@ -639,6 +1054,7 @@ impl VecEnvCore {
         let autoreset = self.autoreset;
         let envs = &mut self.envs;
         let pending = &mut self.pending;
+        let shared = &mut self.shared_steps;
         let result = py.detach(move || -> Result<_, String> {
             let mut obs = vec![[0.0; N_OBS]; n];
             let mut rewards = vec![0.0; n];
@@ -650,11 +1066,12 @@ impl VecEnvCore {
             let mut ended = vec![0.0; 3 * n];
             for (i, env) in envs.iter_mut().enumerate() {
                 if autoreset == 0 && pending[i] {
-                    obs[i] = env.reset(None)?;
+                    obs[i] = env.reset(None, Some(*shared))?;
                     pending[i] = false;
                     continue;
                 }
                 let out = env.step(actions[i] as usize)?;
+                *shared += 1;
                 rewards[i] = out.reward;
                 term[i] = out.terminated;
                 trunc[i] = out.truncated;
@@ -667,7 +1084,7 @@ impl VecEnvCore {
                     if autoreset == 1 {
                         finals[i] = out.obs;
                         final_mask[i] = true;
-                        obs[i] = env.reset(None)?;
+                        obs[i] = env.reset(None, Some(*shared))?;
                     } else {
                         pending[i] = true;
                     }
@@ -693,6 +1110,17 @@ impl VecEnvCore {
         ))
     }
 
+    /// The largest |value| of each observation component over every sub-environment.
+    fn obs_bounds(&self) -> Vec<f64> {
+        let mut high = [0.0f64; N_OBS];
+        for e in &self.envs {
+            for (h, v) in high.iter_mut().zip(e.obs_bounds()) {
+                *h = h.max(v);
+            }
+        }
+        high.to_vec()
+    }
+
     /// Scenario list index of each sub-environment's running scenario (-1: generated).
     fn scenario_indices(&self) -> Vec<i64> {
         self.envs.iter().map(|e| e.scenario_index.map_or(-1, |i| i as i64)).collect()
@@ -706,7 +1134,7 @@ impl VecEnvCore {
 /// A planner instance: IQN (with its quantiles) or any other.
 enum Instance<'a> {
     Iqn(Box<IqnPlanner<'a>>),
-    Other(Box<dyn CorePlanner + 'a>),
+    Other(Box<dyn CorePlanner + Send + 'a>),
 }
 
 type InstanceOf<'a> = Instance<'a>;
@@ -772,14 +1200,114 @@ fn instantiate(loaded: LoadedPlanner, episode: u64) -> PyResult<PlannerCell> {
     .map_err(|e| PyValueError::new_err(format!("{e}")))
 }
 
-/// A planner (the Python class `eddy.Planner` wraps it).
-#[pyclass(module = "eddy._eddy", unsendable)]
-struct PlannerCore {
+/// What one decision returns to Python, before the arrays are made.
+struct Decided {
+    decision: eddy_core::Decision,
+    quantiles: Option<Vec<f32>>,
+}
+
+/// One planner with what its saved state needs: the episode it was made for, the decisions
+/// since, and the last observation.
+struct PlannerState {
     cell: PlannerCell,
+    episode: u64,
+    decisions: u64,
+    last: Option<Obs>,
+}
+
+impl PlannerState {
+    fn new(loaded: LoadedPlanner, episode: u64) -> PyResult<Self> {
+        Ok(PlannerState { cell: instantiate(loaded, episode)?, episode, decisions: 0, last: None })
+    }
+
+    fn decide(&mut self, values: &Obs) -> Decided {
+        let sensed = CoreObservation::from_f64(values);
+        self.decisions += 1;
+        self.last = Some(*values);
+        self.cell.with_dependent_mut(|_, instance| match instance {
+            Instance::Iqn(p) => {
+                let decision = p.decide(&sensed);
+                Decided { decision, quantiles: Some(p.quantiles().iter().flatten().copied().collect()) }
+            }
+            Instance::Other(p) => Decided { decision: p.decide(&sensed), quantiles: None },
+        })
+    }
+
+    /// Brings a fresh planner to the state after `decisions` decisions, the last on `last`:
+    /// a planner's only state across decisions is its random fractions' generator, which
+    /// draws once per decision whatever the observation (a non-finite one is decided at
+    /// once), so the first `decisions - 1` are decided on NaN; the last one restores the
+    /// last decision's results (fractions, quantiles).
+    fn replay(&mut self, decisions: u64, last: Option<Obs>) {
+        let random = matches!(self.cell.borrow_owner().spec.kind, PlannerKind::Iqn { taus: TauSpec::Random(_), .. });
+        if let Some(last) = last {
+            if random {
+                let nan = CoreObservation::from_f64(&[f64::NAN; N_OBS]);
+                for _ in 1..decisions {
+                    self.cell.with_dependent_mut(|_, instance| match instance {
+                        Instance::Iqn(p) => _ = p.decide(&nan),
+                        Instance::Other(p) => _ = p.decide(&nan),
+                    });
+                }
+            }
+            self.decide(&last);
+        }
+        self.decisions = decisions;
+    }
+}
+
+/// A planner (the Python class `eddy.Planner` wraps it). Usable from any thread (one call
+/// at a time: a call from another thread while one runs waits for it).
+#[pyclass(module = "eddy._eddy")]
+struct PlannerCore {
+    state: std::sync::Mutex<PlannerState>,
 }
 
 type DecideOut<'py> =
     (usize, Option<Bound<'py, PyArray1<f32>>>, Option<f32>, Option<Bound<'py, PyArray2<f32>>>, Option<&'static str>);
+
+/// The 26 values of an observation, checked: finite, and finite in f32.
+fn checked_obs(view: numpy::ndarray::ArrayView1<'_, f64>, row: Option<usize>) -> PyResult<Obs> {
+    let at = |i: usize| match row {
+        Some(r) => format!("observation[{r}, {i}]"),
+        None => format!("observation[{i}]"),
+    };
+    if view.len() != N_OBS {
+        return Err(PyValueError::new_err(format!("an observation has {N_OBS} values, got {}", view.len())));
+    }
+    let mut values = [0.0f64; N_OBS];
+    for (i, (dst, src)) in values.iter_mut().zip(view.iter()).enumerate() {
+        if !src.is_finite() {
+            return Err(PyValueError::new_err(format!(
+                "{} = {src} is not finite (a planner takes finite observations only)",
+                at(i)
+            )));
+        }
+        *dst = *src;
+    }
+    if let Some(i) = CoreObservation::from_f64(&values).to_array().iter().position(|v| !v.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "{} = {} overflows float32 (a planner takes finite observations only)",
+            at(i),
+            values[i]
+        )));
+    }
+    Ok(values)
+}
+
+fn fallback_name(f: eddy_core::Fallback) -> &'static str {
+    match f {
+        eddy_core::Fallback::NonFiniteObservation => "non-finite observation",
+        eddy_core::Fallback::NonFiniteOutput => "non-finite output",
+        _ => "fallback",
+    }
+}
+
+impl PlannerCore {
+    fn lock(&self) -> PyResult<std::sync::MutexGuard<'_, PlannerState>> {
+        self.state.lock().map_err(|_| PyRuntimeError::new_err("the planner failed in another thread"))
+    }
+}
 
 #[pymethods]
 impl PlannerCore {
@@ -788,54 +1316,29 @@ impl PlannerCore {
     fn new(spec: &str, episode: u64) -> PyResult<Self> {
         let parsed: PlannerSpec =
             spec.parse().map_err(|e: eddy_sim::planner_spec::SpecError| PyValueError::new_err(e.0))?;
-        Ok(PlannerCore { cell: instantiate(load_planner(&parsed)?, episode)? })
+        Ok(PlannerCore { state: std::sync::Mutex::new(PlannerState::new(load_planner(&parsed)?, episode)?) })
     }
 
     /// A fresh instance for episode `episode` (only `taus=random:SEED` depends on it).
-    fn reset(&mut self, episode: u64) -> PyResult<()> {
-        let loaded = self.cell.borrow_owner().clone();
-        self.cell = instantiate(loaded, episode)?;
+    fn reset(&self, episode: u64) -> PyResult<()> {
+        let mut state = self.lock()?;
+        let loaded = state.cell.borrow_owner().clone();
+        *state = PlannerState::new(loaded, episode)?;
         Ok(())
     }
 
     /// The specification as given.
     #[getter]
-    fn spec(&self) -> String {
-        self.cell.borrow_owner().spec.text.clone()
+    fn spec(&self) -> PyResult<String> {
+        Ok(self.lock()?.cell.borrow_owner().spec.text.clone())
     }
 
     /// One decision on a 26-value observation (f64 values are rounded to f32 first, as the
     /// board sees them): (action, Q values or None, phi or None, quantiles [32, 9] or None,
     /// fallback reason or None).
-    fn decide<'py>(&mut self, py: Python<'py>, obs: PyReadonlyArray1<'py, f64>) -> PyResult<DecideOut<'py>> {
-        let view = obs.as_array();
-        if view.len() != N_OBS {
-            return Err(PyValueError::new_err(format!("an observation has {N_OBS} values, got {}", view.len())));
-        }
-        let mut values = [0.0f64; N_OBS];
-        for (i, (dst, src)) in values.iter_mut().zip(view.iter()).enumerate() {
-            if !src.is_finite() {
-                return Err(PyValueError::new_err(format!(
-                    "observation[{i}] = {src} is not finite (a planner takes finite observations only)"
-                )));
-            }
-            *dst = *src;
-        }
-        let sensed = CoreObservation::from_f64(&values);
-        if let Some(i) = sensed.to_array().iter().position(|v| !v.is_finite()) {
-            return Err(PyValueError::new_err(format!(
-                "observation[{i}] = {} overflows float32 (a planner takes finite observations only)",
-                values[i]
-            )));
-        }
-        let (decision, quantiles) = self.cell.with_dependent_mut(|_, instance| match instance {
-            Instance::Iqn(p) => {
-                let d = p.decide(&sensed);
-                let q: Vec<f32> = p.quantiles().iter().flatten().copied().collect();
-                (d, Some(q))
-            }
-            Instance::Other(p) => (p.decide(&sensed), None),
-        });
+    fn decide<'py>(&self, py: Python<'py>, obs: PyReadonlyArray1<'py, f64>) -> PyResult<DecideOut<'py>> {
+        let values = checked_obs(obs.as_array(), None)?;
+        let Decided { decision, quantiles } = self.lock()?.decide(&values);
         let quantiles = match quantiles {
             Some(q) => Some(
                 Array2::from_shape_vec((eddy_core::K, eddy_core::N_ACTIONS), q)
@@ -844,27 +1347,176 @@ impl PlannerCore {
             ),
             None => None,
         };
-        let fallback = decision.fallback.map(|f| match f {
-            eddy_core::Fallback::NonFiniteObservation => "non-finite observation",
-            eddy_core::Fallback::NonFiniteOutput => "non-finite output",
-            _ => "fallback",
-        });
         Ok((
             decision.action.index(),
             decision.q_values.map(|q| PyArray1::from_slice(py, &q)),
             decision.phi,
             quantiles,
-            fallback,
+            decision.fallback.map(fallback_name),
         ))
     }
 
+    /// Decisions on many observations ([n, 26]) in order, as `decide` one after the other,
+    /// with the GIL released: (actions [n], Q values [n, 9] (zeros where a planner gives
+    /// none), phi [n] (NaN where none)).
+    #[allow(clippy::type_complexity)]
+    fn decide_batch<'py>(
+        &self,
+        py: Python<'py>,
+        obs: numpy::PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>)> {
+        let view = obs.as_array();
+        if view.ncols() != N_OBS {
+            return Err(PyValueError::new_err(format!("observations have shape (n, {N_OBS}), got {:?}", view.shape())));
+        }
+        let rows = view.rows().into_iter().enumerate().map(|(r, row)| checked_obs(row, Some(r)));
+        let rows = rows.collect::<PyResult<Vec<Obs>>>()?;
+        let state = &self.state;
+        let out = py.detach(move || -> Result<_, String> {
+            let mut state = state.lock().map_err(|_| "the planner failed in another thread".to_owned())?;
+            let n = rows.len();
+            let (mut actions, mut q, mut phi) =
+                (vec![0i64; n], vec![0.0f32; n * eddy_core::N_ACTIONS], vec![f32::NAN; n]);
+            for (i, row) in rows.iter().enumerate() {
+                let d = state.decide(row).decision;
+                actions[i] = d.action.index() as i64;
+                if let (Some(values), Some(dst)) = (d.q_values, q.chunks_mut(eddy_core::N_ACTIONS).nth(i)) {
+                    dst.copy_from_slice(&values);
+                }
+                phi[i] = d.phi.unwrap_or(f32::NAN);
+            }
+            Ok((actions, q, phi))
+        });
+        let (actions, q, phi) = out.map_err(PyRuntimeError::new_err)?;
+        let n = actions.len();
+        let q =
+            Array2::from_shape_vec((n, eddy_core::N_ACTIONS), q).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        Ok((PyArray1::from_vec(py, actions), q.into_pyarray(py), PyArray1::from_vec(py, phi)))
+    }
+
     /// The quantile fractions of the last IQN decision (None for other planners).
-    fn taus<'py>(&mut self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f32>>> {
-        self.cell.with_dependent_mut(|_, instance| match instance {
+    fn taus<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyArray1<f32>>>> {
+        let mut state = self.lock()?;
+        Ok(state.cell.with_dependent_mut(|_, instance| match instance {
             Instance::Iqn(p) => Some(PyArray1::from_slice(py, p.taus())),
             Instance::Other(_) => None,
-        })
+        }))
     }
+
+    /// The whole state as bytes (`pickle`): the specification, the weights themselves (a
+    /// `.eddy` file's bytes: the restored planner does not read the file again), the
+    /// episode, the decisions since and the last observation.
+    fn save<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        let state = self.lock()?;
+        let loaded = state.cell.borrow_owner();
+        let weights = match (loaded.iqn_weights(), loaded.dqn_weights()) {
+            (Some(w), _) => Some(weights_io::encode_verified(w, &mut Box::new(eddy_core::IqnWeights::zeroed()))),
+            (None, Some(w)) => Some(weights_io::encode_verified(w, &mut Box::new(eddy_core::DqnWeights::zeroed()))),
+            (None, None) => None,
+        };
+        let weights = weights.transpose().map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        let saved = SavedPlanner {
+            version: STATE_VERSION,
+            spec: loaded.spec.text.clone(),
+            weights,
+            episode: state.episode,
+            decisions: state.decisions,
+            last: state.last.map(|o| o.iter().map(|v| v.to_bits()).collect()),
+        };
+        let bytes = serde_json::to_vec(&saved).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        Ok(PyBytes::new(py, &bytes))
+    }
+
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        let bytes = self.save(py)?;
+        reduce(py, "_restore_planner", bytes.as_bytes())
+    }
+
+    fn __copy__(&self, py: Python<'_>) -> PyResult<Self> {
+        let bytes = self.save(py)?;
+        _restore_planner(bytes.as_bytes())
+    }
+
+    fn __deepcopy__(&self, py: Python<'_>, _memo: &Bound<'_, PyAny>) -> PyResult<Self> {
+        self.__copy__(py)
+    }
+}
+
+/// A [`PlannerCore`], saved.
+#[derive(Serialize, Deserialize)]
+struct SavedPlanner {
+    version: u32,
+    spec: String,
+    weights: Option<Vec<u8>>,
+    episode: u64,
+    decisions: u64,
+    last: Option<Vec<u64>>,
+}
+
+/// A `PlannerCore` from `PlannerCore.save`'s bytes (pickle's constructor).
+#[pyfunction]
+fn _restore_planner(state: &[u8]) -> PyResult<PlannerCore> {
+    let what = state_error("planner");
+    let saved: SavedPlanner = serde_json::from_slice(state).map_err(|e| what(e.to_string()))?;
+    check_version(saved.version).map_err(&what)?;
+    let spec: PlannerSpec = saved.spec.parse().map_err(|e: eddy_sim::planner_spec::SpecError| what(e.0))?;
+    let (mut iqn, mut dqn) = (None, None);
+    if let Some(bytes) = &saved.weights {
+        match &spec.kind {
+            PlannerKind::Iqn { .. } => {
+                let mut w = Box::new(eddy_core::IqnWeights::zeroed());
+                eddy_core::decode_into(bytes, w.as_mut()).map_err(|e| what(format!("its IQN weights: {e}")))?;
+                iqn = Some(Arc::from(w));
+            }
+            PlannerKind::Dqn { .. } => {
+                let mut w = Box::new(eddy_core::DqnWeights::zeroed());
+                eddy_core::decode_into(bytes, w.as_mut()).map_err(|e| what(format!("its DQN weights: {e}")))?;
+                dqn = Some(Arc::from(w));
+            }
+            PlannerKind::Apf | PlannerKind::Bug => {}
+        }
+    }
+    let last = match saved.last {
+        Some(bits) => {
+            let values: Vec<f64> = bits.into_iter().map(f64::from_bits).collect();
+            Some(<Obs>::try_from(values.as_slice()).map_err(|_| what("its last observation".into()))?)
+        }
+        None => None,
+    };
+    let loaded = LoadedPlanner::with_weights(spec, iqn, dqn);
+    let mut state = PlannerState::new(loaded, saved.episode)?;
+    state.replay(saved.decisions, last);
+    Ok(PlannerCore { state: std::sync::Mutex::new(state) })
+}
+
+/// An `EnvCore` from `EnvCore.save`'s bytes (pickle's constructor).
+#[pyfunction]
+fn _restore_env(state: &[u8]) -> PyResult<EnvCore> {
+    let what = state_error("environment");
+    let saved: SavedEnv = serde_json::from_slice(state).map_err(|e| what(e.to_string()))?;
+    check_version(saved.version).map_err(&what)?;
+    let source = saved.source.source().map_err(&what)?;
+    Ok(EnvCore { state: saved.env.restore(source).map_err(&what)?, f64_obs: saved.f64_obs })
+}
+
+/// A `VecEnvCore` from `VecEnvCore.save`'s bytes (pickle's constructor).
+#[pyfunction]
+fn _restore_vec_env(state: &[u8]) -> PyResult<VecEnvCore> {
+    let what = state_error("vector environment");
+    let saved: SavedVecEnv = serde_json::from_slice(state).map_err(|e| what(e.to_string()))?;
+    check_version(saved.version).map_err(&what)?;
+    if saved.envs.is_empty() || saved.pending.len() != saved.envs.len() || saved.autoreset > 2 {
+        return Err(what("its sub-environments do not match".into()));
+    }
+    let source = saved.source.source().map_err(&what)?;
+    let envs = saved.envs.iter().map(|e| e.restore(source.clone())).collect::<Result<Vec<_>, _>>().map_err(&what)?;
+    Ok(VecEnvCore {
+        envs,
+        f64_obs: saved.f64_obs,
+        autoreset: saved.autoreset,
+        pending: saved.pending,
+        shared_steps: saved.shared_steps,
+    })
 }
 
 /// Converts the authors' JSON state dict (`arch` "iqn" or "dqn") into a `.eddy` file.
@@ -885,6 +1537,9 @@ fn _eddy(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<VecEnvCore>()?;
     m.add_class::<PlannerCore>()?;
     m.add_function(wrap_pyfunction!(import_weights, m)?)?;
+    m.add_function(wrap_pyfunction!(_restore_env, m)?)?;
+    m.add_function(wrap_pyfunction!(_restore_vec_env, m)?)?;
+    m.add_function(wrap_pyfunction!(_restore_planner, m)?)?;
     m.add("N_OBS", N_OBS)?;
     m.add("N_ACTIONS", eddy_sim::N_ACTIONS)?;
     m.add("MAX_EPISODE_STEPS", MAX_EPISODE_STEPS)?;

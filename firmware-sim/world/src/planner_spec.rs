@@ -217,23 +217,42 @@ fn embedding_table(weights: &IqnWeights, risk: Risk, taus: TauSpec) -> Option<Ar
 impl LoadedPlanner {
     /// Loads the weights the specification names.
     pub fn load(spec: &PlannerSpec) -> Result<LoadedPlanner, WeightsError> {
-        let (mut iqn, mut dqn, mut quant, mut table) = (None, None, None, None);
-        match &spec.kind {
-            PlannerKind::Iqn { weights, quant: q, risk, taus } => {
-                let w: Arc<IqnWeights> = Arc::from(weights_io::load_iqn(weights)?);
-                if *q {
-                    let mut qw = Box::new(QuantIqnWeights::zeroed());
-                    qw.quantize_from(&w);
-                    quant = Some(Arc::from(qw));
-                } else {
-                    table = embedding_table(&w, *risk, *taus);
+        let (iqn, dqn) = match &spec.kind {
+            PlannerKind::Iqn { weights, .. } => (Some(Arc::from(weights_io::load_iqn(weights)?)), None),
+            PlannerKind::Dqn { weights } => (None, Some(Arc::from(weights_io::load_dqn(weights)?))),
+            PlannerKind::Apf | PlannerKind::Bug => (None, None),
+        };
+        Ok(Self::with_weights(spec.clone(), iqn, dqn))
+    }
+
+    /// The specification with its weights already in memory instead of read from its file
+    /// (the trainer's networks; a planner restored from bytes, as Python's pickle does): the
+    /// IQN weights for an IQN specification (quantised here for `,quant`), the DQN weights
+    /// for a DQN one; the others are dropped. Without the weights its kind needs, the
+    /// planners of [`LoadedPlanner::instantiate`] are refused.
+    pub fn with_weights(
+        spec: PlannerSpec,
+        iqn: Option<Arc<IqnWeights>>,
+        dqn: Option<Arc<DqnWeights>>,
+    ) -> LoadedPlanner {
+        let (mut quant, mut table) = (None, None);
+        let (iqn, dqn) = match &spec.kind {
+            PlannerKind::Iqn { quant: q, risk, taus, .. } => {
+                if let Some(w) = &iqn {
+                    if *q {
+                        let mut qw = Box::new(QuantIqnWeights::zeroed());
+                        qw.quantize_from(w);
+                        quant = Some(Arc::from(qw));
+                    } else {
+                        table = embedding_table(w, *risk, *taus);
+                    }
                 }
-                iqn = Some(w);
+                (iqn, None)
             }
-            PlannerKind::Dqn { weights } => dqn = Some(Arc::from(weights_io::load_dqn(weights)?)),
-            PlannerKind::Apf | PlannerKind::Bug => {}
-        }
-        Ok(LoadedPlanner { spec: spec.clone(), iqn, dqn, quant, table })
+            PlannerKind::Dqn { .. } => (None, dqn),
+            PlannerKind::Apf | PlannerKind::Bug => (None, None),
+        };
+        LoadedPlanner { spec, iqn, dqn, quant, table }
     }
 
     /// An IQN planner with weights already in memory (tests, the trainer): CVaR, `None` =
@@ -249,14 +268,13 @@ impl LoadedPlanner {
             text: text.to_owned(),
             kind: PlannerKind::Iqn { weights: PathBuf::from("(memory)"), risk, taus, quant: false },
         };
-        let table = embedding_table(&weights, risk, taus);
-        LoadedPlanner { spec, iqn: Some(weights), dqn: None, quant: None, table }
+        Self::with_weights(spec, Some(weights), None)
     }
 
     /// A DQN planner with weights already in memory.
     pub fn from_dqn(text: &str, weights: Arc<DqnWeights>) -> LoadedPlanner {
         let spec = PlannerSpec { text: text.to_owned(), kind: PlannerKind::Dqn { weights: PathBuf::from("(memory)") } };
-        LoadedPlanner { spec, iqn: None, dqn: Some(weights), quant: None, table: None }
+        Self::with_weights(spec, None, Some(weights))
     }
 
     /// A classical planner (no weights).
@@ -276,6 +294,11 @@ impl LoadedPlanner {
         self.iqn.as_deref()
     }
 
+    /// The DQN weights, for DQN planners.
+    pub fn dqn_weights(&self) -> Option<&DqnWeights> {
+        self.dqn.as_deref()
+    }
+
     /// The weight file, if any.
     pub fn weights_path(&self) -> Option<&Path> {
         match &self.spec.kind {
@@ -286,7 +309,7 @@ impl LoadedPlanner {
 
     /// A fresh planner for episode `episode` (only random taus depend on it). Fails only for
     /// an in-memory IQN planner built with a risk rule eddy-core refuses.
-    pub fn instantiate(&self, episode: u64) -> Result<Box<dyn Planner + '_>, ConfigError> {
+    pub fn instantiate(&self, episode: u64) -> Result<Box<dyn Planner + Send + '_>, ConfigError> {
         Ok(match (&self.spec.kind, &self.dqn) {
             (PlannerKind::Iqn { risk, taus, quant: true, .. }, _) => {
                 let (Some(quant), Some(weights)) = (&self.quant, &self.iqn) else {

@@ -10,8 +10,10 @@ eddy's planners (IQN, DQN, APF, Bug), both running eddy's Rust code.
 
 from __future__ import annotations
 
+import copy
 import json
 import os
+import sys
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -43,10 +45,46 @@ __all__ = [
     "OUTCOMES",
 ]
 
-# Observations: velocity (2) and goal (2) in the robot frame, 11 sonar points (22). Goal and
-# sonar are bounded by the map and the range; a vortex core can push the velocity far, so
-# the box is open.
-_OBS_BOUND = np.inf
+
+
+def _obs_space(bounds, dtype) -> spaces.Box:
+    """The observation Box from the native core's bounds (the largest |value| of each of the
+    26 components over every episode the environment can run: ``EnvCore.obs_bounds``),
+    rounded outwards to ``dtype``."""
+    dtype = np.dtype(dtype)
+    high = np.asarray(bounds, dtype=np.float64)
+    high_t = high.astype(dtype)
+    high_t = np.where(high_t.astype(np.float64) < high, np.nextafter(high_t, dtype.type(np.inf)), high_t)
+    return spaces.Box(-high_t, high_t, shape=(N_OBS,), dtype=dtype)
+
+
+def _make_time_limit() -> int | None:
+    """The ``max_episode_steps`` that ``gym.make`` was given, when ``gym.make`` is what is making
+    this environment (None otherwise, or when it was given none). ``gym.make`` keeps that value
+    for its TimeLimit wrapper and never passes it to the environment, and a spec's
+    ``additional_wrappers`` (the other way to reach it) would forbid ``gym.make_vec``'s
+    ``vector_entry_point``; so the environment reads it from ``make``'s frame. Pinned by
+    ``tests/test_research.py::test_the_registered_limit_and_a_users_k``: if a Gymnasium
+    release changes ``make``, the env's limit stays its own 1000 and that test fails."""
+    code = gym.envs.registration.make.__code__
+    frame = sys._getframe(1)
+    while frame is not None:
+        if frame.f_code is code:
+            k = frame.f_locals.get("max_episode_steps")
+            return k if isinstance(k, int) and k > 0 else None
+        frame = frame.f_back
+    return None
+
+
+def _clock(curriculum: Any) -> str:
+    """``curriculum=`` as the native clock: True is "instance", False is "fixed"."""
+    if curriculum is True:
+        return "instance"
+    if curriculum is False:
+        return "fixed"
+    if curriculum in ("instance", "shared", "fixed"):
+        return curriculum
+    raise ValueError(f"curriculum must be True, False, 'instance', 'shared' or 'fixed', got {curriculum!r}")
 
 
 def _world_seed(rng: np.random.Generator) -> int:
@@ -64,7 +102,7 @@ def _core_kwargs(
     seed: int,
     episodes: int | None,
     scenarios: Any,
-    curriculum: bool,
+    curriculum: Any,
     total_steps: int,
     num_cores: int | None,
     num_obstacles: int | None,
@@ -94,7 +132,7 @@ def _core_kwargs(
         episodes=episodes,
         scenarios_path=path,
         scenarios_json=text,
-        curriculum=bool(curriculum),
+        curriculum=_clock(curriculum),
         total_steps=int(total_steps),
         num_cores=num_cores,
         num_obstacles=num_obstacles,
@@ -129,9 +167,12 @@ class MarineNavEnv(gym.Env):
     "timeout"; ``info["state"]``: the authors' info string.
 
     Scenarios: generated (the default: the training setting, N = 10, no boundary, counts and
-    start-goal distance by the curriculum at ``total_steps`` plus the steps this env has taken;
-    ``curriculum=False`` keeps the stage of ``total_steps``; ``num_cores`` / ``num_obstacles``
-    override the counts); or the paper's test cases (``case="tc1"|"tc2"``, ``stream="paper"``
+    start-goal distance by the curriculum stage at ``total_steps`` plus a clock: ``curriculum``
+    is ``"instance"`` (or True, the default: the actions this environment has taken),
+    ``"shared"`` (in a vector environment, the actions of all its sub-environments together;
+    here the same as "instance") or ``"fixed"`` (or False: the stage of ``total_steps``, so
+    that ``reset(seed=s)`` gives the same world at any time; same seed, same stage, same
+    world); ``num_cores`` / ``num_obstacles`` override the counts); or the paper's test cases (``case="tc1"|"tc2"``, ``stream="paper"``
     (the default), ``"fresh"`` or ``"eddy"``, ``seed`` the stream's seed (15: the paper's),
     ``episodes`` how many); or ``scenarios=`` (a scenario file, one ``episode_data()`` dict or a
     list of them). Lists are taken in order; ``reset(options={"index": i})`` picks one.
@@ -141,6 +182,20 @@ class MarineNavEnv(gym.Env):
     Seeding: ``reset(seed=s)`` seeds ``np_random``, from which the world's stream seed is drawn
     (and a list starts again at its first scenario); later resets without a seed take the next
     episode of that stream.
+
+    Episode length: ``max_episode_steps`` (1000 at most, the world's own limit; registered as
+    the spec's ``max_episode_steps``), or the K of ``gym.make("eddy/MarineNav-v0",
+    max_episode_steps=K)``, which becomes this limit (the episode then ends ``truncated`` with
+    outcome "timeout" at K, where Gymnasium's TimeLimit does too).
+
+    Observation space: the real bounds of every component (``core.obs_bounds()``: velocity by
+    the vessel's top speed plus every core's edge speed, the goal by the start distance plus
+    the farthest the vessel can travel, the sonar by its range).
+
+    Copies: ``pickle``, ``copy.deepcopy`` and ``copy.copy`` give an independent environment
+    with the full state (world, episode, counters, curriculum clock, ``np_random``): restored
+    mid-episode, it continues bit for bit. (``copy.copy`` copies too: sharing the native world
+    between two environments is never wanted.)
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -167,6 +222,18 @@ class MarineNavEnv(gym.Env):
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        # The spec of an environment made directly (gym.make replaces it with its own): the
+        # registered id with these arguments, so that tools that remake it (the env checker's
+        # render test) make the same environment.
+        given = dict(
+            mode=mode, N=N, boundary=boundary, max_episode_steps=max_episode_steps, case=case, stream=stream,
+            seed=seed, episodes=episodes, scenarios=scenarios, curriculum=curriculum, total_steps=total_steps,
+            num_cores=num_cores, num_obstacles=num_obstacles, dtype=dtype, render_label=render_label,
+        )
+        self.spec = gym.envs.registration.EnvSpec(
+            id="eddy/MarineNav-v0", entry_point="eddy:MarineNavEnv", kwargs=given, max_episode_steps=None,
+            order_enforce=False, disable_env_checker=True,
+        )
         kwargs = _core_kwargs(
             mode, N, boundary, max_episode_steps, case, stream, seed, episodes, scenarios,
             curriculum, total_steps, num_cores, num_obstacles, dtype,
@@ -175,9 +242,15 @@ class MarineNavEnv(gym.Env):
         self._dtype = np.dtype(dtype)
         self.render_mode = render_mode
         self.render_label = render_label
-        self.observation_space = spaces.Box(-_OBS_BOUND, _OBS_BOUND, shape=(N_OBS,), dtype=self._dtype)
+        self.observation_space = _obs_space(self._core.obs_bounds(), self._dtype)
         self.action_space = spaces.Discrete(N_ACTIONS)
         self._seeded = False
+        k = _make_time_limit()
+        if k is not None:
+            self.set_max_episode_steps(k)
+
+    def __copy__(self):
+        return copy.deepcopy(self)
 
     def _info(self, outcome: str | None) -> dict[str, Any]:
         core = self._core
@@ -189,6 +262,17 @@ class MarineNavEnv(gym.Env):
             "energy": core.energy,
             "scenario_index": core.scenario_index,
         }
+
+    def set_max_episode_steps(self, k: int) -> None:
+        """The episode's action limit (1..1000); the observation space follows (the goal's
+        bound depends on the episode's length)."""
+        k = int(k)
+        if not 1 <= k <= MAX_EPISODE_STEPS:
+            raise ValueError(
+                f"max_episode_steps={k}: the world's own limit is {MAX_EPISODE_STEPS} actions; give 1..{MAX_EPISODE_STEPS}"
+            )
+        self._core.max_steps = k
+        self.observation_space = _obs_space(self._core.obs_bounds(), self._dtype)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -229,7 +313,11 @@ class MarineNavVectorEnv(VectorEnv):
     Takes the keyword arguments of :class:`MarineNavEnv` (not ``render_mode``) and
     ``autoreset_mode`` (Gymnasium's ``AutoresetMode``; default next-step). Sub-environment
     ``i`` behaves as a ``MarineNavEnv`` reset with seed ``seed + i``; with a scenario list it
-    takes scenarios i, i + num_envs, ... ``infos`` holds ``outcome`` (strings) with its mask
+    takes scenarios i, i + num_envs, ... ``curriculum="shared"`` makes the sub-environments
+    share one curriculum clock (the actions of all of them together); the default
+    ``"instance"`` keeps one per sub-environment. Pickles and deep-copies as
+    :class:`MarineNavEnv` does. Also ``gym.make_vec("eddy/MarineNav-v0", num_envs=N,
+    vectorization_mode="vector_entry_point")``. ``infos`` holds ``outcome`` (strings) with its mask
     ``_outcome``, and ``episode_steps``, ``episode_return``, ``episode_energy`` of the episodes
     a step ended; in same-step mode also ``final_obs`` (with ``_final_obs``).
     """
@@ -257,7 +345,7 @@ class MarineNavVectorEnv(VectorEnv):
         core_kwargs = _core_kwargs(**defaults, dtype=dtype)
         self._core = VecEnvCore(self.num_envs, **core_kwargs, autoreset=mode.value)
         self.autoreset_mode = mode
-        self.single_observation_space = spaces.Box(-_OBS_BOUND, _OBS_BOUND, shape=(N_OBS,), dtype=np.dtype(dtype))
+        self.single_observation_space = _obs_space(self._core.obs_bounds(), dtype)
         self.single_action_space = spaces.Discrete(N_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -313,6 +401,9 @@ class MarineNavVectorEnv(VectorEnv):
     def core(self) -> VecEnvCore:
         return self._core
 
+    def __copy__(self):
+        return copy.deepcopy(self)
+
 
 class Decision(NamedTuple):
     """What a planner decided: the action, the 9 Q values (IQN, DQN), the risk level phi
@@ -333,7 +424,11 @@ class Planner:
     ``eddy-sim eval --help``) may replace ``phi=``. WEIGHTS is a
     ``.eddy`` file or one of the authors' JSON state dicts (``*.json``). ``episode`` selects
     the random-tau stream (``taus=random:SEED``) as ``eddy-sim eval`` does for its episode
-    ``episode``; :meth:`reset` moves to another."""
+    ``episode``; :meth:`reset` moves to another.
+
+    Any thread may use a planner (one call at a time; :meth:`decide_batch` releases the GIL).
+    ``pickle`` / ``copy`` carry the weights themselves (not the file's path), the risk setting
+    and the random fractions' position: the copy decides as the original would."""
 
     def __init__(self, spec: str, episode: int = 0):
         self._core = PlannerCore(spec, episode)
@@ -351,6 +446,15 @@ class Planner:
             raise ValueError(f"an observation has shape ({N_OBS},), got {array.shape}")
         return Decision(*self._core.decide(np.ascontiguousarray(array)))
 
+    def decide_batch(self, obs):
+        """Decisions on observations ``[n, 26]`` in order (as ``decide`` one after the other),
+        with the GIL released: (actions ``[n]`` int64, Q values ``[n, 9]`` float32 (zeros for
+        planners without), phi ``[n]`` float32 (NaN where none))."""
+        array = np.ascontiguousarray(np.asarray(obs, dtype=np.float64))
+        if array.ndim != 2 or array.shape[1] != N_OBS:
+            raise ValueError(f"observations have shape (n, {N_OBS}), got {array.shape}")
+        return self._core.decide_batch(array)
+
     def __call__(self, obs) -> int:
         return self.decide(obs).action
 
@@ -358,8 +462,16 @@ class Planner:
         """The quantile fractions of the last IQN decision (None for other planners)."""
         return self._core.taus()
 
+    def __copy__(self):
+        return copy.deepcopy(self)
+
     def __repr__(self) -> str:
         return f"eddy.Planner({self.spec!r})"
 
 
-gym.register(id="eddy/MarineNav-v0", entry_point="eddy:MarineNavEnv", max_episode_steps=None)
+gym.register(
+    id="eddy/MarineNav-v0",
+    entry_point="eddy:MarineNavEnv",
+    vector_entry_point="eddy:MarineNavVectorEnv",
+    max_episode_steps=MAX_EPISODE_STEPS,
+)

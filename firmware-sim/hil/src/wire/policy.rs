@@ -393,7 +393,8 @@ impl<'a, T: Transport> WirePlanner<'a, T> {
                     self.expected.clear();
                     self.mirror = (config == planner_config(&self.loaded.spec, self.episode))
                         .then(|| self.loaded.instantiate(self.episode).ok())
-                        .flatten();
+                        .flatten()
+                        .map(|p| p as Box<dyn eddy_core::Planner + 'a>);
                 }
                 Message::Observation(values) => {
                     if let Some(mirror) = self.mirror.as_mut() {
