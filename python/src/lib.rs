@@ -10,6 +10,13 @@
 //! - [`PlannerCore`]: any planner `eddy-sim` accepts (`apf`, `ba`, `dqn:W`, `iqn:W,...`), also
 //!   from the authors' JSON state dicts.
 //!
+//! One episode loop: [`EnvState`] (scenario source, curriculum clock, limits, counters, the
+//! running world, its saved state as scenario plus actions) is the only place an episode is
+//! run; `EnvCore` holds one, `VecEnvCore` many. A PettingZoo `ParallelEnv` over the
+//! multi-vessel world (issue 30) is meant to be a third holder of the same loop with the
+//! world behind a small trait (reset on a scenario, step on one action per vessel, per-vessel
+//! observations, rewards and ends) and its actions saved per step, not a copy of the loop.
+//!
 //! Randomness: a generated scenario is `eddy_sim::generate_episode(params, base_seed,
 //! episode)`, where `base_seed` comes from the environment's Gymnasium `np_random` (drawn by
 //! the Python side at `reset(seed=...)`) and `episode` counts the resets since then: same seed,
