@@ -191,10 +191,10 @@ pub fn sort(all: &mut [Candidate], key: Key) {
         let least = group.iter().map(shortfall).fold(f64::INFINITY, f64::min);
         let tied = |c: &Candidate| shortfall(c) <= least + tie;
         group.sort_by(|a, b| {
-            tied(b).cmp(&tied(a)).then_with(|| {
-                if tied(a) && tied(b) { a.energy().total_cmp(&b.energy()) } else { Ordering::Equal }
-            })
-            .then_with(|| a.order(b))
+            tied(b)
+                .cmp(&tied(a))
+                .then_with(|| if tied(a) && tied(b) { a.energy().total_cmp(&b.energy()) } else { Ordering::Equal })
+                .then_with(|| a.order(b))
         });
     }
 }

@@ -477,10 +477,15 @@ fn validation_writes_snapshots_survives_resume_and_chooses() {
         // The second stage: the first ranking's best 2 (distinct weights) validated again on
         // an independent file, ranked first by their success pooled over both stages.
         let second = validation_file_at(&root, 8, 9);
-        assert!(choose::confirm(ranked.clone(), std::slice::from_ref(&file), 2, choose::Key::Success, |_, _| ()).is_err(), "same file");
+        assert!(
+            choose::confirm(ranked.clone(), std::slice::from_ref(&file), 2, choose::Key::Success, |_, _| ()).is_err(),
+            "same file"
+        );
         assert!(choose::confirm(ranked.clone(), &[], 2, choose::Key::Success, |_, _| ()).is_err());
         let mut heard = 0;
-        let confirmed = choose::confirm(ranked.clone(), std::slice::from_ref(&second), 2, choose::Key::Success, |_, _| heard += 1).unwrap();
+        let confirmed =
+            choose::confirm(ranked.clone(), std::slice::from_ref(&second), 2, choose::Key::Success, |_, _| heard += 1)
+                .unwrap();
         let top2: std::collections::BTreeSet<_> = {
             let mut shas = Vec::new();
             for c in &ranked {
