@@ -36,9 +36,19 @@ impl std::fmt::Display for ShapeError {
 
 impl std::error::Error for ShapeError {}
 
-fn values(tensor_data: TensorData, layer: &'static str) -> Result<Vec<f32>, ShapeError> {
-    let shape = tensor_data.shape().to_vec();
-    tensor_data.try_to_vec::<f32>().map_err(|_| ShapeError { layer, found: shape, expected: vec![] })
+/// Runs `f` on the f32 values of `tensor_data` in place (no copy into a `Vec`: this runs for
+/// every layer after every gradient step).
+fn with_values<T>(
+    tensor_data: &TensorData,
+    layer: &'static str,
+    f: impl FnOnce(&[f32]) -> Result<T, ShapeError>,
+) -> Result<T, ShapeError> {
+    let values = tensor_data.as_slice::<f32>().map_err(|_| ShapeError {
+        layer,
+        found: tensor_data.shape().to_vec(),
+        expected: vec![],
+    })?;
+    f(values)
 }
 
 /// Copies a burn `Linear` into an eddy-core `Dense`.
@@ -52,21 +62,25 @@ pub fn linear_to_dense<const IN: usize, const OUT: usize>(
     if dims != [IN, OUT] {
         return Err(ShapeError { layer, found: dims.to_vec(), expected: vec![IN, OUT] });
     }
-    let w = values(weight.into_data(), layer)?;
-    for (row, src) in dense.weight_t.iter_mut().zip(w.chunks_exact(OUT)) {
-        row.copy_from_slice(src);
-    }
+    with_values(&weight.into_data(), layer, |w| {
+        for (row, src) in dense.weight_t.iter_mut().zip(w.chunks_exact(OUT)) {
+            row.copy_from_slice(src);
+        }
+        Ok(())
+    })?;
     match &linear.bias {
-        Some(bias) => {
-            let b = values(bias.val().into_data(), layer)?;
+        Some(bias) => with_values(&bias.val().into_data(), layer, |b| {
             if b.len() != OUT {
                 return Err(ShapeError { layer, found: vec![b.len()], expected: vec![OUT] });
             }
-            dense.bias.copy_from_slice(&b);
+            dense.bias.copy_from_slice(b);
+            Ok(())
+        }),
+        None => {
+            dense.bias = [0.0; OUT];
+            Ok(())
         }
-        None => dense.bias = [0.0; OUT],
     }
-    Ok(())
 }
 
 /// A burn `Linear` holding an eddy-core `Dense`'s values (fresh parameter ids, gradients

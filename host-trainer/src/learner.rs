@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::convert;
 use crate::model::{DqnNet, IqnNet, obs_tensor, training_cosine_tensor};
+use crate::profile::{self, Phase};
 use crate::replay::Batch;
 use crate::rng::TrainRng;
 
@@ -108,10 +109,11 @@ struct GradNorm<'a> {
 
 impl ModuleVisitor for GradNorm<'_> {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        if let Some(grad) = self.grads.get::<D>(param.id)
-            && let Ok(values) = grad.into_data().try_to_vec::<f32>()
-        {
-            self.sum_sq += values.iter().map(|&g| f64::from(g) * f64::from(g)).sum::<f64>();
+        if let Some(grad) = self.grads.get::<D>(param.id) {
+            let data = grad.into_data();
+            if let Ok(values) = data.as_slice::<f32>() {
+                self.sum_sq += values.iter().map(|&g| f64::from(g) * f64::from(g)).sum::<f64>();
+            }
         }
     }
 }
@@ -151,13 +153,13 @@ fn descend<M: Module>(
     config: &LearnConfig,
     loss: Tensor<1>,
 ) -> UpdateStats {
-    let loss_value = loss.clone().into_scalar::<f32>();
-    let mut grads = GradientsParams::from_grads(loss.backward(), &*model);
-    let grad_norm = clip_global_norm(&*model, &mut grads, config.max_grad_norm);
+    let loss_value = profile::time(Phase::OnlineForward, || loss.clone().into_scalar::<f32>());
+    let mut grads = profile::time(Phase::Backward, || GradientsParams::from_grads(loss.backward(), &*model));
+    let grad_norm = profile::time(Phase::Clip, || clip_global_norm(&*model, &mut grads, config.max_grad_norm));
     // Moving the module in (not a clone) lets Adam update parameters whose buffers
     // nothing else holds.
     let online = std::mem::replace(model, placeholder);
-    *model = optim.step(config.learning_rate, online, grads);
+    *model = profile::time(Phase::Optimizer, || optim.step(config.learning_rate, online, grads));
     UpdateStats { loss: loss_value, grad_norm }
 }
 
@@ -220,7 +222,7 @@ impl LearnerState {
 }
 
 fn tensor_values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
-    t.into_data().try_to_vec::<f32>().map_err(|e| anyhow!("reading a tensor: {e:?}"))
+    t.into_data().try_into_vec::<f32>().map_err(|e| anyhow!("reading a tensor: {e:?}"))
 }
 
 /// One-hot `[B, 1, 9]` masks of the taken actions (a product and a sum select Z(s, a)
@@ -267,6 +269,7 @@ impl IqnLearner {
     pub fn update(&mut self, batch: &Batch, rng: &mut TrainRng) -> Result<UpdateStats> {
         let b = batch.len();
         let (n, n2) = (self.config.n_tau, self.config.n_tau_target);
+        let target_span = profile::span(Phase::TargetForward);
         // Target: Z'(s', .) at N' fresh fractions (phi = 1, so t = tau).
         let t_next: Vec<f32> = (0..b * n2).map(|_| rng.next_f32()).collect();
         let z_next = self.target.quantiles(
@@ -300,6 +303,8 @@ impl IqnLearner {
             }
         }
 
+        drop(target_span);
+        let online_span = profile::span(Phase::OnlineForward);
         // Online: Z(s, a) at N fresh fractions.
         let taus: Vec<f32> = (0..b * n).map(|_| rng.next_f32()).collect();
         let dev = &self.device;
@@ -313,6 +318,7 @@ impl IqnLearner {
         let weight = tau.sub(below).abs();
         // Sum over i, mean over j, mean over the batch.
         let loss = weight.mul(huber(td)).sum().mul_scalar(1.0 / (b * n2) as f32);
+        drop(online_span);
         Ok(descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss))
     }
 
@@ -378,6 +384,7 @@ impl DqnLearner {
     /// `r + gamma * (1 - done) * max_a' Q_target(s', a')`.
     pub fn update(&mut self, batch: &Batch) -> Result<UpdateStats> {
         let b = batch.len();
+        let target_span = profile::span(Phase::TargetForward);
         let q_next = tensor_values(self.target.q_values(obs_tensor(&batch.next_obs, &self.inner)))?;
         let targets: Vec<f32> = q_next
             .chunks_exact(N_ACTIONS)
@@ -386,12 +393,15 @@ impl DqnLearner {
                 r + (1.0 - d) * self.config.gamma * q.iter().copied().fold(f32::NEG_INFINITY, f32::max)
             })
             .collect();
+        drop(target_span);
+        let online_span = profile::span(Phase::OnlineForward);
         let dev = &self.device;
         let q = self.model.q_values(obs_tensor(&batch.obs, dev));
         let mask = Tensor::<2>::from_data(TensorData::new(action_mask(&batch.actions), [b, N_ACTIONS]), dev);
         let q_a = q.mul(mask).sum_dim(1); // [B, 1]
         let target = Tensor::<2>::from_data(TensorData::new(targets, [b, 1]), dev);
         let loss = huber(q_a.sub(target)).mean();
+        drop(online_span);
         Ok(descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss))
     }
 

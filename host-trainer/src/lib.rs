@@ -52,6 +52,7 @@ pub mod export;
 pub mod import;
 pub mod learner;
 pub mod model;
+pub mod profile;
 pub mod replay;
 pub mod rng;
 pub mod sweep;

@@ -218,6 +218,10 @@ struct TrainArgs {
     /// No progress bar or log lines.
     #[arg(long)]
     quiet: bool,
+    /// Print where the training steps' time went at the end (per phase, before and while
+    /// learning; evaluations and checkpoints excluded). `EDDY_TRAIN_PROFILE=1` does the same.
+    #[arg(long)]
+    profile: bool,
 }
 
 fn import(pytorch: &Path, arch: Algo, out: &Path) -> Result<()> {
@@ -237,6 +241,11 @@ fn import(pytorch: &Path, arch: Algo, out: &Path) -> Result<()> {
 }
 
 fn train(args: TrainArgs) -> Result<()> {
+    if args.profile {
+        eddy_trainer::profile::enable();
+    } else {
+        eddy_trainer::profile::enable_from_env();
+    }
     let options = RunOptions { stop_after: args.stop_after, quiet: args.quiet };
     let mut trainer = if let Some(dir) = &args.resume {
         let mut trainer = Trainer::resume(dir)?;

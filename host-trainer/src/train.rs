@@ -37,6 +37,7 @@ use crate::env::{
 use crate::eval::{EvalSummary, evaluate_dqn, evaluate_iqn};
 use crate::export::{encode, write_weight_file};
 use crate::learner::{DqnLearner, IqnLearner, LearnerState, UpdateStats, first_argmax};
+use crate::profile::{self, Phase};
 use crate::replay::{Batch, ReplayBuffer};
 use crate::rng::TrainRng;
 
@@ -110,7 +111,7 @@ impl Agent {
             Agent::Iqn { learner, .. } => learner.update(batch, rng)?,
             Agent::Dqn { learner, .. } => learner.update(batch)?,
         };
-        self.sync()?;
+        profile::time(Phase::Sync, || self.sync())?;
         Ok(stats)
     }
 
@@ -395,27 +396,33 @@ impl Trainer {
         let c = &self.config;
         let epsilon = c.epsilon(self.step);
         let obs = *self.env.obs();
-        let action = if self.rng_act.next_f64() < epsilon {
-            self.rng_act.below(N_ACTIONS as u64) as usize
-        } else {
-            self.agent.act(&obs, &mut self.rng_act)
-        };
-        let transition = self.env.step(action);
-        self.replay.push(&obs, action, transition.reward, &transition.next_obs, transition.done);
+        let action = profile::time(Phase::Act, || {
+            if self.rng_act.next_f64() < epsilon {
+                self.rng_act.below(N_ACTIONS as u64) as usize
+            } else {
+                self.agent.act(&obs, &mut self.rng_act)
+            }
+        });
+        let transition = profile::time(Phase::Env, || self.env.step(action));
+        profile::time(Phase::ReplayPush, || {
+            self.replay.push(&obs, action, transition.reward, &transition.next_obs, transition.done)
+        });
         self.step += 1;
         let t = self.step;
         if transition.done {
             self.episodes += 1;
-            self.env.reset_next(t)?;
+            profile::time(Phase::Env, || self.env.reset_next(t))?;
         }
         let c = &self.config;
         if t >= c.learning_starts && t.is_multiple_of(c.train_freq) && self.replay.len() >= c.batch_size {
-            self.replay.sample(c.batch_size, &mut self.rng_learn, &mut self.batch);
+            profile::time(Phase::ReplaySample, || {
+                self.replay.sample(c.batch_size, &mut self.rng_learn, &mut self.batch)
+            });
             self.last_stats = self.agent.update(&self.batch, &mut self.rng_learn)?;
             self.updates += 1;
         }
         if t.is_multiple_of(self.config.target_update) {
-            self.agent.copy_target();
+            profile::time(Phase::TargetCopy, || self.agent.copy_target());
         }
         Ok(())
     }
@@ -435,8 +442,37 @@ impl Trainer {
         bar.set_position(self.step);
         let log_lines = !options.quiet && !std::io::stderr().is_terminal();
         let mut window_start = (Instant::now(), self.step);
+        // Steps and seconds of the training steps alone, before and while learning
+        // (evaluations and checkpoints excluded), for the profile report.
+        let mut stretches = [profile::Stretch::default(); 2];
+        // CPU time at the start of the current stretch.
+        let mut cpu_mark: Option<(usize, f64)> = None;
         while self.step < total {
-            self.train_step()?;
+            if profile::enabled() {
+                let learning = usize::from(self.step + 1 >= self.config.learning_starts);
+                if cpu_mark.is_none_or(|(k, _)| k != learning) {
+                    let now = profile::thread_cpu_seconds().unwrap_or(0.0);
+                    if let Some((k, since)) = cpu_mark {
+                        stretches[k].cpu_seconds += now - since;
+                    }
+                    cpu_mark = Some((learning, now));
+                }
+                profile::set_learning(learning == 1);
+                let began = Instant::now();
+                self.train_step()?;
+                let s = &mut stretches[learning];
+                s.steps += 1;
+                s.seconds += began.elapsed().as_secs_f64();
+                let t = self.step;
+                if t == total || options.stop_after.is_some_and(|s| t >= s) {
+                    let now = profile::thread_cpu_seconds().unwrap_or(0.0);
+                    if let Some((k, since)) = cpu_mark.take() {
+                        stretches[k].cpu_seconds += now - since;
+                    }
+                }
+            } else {
+                self.train_step()?;
+            }
             let t = self.step;
             let last = t == total;
             if t.is_multiple_of(self.config.eval_every) || last {
@@ -505,6 +541,9 @@ impl Trainer {
             }
         }
         bar.finish_and_clear();
+        if profile::enabled() {
+            eprint!("{}", profile::report(&stretches));
+        }
         Ok(())
     }
 }
