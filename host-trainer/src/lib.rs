@@ -20,6 +20,7 @@
 //! 9. [`checkpoint`]: atomic, checksummed checkpoint files.
 //! 10. [`import`] and [`export`]: PyTorch state dicts in, `.eddy` weight files (+ JSON) out.
 //! 11. [`curves`] and [`sweep`]: learning-curve plots over seeds, parallel seed runs.
+//! 12. [`profile`]: where a run's time goes (`eddy-train train --profile`), off by default.
 //!
 //! ## Commands (`eddy-train`)
 //!

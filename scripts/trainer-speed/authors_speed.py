@@ -112,7 +112,8 @@ def run_iqn():
                         eval_freq=10**12, eval_log_path=log_dir)
             ended, ended_cpu = time.perf_counter(), time.thread_time()
     # The loop runs STEPS + 1 environment steps (while current_timestep <= total).
-    report(clock, (began, began_cpu), (boundary["t"], boundary["cpu"]), (ended, ended_cpu), LEARNING_STARTS, STEPS + 1 - LEARNING_STARTS, inner_in_loss=True)
+    report(clock, (began, began_cpu), (boundary["t"], boundary["cpu"]), (ended, ended_cpu), LEARNING_STARTS, STEPS + 1 - LEARNING_STARTS,
+           inside_update=["target_forward", "online_forward", "backward", "clip", "optimizer"])
 
 
 @contextlib.contextmanager
@@ -172,22 +173,22 @@ def run_dqn():
             began, began_cpu = time.perf_counter(), time.thread_time()
             model.learn(total_timesteps=STEPS)
             ended, ended_cpu = time.perf_counter(), time.thread_time()
-    report(clock, (began, began_cpu), (boundary["t"], boundary["cpu"]), (ended, ended_cpu), LEARNING_STARTS, STEPS - LEARNING_STARTS, inner_in_loss=True)
+    report(clock, (began, began_cpu), (boundary["t"], boundary["cpu"]), (ended, ended_cpu), LEARNING_STARTS, STEPS - LEARNING_STARTS,
+           inside_update=["replay_sample", "target_forward", "online_forward", "backward", "clip", "optimizer"])
 
 
-def report(clock, began, boundary, ended, steps_before, steps_after, inner_in_loss):
+def report(clock, began, boundary, ended, steps_before, steps_after, inside_update):
+    """`inside_update`: the phases timed inside the update call (IQNAgent.train samples
+    outside it, SB3's DQN.train inside)."""
     out = {"algo": ALGO, "steps": STEPS, "torch": torch.__version__, "numpy": np.__version__,
            "threads": torch.get_num_threads(), "stretches": []}
     stretches = [(steps_before, boundary[0] - began[0], boundary[1] - began[1]),
                  (steps_after, ended[0] - boundary[0], ended[1] - boundary[1])]
     for i, (steps, seconds, cpu) in enumerate(stretches):
         phases = dict(clock.seconds[i])
-        if inner_in_loss:
-            # "loss" was timed around the whole update: what the inner phases leave is the
-            # loss arithmetic and the update's own Python.
-            inner = sum(phases[p] for p in ["replay_sample", "target_forward", "online_forward",
-                                           "backward", "clip", "optimizer"])
-            phases["loss"] = max(phases["loss"] - inner, 0.0)
+        # "loss" was timed around the whole update: what the phases inside it leave is the
+        # loss arithmetic and the update's own Python.
+        phases["loss"] = max(phases["loss"] - sum(phases[p] for p in inside_update), 0.0)
         phases["other"] = max(seconds - sum(phases.values()), 0.0)
         out["stretches"].append({"name": ["before_learning", "while_learning"][i], "steps": steps,
                                  "seconds": seconds, "steps_per_s": steps / seconds,
