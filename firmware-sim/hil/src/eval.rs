@@ -8,7 +8,7 @@
 use std::path::Path;
 
 use eddy_link::{CostUnit, Message};
-use eddy_sim::harness::{EpisodeRecord, LoopConfig, run_episode};
+use eddy_sim::harness::{EpisodeRecord, LoopConfig, run_episode_at};
 use eddy_sim::planner_spec::{LoadedPlanner, PlannerSpec};
 use eddy_sim::pool::{self, Pooled, Worker};
 use eddy_sim::protocol::EpisodeResult;
@@ -169,7 +169,7 @@ impl Episodes<'_> {
         let scenario = self.scenarios.get(index).ok_or_else(|| FwError::Spec(format!("no scenario {index}")))?;
         let mut world =
             World::from_scenario(scenario, self.mode).map_err(|e| FwError::Spec(format!("scenario {index}: {e}")))?;
-        let record = run_episode(&mut world, planner, self.config);
+        let record = run_episode_at(&mut world, planner, self.config, index as u64);
         match planner.take_error() {
             Some(e) => Err(e),
             None => Ok(record),

@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 
 use eddy_core::{Observation as CoreObservation, Planner};
 
+use crate::noise::SensorNoise;
 use crate::world::{MAX_EPISODE_STEPS, Outcome, World};
 
 /// Settings of the loop.
@@ -23,12 +24,20 @@ pub struct LoopConfig {
     pub max_actions: u32,
     /// Keep the vessel's position after every sub-step (for pictures).
     pub record_trajectory: bool,
+    /// Noise on what the planner sees ([`crate::noise`]; none by default: the observation
+    /// reaches the planner untouched).
+    pub noise: SensorNoise,
 }
 
 impl Default for LoopConfig {
     fn default() -> Self {
         // 20 ms: the firmware's budget per adaptive-IQN decision on a 168 MHz Cortex-M4.
-        LoopConfig { budget: Duration::from_millis(20), max_actions: MAX_EPISODE_STEPS, record_trajectory: false }
+        LoopConfig {
+            budget: Duration::from_millis(20),
+            max_actions: MAX_EPISODE_STEPS,
+            record_trajectory: false,
+            noise: SensorNoise::NONE,
+        }
     }
 }
 
@@ -111,8 +120,18 @@ pub struct EpisodeRecord {
     pub trajectory: Vec<[f64; 2]>,
 }
 
-/// Runs one episode from `world`'s reset state to its end.
+/// Runs one episode from `world`'s reset state to its end: [`run_episode_at`] episode 0 (the
+/// number matters only for `config.noise`'s stream).
 pub fn run_episode(world: &mut World, planner: &mut dyn Planner, config: &LoopConfig) -> EpisodeRecord {
+    run_episode_at(world, planner, config, 0)
+}
+
+/// Runs episode number `episode` of its scenario set from `world`'s reset state to its end.
+/// The planner sees each observation through `config.noise`'s sensors of this episode
+/// ([`SensorNoise::sensors`]); without noise, the world's observation itself.
+pub fn run_episode_at(world: &mut World, planner: &mut dyn Planner, config: &LoopConfig, episode: u64) -> EpisodeRecord {
+    let mut sensors = config.noise.sensors(episode);
+    let sonar_range = world.robot().sonar.range;
     let mut observation = world.reset();
     let seconds_per_action = world.robot().dt * f64::from(world.robot().n_substeps);
     let mut record = EpisodeRecord {
@@ -131,7 +150,7 @@ pub fn run_episode(world: &mut World, planner: &mut dyn Planner, config: &LoopCo
     }
     while record.steps < config.max_actions {
         // Sensors -> the board's f32 observation. Nothing else crosses.
-        let sensed = CoreObservation::from_f64(&observation);
+        let sensed = CoreObservation::from_f64(&sensors.sense(&observation, sonar_range));
         let started = Instant::now();
         let decision = planner.decide(&sensed);
         let elapsed = started.elapsed();

@@ -22,6 +22,10 @@
 //! 5. [`world`]: one scenario being run. Per action: N sub-steps of flow ([`flow_at`]) and
 //!    kinematics, then the sonar ([`World::sonar_scan`]), the observation, the reward and the
 //!    termination checks ([`World::step`]).
+//! 6. [`noise`]: sensor noise on what the planner sees (sonar range, beam dropout, velocity),
+//!    never on the physics; none by default.
+//! 7. [`harness`], [`pool`], [`protocol`]: one episode tick by tick, episodes in parallel, the
+//!    paper's tables; [`grid`]: robustness grids over counts, vortex strength and noise.
 //!
 //! ```
 //! use eddy_sim::{GenerationParams, Mode, TestCase, World, action, generate_episode};
@@ -36,7 +40,9 @@
 //! ```
 
 pub mod action;
+pub mod grid;
 pub mod harness;
+pub mod noise;
 pub mod numpy_rng;
 pub mod paper;
 pub mod planner_spec;
@@ -56,7 +62,7 @@ pub use rng::Rng;
 pub use scenario::{
     Core, CurriculumStage, EnvConfig, GenerationParams, InitialState, InvalidScenario, N_BEAMS, Obstacle, RobotConfig,
     Scenario, ScenarioDraws, SonarConfig, StartGoal, Stream, StreamError, TestCase, generate_episode,
-    generate_scenario, test_case_scenarios,
+    generate_scenario, stream_scenarios, test_case_scenarios,
 };
 pub use scenario_file::{ScenarioFileError, ScenarioSet};
 pub use world::{InvalidState, MAX_EPISODE_STEPS, Mode, N_OBS, Observation, Outcome, SonarHit, Step, World, flow_at};

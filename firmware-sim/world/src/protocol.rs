@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 
 use serde_json::{Value, json};
 
-use crate::harness::{EpisodeRecord, LoopConfig, Timing, TimingSummary, run_episode};
+use crate::harness::{EpisodeRecord, LoopConfig, Timing, TimingSummary, run_episode_at};
 use crate::planner_spec::LoadedPlanner;
 use crate::pool;
 use crate::scenario::Scenario;
@@ -128,7 +128,7 @@ fn run_one(
     let mut instance = planner
         .instantiate(index as u64)
         .map_err(|e| EvalError::Planner { spec: planner.spec.text.clone(), reason: e.to_string() })?;
-    Ok(run_episode(&mut world, instance.as_mut(), config))
+    Ok(run_episode_at(&mut world, instance.as_mut(), config, index as u64))
 }
 
 /// One row of Tables II and III.

@@ -131,6 +131,15 @@ impl Rng {
         low + (high - low) * self.next_f64()
     }
 
+    /// A standard normal draw (Box-Muller from two uniforms, the cosine half kept):
+    /// `sqrt(-2 ln u1) cos(2 pi u2)` with `u1 = 1 - next_f64()` in `(0, 1]` (never `ln 0`) and
+    /// `u2 = next_f64()`. The sensor noise's Gaussian ([`crate::noise`]).
+    pub fn normal(&mut self) -> f64 {
+        let u1 = 1.0 - self.next_f64();
+        let u2 = self.next_f64();
+        (-2.0 * u1.ln()).sqrt() * (core::f64::consts::TAU * u2).cos()
+    }
+
     /// A fair coin flip (the top bit), as numpy's `binomial(1, 0.5)` is used by the authors.
     pub fn coin(&mut self) -> bool {
         self.next_u64() >> 63 == 1
@@ -203,6 +212,17 @@ mod tests {
             let u = rng.next_f64();
             assert!((0.0..1.0).contains(&u));
         }
+    }
+
+    #[test]
+    fn normal_draws_have_mean_0_and_variance_1() {
+        let mut rng = Rng::for_stream(5, 3);
+        let draws: Vec<f64> = (0..100_000).map(|_| rng.normal()).collect();
+        let mean = draws.iter().sum::<f64>() / draws.len() as f64;
+        let var = draws.iter().map(|d| (d - mean) * (d - mean)).sum::<f64>() / draws.len() as f64;
+        // Standard errors: 0.0032 for the mean, 0.0045 for the variance.
+        assert!(mean.abs() < 0.015 && (var - 1.0).abs() < 0.02, "{mean} {var}");
+        assert!(draws.iter().all(|d| d.is_finite()));
     }
 
     #[test]

@@ -692,6 +692,35 @@ pub fn generate_episode(params: &GenerationParams, seed: u64, episode: u64) -> S
     scenario
 }
 
+/// The first `episodes` scenarios of `params` from `stream` seeded with `seed`, unlabelled:
+/// [`Stream::Fresh`] draws them one after the other from one numpy `RandomState(seed)` (the
+/// authors' generator and stream, as their code draws any counts), [`Stream::Eddy`] scenario
+/// `i` is [`generate_episode`]`(params, seed, i)`. [`Stream::Paper`] is refused
+/// ([`StreamError::PaperCounts`]): it is defined for the two test cases only
+/// ([`test_case_scenarios`]). With the paper's test counts these are the test case's scenarios
+/// of [`test_case_scenarios`] but for the extra fields it records.
+pub fn stream_scenarios(
+    params: &GenerationParams,
+    stream: Stream,
+    seed: u64,
+    episodes: usize,
+) -> Result<Vec<Scenario>, StreamError> {
+    match stream {
+        Stream::Eddy => Ok((0..episodes).map(|i| generate_episode(params, seed, i as u64)).collect()),
+        Stream::Fresh => {
+            let mut rs = RandomState::from_u64(seed).map_err(StreamError::Seed)?;
+            Ok((0..episodes)
+                .map(|_| {
+                    let mut s = generate_scenario(params, &mut rs);
+                    s.env.seed = seed;
+                    s
+                })
+                .collect())
+        }
+        Stream::Paper => Err(StreamError::PaperCounts),
+    }
+}
+
 /// Resets per test case in the authors' `run_experiments.py` (and so the most scenarios the
 /// paper stream has per case).
 pub const PAPER_RESETS_PER_CASE: usize = 500;
@@ -732,6 +761,9 @@ pub enum StreamError {
         /// Scenarios asked for.
         episodes: usize,
     },
+    /// The paper stream is the authors' two test cases on one stream: it has no scenarios of
+    /// other counts ([`stream_scenarios`]).
+    PaperCounts,
 }
 
 impl fmt::Display for StreamError {
@@ -742,6 +774,12 @@ impl fmt::Display for StreamError {
                 f,
                 "the paper stream has {PAPER_RESETS_PER_CASE} scenarios per test case (the authors' \
                  run_experiments.py), {episodes} asked for; use --stream fresh for more"
+            ),
+            StreamError::PaperCounts => write!(
+                f,
+                "the paper stream holds the two test cases only (Test Case 2 then Test Case 1 on one numpy \
+                 stream); for other core and obstacle counts use --stream fresh (a numpy RandomState(SEED) per \
+                 set, the authors' generator) or --stream eddy"
             ),
         }
     }
@@ -792,16 +830,18 @@ pub fn test_case_scenarios(
 ) -> Result<Vec<Scenario>, StreamError> {
     let params = GenerationParams::paper_test(case);
     match stream {
-        Stream::Eddy => Ok((0..episodes)
-            .map(|i| record_test_scenario(generate_episode(&params, seed, i as u64), case, stream, seed, i, i))
+        Stream::Eddy | Stream::Fresh => Ok(stream_scenarios(&params, stream, seed, episodes)?
+            .into_iter()
+            .enumerate()
+            .map(|(i, s)| record_test_scenario(s, case, stream, seed, i, i))
             .collect()),
-        Stream::Fresh | Stream::Paper => {
-            if stream == Stream::Paper && episodes > PAPER_RESETS_PER_CASE {
+        Stream::Paper => {
+            if episodes > PAPER_RESETS_PER_CASE {
                 return Err(StreamError::TooMany { episodes });
             }
             let mut rs = RandomState::from_u64(seed).map_err(StreamError::Seed)?;
             let mut first_reset = 0;
-            if stream == Stream::Paper && case == TestCase::Tc1 {
+            if case == TestCase::Tc1 {
                 let tc2 = GenerationParams::paper_test(TestCase::Tc2);
                 for _ in 0..PAPER_RESETS_PER_CASE {
                     generate_scenario(&tc2, &mut rs);
