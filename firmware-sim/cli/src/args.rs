@@ -6,6 +6,7 @@ use clap::{Args, Subcommand, ValueEnum};
 use eddy_core::Kernels;
 use eddy_hil::BoardSpec;
 use eddy_hil::wire::{FaultSpec, FaultSpecError};
+use eddy_sim::grid::{Axis, parse_axis};
 use eddy_sim::planner_spec::PlannerSpec;
 use eddy_sim::scenario_file::{ScenarioSet, write_scenario_list};
 use eddy_sim::{Mode, Scenario, Stream, TestCase, test_case_scenarios};
@@ -307,4 +308,168 @@ pub(crate) fn test_case(case: CaseArg) -> (&'static str, TestCase) {
         CaseArg::Tc1 => ("Test Case 1 (4 cores, 6 obstacles)", TestCase::Tc1),
         CaseArg::Tc2 => ("Test Case 2 (8 cores, 10 obstacles)", TestCase::Tc2),
     }
+}
+
+/// One axis's values as `eddy-sim grid` takes them (`eddy_sim::grid::parse_axis`).
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct AxisValues(pub(crate) Vec<f64>);
+
+fn axis_of(axis: Axis, text: &str) -> Result<AxisValues, String> {
+    parse_axis(axis, text).map(AxisValues)
+}
+
+fn parse_cores(text: &str) -> Result<AxisValues, String> {
+    axis_of(Axis::Cores, text)
+}
+fn parse_obstacles(text: &str) -> Result<AxisValues, String> {
+    axis_of(Axis::Obstacles, text)
+}
+fn parse_vortex_scale(text: &str) -> Result<AxisValues, String> {
+    axis_of(Axis::VortexScale, text)
+}
+fn parse_range_noise(text: &str) -> Result<AxisValues, String> {
+    axis_of(Axis::RangeNoise, text)
+}
+fn parse_dropout(text: &str) -> Result<AxisValues, String> {
+    axis_of(Axis::Dropout, text)
+}
+fn parse_velocity_noise(text: &str) -> Result<AxisValues, String> {
+    axis_of(Axis::VelocityNoise, text)
+}
+
+/// `--heatmap X,Y`: two different axes by name.
+pub(crate) fn parse_heatmap(text: &str) -> Result<(Axis, Axis), String> {
+    let names = || Axis::ALL.iter().map(|a| a.name()).collect::<Vec<_>>().join(", ");
+    let (x, y) = text.split_once(',').ok_or_else(|| format!("`{text}`: give two axes as X,Y (of {})", names()))?;
+    let axis = |n: &str| Axis::from_name(n).ok_or_else(|| format!("`{}` is not an axis (one of {})", n.trim(), names()));
+    let (x, y) = (axis(x)?, axis(y)?);
+    if x == y {
+        return Err(format!("`{text}`: the two axes must differ"));
+    }
+    Ok((x, y))
+}
+
+/// The `--help` epilogue of `eddy-sim grid`.
+pub(crate) const GRID_HELP: &str = "\
+AXES: --cores, --obstacles, --vortex-scale, --range-noise, --dropout, --velocity-noise; any subset, each a list or a \
+range. An axis is a comma-separated list of items; an item is a value (`4`), `A..B` (every whole number from A to B, \
+both included: `0..7`), or `A..B:N` (N >= 2 evenly spaced values from A to B, both included: `0.5..2.0:8`; on the \
+count axes they must be whole numbers: `0..14:8` = 0, 2, .., 14). Items combine (`0,2..4,8`). An axis not given takes \
+--case's value (tc1: 4 cores, 6 obstacles; tc2: 8, 10), scale 1, no noise.
+
+CELLS: the product of the axes, cores varying slowest, velocity noise fastest. A cell's scenarios are the authors' \
+generator with the cell's counts in the paper's test setting (start (5,5), goal (45,45), heading pi/4, speed 0, \
+N = 5, boundary on): --stream fresh (default) draws them from a numpy RandomState(SEED) per cell, as the authors' \
+code would (so cells of the same counts share scenarios, and a cell of tc1's counts is `eval --case tc1 --stream \
+fresh --seed SEED`); --stream eddy from eddy-sim's per-episode generator. The vortex scale multiplies every core's \
+strength after generation (the placement was judged on the unscaled strengths). The noise is on what the planner \
+sees only, never on the physics: range noise moves each return along its beam by N(0, sigma) m, clamped to \
+[0.01, 10] m; dropout makes a beam read `no return` (0, 0) with that probability; velocity noise adds N(0, sigma) \
+m/s to each observed velocity component. Its draws come from a stream per (SEED, cell, episode), so results do not \
+depend on --threads or --shard; with every noise 0 nothing is drawn and a cell equals `eddy-sim eval` on its \
+scenarios bit for bit.
+
+OUTPUT: --json: per cell and planner the episodes, success, out of bounds, collision and timeout rates with Wilson \
+95 % intervals, mean time and energy over successful episodes (Table II's definitions) with normal 95 % intervals, \
+and every episode. --png DIR: per planner and metric (success, out_of_bounds, collision, time, energy) a heatmap \
+over the two --heatmap axes (pooled over the others), one colour scale for all planners, the values printed; and \
+success-vs-vortex-scale.png when the scale is an axis. --shard I/N --json PART runs slice I of every cell (host \
+planners only); `eddy-sim grid-merge OUT PARTS...` puts the parts together into the unsharded run's JSON.";
+
+#[derive(Args, Debug)]
+pub(crate) struct GridArgs {
+    /// A planner, as for eval: apf, ba, dqn:WEIGHTS, iqn:WEIGHTS[,phi=..][,taus=..], fw:SPEC / mav:SPEC on the
+    /// emulated board. Repeat for several.
+    #[arg(long = "planner", required = true, value_name = "SPEC", value_parser = parse_entry)]
+    pub(crate) planners: Vec<Entry>,
+    /// Axis: vortex cores asked of the generator (whole numbers 0..100; fewer are placed when 500 tries do not fit them).
+    #[arg(long, value_name = "AXIS", value_parser = parse_cores)]
+    pub(crate) cores: Option<AxisValues>,
+    /// Axis: obstacles asked of the generator (whole numbers 0..100).
+    #[arg(long, value_name = "AXIS", value_parser = parse_obstacles)]
+    pub(crate) obstacles: Option<AxisValues>,
+    /// Axis: factor on every vortex core's strength, in [0, 100] (1: as generated, 0: still water).
+    #[arg(long, value_name = "AXIS", value_parser = parse_vortex_scale)]
+    pub(crate) vortex_scale: Option<AxisValues>,
+    /// Axis: sonar range noise, sigma in metres (each return moved along its beam, clamped to [0.01, 10] m).
+    #[arg(long, value_name = "AXIS", value_parser = parse_range_noise)]
+    pub(crate) range_noise: Option<AxisValues>,
+    /// Axis: probability that a beam reads `no return`, in [0, 1].
+    #[arg(long, value_name = "AXIS", value_parser = parse_dropout)]
+    pub(crate) dropout: Option<AxisValues>,
+    /// Axis: noise on each observed velocity component, sigma in m/s.
+    #[arg(long, value_name = "AXIS", value_parser = parse_velocity_noise)]
+    pub(crate) velocity_noise: Option<AxisValues>,
+    /// The test case whose counts the axes not given take.
+    #[arg(long, value_enum, default_value = "tc1")]
+    pub(crate) case: CaseArg,
+    /// Scenarios per cell (the first N of the cell's stream).
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub(crate) scenarios_per_cell: u64,
+    /// The scenarios' stream: fresh (a numpy RandomState(SEED) per cell, the authors' generator) or eddy.
+    #[arg(long, value_enum, default_value = "fresh")]
+    pub(crate) stream: StreamArg,
+    /// Seed of the scenarios and of the noise.
+    #[arg(long, default_value_t = 15)]
+    pub(crate) seed: u64,
+    /// World semantics.
+    #[arg(long, value_enum, default_value = "compat")]
+    pub(crate) mode: ModeArg,
+    /// Worker threads of the episode pool (results do not depend on it).
+    #[arg(long, default_value_t = default_threads())]
+    pub(crate) threads: usize,
+    /// Decision budget in milliseconds; slower decisions are counted as overruns.
+    #[arg(long, default_value_t = 20.0, value_parser = parse_budget)]
+    pub(crate) budget_ms: f64,
+    /// Write the grid's JSON (with --shard: a part for `eddy-sim grid-merge`).
+    #[arg(long, value_name = "OUT")]
+    pub(crate) json: Option<PathBuf>,
+    /// Write the heatmaps and curves (PNG) into this directory.
+    #[arg(long, value_name = "DIR", conflicts_with = "shard")]
+    pub(crate) png: Option<PathBuf>,
+    /// The heatmaps' axes, X,Y by name (cores, obstacles, vortex_scale, range_noise, dropout, velocity_noise;
+    /// default: the first two axes given more than one value).
+    #[arg(long, value_name = "X,Y", value_parser = parse_heatmap)]
+    pub(crate) heatmap: Option<(Axis, Axis)>,
+    /// Evaluate slice I of N of every cell's scenarios (host planners only) and write it with --json as a part.
+    #[arg(long, value_name = "I/N", requires = "json")]
+    pub(crate) shard: Option<eddy_sim::shard::Shard>,
+    /// No progress bar.
+    #[arg(long)]
+    pub(crate) quiet: bool,
+}
+
+impl GridArgs {
+    /// Each axis's values, in `Axis::ALL` order (the --case's value where not given).
+    pub(crate) fn axes(&self) -> [Vec<f64>; 6] {
+        let case = test_case(self.case).1;
+        let given = [&self.cores, &self.obstacles, &self.vortex_scale, &self.range_noise, &self.dropout, &self.velocity_noise];
+        let mut axes: [Vec<f64>; 6] = Default::default();
+        for (k, axis) in Axis::ALL.into_iter().enumerate() {
+            axes[k] = match given[k] {
+                Some(values) => values.0.clone(),
+                None => vec![axis.default_value(case)],
+            };
+        }
+        axes
+    }
+}
+
+/// `eddy-sim grid-merge`.
+#[derive(Args, Debug)]
+pub(crate) struct GridMergeArgs {
+    /// The merged grid JSON to write (the unsharded run's layout).
+    pub(crate) out: PathBuf,
+    /// The parts (`grid --shard I/N --json PART`), in any order.
+    #[arg(required = true)]
+    pub(crate) parts: Vec<PathBuf>,
+    /// Write the heatmaps and curves (PNG) into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub(crate) png: Option<PathBuf>,
+    /// The heatmaps' axes, X,Y (as for grid).
+    #[arg(long, value_name = "X,Y", value_parser = parse_heatmap)]
+    pub(crate) heatmap: Option<(Axis, Axis)>,
+    /// Compare the merged JSON with an unsharded run's: every value bit for bit; fails at the first difference.
+    #[arg(long, value_name = "FULL.json")]
+    pub(crate) expect: Option<PathBuf>,
 }

@@ -133,7 +133,7 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
             }
             None => title.clone(),
         };
-        let bar = progress_bar(&args, host_planners.len() * scenarios.len(), "episodes");
+        let bar = progress_bar(args.quiet, host_planners.len() * scenarios.len(), "episodes");
         bar.set_message(title.split(',').next().unwrap_or("eval").to_owned());
         let mut results = evaluate_range(&host_planners, scenarios, firsts[k], mode, &config, args.threads, &|done| {
             bar.set_position(done as u64)
@@ -146,7 +146,7 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
         let mut cycle_rows = Vec::new();
         for (position, entry) in args.planners.iter().enumerate() {
             let Entry::Board(spec) = entry else { continue };
-            let bar = progress_bar(&args, scenarios.len(), "episodes in QEMU");
+            let bar = progress_bar(args.quiet, scenarios.len(), "episodes in QEMU");
             bar.set_message(spec.text.clone());
             let progress = |done: usize| bar.set_position(done as u64);
             let run = evaluate_board(spec, scenarios, mode, &config, args.threads, &qemu, wire.as_ref(), &progress)?;
@@ -219,9 +219,9 @@ fn scenario_sets(args: &EvalArgs) -> Result<Vec<ScenarioSource>, Failure> {
         .collect()
 }
 
-/// A progress bar over `len` items (hidden with --quiet).
-fn progress_bar(args: &EvalArgs, len: usize, what: &str) -> ProgressBar {
-    if args.quiet {
+/// A progress bar over `len` items (hidden with --quiet), with its rate and ETA.
+pub(crate) fn progress_bar(quiet: bool, len: usize, what: &str) -> ProgressBar {
+    if quiet {
         return ProgressBar::hidden();
     }
     let bar = ProgressBar::new(len as u64);

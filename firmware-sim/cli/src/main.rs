@@ -16,9 +16,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 mod args;
 mod cluster;
 mod eval;
+mod grid;
 
 use args::{
-    ArchArg, BenchArgs, CaseArg, EvalArgs, Failure, KERNELS_HELP, RenderArgs, SourceArgs, WeightsCommand, generated,
+    ArchArg, BenchArgs, CaseArg, EvalArgs, Failure, GRID_HELP, GridArgs, GridMergeArgs, KERNELS_HELP, RenderArgs, SourceArgs, WeightsCommand, generated,
     mode_of, parse_risk_arg, select_kernels_from_env, write_scenarios,
 };
 
@@ -36,6 +37,13 @@ enum Command {
     /// Run planners on the paper's protocol and print Tables II and III.
     #[command(after_long_help = eddy_sim::planner_spec::RISK_HELP)]
     Eval(EvalArgs),
+    /// Robustness maps: planners over a grid of vortex cores, obstacles, vortex strength and
+    /// sensor noise (JSON, heatmaps, a success curve against the vortex scale).
+    #[command(after_long_help = GRID_HELP)]
+    Grid(GridArgs),
+    /// Merge the parts of a sharded grid (`grid --shard I/N --json PART`) into the unsharded
+    /// run's JSON (and pictures).
+    GridMerge(GridMergeArgs),
     /// Draw one scenario with every planner's trajectory (the paper's Fig. 1), or with
     /// --distribution STEP the 9 return distributions at one IQN decision (Fig. 5).
     Render(RenderArgs),
@@ -102,6 +110,8 @@ fn main() -> ExitCode {
     }
     let result = match cli.command {
         Command::Eval(args) => eval::eval(args),
+        Command::Grid(args) => grid::grid(args),
+        Command::GridMerge(args) => grid::grid_merge(args),
         Command::Render(args) => render(args),
         Command::Bench(args) => bench(args),
         Command::Cycles { image, flash_wait } => cycles(&image, flash_wait),

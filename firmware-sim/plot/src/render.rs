@@ -36,7 +36,7 @@ pub fn register_font() -> Result<(), RenderError> {
 }
 
 /// A perceptually ordered colour map (viridis, 5 anchors, linear in between).
-fn viridis(t: f64) -> RGBColor {
+pub(crate) fn viridis(t: f64) -> RGBColor {
     const ANCHORS: [(f64, f64, f64); 5] =
         [(68.0, 1.0, 84.0), (59.0, 82.0, 139.0), (33.0, 145.0, 140.0), (94.0, 201.0, 98.0), (253.0, 231.0, 37.0)];
     let t = t.clamp(0.0, 1.0) * 4.0;
@@ -47,7 +47,7 @@ fn viridis(t: f64) -> RGBColor {
     RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
 }
 
-const PLANNER_COLOURS: [RGBColor; 8] = [
+pub(crate) const PLANNER_COLOURS: [RGBColor; 8] = [
     RGBColor(228, 26, 28),
     RGBColor(55, 126, 184),
     RGBColor(255, 127, 0),
