@@ -341,7 +341,8 @@ fn parse_velocity_noise(text: &str) -> Result<AxisValues, String> {
 pub(crate) fn parse_heatmap(text: &str) -> Result<(Axis, Axis), String> {
     let names = || Axis::ALL.iter().map(|a| a.name()).collect::<Vec<_>>().join(", ");
     let (x, y) = text.split_once(',').ok_or_else(|| format!("`{text}`: give two axes as X,Y (of {})", names()))?;
-    let axis = |n: &str| Axis::from_name(n).ok_or_else(|| format!("`{}` is not an axis (one of {})", n.trim(), names()));
+    let axis =
+        |n: &str| Axis::from_name(n).ok_or_else(|| format!("`{}` is not an axis (one of {})", n.trim(), names()));
     let (x, y) = (axis(x)?, axis(y)?);
     if x == y {
         return Err(format!("`{text}`: the two axes must differ"));
@@ -443,7 +444,8 @@ impl GridArgs {
     /// Each axis's values, in `Axis::ALL` order (the --case's value where not given).
     pub(crate) fn axes(&self) -> [Vec<f64>; 6] {
         let case = test_case(self.case).1;
-        let given = [&self.cores, &self.obstacles, &self.vortex_scale, &self.range_noise, &self.dropout, &self.velocity_noise];
+        let given =
+            [&self.cores, &self.obstacles, &self.vortex_scale, &self.range_noise, &self.dropout, &self.velocity_noise];
         let mut axes: [Vec<f64>; 6] = Default::default();
         for (k, axis) in Axis::ALL.into_iter().enumerate() {
             axes[k] = match given[k] {

@@ -197,7 +197,8 @@ fn table(grid: &Grid, mode: &str, labels: &[String], cells: &[CellResults]) -> S
             .iter()
             .map(|s| format!("{:.2} ({:.2}-{:.2})", s.success, s.success_ci95.0, s.success_ci95.1))
             .collect();
-        let _ = writeln!(out, "| {} | {} |", c.cell.index, values.into_iter().chain(rates).collect::<Vec<_>>().join(" | "));
+        let _ =
+            writeln!(out, "| {} | {} |", c.cell.index, values.into_iter().chain(rates).collect::<Vec<_>>().join(" | "));
     }
     out
 }
@@ -248,10 +249,8 @@ fn pictures(
         format!(", pooled over {}", others.iter().map(|a| a.name()).collect::<Vec<_>>().join(", "))
     };
     // summaries[j][i][p]: pixel (x_i, y_j), planner p.
-    let summaries: Vec<Vec<Vec<Summary>>> = ys
-        .iter()
-        .map(|&y| xs.iter().map(|&x| pooled(labels, cells, &[(xa, x), (ya, y)]).0).collect())
-        .collect();
+    let summaries: Vec<Vec<Vec<Summary>>> =
+        ys.iter().map(|&y| xs.iter().map(|&x| pooled(labels, cells, &[(xa, x), (ya, y)]).0).collect()).collect();
     let mut written = 0;
     for (name, value, scale, decimals) in METRICS {
         let grids: Vec<Vec<Vec<Option<f64>>>> = (0..labels.len())
@@ -306,7 +305,8 @@ fn pictures(
                     .collect(),
             })
             .collect();
-        let others: Vec<&str> = grid.varied().into_iter().filter(|a| *a != Axis::VortexScale).map(|a| a.name()).collect();
+        let others: Vec<&str> =
+            grid.varied().into_iter().filter(|a| *a != Axis::VortexScale).map(|a| a.name()).collect();
         let note = if others.is_empty() { String::new() } else { format!(", pooled over {}", others.join(", ")) };
         curves(
             &format!("success against the vortex strength scale ({mode}, Wilson 95 % intervals{note})"),

@@ -19,8 +19,8 @@ mod eval;
 mod grid;
 
 use args::{
-    ArchArg, BenchArgs, CaseArg, EvalArgs, Failure, GRID_HELP, GridArgs, GridMergeArgs, KERNELS_HELP, RenderArgs, SourceArgs, WeightsCommand, generated,
-    mode_of, parse_risk_arg, select_kernels_from_env, write_scenarios,
+    ArchArg, BenchArgs, CaseArg, EvalArgs, Failure, GRID_HELP, GridArgs, GridMergeArgs, KERNELS_HELP, RenderArgs,
+    SourceArgs, WeightsCommand, generated, mode_of, parse_risk_arg, select_kernels_from_env, write_scenarios,
 };
 
 /// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the

@@ -54,7 +54,10 @@ pub fn heatmap(map: &Heatmap, out: &Path) -> Result<(), RenderError> {
     result.map_err(|e| RenderError(format!("{}: {e}", out.display())))
 }
 
-fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, map: &Heatmap) -> Result<(), Box<dyn std::error::Error>>
+fn draw_heatmap<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    map: &Heatmap,
+) -> Result<(), Box<dyn std::error::Error>>
 where
     DB::ErrorType: 'static,
 {
@@ -159,7 +162,8 @@ where
     root.fill(&WHITE)?;
     let xs = curves.iter().flat_map(|c| c.points.iter().map(|p| p.0));
     let (x_lo, x_hi) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
-    let (x_lo, x_hi) = if x_lo.is_finite() && x_hi > x_lo { (x_lo, x_hi) } else { (x_lo.min(0.0), x_lo.max(0.0) + 1.0) };
+    let (x_lo, x_hi) =
+        if x_lo.is_finite() && x_hi > x_lo { (x_lo, x_hi) } else { (x_lo.min(0.0), x_lo.max(0.0) + 1.0) };
     let pad = (x_hi - x_lo) * 0.03;
     let mut chart = ChartBuilder::on(root)
         .caption(title, ("sans-serif", 18))
@@ -176,9 +180,12 @@ where
             .label(curve.label.as_str())
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], colour.stroke_width(2)));
         chart.draw_series(line.iter().map(|&p| Circle::new(p, 3, colour.filled())))?;
-        chart.draw_series(curve.points.iter().map(|&(x, _, lo, hi)| {
-            PathElement::new([(x, lo), (x, hi)], colour.mix(0.6).stroke_width(1))
-        }))?;
+        chart.draw_series(
+            curve
+                .points
+                .iter()
+                .map(|&(x, _, lo, hi)| PathElement::new([(x, lo), (x, hi)], colour.mix(0.6).stroke_width(1))),
+        )?;
     }
     chart
         .configure_series_labels()

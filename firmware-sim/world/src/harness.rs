@@ -129,7 +129,12 @@ pub fn run_episode(world: &mut World, planner: &mut dyn Planner, config: &LoopCo
 /// Runs episode number `episode` of its scenario set from `world`'s reset state to its end.
 /// The planner sees each observation through `config.noise`'s sensors of this episode
 /// ([`SensorNoise::sensors`]); without noise, the world's observation itself.
-pub fn run_episode_at(world: &mut World, planner: &mut dyn Planner, config: &LoopConfig, episode: u64) -> EpisodeRecord {
+pub fn run_episode_at(
+    world: &mut World,
+    planner: &mut dyn Planner,
+    config: &LoopConfig,
+    episode: u64,
+) -> EpisodeRecord {
     let mut sensors = config.noise.sensors(episode);
     let sonar_range = world.robot().sonar.range;
     let mut observation = world.reset();

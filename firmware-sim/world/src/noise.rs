@@ -164,7 +164,8 @@ mod tests {
     #[test]
     fn each_noise_changes_only_its_part_and_repeats_with_its_seed() {
         let truth = observation();
-        let noise = |range_sigma, dropout, velocity_sigma| SensorNoise { range_sigma, dropout, velocity_sigma, seed: 11 };
+        let noise =
+            |range_sigma, dropout, velocity_sigma| SensorNoise { range_sigma, dropout, velocity_sigma, seed: 11 };
         let ticks = |n: SensorNoise, episode| {
             let mut s = n.sensors(episode);
             (0..50).map(|_| s.sense(&truth, 10.0)).collect::<Vec<_>>()
