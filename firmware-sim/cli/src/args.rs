@@ -314,27 +314,9 @@ pub(crate) fn test_case(case: CaseArg) -> (&'static str, TestCase) {
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) struct AxisValues(pub(crate) Vec<f64>);
 
-fn axis_of(axis: Axis, text: &str) -> Result<AxisValues, String> {
-    parse_axis(axis, text).map(AxisValues)
-}
-
-fn parse_cores(text: &str) -> Result<AxisValues, String> {
-    axis_of(Axis::Cores, text)
-}
-fn parse_obstacles(text: &str) -> Result<AxisValues, String> {
-    axis_of(Axis::Obstacles, text)
-}
-fn parse_vortex_scale(text: &str) -> Result<AxisValues, String> {
-    axis_of(Axis::VortexScale, text)
-}
-fn parse_range_noise(text: &str) -> Result<AxisValues, String> {
-    axis_of(Axis::RangeNoise, text)
-}
-fn parse_dropout(text: &str) -> Result<AxisValues, String> {
-    axis_of(Axis::Dropout, text)
-}
-fn parse_velocity_noise(text: &str) -> Result<AxisValues, String> {
-    axis_of(Axis::VelocityNoise, text)
+/// The parser of `axis`'s values (clap's value parser of each axis option).
+fn axis_parser(axis: Axis) -> impl Fn(&str) -> Result<AxisValues, String> + Clone + Send + Sync + 'static {
+    move |text| parse_axis(axis, text).map(AxisValues)
 }
 
 /// `--heatmap X,Y`: two different axes by name.
@@ -384,22 +366,22 @@ pub(crate) struct GridArgs {
     #[arg(long = "planner", required = true, value_name = "SPEC", value_parser = parse_entry)]
     pub(crate) planners: Vec<Entry>,
     /// Axis: vortex cores asked of the generator (whole numbers 0..100; fewer are placed when 500 tries do not fit them).
-    #[arg(long, value_name = "AXIS", value_parser = parse_cores)]
+    #[arg(long, value_name = "AXIS", value_parser = axis_parser(Axis::Cores))]
     pub(crate) cores: Option<AxisValues>,
     /// Axis: obstacles asked of the generator (whole numbers 0..100).
-    #[arg(long, value_name = "AXIS", value_parser = parse_obstacles)]
+    #[arg(long, value_name = "AXIS", value_parser = axis_parser(Axis::Obstacles))]
     pub(crate) obstacles: Option<AxisValues>,
     /// Axis: factor on every vortex core's strength, in [0, 100] (1: as generated, 0: still water).
-    #[arg(long, value_name = "AXIS", value_parser = parse_vortex_scale)]
+    #[arg(long, value_name = "AXIS", value_parser = axis_parser(Axis::VortexScale))]
     pub(crate) vortex_scale: Option<AxisValues>,
     /// Axis: sonar range noise, sigma in metres (each return moved along its beam, clamped to [0.01, 10] m).
-    #[arg(long, value_name = "AXIS", value_parser = parse_range_noise)]
+    #[arg(long, value_name = "AXIS", value_parser = axis_parser(Axis::RangeNoise))]
     pub(crate) range_noise: Option<AxisValues>,
     /// Axis: probability that a beam reads `no return`, in [0, 1].
-    #[arg(long, value_name = "AXIS", value_parser = parse_dropout)]
+    #[arg(long, value_name = "AXIS", value_parser = axis_parser(Axis::Dropout))]
     pub(crate) dropout: Option<AxisValues>,
     /// Axis: noise on each observed velocity component, sigma in m/s.
-    #[arg(long, value_name = "AXIS", value_parser = parse_velocity_noise)]
+    #[arg(long, value_name = "AXIS", value_parser = axis_parser(Axis::VelocityNoise))]
     pub(crate) velocity_noise: Option<AxisValues>,
     /// The test case whose counts the axes not given take.
     #[arg(long, value_enum, default_value = "tc1")]

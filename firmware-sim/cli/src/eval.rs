@@ -84,14 +84,7 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
         return Err("--faults puts a faulty wire between eddy-sim and a board: it needs a fw:SPEC planner".into());
     }
     let labels: Vec<String> = args.planners.iter().map(|e| e.label().to_owned()).collect();
-    // Host planners, with their position in the user's list.
-    let mut host: Vec<(usize, LoadedPlanner)> = Vec::new();
-    for (position, entry) in args.planners.iter().enumerate() {
-        if let Entry::Host(spec) = entry {
-            host.push((position, LoadedPlanner::load(spec)?));
-        }
-    }
-    let host_planners: Vec<LoadedPlanner> = host.iter().map(|(_, p)| p.clone()).collect();
+    let (host, host_planners) = host_planners(&args.planners)?;
     let mut part = match args.shard {
         Some(_) if args.faults.is_some() || args.cycles || host.len() < labels.len() => {
             return Err("--shard runs host planners only (not fw:/mav: planners, --faults or --cycles)".into());
@@ -187,6 +180,21 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
         std::fs::write(path, serde_json::to_string(&value)?).map_err(|e| format!("{}: {e}", path.display()))?;
     }
     Ok(())
+}
+
+/// The host planners of `entries`, loaded, with their position in the list (for the results'
+/// planner numbers), and the planners alone (for the pool).
+pub(crate) type HostPlanners = (Vec<(usize, LoadedPlanner)>, Vec<LoadedPlanner>);
+
+pub(crate) fn host_planners(entries: &[Entry]) -> Result<HostPlanners, Failure> {
+    let mut host: Vec<(usize, LoadedPlanner)> = Vec::new();
+    for (position, entry) in entries.iter().enumerate() {
+        if let Entry::Host(spec) = entry {
+            host.push((position, LoadedPlanner::load(spec)?));
+        }
+    }
+    let planners = host.iter().map(|(_, p)| p.clone()).collect();
+    Ok((host, planners))
 }
 
 /// One scenario set of an evaluation: a file, or one test case's generated scenarios.

@@ -14,13 +14,12 @@ use eddy_plot::grid_figure::{Curve, Heatmap, curves, heatmap};
 use eddy_sim::Mode;
 use eddy_sim::grid::{Axis, CellResults, Grid, grid_json, pooled};
 use eddy_sim::harness::LoopConfig;
-use eddy_sim::planner_spec::LoadedPlanner;
 use eddy_sim::protocol::{Summary, combine_json, evaluate_range, summarise, to_json};
 use eddy_sim::shard::{Merger, compare};
 
 use crate::args::{Entry, Failure, GridArgs, GridMergeArgs, mode_of};
 use crate::cluster::{self, read_json};
-use crate::eval::progress_bar;
+use crate::eval::{host_planners, progress_bar};
 
 fn mode_name(mode: Mode) -> &'static str {
     if mode == Mode::Compat { "compat" } else { "strict" }
@@ -37,13 +36,7 @@ pub(crate) fn grid(args: GridArgs) -> Result<(), Failure> {
     let cells = grid.cells();
     let heat = heatmap_axes(&grid, args.heatmap);
     let labels: Vec<String> = args.planners.iter().map(|e| e.label().to_owned()).collect();
-    let mut host: Vec<(usize, LoadedPlanner)> = Vec::new();
-    for (position, entry) in args.planners.iter().enumerate() {
-        if let Entry::Host(spec) = entry {
-            host.push((position, LoadedPlanner::load(spec)?));
-        }
-    }
-    let host_planners: Vec<LoadedPlanner> = host.iter().map(|(_, p)| p.clone()).collect();
+    let (host, host_planners) = host_planners(&args.planners)?;
     let mode_text = mode_name(mode);
     let mut part = match args.shard {
         Some(_) if host.len() < labels.len() => return Err("--shard runs host planners only (not fw:/mav:)".into()),

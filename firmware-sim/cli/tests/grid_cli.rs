@@ -4,21 +4,15 @@
 //! are refused with an error that says what is wrong.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use serde_json::Value;
 
-const EXE: &str = env!("CARGO_BIN_EXE_eddy-sim");
+mod common;
+
+use common::{ok, refused, sim, weights};
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("grid-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn weights(name: &str) -> String {
-    format!("{}/../../weights/{name}", env!("CARGO_MANIFEST_DIR"))
+    common::tmp("grid-cli", name)
 }
 
 /// apf, the shipped IQN with random fractions (drawn per episode number) and DQN.
@@ -26,21 +20,6 @@ fn planners() -> Vec<String> {
     let iqn = format!("iqn:{},taus=random:4", weights("iqn.eddy"));
     let dqn = format!("dqn:{}", weights("dqn.eddy"));
     ["--planner", "apf", "--planner", &iqn, "--planner", &dqn].into_iter().map(str::to_owned).collect()
-}
-
-fn sim(dir: &Path, args: &[String]) -> Output {
-    Command::new(EXE).current_dir(dir).args(args).output().unwrap()
-}
-
-fn ok(out: Output) -> Output {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    out
-}
-
-fn refused(out: Output, expected: &str) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "accepted; expected: {expected}");
-    assert!(stderr.contains(expected), "expected {expected:?} in:\n{stderr}");
 }
 
 fn words(list: &[&str]) -> Vec<String> {

@@ -7,17 +7,12 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-const EXE: &str = env!("CARGO_BIN_EXE_eddy-sim");
+mod common;
+
+use common::{EXE, ok, refused, sim, weights};
 
 fn tmp(name: &str) -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("shard-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn weights(name: &str) -> String {
-    format!("{}/../../weights/{name}", env!("CARGO_MANIFEST_DIR"))
+    common::tmp("shard-cli", name)
 }
 
 /// apf, ba and the shipped IQN with random fractions (drawn per episode number) on both test
@@ -38,21 +33,6 @@ fn eval_args_at(seed: &str) -> Vec<String> {
 /// `eddy-sim eval ARGS --quiet`.
 fn run(dir: &Path, args: &[String]) -> Output {
     Command::new(EXE).current_dir(dir).arg("eval").args(args).arg("--quiet").output().unwrap()
-}
-
-fn sim(dir: &Path, args: &[&str]) -> Output {
-    Command::new(EXE).current_dir(dir).args(args).output().unwrap()
-}
-
-fn ok(out: Output) -> Output {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    out
-}
-
-fn refused(out: Output, expected: &str) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "accepted; expected: {expected}");
-    assert!(stderr.contains(expected), "expected {expected:?} in:\n{stderr}");
 }
 
 fn with(args: &[String], more: &[&str]) -> Vec<String> {

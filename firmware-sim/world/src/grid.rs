@@ -29,7 +29,7 @@
 use serde_json::{Value, json};
 
 use crate::noise::{MAX_SIGMA, SensorNoise};
-use crate::protocol::{EpisodeResult, Summary, outcome_name, summarise, wilson95};
+use crate::protocol::{EpisodeResult, Summary, finite_or_null, outcome_name, summarise, wilson95};
 use crate::rng::Rng;
 use crate::scenario::{GenerationParams, Scenario, Stream, StreamError, TestCase, stream_scenarios};
 use crate::world::Outcome;
@@ -369,10 +369,6 @@ impl Grid {
     }
 }
 
-fn finite_or_null(x: f64) -> Value {
-    if x.is_finite() { json!(x) } else { Value::Null }
-}
-
 /// Mean and 95 % interval (normal approximation, sample standard deviation) of `xs`; the
 /// interval is `None` below two values.
 fn mean_ci95(xs: &[f64]) -> Option<(f64, f64)> {
@@ -551,8 +547,9 @@ mod tests {
         };
         let cells = grid.cells();
         let sets: Vec<Vec<Scenario>> = cells.iter().map(|c| grid.scenarios(c).unwrap()).collect();
-        for i in 0..4 {
-            let (one, zero, two) = (&sets[0][i].env, &sets[1][i].env, &sets[2][i].env);
+        assert_eq!(sets[0].len(), 4);
+        for ((s1, s0), s2) in sets[0].iter().zip(&sets[1]).zip(&sets[2]) {
+            let (one, zero, two) = (&s1.env, &s0.env, &s2.env);
             assert!(!one.cores.is_empty());
             assert_eq!(one.obstacles, two.obstacles);
             for ((a, b), c) in one.cores.iter().zip(&zero.cores).zip(&two.cores) {
@@ -560,7 +557,7 @@ mod tests {
                 assert_eq!(b.gamma, 0.0);
                 assert_eq!(c.gamma, 2.0 * a.gamma);
             }
-            assert!(sets[2][i].validate().is_ok());
+            assert!(s2.validate().is_ok());
         }
         // Scale 1 leaves the generator's scenario as drawn.
         let plain = stream_scenarios(&cells[0].params(), Stream::Fresh, 3, 4).unwrap();

@@ -324,7 +324,8 @@ pub fn outcome_name(outcome: Outcome) -> &'static str {
     }
 }
 
-fn finite_or_null(x: f64) -> Value {
+/// `x` as a JSON number, `null` when it is not finite (a mean over no episode).
+pub fn finite_or_null(x: f64) -> Value {
     if x.is_finite() { json!(x) } else { Value::Null }
 }
 
