@@ -357,7 +357,9 @@ OUTPUT: --json: per cell and planner the episodes, success, out of bounds, colli
 and every episode. --png DIR: per planner and metric (success, out_of_bounds, collision, time, energy) a heatmap \
 over the two --heatmap axes (pooled over the others), one colour scale for all planners, the values printed; and \
 success-vs-vortex-scale.png when the scale is an axis. --shard I/N --json PART runs slice I of every cell (host \
-planners only); `eddy-sim grid-merge OUT PARTS...` puts the parts together into the unsharded run's JSON.";
+planners only); `eddy-sim grid-merge OUT PARTS...` puts the parts together into the unsharded run's JSON. A fw: or \
+mav: planner runs each cell's episodes on --threads emulated boards, booted again for every cell (the cell's noise \
+is applied on the host side of the link, to what the board is sent).";
 
 #[derive(Args, Debug)]
 pub(crate) struct GridArgs {
@@ -389,7 +391,8 @@ pub(crate) struct GridArgs {
     /// Scenarios per cell (the first N of the cell's stream).
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     pub(crate) scenarios_per_cell: u64,
-    /// The scenarios' stream: fresh (a numpy RandomState(SEED) per cell, the authors' generator) or eddy.
+    /// The scenarios' stream: fresh (a numpy RandomState(SEED) per cell, the authors' generator) or eddy
+    /// (eddy-sim's per-episode generator); paper is refused: it holds the two test cases only.
     #[arg(long, value_enum, default_value = "fresh")]
     pub(crate) stream: StreamArg,
     /// Seed of the scenarios and of the noise.

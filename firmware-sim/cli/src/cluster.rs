@@ -30,7 +30,8 @@ pub fn part_info(shard: Shard, command: String, mode: Mode, planners: &[LoadedPl
     Ok(PartInfo::new(shard, command, mode_name(mode), list))
 }
 
-fn mode_name(mode: Mode) -> &'static str {
+/// `compat` or `strict`.
+pub(crate) fn mode_name(mode: Mode) -> &'static str {
     if mode == Mode::Compat { "compat" } else { "strict" }
 }
 

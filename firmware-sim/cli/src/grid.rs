@@ -11,19 +11,14 @@ use std::time::Duration;
 
 use eddy_hil::{QemuOptions, evaluate_board};
 use eddy_plot::grid_figure::{Curve, Heatmap, curves, heatmap};
-use eddy_sim::Mode;
 use eddy_sim::grid::{Axis, CellResults, Grid, grid_json, pooled};
 use eddy_sim::harness::LoopConfig;
 use eddy_sim::protocol::{Summary, combine_json, evaluate_range, summarise, to_json};
 use eddy_sim::shard::{Merger, compare};
 
 use crate::args::{Entry, Failure, GridArgs, GridMergeArgs, mode_of};
-use crate::cluster::{self, read_json};
+use crate::cluster::{self, mode_name, read_json};
 use crate::eval::{host_planners, progress_bar};
-
-fn mode_name(mode: Mode) -> &'static str {
-    if mode == Mode::Compat { "compat" } else { "strict" }
-}
 
 pub(crate) fn grid(args: GridArgs) -> Result<(), Failure> {
     let mode = mode_of(args.mode);

@@ -29,7 +29,7 @@
 use serde_json::{Value, json};
 
 use crate::noise::{MAX_SIGMA, SensorNoise};
-use crate::protocol::{EpisodeResult, Summary, finite_or_null, outcome_name, summarise, wilson95};
+use crate::protocol::{EpisodeResult, Summary, episode_json, finite_or_null, summarise, wilson95};
 use crate::rng::Rng;
 use crate::scenario::{GenerationParams, Scenario, Stream, StreamError, TestCase, stream_scenarios};
 use crate::world::Outcome;
@@ -451,16 +451,11 @@ pub fn grid_json(grid: &Grid, mode: &str, labels: &[String], cells: &[CellResult
         .iter()
         .flat_map(|c| {
             c.results.iter().map(move |r| {
-                json!({
-                    "cell": c.cell.index,
-                    "planner": labels.get(r.planner).map(String::as_str).unwrap_or(""),
-                    "scenario": r.scenario,
-                    "outcome": outcome_name(r.record.outcome),
-                    "steps": r.record.steps,
-                    "time": r.record.time,
-                    "energy": r.record.energy,
-                    "return": r.record.total_reward,
-                })
+                let mut e = episode_json(labels, r);
+                if let Some(map) = e.as_object_mut() {
+                    map.insert("cell".into(), json!(c.cell.index));
+                }
+                e
             })
         })
         .collect();

@@ -329,24 +329,32 @@ pub fn finite_or_null(x: f64) -> Value {
     if x.is_finite() { json!(x) } else { Value::Null }
 }
 
+/// One episode in the JSON: `{"planner", "scenario", "outcome", "steps", "time", "energy",
+/// "return"}` (`to_json` adds its actions).
+pub fn episode_json(labels: &[String], r: &EpisodeResult) -> Value {
+    json!({
+        "planner": labels.get(r.planner).map(String::as_str).unwrap_or(""),
+        "scenario": r.scenario,
+        "outcome": outcome_name(r.record.outcome),
+        "steps": r.record.steps,
+        "time": r.record.time,
+        "energy": r.record.energy,
+        "return": r.record.total_reward,
+    })
+}
+
 /// The `--json` layout: `{"episodes": [...], "summary": [...]}`; `case` labels each entry
 /// when several test cases run in one invocation; `labels[p]` names planner `p`.
 pub fn to_json(labels: &[String], results: &[EpisodeResult], summaries: &[Summary], case: Option<&str>) -> Value {
     let episodes: Vec<Value> = results
         .iter()
         .map(|r| {
-            let mut e = json!({
-                "planner": labels.get(r.planner).map(String::as_str).unwrap_or(""),
-                "scenario": r.scenario,
-                "outcome": outcome_name(r.record.outcome),
-                "steps": r.record.steps,
-                "time": r.record.time,
-                "energy": r.record.energy,
-                "return": r.record.total_reward,
-                "actions": r.record.actions,
-            });
-            if let (Some(case), Some(map)) = (case, e.as_object_mut()) {
-                map.insert("case".into(), json!(case));
+            let mut e = episode_json(labels, r);
+            if let Some(map) = e.as_object_mut() {
+                map.insert("actions".into(), json!(r.record.actions));
+                if let Some(case) = case {
+                    map.insert("case".into(), json!(case));
+                }
             }
             e
         })
