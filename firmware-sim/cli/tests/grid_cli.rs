@@ -206,3 +206,47 @@ fn bad_axes_are_refused_clearly() {
     }
     refused(sim(&dir, &grid_args(&["--heatmap", "cores,cores"])), "the two axes must differ");
 }
+
+/// A `fw:` planner in a grid: the firmware in QEMU, sent the cell's noisy observations, takes
+/// the host planner's decisions bit for bit (needs `qemu-system-arm` and the
+/// `thumbv7em-none-eabihf` target, as the other board tests).
+#[test]
+fn a_board_planner_under_noise_decides_as_the_host_planner() {
+    let dir = tmp("board");
+    let iqn = format!("iqn:{}", weights("iqn.eddy"));
+    let board = format!("fw:{iqn}");
+    let args = words(&[
+        "grid",
+        "--planner",
+        &board,
+        "--planner",
+        &iqn,
+        "--cores",
+        "3",
+        "--range-noise",
+        "0,0.5",
+        "--dropout",
+        "0.2",
+        "--scenarios-per-cell",
+        "2",
+        "--threads",
+        "2",
+        "--quiet",
+        "--json",
+        "board.json",
+    ]);
+    ok(sim(&dir, &args));
+    let g = read(&dir.join("board.json"));
+    let of = |label: &str| -> Vec<_> {
+        g["episodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|e| e["planner"] == label)
+            .map(|e| (e["cell"].as_u64(), episode_key(e).1, episode_key(e).2, episode_key(e).3, episode_key(e).5))
+            .collect()
+    };
+    let (on_board, on_host) = (of(&board), of(&iqn));
+    assert_eq!(on_board.len(), 4);
+    assert_eq!(on_board, on_host);
+}
