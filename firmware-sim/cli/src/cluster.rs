@@ -30,7 +30,8 @@ pub fn part_info(shard: Shard, command: String, mode: Mode, planners: &[LoadedPl
     Ok(PartInfo::new(shard, command, mode_name(mode), list))
 }
 
-fn mode_name(mode: Mode) -> &'static str {
+/// `compat` or `strict`.
+pub(crate) fn mode_name(mode: Mode) -> &'static str {
     if mode == Mode::Compat { "compat" } else { "strict" }
 }
 
@@ -48,7 +49,7 @@ pub struct MergeArgs {
     pub expect: Option<PathBuf>,
 }
 
-fn read_json(path: &Path) -> Result<serde_json::Value, Failure> {
+pub(crate) fn read_json(path: &Path) -> Result<serde_json::Value, Failure> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(serde_json::from_str(&text).map_err(|e| format!("{}: not JSON: {e}", path.display()))?)
 }

@@ -84,14 +84,7 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
         return Err("--faults puts a faulty wire between eddy-sim and a board: it needs a fw:SPEC planner".into());
     }
     let labels: Vec<String> = args.planners.iter().map(|e| e.label().to_owned()).collect();
-    // Host planners, with their position in the user's list.
-    let mut host: Vec<(usize, LoadedPlanner)> = Vec::new();
-    for (position, entry) in args.planners.iter().enumerate() {
-        if let Entry::Host(spec) = entry {
-            host.push((position, LoadedPlanner::load(spec)?));
-        }
-    }
-    let host_planners: Vec<LoadedPlanner> = host.iter().map(|(_, p)| p.clone()).collect();
+    let (host, host_planners) = host_planners(&args.planners)?;
     let mut part = match args.shard {
         Some(_) if args.faults.is_some() || args.cycles || host.len() < labels.len() => {
             return Err("--shard runs host planners only (not fw:/mav: planners, --faults or --cycles)".into());
@@ -133,7 +126,7 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
             }
             None => title.clone(),
         };
-        let bar = progress_bar(&args, host_planners.len() * scenarios.len(), "episodes");
+        let bar = progress_bar(args.quiet, host_planners.len() * scenarios.len(), "episodes");
         bar.set_message(title.split(',').next().unwrap_or("eval").to_owned());
         let mut results = evaluate_range(&host_planners, scenarios, firsts[k], mode, &config, args.threads, &|done| {
             bar.set_position(done as u64)
@@ -146,7 +139,7 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
         let mut cycle_rows = Vec::new();
         for (position, entry) in args.planners.iter().enumerate() {
             let Entry::Board(spec) = entry else { continue };
-            let bar = progress_bar(&args, scenarios.len(), "episodes in QEMU");
+            let bar = progress_bar(args.quiet, scenarios.len(), "episodes in QEMU");
             bar.set_message(spec.text.clone());
             let progress = |done: usize| bar.set_position(done as u64);
             let run = evaluate_board(spec, scenarios, mode, &config, args.threads, &qemu, wire.as_ref(), &progress)?;
@@ -189,6 +182,21 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+/// The host planners of `entries`, loaded, with their position in the list (for the results'
+/// planner numbers), and the planners alone (for the pool).
+pub(crate) type HostPlanners = (Vec<(usize, LoadedPlanner)>, Vec<LoadedPlanner>);
+
+pub(crate) fn host_planners(entries: &[Entry]) -> Result<HostPlanners, Failure> {
+    let mut host: Vec<(usize, LoadedPlanner)> = Vec::new();
+    for (position, entry) in entries.iter().enumerate() {
+        if let Entry::Host(spec) = entry {
+            host.push((position, LoadedPlanner::load(spec)?));
+        }
+    }
+    let planners = host.iter().map(|(_, p)| p.clone()).collect();
+    Ok((host, planners))
+}
+
 /// One scenario set of an evaluation: a file, or one test case's generated scenarios.
 struct ScenarioSource {
     title: String,
@@ -219,9 +227,9 @@ fn scenario_sets(args: &EvalArgs) -> Result<Vec<ScenarioSource>, Failure> {
         .collect()
 }
 
-/// A progress bar over `len` items (hidden with --quiet).
-fn progress_bar(args: &EvalArgs, len: usize, what: &str) -> ProgressBar {
-    if args.quiet {
+/// A progress bar over `len` items (hidden with --quiet), with its rate and ETA.
+pub(crate) fn progress_bar(quiet: bool, len: usize, what: &str) -> ProgressBar {
+    if quiet {
         return ProgressBar::hidden();
     }
     let bar = ProgressBar::new(len as u64);

@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 
 use serde_json::{Value, json};
 
-use crate::harness::{EpisodeRecord, LoopConfig, Timing, TimingSummary, run_episode};
+use crate::harness::{EpisodeRecord, LoopConfig, Timing, TimingSummary, run_episode_at};
 use crate::planner_spec::LoadedPlanner;
 use crate::pool;
 use crate::scenario::Scenario;
@@ -128,7 +128,7 @@ fn run_one(
     let mut instance = planner
         .instantiate(index as u64)
         .map_err(|e| EvalError::Planner { spec: planner.spec.text.clone(), reason: e.to_string() })?;
-    Ok(run_episode(&mut world, instance.as_mut(), config))
+    Ok(run_episode_at(&mut world, instance.as_mut(), config, index as u64))
 }
 
 /// One row of Tables II and III.
@@ -324,8 +324,23 @@ pub fn outcome_name(outcome: Outcome) -> &'static str {
     }
 }
 
-fn finite_or_null(x: f64) -> Value {
+/// `x` as a JSON number, `null` when it is not finite (a mean over no episode).
+pub fn finite_or_null(x: f64) -> Value {
     if x.is_finite() { json!(x) } else { Value::Null }
+}
+
+/// One episode in the JSON: `{"planner", "scenario", "outcome", "steps", "time", "energy",
+/// "return"}` (`to_json` adds its actions).
+pub fn episode_json(labels: &[String], r: &EpisodeResult) -> Value {
+    json!({
+        "planner": labels.get(r.planner).map(String::as_str).unwrap_or(""),
+        "scenario": r.scenario,
+        "outcome": outcome_name(r.record.outcome),
+        "steps": r.record.steps,
+        "time": r.record.time,
+        "energy": r.record.energy,
+        "return": r.record.total_reward,
+    })
 }
 
 /// The `--json` layout: `{"episodes": [...], "summary": [...]}`; `case` labels each entry
@@ -334,18 +349,12 @@ pub fn to_json(labels: &[String], results: &[EpisodeResult], summaries: &[Summar
     let episodes: Vec<Value> = results
         .iter()
         .map(|r| {
-            let mut e = json!({
-                "planner": labels.get(r.planner).map(String::as_str).unwrap_or(""),
-                "scenario": r.scenario,
-                "outcome": outcome_name(r.record.outcome),
-                "steps": r.record.steps,
-                "time": r.record.time,
-                "energy": r.record.energy,
-                "return": r.record.total_reward,
-                "actions": r.record.actions,
-            });
-            if let (Some(case), Some(map)) = (case, e.as_object_mut()) {
-                map.insert("case".into(), json!(case));
+            let mut e = episode_json(labels, r);
+            if let Some(map) = e.as_object_mut() {
+                map.insert("actions".into(), json!(r.record.actions));
+                if let Some(case) = case {
+                    map.insert("case".into(), json!(case));
+                }
             }
             e
         })
