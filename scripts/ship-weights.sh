@@ -9,6 +9,8 @@
 # paper's Fig. 4, with the validation curves), then draws the paper's Fig. 1 and Fig. 5 with
 # the shipped weights into docs/ (the paper's own Test Case 2 scenarios, seed 15).
 # Usage: scripts/ship-weights.sh RUNS_DIR   (RUNS_DIR holds iqn-* and dqn-* run directories)
+# ENERGY_TIE=T: the key of issue 28 (`eddy-train choose --energy-tie T`: success within T of
+# the best, then energy); unset, the key of issue 13 (success only).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 runs=${1:?usage: scripts/ship-weights.sh RUNS_DIR}
@@ -18,6 +20,7 @@ if [ ! -f "$val/val-tc2-seed$confirm_seed.json" ]; then
   scripts/validation-sets.sh "$val" "$confirm_seed"
 fi
 confirm=(--confirm "$val/val-tc1-seed$confirm_seed.json" "$val/val-tc2-seed$confirm_seed.json" --confirm-top 20)
+if [ -n "${ENERGY_TIE:-}" ]; then confirm+=(--energy-tie "$ENERGY_TIE"); fi
 cargo build --release -q -p eddy-trainer -p eddy-sim-cli
 train=target/release/eddy-train
 sim=target/release/eddy-sim
