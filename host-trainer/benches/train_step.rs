@@ -17,23 +17,6 @@ use eddy_trainer::learner::{DqnLearner, IqnLearner, LearnConfig, first_argmax};
 use eddy_trainer::replay::{Batch, ReplayBuffer};
 use eddy_trainer::rng::TrainRng;
 
-/// A replay buffer filled with real transitions of the paper curriculum (random actions).
-fn filled_replay() -> ReplayBuffer {
-    let mut replay = ReplayBuffer::new(20_000);
-    let mut env = TrainEnv::new(3, Curriculum::Paper).unwrap();
-    let mut rng = TrainRng::for_stream(3, 1);
-    for step in 0..20_000u64 {
-        let obs = *env.obs();
-        let action = rng.below(9) as usize;
-        let t = env.step(action);
-        replay.push(&obs, action, t.reward, &t.next_obs, t.done);
-        if t.done {
-            env.reset_next(step + 1).unwrap();
-        }
-    }
-    replay
-}
-
 /// Times `step` (a gradient step and the weight sync) on batches of 32 sampled from `replay`.
 fn time_steps(
     c: &mut Criterion,
@@ -52,7 +35,7 @@ fn time_steps(
 }
 
 fn gradient_steps(c: &mut Criterion) {
-    let replay = filled_replay();
+    let replay = ReplayBuffer::filled_at_random(20_000).unwrap();
     let mut rng = TrainRng::for_stream(0, 0);
     let mut batch = Batch::default();
 

@@ -22,7 +22,6 @@ use eddy_core::{
     N_VEL_IN,
 };
 use eddy_trainer::convert::pytorch_default_init;
-use eddy_trainer::env::{Curriculum, TrainEnv};
 use eddy_trainer::learner::{IqnLearner, LearnConfig, keep_heap_warm};
 use eddy_trainer::replay::{Batch, ReplayBuffer};
 use eddy_trainer::rng::TrainRng;
@@ -105,17 +104,7 @@ fn main() -> anyhow::Result<()> {
     println!("floor_us {:.1}", floor * 1e6);
 
     // 3. The measured step on real transitions.
-    let mut replay = ReplayBuffer::new(20_000);
-    let mut env = TrainEnv::new(3, Curriculum::Paper)?;
-    for step in 0..20_000u64 {
-        let obs = *env.obs();
-        let action = rng.below(9) as usize;
-        let t = env.step(action);
-        replay.push(&obs, action, t.reward, &t.next_obs, t.done);
-        if t.done {
-            env.reset_next(step + 1)?;
-        }
-    }
+    let replay = ReplayBuffer::filled_at_random(20_000)?;
     let mut init = Box::new(IqnWeights::zeroed());
     pytorch_default_init(init.as_mut(), &mut rng);
     let mut learner = IqnLearner::new(&init, config);

@@ -193,7 +193,8 @@ pub fn sort(all: &mut [Candidate], key: Key) {
         group.sort_by(|a, b| {
             tied(b)
                 .cmp(&tied(a))
-                .then_with(|| if tied(a) && tied(b) { a.energy().total_cmp(&b.energy()) } else { Ordering::Equal })
+                // equal so far: both tied or both not
+                .then_with(|| if tied(a) { a.energy().total_cmp(&b.energy()) } else { Ordering::Equal })
                 .then_with(|| a.order(b))
         });
     }

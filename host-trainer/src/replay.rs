@@ -52,6 +52,25 @@ impl Batch {
 }
 
 impl ReplayBuffer {
+    /// `capacity` real transitions of the paper curriculum's first worlds under uniformly
+    /// random actions (environment seed 3, actions from stream (3, 1)): the batches the
+    /// gradient-step benchmark and the trainer's floor example time.
+    pub fn filled_at_random(capacity: usize) -> Result<Self> {
+        let mut replay = ReplayBuffer::new(capacity);
+        let mut env = crate::env::TrainEnv::new(3, crate::env::Curriculum::Paper)?;
+        let mut rng = TrainRng::for_stream(3, 1);
+        for step in 0..capacity as u64 {
+            let obs = *env.obs();
+            let action = rng.below(9) as usize;
+            let t = env.step(action);
+            replay.push(&obs, action, t.reward, &t.next_obs, t.done);
+            if t.done {
+                env.reset_next(step + 1)?;
+            }
+        }
+        Ok(replay)
+    }
+
     /// An empty buffer of `capacity` transitions, allocated now.
     pub fn new(capacity: usize) -> Self {
         let capacity = capacity.max(1);

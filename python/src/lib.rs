@@ -369,7 +369,8 @@ impl EnvState {
 // new world, which is deterministic, so the restored environment continues bit for bit.
 // ---------------------------------------------------------------------------------------
 
-/// The format of [`SavedEnv`] and [`SavedVecEnv`]; a state of another version is refused.
+/// The format of every saved state ([`SavedEnv`], [`SavedVecEnv`], [`SavedPlanner`]); a
+/// state of another version is refused.
 const STATE_VERSION: u32 = 1;
 
 fn scenarios_text(scenarios: &[Scenario]) -> Result<String, String> {
@@ -379,13 +380,6 @@ fn scenarios_text(scenarios: &[Scenario]) -> Result<String, String> {
 
 fn scenarios_of(text: &str) -> Result<Vec<Scenario>, String> {
     parse_scenarios(text, "(a saved environment)").map(|set| set.scenarios).map_err(|e| e.to_string())
-}
-
-fn mode_name(mode: Mode) -> &'static str {
-    match mode {
-        Mode::Compat => "compat",
-        Mode::Strict => "strict",
-    }
 }
 
 /// A [`Source`], saved.
@@ -468,7 +462,7 @@ impl SavedEnvState {
             None => None,
         };
         Ok(SavedEnvState {
-            mode: mode_name(e.mode).to_owned(),
+            mode: e.mode.name().to_owned(),
             n_substeps: e.n_substeps,
             boundary: e.boundary,
             max_steps: e.max_steps,
@@ -494,11 +488,7 @@ impl SavedEnvState {
     /// The environment, its episode replayed; refused if the replay does not give back the
     /// saved counters and observation bit for bit (a state from another build of eddy).
     fn restore(&self, source: Source) -> Result<EnvState, String> {
-        let mode = match self.mode.as_str() {
-            "compat" => Mode::Compat,
-            "strict" => Mode::Strict,
-            other => return Err(format!("unknown mode {other:?}")),
-        };
+        let mode = Mode::from_name(&self.mode).ok_or_else(|| format!("unknown mode {:?}", self.mode))?;
         let mut e = EnvState::new(source, mode, self.n_substeps, self.boundary, self.max_steps);
         e.offset = self.offset;
         e.stride = self.stride;
@@ -533,7 +523,6 @@ impl SavedEnvState {
 
 #[derive(Serialize, Deserialize)]
 struct SavedEnv {
-    version: u32,
     source: SavedSource,
     env: SavedEnvState,
     f64_obs: bool,
@@ -541,7 +530,6 @@ struct SavedEnv {
 
 #[derive(Serialize, Deserialize)]
 struct SavedVecEnv {
-    version: u32,
     /// Shared by every sub-environment.
     source: SavedSource,
     envs: Vec<SavedEnvState>,
@@ -551,12 +539,31 @@ struct SavedVecEnv {
     shared_steps: u64,
 }
 
-fn check_version(version: u32) -> Result<(), String> {
-    if version == STATE_VERSION {
-        Ok(())
-    } else {
-        Err(format!("a saved state of format {version}; this eddy reads format {STATE_VERSION}"))
+/// A saved state on the wire: the format, then the state.
+#[derive(Serialize, Deserialize)]
+struct Versioned<T> {
+    version: u32,
+    state: T,
+}
+
+/// `state` as the bytes `save` returns (JSON, with [`STATE_VERSION`]).
+fn saved_bytes<'py, T: Serialize>(py: Python<'py>, state: T) -> PyResult<Bound<'py, PyBytes>> {
+    let bytes = serde_json::to_vec(&Versioned { version: STATE_VERSION, state })
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    Ok(PyBytes::new(py, &bytes))
+}
+
+/// The state in `bytes` (from [`saved_bytes`]), refused with a `ValueError` naming `what`
+/// if it does not parse or is of another format.
+fn read_saved<T: serde::de::DeserializeOwned>(bytes: &[u8], what: &str) -> PyResult<T> {
+    let saved: Versioned<T> = serde_json::from_slice(bytes).map_err(|e| state_error(what)(e.to_string()))?;
+    if saved.version != STATE_VERSION {
+        return Err(state_error(what)(format!(
+            "a saved state of format {}; this eddy reads format {STATE_VERSION}",
+            saved.version
+        )));
     }
+    Ok(saved.state)
 }
 
 fn state_error(what: &str) -> impl Fn(String) -> PyErr + '_ {
@@ -571,11 +578,8 @@ fn reduce<'py>(py: Python<'py>, restore: &str, bytes: &[u8]) -> PyResult<Bound<'
 }
 
 fn mode_of(mode: &str) -> PyResult<Mode> {
-    match mode {
-        "compat" => Ok(Mode::Compat),
-        "strict" => Ok(Mode::Strict),
-        other => Err(PyValueError::new_err(format!("mode must be 'compat' or 'strict', got {other:?}"))),
-    }
+    Mode::from_name(mode)
+        .ok_or_else(|| PyValueError::new_err(format!("mode must be 'compat' or 'strict', got {mode:?}")))
 }
 
 fn scenario_error(e: ScenarioFileError) -> PyErr {
@@ -736,13 +740,11 @@ impl EnvCore {
     /// its scenario and actions, replayed bit for bit by `_restore_env`.
     fn save<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
         let saved = SavedEnv {
-            version: STATE_VERSION,
             source: SavedSource::of(&self.state.source).map_err(PyRuntimeError::new_err)?,
             env: SavedEnvState::of(&self.state).map_err(PyRuntimeError::new_err)?,
             f64_obs: self.f64_obs,
         };
-        let bytes = serde_json::to_vec(&saved).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-        Ok(PyBytes::new(py, &bytes))
+        saved_bytes(py, saved)
     }
 
     fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
@@ -985,7 +987,6 @@ impl VecEnvCore {
         let first = self.envs.first().ok_or_else(|| PyRuntimeError::new_err("no sub-environment"))?;
         let envs = self.envs.iter().map(SavedEnvState::of).collect::<Result<Vec<_>, _>>();
         let saved = SavedVecEnv {
-            version: STATE_VERSION,
             source: SavedSource::of(&first.source).map_err(PyRuntimeError::new_err)?,
             envs: envs.map_err(PyRuntimeError::new_err)?,
             f64_obs: self.f64_obs,
@@ -993,8 +994,7 @@ impl VecEnvCore {
             pending: self.pending.clone(),
             shared_steps: self.shared_steps,
         };
-        let bytes = serde_json::to_vec(&saved).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-        Ok(PyBytes::new(py, &bytes))
+        saved_bytes(py, saved)
     }
 
     fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
@@ -1423,15 +1423,13 @@ impl PlannerCore {
         };
         let weights = weights.transpose().map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
         let saved = SavedPlanner {
-            version: STATE_VERSION,
             spec: loaded.spec.text.clone(),
             weights,
             episode: state.episode,
             decisions: state.decisions,
             last: state.last.map(|o| o.iter().map(|v| v.to_bits()).collect()),
         };
-        let bytes = serde_json::to_vec(&saved).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-        Ok(PyBytes::new(py, &bytes))
+        saved_bytes(py, saved)
     }
 
     fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
@@ -1452,7 +1450,6 @@ impl PlannerCore {
 /// A [`PlannerCore`], saved.
 #[derive(Serialize, Deserialize)]
 struct SavedPlanner {
-    version: u32,
     spec: String,
     weights: Option<Vec<u8>>,
     episode: u64,
@@ -1464,8 +1461,7 @@ struct SavedPlanner {
 #[pyfunction]
 fn _restore_planner(state: &[u8]) -> PyResult<PlannerCore> {
     let what = state_error("planner");
-    let saved: SavedPlanner = serde_json::from_slice(state).map_err(|e| what(e.to_string()))?;
-    check_version(saved.version).map_err(&what)?;
+    let saved: SavedPlanner = read_saved(state, "planner")?;
     let spec: PlannerSpec = saved.spec.parse().map_err(|e: eddy_sim::planner_spec::SpecError| what(e.0))?;
     let (mut iqn, mut dqn) = (None, None);
     if let Some(bytes) = &saved.weights {
@@ -1500,8 +1496,7 @@ fn _restore_planner(state: &[u8]) -> PyResult<PlannerCore> {
 #[pyfunction]
 fn _restore_env(state: &[u8]) -> PyResult<EnvCore> {
     let what = state_error("environment");
-    let saved: SavedEnv = serde_json::from_slice(state).map_err(|e| what(e.to_string()))?;
-    check_version(saved.version).map_err(&what)?;
+    let saved: SavedEnv = read_saved(state, "environment")?;
     let source = saved.source.source().map_err(&what)?;
     Ok(EnvCore { state: saved.env.restore(source).map_err(&what)?, f64_obs: saved.f64_obs })
 }
@@ -1510,8 +1505,7 @@ fn _restore_env(state: &[u8]) -> PyResult<EnvCore> {
 #[pyfunction]
 fn _restore_vec_env(state: &[u8]) -> PyResult<VecEnvCore> {
     let what = state_error("vector environment");
-    let saved: SavedVecEnv = serde_json::from_slice(state).map_err(|e| what(e.to_string()))?;
-    check_version(saved.version).map_err(&what)?;
+    let saved: SavedVecEnv = read_saved(state, "vector environment")?;
     if saved.envs.is_empty() || saved.pending.len() != saved.envs.len() || saved.autoreset > 2 {
         return Err(what("its sub-environments do not match".into()));
     }

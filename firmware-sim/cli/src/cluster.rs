@@ -27,12 +27,7 @@ pub fn part_info(shard: Shard, command: String, mode: Mode, planners: &[LoadedPl
         };
         list.push(PartPlanner { spec: p.spec.text.clone(), weights_sha256 });
     }
-    Ok(PartInfo::new(shard, command, mode_name(mode), list))
-}
-
-/// `compat` or `strict`.
-pub(crate) fn mode_name(mode: Mode) -> &'static str {
-    if mode == Mode::Compat { "compat" } else { "strict" }
+    Ok(PartInfo::new(shard, command, mode.name(), list))
 }
 
 /// `eddy-sim merge`.

@@ -114,7 +114,7 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
         policy: LinkPolicy { attempts: args.link_attempts },
     });
     let qemu = QemuOptions { cycles: args.cycles, ..QemuOptions::default() };
-    let mode_name = if mode == Mode::Compat { "compat" } else { "strict" };
+    let mode_name = mode.name();
     let mut all_json = Vec::new();
     let mut stdout = std::io::stdout().lock();
     for (k, set) in sets.iter().enumerate() {

@@ -17,7 +17,7 @@ use eddy_sim::protocol::{Summary, combine_json, evaluate_range, summarise, to_js
 use eddy_sim::shard::{Merger, compare};
 
 use crate::args::{Entry, Failure, GridArgs, GridMergeArgs, mode_of};
-use crate::cluster::{self, mode_name, read_json};
+use crate::cluster::{self, read_json};
 use crate::eval::{host_planners, progress_bar};
 
 pub(crate) fn grid(args: GridArgs) -> Result<(), Failure> {
@@ -32,7 +32,7 @@ pub(crate) fn grid(args: GridArgs) -> Result<(), Failure> {
     let heat = heatmap_axes(&grid, args.heatmap);
     let labels: Vec<String> = args.planners.iter().map(|e| e.label().to_owned()).collect();
     let (host, host_planners) = host_planners(&args.planners)?;
-    let mode_text = mode_name(mode);
+    let mode_text = mode.name();
     let mut part = match args.shard {
         Some(_) if host.len() < labels.len() => return Err("--shard runs host planners only (not fw:/mav:)".into()),
         Some(shard) => {

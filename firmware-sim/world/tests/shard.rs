@@ -64,8 +64,7 @@ fn unsharded(planners: &[LoadedPlanner], mode: Mode) -> (Value, Vec<Vec<EpisodeR
 
 /// One part, as `eddy-sim eval --shard` builds it.
 fn part(planners: &[LoadedPlanner], mode: Mode, shard: Shard, threads: usize, command: &str) -> Value {
-    let mode_name = if mode == Mode::Compat { "compat" } else { "strict" };
-    let mut info = PartInfo::new(shard, command.to_owned(), mode_name, part_planners(planners));
+    let mut info = PartInfo::new(shard, command.to_owned(), mode.name(), part_planners(planners));
     let mut documents = Vec::new();
     for (k, (title, scenarios)) in sets().into_iter().enumerate() {
         let range = info.add_set(&title, None, &scenarios);

@@ -62,6 +62,21 @@ pub enum Mode {
     Strict,
 }
 
+impl Mode {
+    /// `compat` or `strict` (the CLIs' `--mode`, the JSON, Python's `mode=`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Compat => "compat",
+            Mode::Strict => "strict",
+        }
+    }
+
+    /// The mode [`Mode::name`] names, if any.
+    pub fn from_name(name: &str) -> Option<Mode> {
+        [Mode::Compat, Mode::Strict].into_iter().find(|m| m.name() == name)
+    }
+}
+
 /// How an episode ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Outcome {
