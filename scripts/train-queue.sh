@@ -6,7 +6,8 @@
 #   scripts/train-queue.sh QUEUE RUNS_DIR [JOBS]
 # QUEUE: one job a line, "NAME TRAIN-ARGS..." (without --out); '#' starts a comment.
 # "NAME --extend-from OTHER STEPS" lengthens a finished run: RUNS_DIR/OTHER is copied to
-# RUNS_DIR/NAME once (OTHER itself is kept) and continued with --resume --extend-to STEPS.
+# RUNS_DIR/NAME once (OTHER itself is kept) and continued with --resume --extend-to STEPS;
+# while OTHER is still running, the queue waits for it (later lines wait too).
 # Logs: RUNS_DIR/NAME/train.log. Binary: RUNS_DIR/bin/eddy-train (copied once, so that a
 # rebuild of the tree cannot change a running job's program).
 set -uo pipefail
@@ -29,6 +30,10 @@ grep -v '^\s*#' "$queue" | grep -v '^\s*$' | while read -r name args; do
   if is_running "$name"; then echo "$(date -u +%T) $name: already running"; continue; fi
   if [ "${1:-}" = "--extend-from" ]; then
     if grep -q "\"step\":$3," "$dir/eval.jsonl" 2>/dev/null; then echo "$(date -u +%T) $name: finished"; continue; fi
+    if [ ! -f "$dir/config.json" ] && is_running "$2"; then
+      echo "$(date -u +%T) $name: waiting for $2 to finish"
+      while is_running "$2"; do sleep 20; done
+    fi
     if [ ! -f "$dir/config.json" ] && ! finished "$2"; then echo "$(date -u +%T) $name: $2 has not finished, skipped"; continue; fi
   elif [ -f "$dir/config.json" ] && finished "$name"; then echo "$(date -u +%T) $name: finished"; continue; fi
   while [ "$(running)" -ge "$jobs" ]; do sleep 20; done

@@ -296,6 +296,30 @@ pub(crate) fn write_scenarios(case: CaseArg, episodes: usize, source: SourceArgs
     Ok(())
 }
 
+/// `eddy-sim scenarios --multi`: the authors' multi-vessel evaluation scenarios.
+pub(crate) fn write_multi_scenario_file(per_schedule: usize, source: SourceArgs, out: &Path) -> Result<(), Failure> {
+    if source.stream != StreamArg::Paper {
+        return Err("--multi draws the authors' own stream: leave --stream at paper".into());
+    }
+    let seed = u32::try_from(source.seed)
+        .map_err(|_| format!("--seed {} is outside numpy RandomState's range [0, 4294967295]", source.seed))?;
+    let schedules = eddy_sim::multi::MultiCounts::evaluation_schedules();
+    let entries = eddy_sim::multi::evaluation_set(seed, &schedules, per_schedule);
+    let mut file = eddy_sim::multi::write_multi_scenarios(&entries);
+    if let Some(map) = file.as_object_mut() {
+        map.insert("seed".into(), serde_json::json!(seed));
+        map.insert("eval_schedules".into(), eddy_sim::multi::schedules_json(&schedules, per_schedule));
+        map.insert(
+            "generator".into(),
+            serde_json::json!(format!("eddy-sim scenarios --multi --seed {seed} --episodes {per_schedule}")),
+        );
+    }
+    let text = serde_json::to_string(&file)?;
+    std::fs::write(out, text).map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    eprintln!("wrote {} ({} scenarios: {} schedules x {per_schedule})", out.display(), entries.len(), schedules.len());
+    Ok(())
+}
+
 pub(crate) fn mode_of(arg: ModeArg) -> Mode {
     match arg {
         ModeArg::Compat => Mode::Compat,

@@ -20,7 +20,8 @@ mod grid;
 
 use args::{
     ArchArg, BenchArgs, CaseArg, EvalArgs, Failure, GRID_HELP, GridArgs, GridMergeArgs, KERNELS_HELP, RenderArgs,
-    SourceArgs, WeightsCommand, generated, mode_of, parse_risk_arg, select_kernels_from_env, write_scenarios,
+    SourceArgs, WeightsCommand, generated, mode_of, parse_risk_arg, select_kernels_from_env, write_multi_scenario_file,
+    write_scenarios,
 };
 
 /// eddy's simulator: the USV world of Lin, McConnell and Englot (IROS 2023) with the
@@ -54,9 +55,16 @@ enum Command {
     /// ../shared/reference/paper_protocol/).
     Scenarios {
         /// Test case.
-        #[arg(long, value_enum)]
-        case: CaseArg,
-        /// Number of scenarios (the paper stream has 500 per case).
+        #[arg(long, value_enum, required_unless_present = "multi")]
+        case: Option<CaseArg>,
+        /// The multi-vessel protocol's scenarios instead (the authors' ICRA 2024
+        /// run_experiments.py: one numpy RandomState(SEED) through the schedules 3/4/4,
+        /// 4/5/5, 5/6/6, 6/7/7, 7/8/8 vessels/cores/obstacles, 40 m start-goal, --episodes
+        /// each; theirs: seed 3, 100), in the layout of eval_scenarios_multi.json, with the
+        /// initial velocities reset() leaves.
+        #[arg(long, conflicts_with = "case")]
+        multi: bool,
+        /// Number of scenarios (the paper stream has 500 per case); with --multi, per schedule.
         #[arg(long, default_value_t = 500)]
         episodes: usize,
         #[command(flatten)]
@@ -131,7 +139,10 @@ fn main() -> ExitCode {
                 Err(e) => Err(format!("the evaluation after `--` does not parse: {e}").into()),
             }
         }
-        Command::Scenarios { case, episodes, source, out } => write_scenarios(case, episodes, source, &out),
+        Command::Scenarios { case: Some(case), multi: false, episodes, source, out } => {
+            write_scenarios(case, episodes, source, &out)
+        }
+        Command::Scenarios { episodes, source, out, .. } => write_multi_scenario_file(episodes, source, &out),
         Command::Weights { command: WeightsCommand::ImportJson { arch, input, out } } => {
             import_json(arch, &input, &out)
         }

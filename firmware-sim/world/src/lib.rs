@@ -26,6 +26,9 @@
 //!    never on the physics; none by default.
 //! 7. [`harness`], [`pool`], [`protocol`]: one episode tick by tick, episodes in parallel, the
 //!    paper's tables; [`grid`]: robustness grids over counts, vortex strength and noise.
+//! 8. [`multi`]: many vessels in one flow field (the authors' ICRA 2024 follow-up): its
+//!    scenarios and generator, the object-list perception, vessel-vessel collisions and the
+//!    caller-side deactivation; the same vessel motion and flow as [`world`].
 //!
 //! ```
 //! use eddy_sim::{GenerationParams, Mode, TestCase, World, action, generate_episode};
@@ -42,6 +45,7 @@
 pub mod action;
 pub mod grid;
 pub mod harness;
+pub mod multi;
 pub mod noise;
 pub mod numpy_rng;
 pub mod paper;

@@ -337,10 +337,36 @@ impl Scenario {
 // Placement rules (the authors' check_core / check_obstacle).
 // ---------------------------------------------------------------------------------------
 
-fn distance(ax: f64, ay: f64, bx: f64, by: f64) -> f64 {
+pub(crate) fn distance(ax: f64, ay: f64, bx: f64, by: f64) -> f64 {
     let dx = ax - bx;
     let dy = ay - by;
     (dx * dx + dy * dy).sqrt()
+}
+
+/// The authors' rule between a placed core and a candidate (`check_core`'s loop body, the
+/// same in their single- and multi-vessel code), at centre distance `dis` (plain
+/// `sqrt(dx dx + dy dy)`): same spin -> refused if `dis < Gamma_i/(2 pi v_rel_max) +
+/// Gamma_j/(2 pi v_rel_max)`; opposite spin -> refused if `Gl/(2 pi (dis - 2 r0)) > p *
+/// Gs/(2 pi r0)` with Gl, Gs the larger and smaller circulation.
+///
+/// As the authors' formula, literally: opposite-spin cores less than `2 r0` apart give a
+/// negative "speed" and are accepted (a quirk kept for their scenario distribution); exactly
+/// `2 r0` apart, IEEE division gives +inf and they are refused. Written as negated refusals,
+/// so that a NaN (a non-finite scenario) is accepted as their code accepts it.
+#[allow(clippy::neg_cmp_op_on_partial_ord, reason = "the authors' refusal tests, NaN included")]
+pub(crate) fn cores_compatible(placed: &Core, core: &Core, r0: f64, v_rel_max: f64, p: f64) -> bool {
+    let dis = distance(placed.x, placed.y, core.x, core.y);
+    if placed.clockwise == core.clockwise {
+        let boundary_i = placed.gamma / (2.0 * PI * v_rel_max);
+        let boundary_j = core.gamma / (2.0 * PI * v_rel_max);
+        !(dis < boundary_i + boundary_j)
+    } else {
+        let gamma_l = placed.gamma.max(core.gamma);
+        let gamma_s = placed.gamma.min(core.gamma);
+        let v_1 = gamma_l / (2.0 * PI * (dis - 2.0 * r0));
+        let v_2 = gamma_s / (2.0 * PI * r0);
+        !(v_1 > p * v_2)
+    }
 }
 
 impl EnvConfig {
@@ -371,28 +397,7 @@ impl EnvConfig {
         {
             return false;
         }
-        for placed in &self.cores {
-            let dis = distance(placed.x, placed.y, core.x, core.y);
-            if placed.clockwise == core.clockwise {
-                let boundary_i = placed.gamma / (2.0 * PI * self.v_rel_max);
-                let boundary_j = core.gamma / (2.0 * PI * self.v_rel_max);
-                if dis < boundary_i + boundary_j {
-                    return false;
-                }
-            } else {
-                // As the authors' code: IEEE division, so cores less than 2 r0 apart give a
-                // negative speed and are accepted (a quirk kept for their scenario
-                // distribution), and exactly 2 r0 apart gives +inf and are refused.
-                let gamma_l = placed.gamma.max(core.gamma);
-                let gamma_s = placed.gamma.min(core.gamma);
-                let v_1 = gamma_l / (2.0 * PI * (dis - 2.0 * r0));
-                let v_2 = gamma_s / (2.0 * PI * r0);
-                if v_1 > self.p * v_2 {
-                    return false;
-                }
-            }
-        }
-        true
+        self.cores.iter().all(|placed| cores_compatible(placed, core, r0, self.v_rel_max, self.p))
     }
 
     /// The authors' `check_obstacle`: may `obs` join the obstacles placed so far?

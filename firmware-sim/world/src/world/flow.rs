@@ -12,6 +12,38 @@ pub(crate) fn numpy_norm(x: f64, y: f64) -> f64 {
     y.mul_add(y, x * x).sqrt()
 }
 
+/// How numpy's BLAS rounded the two-term dot products (norms, 2x2 products) on the machine
+/// that made a reference data set: its OpenBLAS kernel fuses the multiply-add or does not,
+/// depending on the CPU it ran on. The single-vessel reference (`shared/reference/`) was made
+/// with fused kernels; the multi-vessel one (`shared/reference-multi/`) with plain ones
+/// (checked there with the authors' numpy 1.26.4: `np.linalg.norm` of a pair equals
+/// `sqrt(x*x + y*y)` on 2,000 of 2,000 random pairs, the fused form on 1,832).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Rounding {
+    /// `sqrt(fma(y, y, x x))`, `fma(a1, b1, a0 b0)`.
+    Fused,
+    /// `sqrt(x x + y y)`, `a0 b0 + a1 b1`.
+    Plain,
+}
+
+impl Rounding {
+    /// `x x + y y`, rounded this way.
+    pub(crate) fn squared(self, x: f64, y: f64) -> f64 {
+        match self {
+            Rounding::Fused => y.mul_add(y, x * x),
+            Rounding::Plain => x * x + y * y,
+        }
+    }
+
+    /// `a0 b0 + a1 b1`, rounded this way.
+    pub(crate) fn dot(self, a: [f64; 2], b: [f64; 2]) -> f64 {
+        match self {
+            Rounding::Fused => a[1].mul_add(b[1], a[0] * b[0]),
+            Rounding::Plain => a[0] * b[0] + a[1] * b[1],
+        }
+    }
+}
+
 /// Up to this many cores the distance ordering lives on the stack; more allocate once per call.
 const STACK_CORES: usize = 16;
 
@@ -26,20 +58,32 @@ const STACK_CORES: usize = 16;
 /// exactly 0 contributes nothing (the limit of its speed `~ d`; the authors' code gets 0/0 =
 /// NaN there), so the result is finite for finite inputs and continuous at core centres.
 pub fn flow_at(cores: &[Core], core_radius: f64, x: f64, y: f64) -> [f64; 2] {
+    flow_rounded(cores, core_radius, x, y, Rounding::Fused)
+}
+
+/// [`flow_at`] with the distances rounded `rounding`'s way.
+pub(crate) fn flow_rounded(cores: &[Core], core_radius: f64, x: f64, y: f64, rounding: Rounding) -> [f64; 2] {
     if cores.len() <= STACK_CORES {
         let mut order = [(0.0, 0usize); STACK_CORES];
-        sum_by_distance(cores, core_radius, x, y, &mut order[..cores.len()])
+        sum_by_distance(cores, core_radius, x, y, &mut order[..cores.len()], rounding)
     } else {
         let mut order = vec![(0.0, 0usize); cores.len()];
-        sum_by_distance(cores, core_radius, x, y, &mut order)
+        sum_by_distance(cores, core_radius, x, y, &mut order, rounding)
     }
 }
 
-fn sum_by_distance(cores: &[Core], r0: f64, x: f64, y: f64, order: &mut [(f64, usize)]) -> [f64; 2] {
+fn sum_by_distance(
+    cores: &[Core],
+    r0: f64,
+    x: f64,
+    y: f64,
+    order: &mut [(f64, usize)],
+    rounding: Rounding,
+) -> [f64; 2] {
     for (slot, (i, core)) in order.iter_mut().zip(cores.iter().enumerate()) {
         let dx = core.x - x;
         let dy = core.y - y;
-        *slot = (dy.mul_add(dy, dx * dx), i);
+        *slot = (rounding.squared(dx, dy), i);
     }
     // Insertion sort: stable (ties keep list order) and fastest for the 4 to 8 cores of the
     // paper's scenarios.
@@ -58,7 +102,7 @@ fn sum_by_distance(cores: &[Core], r0: f64, x: f64, y: f64, order: &mut [(f64, u
         let core = &cores[i];
         let dx = core.x - x;
         let dy = core.y - y;
-        // `numpy_norm(dx, dy)`, from the square already computed for the ordering.
+        // numpy's norm of (dx, dy), from the square already computed for the ordering.
         let dis = squared.sqrt();
         if dis == 0.0 {
             continue;

@@ -4,16 +4,18 @@
 
 mod flow;
 mod sonar;
+pub(crate) mod vessel;
 
-use core::f64::consts::TAU;
 use core::fmt;
 
 pub use flow::flow_at;
+pub(crate) use flow::{Rounding, flow_rounded, numpy_norm};
 pub use sonar::{SonarHit, VERTICAL_TOLERANCE};
 
 use crate::action::Action;
 use crate::scenario::{Core, EnvConfig, InvalidScenario, N_BEAMS, Obstacle, RobotConfig, Scenario};
 use sonar::Pose;
+use vessel::{Hull, Kinematics};
 
 /// Number of values in an observation: velocity (2), goal (2), 11 sonar points (22).
 pub const N_OBS: usize = 4 + 2 * N_BEAMS;
@@ -161,14 +163,9 @@ pub struct World {
     env: EnvConfig,
     robot: RobotConfig,
     set_boundary: bool,
-    /// Water resistance `max(a) / max_speed`.
-    resistance: f64,
+    hull: Hull,
     rel_angles: [f64; N_BEAMS],
-    x: f64,
-    y: f64,
-    theta: f64,
-    speed: f64,
-    velocity: [f64; 2],
+    vessel: Kinematics,
     steps: u32,
     substeps: Vec<[f64; 2]>,
 }
@@ -184,13 +181,13 @@ impl World {
             env: scenario.env.clone(),
             robot,
             set_boundary: scenario.set_boundary,
-            resistance: robot.a.iter().copied().fold(f64::NEG_INFINITY, f64::max) / robot.max_speed,
+            hull: Hull {
+                dt: robot.dt,
+                resistance: robot.a.iter().copied().fold(f64::NEG_INFINITY, f64::max) / robot.max_speed,
+                max_speed: robot.max_speed,
+            },
             rel_angles: sonar::beam_angles(robot.sonar.angle),
-            x: 0.0,
-            y: 0.0,
-            theta: 0.0,
-            speed: 0.0,
-            velocity: [0.0; 2],
+            vessel: Kinematics::default(),
             steps: 0,
             substeps: Vec::with_capacity(robot.n_substeps as usize),
         };
@@ -202,11 +199,14 @@ impl World {
     /// the start position, `init_theta` as given (not wrapped), `init_speed`, velocity =
     /// steering velocity + flow at the start, step counter 0. Returns the first observation.
     pub fn reset(&mut self) -> Observation {
-        self.x = self.env.start[0];
-        self.y = self.env.start[1];
-        self.theta = self.robot.init_theta;
-        self.speed = self.robot.init_speed;
-        self.velocity = self.steering_plus_flow();
+        self.vessel = Kinematics {
+            x: self.env.start[0],
+            y: self.env.start[1],
+            theta: self.robot.init_theta,
+            speed: self.robot.init_speed,
+            velocity: [0.0; 2],
+        };
+        self.vessel.velocity = self.steering_plus_flow();
         self.steps = 0;
         self.substeps.clear();
         self.observation()
@@ -229,32 +229,7 @@ impl World {
     }
 
     fn steering_plus_flow(&self) -> [f64; 2] {
-        let c = self.flow_at(self.x, self.y);
-        [self.speed * self.theta.cos() + c[0], self.speed * self.theta.sin() + c[1]]
-    }
-
-    /// One sub-step, the authors' order: velocity from the state before the move, move,
-    /// then speed and heading.
-    fn substep(&mut self, a: f64, w: f64) {
-        let dt = self.robot.dt;
-        self.velocity = self.steering_plus_flow();
-        self.x += self.velocity[0] * dt;
-        self.y += self.velocity[1] * dt;
-        self.speed += (a - self.resistance * self.speed) * dt;
-        self.speed = self.speed.clamp(0.0, self.robot.max_speed);
-        self.theta += w * dt;
-        // Beyond a few turns the loops below take unbounded time (at 1e20 rad, `theta - TAU`
-        // is `theta`: forever), so a scenario's huge `init_theta` or turn rate is reduced
-        // first. Within 64 turns the authors' loops run unchanged, bit for bit.
-        if self.theta.abs() >= 64.0 * TAU {
-            self.theta = self.theta.rem_euclid(TAU);
-        }
-        while self.theta < 0.0 {
-            self.theta += TAU;
-        }
-        while self.theta >= TAU {
-            self.theta -= TAU;
-        }
+        self.vessel.steering_plus(self.flow_at(self.vessel.x, self.vessel.y))
     }
 
     // -------------------------------------------------------------------------------
@@ -264,7 +239,7 @@ impl World {
     /// The 11 beams' reflections in beam order (rightmost first), world frame; `None` where a
     /// beam has none. Compat or strict search by the world's mode.
     pub fn sonar_scan(&self) -> [Option<SonarHit>; N_BEAMS] {
-        let pose = Pose { x: self.x, y: self.y, theta: self.theta };
+        let pose = Pose { x: self.vessel.x, y: self.vessel.y, theta: self.vessel.theta };
         let range = self.robot.sonar.range;
         let beam: sonar::Beam = match self.mode {
             Mode::Compat => sonar::compat_beam,
@@ -281,26 +256,17 @@ impl World {
     /// products contract to a fused multiply-add. Both choices are needed for the golden
     /// observations to match bit for bit.
     pub fn observation(&self) -> Observation {
-        let (s, c) = self.theta.sin_cos();
-        let mat = |m: [[f64; 2]; 2], p: [f64; 2]| {
-            [m[0][1].mul_add(p[1], m[0][0] * p[0]), m[1][1].mul_add(p[1], m[1][0] * p[0])]
-        };
-        let r_rw = [[c, s], [-s, c]];
-        let t = mat([[-c, -s], [s, -c]], [self.x, self.y]);
-        let to_robot = |p: [f64; 2]| {
-            let q = mat(r_rw, p);
-            [q[0] + t[0], q[1] + t[1]]
-        };
+        let frame = self.vessel.frame(Rounding::Fused);
         let mut obs = [0.0; N_OBS];
-        let v = mat(r_rw, self.velocity);
+        let v = frame.vector(self.vessel.velocity);
         obs[0] = v[0];
         obs[1] = v[1];
-        let g = to_robot(self.env.goal);
+        let g = frame.point(self.env.goal);
         obs[2] = g[0];
         obs[3] = g[1];
         for (i, hit) in self.sonar_scan().iter().enumerate() {
             if let Some(hit) = hit {
-                let p = to_robot(hit.point);
+                let p = frame.point(hit.point);
                 obs[4 + 2 * i] = p[0];
                 obs[5 + 2 * i] = p[1];
             }
@@ -324,8 +290,8 @@ impl World {
     fn nearest_obstacle_contact(&self) -> bool {
         let mut nearest: Option<(f64, &Obstacle)> = None;
         for o in &self.env.obstacles {
-            let dx = self.x - o.x;
-            let dy = self.y - o.y;
+            let dx = self.vessel.x - o.x;
+            let dy = self.vessel.y - o.y;
             let d2 = dx * dx + dy * dy;
             if nearest.is_none_or(|(best, _)| d2 < best) {
                 nearest = Some((d2, o));
@@ -336,15 +302,15 @@ impl World {
 
     fn any_obstacle_contact(&self) -> bool {
         self.env.obstacles.iter().any(|o| {
-            let dx = self.x - o.x;
-            let dy = self.y - o.y;
+            let dx = self.vessel.x - o.x;
+            let dy = self.vessel.y - o.y;
             (dx * dx + dy * dy).sqrt() <= o.r + self.robot.r
         })
     }
 
     /// Distance from the vessel to the goal, metres.
     pub fn distance_to_goal(&self) -> f64 {
-        flow::numpy_norm(self.env.goal[0] - self.x, self.env.goal[1] - self.y)
+        numpy_norm(self.env.goal[0] - self.vessel.x, self.env.goal[1] - self.vessel.y)
     }
 
     /// Whether the vessel is within `goal_dis` of the goal.
@@ -354,7 +320,8 @@ impl World {
 
     /// Whether the vessel is outside `[0, width] x [0, height]` (whatever the boundary flag).
     pub fn out_of_bounds(&self) -> bool {
-        self.x < 0.0 || self.x > self.env.width || self.y < 0.0 || self.y > self.env.height
+        let [x, y] = self.position();
+        x < 0.0 || x > self.env.width || y < 0.0 || y > self.env.height
     }
 
     // -------------------------------------------------------------------------------
@@ -381,8 +348,9 @@ impl World {
         let d_before = self.distance_to_goal();
         self.substeps.clear();
         for _ in 0..self.robot.n_substeps {
-            self.substep(a, w);
-            self.substeps.push([self.x, self.y]);
+            let flow = self.flow_at(self.vessel.x, self.vessel.y);
+            self.vessel.substep(&self.hull, flow, a, w);
+            self.substeps.push(self.position());
             if self.mode == Mode::Strict && self.any_obstacle_contact() {
                 break;
             }
@@ -424,11 +392,8 @@ impl World {
                 return Err(InvalidState { field, value });
             }
         }
-        self.x = x;
-        self.y = y;
-        self.theta = theta;
-        self.speed = speed;
-        self.velocity = self.steering_plus_flow();
+        self.vessel = Kinematics { x, y, theta, speed, velocity: [0.0; 2] };
+        self.vessel.velocity = self.steering_plus_flow();
         Ok(())
     }
 
@@ -453,24 +418,24 @@ impl World {
 
     /// Vessel position `(x, y)`, metres.
     pub fn position(&self) -> [f64; 2] {
-        [self.x, self.y]
+        [self.vessel.x, self.vessel.y]
     }
 
     /// Vessel heading, radians: `[0, 2 pi)` after the first sub-step; at reset the
     /// scenario's `init_theta` as given.
     pub fn heading(&self) -> f64 {
-        self.theta
+        self.vessel.theta
     }
 
     /// Forward (steering) speed in `[0, max_speed]`, m/s.
     pub fn speed(&self) -> f64 {
-        self.speed
+        self.vessel.speed
     }
 
     /// Velocity over ground (steering + flow), world frame, m/s: the one of the last sub-step,
     /// computed before that sub-step's move.
     pub fn velocity(&self) -> [f64; 2] {
-        self.velocity
+        self.vessel.velocity
     }
 
     /// Actions taken since reset (the authors' `episode_timesteps`).
