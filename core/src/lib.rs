@@ -70,6 +70,7 @@ pub mod kernels;
 #[cfg(all(target_arch = "arm", feature = "m4-asm"))]
 #[allow(unsafe_code)]
 mod m4;
+pub mod multi;
 pub mod net;
 pub mod normal;
 pub mod observation;

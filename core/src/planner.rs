@@ -40,14 +40,16 @@ impl Decision {
 }
 
 /// A planner maps an observation to an action. Implementations never panic, never allocate,
-/// and do bounded work (no loop depends on the data beyond the fixed sizes).
-pub trait Planner {
+/// and do bounded work (no loop depends on the data beyond the fixed sizes). `O` is what it
+/// sees: the single vessel's [`Observation`] (the default), or the multi-vessel
+/// [`crate::multi::MultiObservation`].
+pub trait Planner<O = Observation> {
     /// One decision.
-    fn decide(&mut self, obs: &Observation) -> Decision;
+    fn decide(&mut self, obs: &O) -> Decision;
 }
 
-impl<P: Planner + ?Sized> Planner for &mut P {
-    fn decide(&mut self, obs: &Observation) -> Decision {
+impl<O, P: Planner<O> + ?Sized> Planner<O> for &mut P {
+    fn decide(&mut self, obs: &O) -> Decision {
         (**self).decide(obs)
     }
 }

@@ -6,7 +6,7 @@
 //! |---|---|---|
 //! | magic | `[u8; 4]` | `b"EDDY"` |
 //! | version | `u16` (varint) | [`FORMAT_VERSION`] |
-//! | architecture | `u8` | [`Architecture`] id: 1 IQN, 2 DQN |
+//! | architecture | `u8` | [`Architecture`] id: 1 IQN, 2 DQN, 3 multi-vessel IQN, 4 multi-vessel DQN |
 //! | shapes | `Vec<Vec<u32>>` (at most 18 x 2) | every tensor's shape, PyTorch order and layout |
 //! | payload_len | `u32` (varint) | bytes in the payload |
 //! | payload_crc32 | `u32` (varint) | CRC-32 (IEEE) of the payload |
@@ -38,6 +38,10 @@ pub enum Architecture {
     Iqn = 1,
     /// The SB3 DQN `ObsEncoderPolicy` Q network.
     Dqn = 2,
+    /// The multi-vessel IQN (ICRA 2024; 100,453 parameters).
+    MultiIqn = 3,
+    /// The multi-vessel DQN (the authors' own PyTorch `DQN_Policy`; 80,173 parameters).
+    MultiDqn = 4,
 }
 
 impl Architecture {
@@ -51,6 +55,8 @@ impl Architecture {
         match id {
             1 => Some(Architecture::Iqn),
             2 => Some(Architecture::Dqn),
+            3 => Some(Architecture::MultiIqn),
+            4 => Some(Architecture::MultiDqn),
             _ => None,
         }
     }

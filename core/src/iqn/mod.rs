@@ -28,7 +28,6 @@ pub use embedding::EmbeddingTable;
 #[cfg(feature = "quant")]
 pub(crate) use embedding::same_fractions;
 pub use planner::{ConfigError, IqnPlanner};
-#[cfg(feature = "quant")]
 pub(crate) use planner::{check_config, finish_decision, reported_phi};
 pub use risk::{AdaptiveRule, Distortion, Risk, adaptive_phi, nearest_return};
 pub(crate) use taus::draw_taus;
@@ -172,16 +171,24 @@ impl IqnWeights {
         self.head_block(&h, &mut h1, &mut h2, None, out);
     }
 
+    /// The layers after the encoders, as the generic head both IQNs share.
+    #[inline(always)]
+    pub(crate) fn head(&self) -> QuantileHead<'_, N_FEAT, N_HIDDEN> {
+        QuantileHead {
+            cos_embedding: &self.cos_embedding,
+            hidden_layer: &self.hidden_layer,
+            hidden_layer_2: &self.hidden_layer_2,
+            output_layer: &self.output_layer,
+        }
+    }
+
     /// `cos_embedding(cos(t[b] * float32(pi * i)))` into `out` (which applies the ReLU).
     #[inline(always)]
     fn embed_block<const B: usize>(&self, t: &[f32; B], cosines: &mut Lanes<N_COS, B>, out: &mut impl Epilogue<B>) {
-        fill_cosines(t, cosines);
-        self.cos_embedding.forward_lanes(cosines, out);
+        self.head().embed_block(t, cosines, out);
     }
 
-    /// The three layers after the embedding, on a block of embedded features. With
-    /// `active` (finite weights only), the last two layers skip the inputs that the ReLU
-    /// zeroed in the whole block (about 40 % and 50 % of them with the authors' weights).
+    /// The three layers after the embedding ([`QuantileHead::head_block`]).
     #[inline(always)]
     fn head_block<const B: usize>(
         &self,
@@ -191,26 +198,7 @@ impl IqnWeights {
         active: Option<&mut ActiveInputs<N_HIDDEN>>,
         out: &mut [[f32; N_ACTIONS]; B],
     ) {
-        self.hidden_layer.forward_lanes(h, &mut ReluLanes(h1));
-        match active {
-            Some(active) => {
-                // With the M4's assembly tile the dense pass of hidden_layer_2 is cheaper
-                // than listing and skipping its zero inputs (24.6 k against 25.7 k
-                // instructions per block: BENCHMARKS.md); the bits are the same either way.
-                if cfg!(all(target_arch = "arm", feature = "m4-asm")) {
-                    self.hidden_layer_2.forward_lanes(h1, &mut ReluLanes(h2));
-                } else {
-                    h1.active(active);
-                    self.hidden_layer_2.forward_lanes_active(h1, active, &mut ReluLanes(h2));
-                }
-                h2.active(active);
-                self.output_layer.forward_lanes_active(h2, active, &mut Store(out));
-            }
-            None => {
-                self.hidden_layer_2.forward_lanes(h1, &mut ReluLanes(h2));
-                self.output_layer.forward_lanes(h2, &mut Store(out));
-            }
-        }
+        self.head().head_block(h, h1, h2, active, out);
     }
 
     /// True if every parameter is finite (always so for weights from
@@ -291,14 +279,136 @@ impl IqnWeights {
             }
             self.head_block(h, h1, h2, skip_zeros.then_some(&mut *active), z_block);
         }
-        *q = [0.0; N_ACTIONS];
-        for z in quantiles.iter() {
-            for (qa, za) in q.iter_mut().zip(z.iter()) {
-                *qa += *za;
+        mean_of(quantiles, q);
+    }
+}
+
+/// The IQN's layers after its encoders, for any feature width `F` and hidden width `H`:
+/// the single vessel's (208, 64) and the multi-vessel one's (312, 156) run this one code.
+/// `ReLU(cos_embedding(cos(t pi i)))` times the state features, then `hidden_layer`,
+/// `hidden_layer_2` (both ReLU) and `output_layer`, a block of fractions at a time.
+pub(crate) struct QuantileHead<'a, const F: usize, const H: usize> {
+    pub(crate) cos_embedding: &'a Dense<N_COS, F>,
+    pub(crate) hidden_layer: &'a Dense<F, H>,
+    pub(crate) hidden_layer_2: &'a Dense<H, H>,
+    pub(crate) output_layer: &'a Dense<H, N_ACTIONS>,
+}
+
+impl<const F: usize, const H: usize> QuantileHead<'_, F, H> {
+    /// `cos_embedding(cos(t[b] * float32(pi * i)))` into `out` (which applies the ReLU).
+    #[inline(always)]
+    pub(crate) fn embed_block<const B: usize>(
+        &self,
+        t: &[f32; B],
+        cosines: &mut Lanes<N_COS, B>,
+        out: &mut impl Epilogue<B>,
+    ) {
+        fill_cosines(t, cosines);
+        self.cos_embedding.forward_lanes(cosines, out);
+    }
+
+    /// The three layers after the embedding, on a block of embedded features. With
+    /// `active` (finite weights only), the last two layers skip the inputs that the ReLU
+    /// zeroed in the whole block (about 40 % and 50 % of them with the authors' weights).
+    #[inline(always)]
+    pub(crate) fn head_block<const B: usize>(
+        &self,
+        h: &Lanes<F, B>,
+        h1: &mut Lanes<H, B>,
+        h2: &mut Lanes<H, B>,
+        active: Option<&mut ActiveInputs<H>>,
+        out: &mut [[f32; N_ACTIONS]; B],
+    ) {
+        self.hidden_layer.forward_lanes(h, &mut ReluLanes(h1));
+        match active {
+            Some(active) => {
+                // With the M4's assembly tile the dense pass of hidden_layer_2 is cheaper
+                // than listing and skipping its zero inputs (24.6 k against 25.7 k
+                // instructions per block: BENCHMARKS.md); the bits are the same either way.
+                if cfg!(all(target_arch = "arm", feature = "m4-asm")) {
+                    self.hidden_layer_2.forward_lanes(h1, &mut ReluLanes(h2));
+                } else {
+                    h1.active(active);
+                    self.hidden_layer_2.forward_lanes_active(h1, active, &mut ReluLanes(h2));
+                }
+                h2.active(active);
+                self.output_layer.forward_lanes_active(h2, active, &mut Store(out));
+            }
+            None => {
+                self.hidden_layer_2.forward_lanes(h1, &mut ReluLanes(h2));
+                self.output_layer.forward_lanes(h2, &mut Store(out));
             }
         }
-        for qa in q.iter_mut() {
-            *qa /= K as f32;
+    }
+
+    /// The K quantile rows at state features `features` and network input fractions
+    /// `fractions` times `phi` (the authors' f32 product), and Q = their mean (f32, summed in
+    /// fraction order), on the portable kernels, in `scratch`.
+    pub(crate) fn forward_features(
+        &self,
+        features: &[f32; F],
+        fractions: &[f32; K],
+        phi: f32,
+        scratch: &mut HeadScratch<F, H>,
+        quantiles: &mut [[f32; N_ACTIONS]; K],
+        q: &mut [f32; N_ACTIONS],
+    ) {
+        let HeadScratch { cosines, h, h1, h2, active, skip_zeros } = scratch;
+        let (tau_blocks, _) = fractions.as_chunks::<TAU_BLOCK>();
+        let (z_blocks, _) = quantiles.as_chunks_mut::<TAU_BLOCK>();
+        for (tau_block, z_block) in tau_blocks.iter().zip(z_blocks.iter_mut()) {
+            let t: [f32; TAU_BLOCK] = core::array::from_fn(|b| tau_block.get(b).copied().unwrap_or(0.0) * phi);
+            self.embed_block(&t, cosines, &mut Embedded { h, features });
+            self.head_block(h, h1, h2, skip_zeros.then_some(&mut *active), z_block);
+        }
+        mean_of(quantiles, q);
+    }
+}
+
+/// Q = the mean of the K quantile rows (f32, summed in fraction order, then / K).
+#[inline(always)]
+pub(crate) fn mean_of(quantiles: &[[f32; N_ACTIONS]; K], q: &mut [f32; N_ACTIONS]) {
+    *q = [0.0; N_ACTIONS];
+    for z in quantiles.iter() {
+        for (qa, za) in q.iter_mut().zip(z.iter()) {
+            *qa += *za;
+        }
+    }
+    for qa in q.iter_mut() {
+        *qa /= K as f32;
+    }
+}
+
+/// The activations of an IQN head of feature width `F` and hidden width `H`, one block of
+/// [`TAU_BLOCK`] fractions at a time (the multi-vessel IQN's:
+/// [`crate::multi::MultiIqnScratch`]).
+#[derive(Clone)]
+pub struct HeadScratch<const F: usize, const H: usize> {
+    cosines: Lanes<N_COS, TAU_BLOCK>,
+    h: Lanes<F, TAU_BLOCK>,
+    h1: Lanes<H, TAU_BLOCK>,
+    h2: Lanes<H, TAU_BLOCK>,
+    active: ActiveInputs<H>,
+    /// Skip the inputs the ReLU zeroed: set only for weights known to be finite.
+    pub(crate) skip_zeros: bool,
+}
+
+impl<const F: usize, const H: usize> core::fmt::Debug for HeadScratch<F, H> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("HeadScratch { .. }")
+    }
+}
+
+impl<const F: usize, const H: usize> HeadScratch<F, H> {
+    /// Zeroed activations; `skip_zeros` only for finite weights.
+    pub(crate) const fn new(skip_zeros: bool) -> Self {
+        HeadScratch {
+            cosines: Lanes::new(),
+            h: Lanes::new(),
+            h1: Lanes::new(),
+            h2: Lanes::new(),
+            active: ActiveInputs::new(),
+            skip_zeros,
         }
     }
 }
@@ -413,12 +523,12 @@ impl IqnScratch {
 }
 
 /// Epilogue of the cosine embedding: `ReLU(e) * features`, as the hidden layer's input.
-struct Embedded<'a, const B: usize> {
-    h: &'a mut Lanes<N_FEAT, B>,
-    features: &'a [f32; N_FEAT],
+struct Embedded<'a, const F: usize, const B: usize> {
+    h: &'a mut Lanes<F, B>,
+    features: &'a [f32; F],
 }
 
-impl<const B: usize> Epilogue<B> for Embedded<'_, B> {
+impl<const F: usize, const B: usize> Epilogue<B> for Embedded<'_, F, B> {
     #[inline(always)]
     fn tile<const T: usize>(&mut self, o0: usize, values: &[[f32; T]; B]) {
         let Some(f) = self.features.get(o0..).and_then(|f| f.first_chunk::<T>()) else { return };

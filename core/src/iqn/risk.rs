@@ -175,7 +175,13 @@ impl AdaptiveRule {
 
     /// The parameter for this observation (see the type's documentation).
     pub fn level(&self, obs: &Observation) -> f32 {
-        let nearest = nearest_return(obs);
+        self.level_at(nearest_return(obs))
+    }
+
+    /// The parameter at distance `nearest` (metres; +inf: nothing in range) to the nearest
+    /// thing: the single vessel's nearest sonar return, the multi-vessel's nearest object's
+    /// clearance ([`crate::multi::nearest_object`]).
+    pub fn level_at(&self, nearest: f64) -> f32 {
         let range = f64::from(self.range);
         if nearest < range {
             let (near, far) = (f64::from(self.near), f64::from(self.far));
@@ -261,10 +267,16 @@ impl Risk {
     /// The parameter for this observation: the fixed one, or the adaptive rule's (for CVaR
     /// never below `f32::MIN_POSITIVE`).
     pub fn level(&self, obs: &Observation) -> f32 {
+        self.level_at(nearest_return(obs))
+    }
+
+    /// The parameter at distance `nearest` to the nearest thing ([`AdaptiveRule::level_at`];
+    /// a fixed rule ignores it).
+    pub fn level_at(&self, nearest: f64) -> f32 {
         match self.parts() {
             (_, Ok(eta)) => eta,
-            (Distortion::Cvar, Err(rule)) => positive(rule.level(obs)),
-            (_, Err(rule)) => rule.level(obs),
+            (Distortion::Cvar, Err(rule)) => positive(rule.level_at(nearest)),
+            (_, Err(rule)) => rule.level_at(nearest),
         }
     }
 

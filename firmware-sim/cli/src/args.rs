@@ -107,8 +107,14 @@ pub(crate) enum WeightsCommand {
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub(crate) enum ArchArg {
+    /// The single-vessel IQN (IROS 2023).
     Iqn,
+    /// The single-vessel DQN (SB3).
     Dqn,
+    /// The multi-vessel IQN (ICRA 2024, `shared/reference-multi/iqn_seed9_weights.json`).
+    MultiIqn,
+    /// The multi-vessel DQN (ICRA 2024).
+    MultiDqn,
 }
 
 /// Where --case scenarios come from.

@@ -160,6 +160,8 @@ fn import_json(arch: ArchArg, input: &Path, out: &Path) -> Result<(), Failure> {
     let arch = match arch {
         ArchArg::Iqn => Architecture::Iqn,
         ArchArg::Dqn => Architecture::Dqn,
+        ArchArg::MultiIqn => Architecture::MultiIqn,
+        ArchArg::MultiDqn => Architecture::MultiDqn,
     };
     let bytes = weights_io::import_json(input, arch)?;
     weights_io::write_atomic(out, &bytes)?;

@@ -4,6 +4,7 @@
 use std::fmt;
 use std::path::Path;
 
+use eddy_core::multi::{MultiDqnWeights, MultiIqnWeights};
 use eddy_core::weights::{DecodeError, NetworkWeights, decode_into, encode_into, inspect};
 use eddy_core::{Architecture, DqnWeights, IqnWeights};
 use serde_json::Value;
@@ -121,6 +122,16 @@ pub fn load_dqn(path: &Path) -> Result<Box<DqnWeights>, WeightsError> {
     load_eddy(path, DqnWeights::zeroed)
 }
 
+/// Reads a multi-vessel IQN `.eddy` file.
+pub fn load_multi_iqn(path: &Path) -> Result<Box<MultiIqnWeights>, WeightsError> {
+    load_eddy(path, MultiIqnWeights::zeroed)
+}
+
+/// Reads a multi-vessel DQN `.eddy` file.
+pub fn load_multi_dqn(path: &Path) -> Result<Box<MultiDqnWeights>, WeightsError> {
+    load_eddy(path, MultiDqnWeights::zeroed)
+}
+
 /// The weights of architecture `W` from a JSON state dict
 /// `{name: {"shape": [...], "data": [flat row-major numbers]}}` (values read as f64, then
 /// rounded to f32: exact for the reference files, which hold f32 values widened to f64).
@@ -162,15 +173,14 @@ pub fn import_json(path: &Path, arch: Architecture) -> Result<Vec<u8>, WeightsEr
     let text = std::fs::read_to_string(path)
         .map_err(|source| WeightsError::Io { path: path.display().to_string(), source })?;
     let name = path.display().to_string();
+    fn import<W: NetworkWeights>(text: &str, name: &str, zeroed: fn() -> W) -> Result<Vec<u8>, WeightsError> {
+        encode_verified(from_state_dict_json(text, name, zeroed)?.as_ref(), &mut Box::new(zeroed()))
+    }
     match arch {
-        Architecture::Dqn => encode_verified(
-            from_state_dict_json(&text, &name, DqnWeights::zeroed)?.as_ref(),
-            &mut Box::new(DqnWeights::zeroed()),
-        ),
-        _ => encode_verified(
-            from_state_dict_json(&text, &name, IqnWeights::zeroed)?.as_ref(),
-            &mut Box::new(IqnWeights::zeroed()),
-        ),
+        Architecture::Dqn => import(&text, &name, DqnWeights::zeroed),
+        Architecture::MultiIqn => import(&text, &name, MultiIqnWeights::zeroed),
+        Architecture::MultiDqn => import(&text, &name, MultiDqnWeights::zeroed),
+        _ => import(&text, &name, IqnWeights::zeroed),
     }
 }
 

@@ -20,6 +20,10 @@
 
 use core::hint::black_box;
 
+use eddy_core::multi::{
+    MultiDqnPlanner, MultiDqnWeights, MultiIqnPlanner, MultiIqnWeights, MultiObservation, N_MULTI_OBS,
+    nearest_clearance,
+};
 use eddy_core::quant::QuantIqnPlanner;
 #[cfg(not(feature = "decode-only"))]
 use eddy_core::weights::{NetworkWeights, encode_into};
@@ -41,6 +45,8 @@ static INPUT: [u8; 512] = [0; 512];
 static IQN: IqnWeights = IqnWeights::zeroed();
 static DQN: DqnWeights = DqnWeights::zeroed();
 static TABLE: EmbeddingTable = EmbeddingTable::zeroed();
+static MULTI_IQN: MultiIqnWeights = MultiIqnWeights::zeroed();
+static MULTI_DQN: MultiDqnWeights = MultiDqnWeights::zeroed();
 
 fn bytes() -> &'static [u8] {
     black_box(&INPUT[..])
@@ -59,6 +65,13 @@ fn weights() {
     let mut dqn = DqnWeights::zeroed();
     let _ = black_box(decode_into(bytes(), &mut dqn));
     black_box(&dqn);
+    let mut multi_iqn = MultiIqnWeights::zeroed();
+    let _ = black_box(decode_into(bytes(), &mut multi_iqn));
+    black_box(&multi_iqn);
+    let mut multi_dqn = MultiDqnWeights::zeroed();
+    let _ = black_box(decode_into(bytes(), &mut multi_dqn));
+    black_box(&multi_dqn);
+    let _ = black_box(check_in_place(bytes(), black_box(&MULTI_IQN)));
     let _ = black_box(inspect(bytes()));
     // The firmware's boot check: weights in place (flash) with their file's header.
     let _ = black_box(check_in_place(bytes(), black_box(&IQN)));
@@ -129,6 +142,22 @@ fn planners() {
     black_box(ApfPlanner::force(&obs));
     black_box(BugPlanner::new().decide(&obs));
     black_box(adaptive_phi(&obs));
+    multi(risk, taus_for_int16());
+}
+
+/// The multi-vessel planners (issue 30), from f32 and from f64 observations.
+fn multi(risk: Risk, taus: TauSource) {
+    let values: [f32; N_MULTI_OBS] = black_box([0.0; N_MULTI_OBS]);
+    let obs = black_box(MultiObservation::from_f32(&values));
+    let wide: [f64; N_MULTI_OBS] = black_box([0.0; N_MULTI_OBS]);
+    let obs64 = black_box(MultiObservation::from_f64(&wide));
+    black_box(nearest_clearance(&wide));
+    if let Ok(mut p) = MultiIqnPlanner::new(black_box(&MULTI_IQN), risk, taus) {
+        black_box(p.decide(&obs));
+        black_box(p.decide(&obs64));
+        black_box(p.quantiles());
+    }
+    black_box(MultiDqnPlanner::new(black_box(&MULTI_DQN)).decide(&obs));
 }
 
 fn taus_for_int16() -> TauSource {
