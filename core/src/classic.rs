@@ -45,7 +45,7 @@ pub fn wrap_to_pi(mut x: f64) -> f64 {
 }
 
 /// Index of the turn rate nearest to `diff` (first minimum wins, like `numpy.argmin`).
-fn nearest_turn(diff: f64) -> usize {
+pub(crate) fn nearest_turn(diff: f64) -> usize {
     let mut best = 0;
     let mut best_err = f64::INFINITY;
     for (i, &w) in TURN_RATES.iter().enumerate() {
@@ -58,7 +58,27 @@ fn nearest_turn(diff: f64) -> usize {
     best
 }
 
-fn finish(a_index: usize, w_index: usize) -> Decision {
+/// Index of the acceleration nearest to `a_proj` (first minimum wins); with `mandate`
+/// (slower than the planner's minimum speed) only the positive ones compete, as the
+/// authors' `a[a <= 0] = -inf` makes the others infinitely far.
+pub(crate) fn nearest_acceleration(a_proj: f64, mandate: bool) -> usize {
+    let mut a_index = 0;
+    let mut best_err = f64::INFINITY;
+    for (i, &a) in ACCELERATIONS.iter().enumerate() {
+        if mandate && a <= 0.0 {
+            continue;
+        }
+        let err = libm::fabs(a - a_proj);
+        if err < best_err {
+            a_index = i;
+            best_err = err;
+        }
+    }
+    a_index
+}
+
+/// The decision of a classical planner's two indices.
+pub(crate) fn finish(a_index: usize, w_index: usize) -> Decision {
     match Action::from_parts(a_index, w_index) {
         Some(action) => Decision::action_only(action),
         None => Decision::fallback(Fallback::NonFiniteOutput),
@@ -124,19 +144,7 @@ impl Planner for ApfPlanner {
 
         let unit = if speed > 1e-3 { [v[0] / speed, v[1] / speed] } else { [1.0, 0.0] };
         let a_proj = (force[0] / Self::MASS) * unit[0] + (force[1] / Self::MASS) * unit[1];
-        let mut a_index = 0;
-        let mut best_err = f64::INFINITY;
-        for (i, &a) in ACCELERATIONS.iter().enumerate() {
-            if speed < Self::MIN_VEL && a <= 0.0 {
-                continue;
-            }
-            let err = libm::fabs(a - a_proj);
-            if err < best_err {
-                a_index = i;
-                best_err = err;
-            }
-        }
-        finish(a_index, w_index)
+        finish(nearest_acceleration(a_proj, speed < Self::MIN_VEL), w_index)
     }
 }
 

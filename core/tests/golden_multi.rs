@@ -9,7 +9,8 @@
 //! `EDDY_MULTI_DQN_WEIGHTS_JSON` override the paths under `../shared/reference-multi/`.
 
 use eddy_core::multi::{
-    MultiDqnPlanner, MultiDqnWeights, MultiIqnPlanner, MultiIqnWeights, MultiObservation, N_MULTI_OBS, nearest_object,
+    MultiApfPlanner, MultiDqnPlanner, MultiDqnWeights, MultiIqnPlanner, MultiIqnWeights, MultiObservation,
+    MultiRvoPlanner, N_MULTI_OBS, nearest_object,
 };
 use eddy_core::{GRID_TAUS, K, N_ACTIONS, PAPER_TAUS, Planner, Risk, TauSource};
 use serde_json::Value;
@@ -206,5 +207,63 @@ fn iqn_and_dqn_match_the_authors_torch_outputs() {
         "{} observations: {actions} greedy actions equal, {gap_skips} with a gap within the tolerance not compared; \
          adaptive cvar within {cvar_worst:.2e}",
         observations.len()
+    );
+}
+
+/// APF and RVO are deterministic f64 code: every APF action of the file; every RVO action
+/// except, possibly, where a velocity obstacle is a half-plane
+/// ([`MultiRvoPlanner::half_plane`]: there the authors' branch is decided by the last bit of
+/// their libm's `atan2`); those are counted and printed.
+#[test]
+fn apf_and_rvo_give_the_authors_actions() {
+    let golden = load("EDDY_GOLDEN_FORWARD_MULTI", "golden_forward_multi.json");
+    let observations = golden["observations"].as_array().expect("observations");
+    let mut failures = Vec::new();
+    let (mut half_planes, mut half_plane_differ) = (0, Vec::new());
+    for o in observations {
+        let values: [f64; N_MULTI_OBS] = o["obs"]
+            .as_array()
+            .expect("obs")
+            .iter()
+            .map(|v| v.as_f64().expect("number"))
+            .collect::<Vec<_>>()
+            .try_into()
+            .expect("39 values");
+        let obs = MultiObservation::from_f64(&values);
+        let degenerate = MultiRvoPlanner::half_plane(&obs);
+        half_planes += usize::from(degenerate);
+        for (name, ours, key) in [
+            ("APF", MultiApfPlanner::new().decide(&obs), "apf_action"),
+            ("RVO", MultiRvoPlanner::new().decide(&obs), "rvo_action"),
+        ] {
+            let want = o[key].as_u64().expect("action") as usize;
+            if ours.action.index() != want || ours.fallback.is_some() {
+                let line = format!(
+                    "observation {}: {name} ours {} ({:?}), theirs {want}",
+                    o["id"],
+                    ours.action.index(),
+                    ours.fallback
+                );
+                if name == "RVO" && degenerate && ours.fallback.is_none() {
+                    half_plane_differ.push(line);
+                } else {
+                    failures.push(line);
+                }
+            }
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "{} of {} actions differ:\n{}",
+        failures.len(),
+        2 * observations.len(),
+        failures.join("\n")
+    );
+    eprintln!(
+        "{} observations: every APF action equal; RVO equal on all but {} of the {half_planes} with a half-plane \
+         obstacle:\n{}",
+        observations.len(),
+        half_plane_differ.len(),
+        half_plane_differ.join("\n")
     );
 }

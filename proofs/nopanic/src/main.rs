@@ -21,8 +21,8 @@
 use core::hint::black_box;
 
 use eddy_core::multi::{
-    MultiDqnPlanner, MultiDqnWeights, MultiIqnPlanner, MultiIqnWeights, MultiObservation, N_MULTI_OBS,
-    nearest_clearance,
+    MultiApfPlanner, MultiDqnPlanner, MultiDqnWeights, MultiIqnPlanner, MultiIqnWeights, MultiObservation,
+    MultiRvoPlanner, N_MULTI_OBS, nearest_clearance,
 };
 use eddy_core::quant::QuantIqnPlanner;
 #[cfg(not(feature = "decode-only"))]
@@ -158,6 +158,9 @@ fn multi(risk: Risk, taus: TauSource) {
         black_box(p.quantiles());
     }
     black_box(MultiDqnPlanner::new(black_box(&MULTI_DQN)).decide(&obs));
+    black_box(MultiApfPlanner::new().decide(&obs64));
+    black_box(MultiRvoPlanner::new().decide(&obs64));
+    black_box(MultiRvoPlanner::half_plane(&obs));
 }
 
 fn taus_for_int16() -> TauSource {

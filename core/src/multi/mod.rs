@@ -17,6 +17,12 @@
 //! No allocation, no panic; a non-finite observation or output gives [`Action::SAFE`]
 //! with the reason, as every planner of this crate.
 
+mod apf;
+mod rvo;
+
+pub use apf::MultiApfPlanner;
+pub use rvo::MultiRvoPlanner;
+
 use crate::action::{Action, N_ACTIONS, argmax_first};
 use crate::dense::{Dense, relu_in_place};
 use crate::iqn::{
@@ -55,38 +61,38 @@ const _: () = assert!(N_SELF_IN + N_STATIC_IN + N_DYNAMIC_IN == N_MULTI_OBS);
 /// distance minus its radius minus this, of another vessel its distance minus twice this.
 pub const VESSEL_RADIUS: f64 = 0.8;
 
-/// What one vessel sees, as the network takes it (f32, the authors' `torch.tensor(obs).float()`),
-/// and the clearance of the nearest object for the adaptive risk rule.
+/// What one vessel sees: as the networks take it (f32, the authors' `torch.tensor(obs).float()`)
+/// and as it was made (f64 in the simulator), for the rules the authors compute in f64 (the
+/// adaptive cvar's clearance, APF, RVO).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MultiObservation {
-    /// `[goal (2), velocity (2), 5 x (x, y, r), 5 x (x, y, vx, vy)]`, robot frame.
+    /// `[goal (2), velocity (2), 5 x (x, y, r), 5 x (x, y, vx, vy)]`, robot frame, f32.
     pub values: [f32; N_MULTI_OBS],
-    /// The nearest object's clearance, metres (+inf: none), as [`nearest_clearance`]
-    /// computes it from whatever precision the observation was made in: the authors compute
-    /// it from the f64 observation, so [`MultiObservation::from_f64`] does too (the cvar
-    /// then has their bits); from f32 values only ([`MultiObservation::from_f32`], what a
-    /// board receives) it can differ from theirs in the last bit of the f32 cvar.
-    pub nearest: f64,
+    /// The same in the precision it was made in: the simulator's f64 values
+    /// ([`MultiObservation::from_f64`]: the f64 rules then give the authors' bits), or the
+    /// f32 values widened ([`MultiObservation::from_f32`], what a board receives: the
+    /// adaptive cvar can then differ from theirs in the last bit of its f32).
+    pub wide: [f64; N_MULTI_OBS],
 }
 
 impl MultiObservation {
     /// All zeros: nothing around.
-    pub const ZERO: MultiObservation = MultiObservation { values: [0.0; N_MULTI_OBS], nearest: f64::INFINITY };
+    pub const ZERO: MultiObservation = MultiObservation { values: [0.0; N_MULTI_OBS], wide: [0.0; N_MULTI_OBS] };
 
     /// The simulator's f64 observation: values rounded to f32 (round to nearest, as torch's
-    /// `float()`), the clearance from the f64 values.
+    /// `float()`) for the networks, kept in f64 for the rest.
     pub fn from_f64(values: &[f64; N_MULTI_OBS]) -> MultiObservation {
-        MultiObservation { values: values.map(|v| v as f32), nearest: nearest_clearance(values) }
+        MultiObservation { values: values.map(|v| v as f32), wide: *values }
     }
 
-    /// An observation known in f32 only; the clearance from these values.
+    /// An observation known in f32 only.
     pub fn from_f32(values: &[f32; N_MULTI_OBS]) -> MultiObservation {
-        MultiObservation { values: *values, nearest: nearest_clearance(&values.map(f64::from)) }
+        MultiObservation { values: *values, wide: values.map(f64::from) }
     }
 
-    /// Every value finite, and the clearance not NaN.
+    /// Every value finite (both views).
     pub fn is_finite(&self) -> bool {
-        self.values.iter().all(|v| v.is_finite()) && !self.nearest.is_nan()
+        self.values.iter().all(|v| v.is_finite()) && self.wide.iter().all(|v| v.is_finite())
     }
 
     fn part<const N: usize>(&self, from: usize) -> [f32; N] {
@@ -152,9 +158,10 @@ fn smaller(a: f64, b: f64) -> f64 {
     }
 }
 
-/// The clearance an observation carries ([`MultiObservation::nearest`]).
+/// The clearance of the nearest object of an observation ([`nearest_clearance`] of its
+/// [`MultiObservation::wide`] values).
 pub fn nearest_object(obs: &MultiObservation) -> f64 {
-    obs.nearest
+    nearest_clearance(&obs.wide)
 }
 
 /// `self_encoder` (Linear + ReLU).
