@@ -344,7 +344,7 @@ impl LoadedPlanner {
 }
 
 /// The fraction source of `taus` for episode `episode`.
-fn tau_source(taus: TauSpec, episode: u64) -> TauSource {
+pub(crate) fn tau_source(taus: TauSpec, episode: u64) -> TauSource {
     match taus {
         TauSpec::Paper => TauSource::Paper,
         TauSpec::Grid => TauSource::Grid,

@@ -21,11 +21,16 @@
 //! collided in this step is still seen (and collided with) until the caller deactivates it;
 //! a deactivated vessel does not move and is absent from the others' perception.
 
+pub mod episode;
 mod perception;
 pub mod scenario;
 
 use core::fmt;
 
+pub use episode::{
+    GAMMA, MULTI_MAX_ACTIONS, MultiEpisode, MultiLoadedPlanner, MultiPlannerError, MultiPlannerKind, VesselResult,
+    parse_multi_planner, run_multi_episode,
+};
 pub use perception::{MultiObservation, N_DYNAMIC, N_OBS_MULTI, N_STATIC};
 pub use scenario::{
     InitialVelocity, InvalidMultiScenario, MultiCounts, MultiEnv, MultiJsonError, MultiScenario, MultiScenarioEntry,

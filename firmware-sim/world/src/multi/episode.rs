@@ -1,0 +1,248 @@
+//! The authors' multi-vessel evaluation (`run_experiments.evaluation`, ICRA 2024
+//! repository), one episode at a time, and the planners it runs: the single vessel's
+//! specifications (`iqn:W[,phi=..][,taus=..]`, `dqn:W`, `apf`) with multi-vessel weights
+//! (the file's architecture id tells them apart), and `rvo`.
+//!
+//! Per step, as their loop: every active vessel decides on its last observation (one
+//! planner for all vessels, in list order: the authors share one policy), the world steps,
+//! then every vessel active before the step adds `0.99^t r` to its discounted reward, 0.5 s to
+//! its time and `|a| / 0.4 + |w| / (pi / 6)` to its energy, and is deactivated on a
+//! collision or at its goal. The episode ends when every vessel is deactivated or after
+//! [`MULTI_MAX_ACTIONS`] actions.
+
+use std::fmt;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+use eddy_core::multi::{
+    MultiApfPlanner, MultiDqnPlanner, MultiDqnWeights, MultiIqnPlanner, MultiIqnWeights, MultiObservation,
+    MultiRvoPlanner,
+};
+use eddy_core::{Action, ConfigError, Planner};
+
+use super::{MultiWorld, VesselOutcome};
+use crate::planner_spec::{PlannerKind, PlannerSpec, SpecError, TauSpec, tau_source};
+use crate::weights_io::{self, WeightsError};
+
+/// The authors' evaluation stops after this many actions (`length >= 360` ends the loop
+/// after the 361st).
+pub const MULTI_MAX_ACTIONS: u32 = 361;
+/// The discount of the evaluation's discounted reward (`agent.GAMMA`).
+pub const GAMMA: f64 = 0.99;
+
+/// A planner for many vessels, as a user writes it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum MultiPlannerKind {
+    /// A single-vessel specification (IQN, DQN with multi-vessel weights, or APF).
+    Spec(PlannerSpec),
+    /// The authors' RVO baseline.
+    Rvo,
+}
+
+/// Parses a multi-vessel planner: `rvo`, or a single-vessel specification that has a
+/// multi-vessel version (`ba` does not; nor does `,quant` yet).
+pub fn parse_multi_planner(text: &str) -> Result<MultiPlannerKind, SpecError> {
+    if text == "rvo" {
+        return Ok(MultiPlannerKind::Rvo);
+    }
+    let spec: PlannerSpec = text.parse()?;
+    match &spec.kind {
+        PlannerKind::Bug => Err(SpecError(format!("planner `{text}`: the Bug algorithm has no multi-vessel version"))),
+        PlannerKind::Iqn { quant: true, .. } => {
+            Err(SpecError(format!("planner `{text}`: the int16 IQN has no multi-vessel version yet")))
+        }
+        _ => Ok(MultiPlannerKind::Spec(spec)),
+    }
+}
+
+/// A multi-vessel planner with its weights loaded, shareable across threads.
+#[derive(Clone, Debug)]
+pub struct MultiLoadedPlanner {
+    /// What the user wrote.
+    pub text: String,
+    kind: MultiPlannerKind,
+    iqn: Option<Arc<MultiIqnWeights>>,
+    dqn: Option<Arc<MultiDqnWeights>>,
+}
+
+/// A planner that cannot be loaded.
+#[derive(Debug)]
+pub enum MultiPlannerError {
+    /// The specification does not parse or has no multi-vessel version.
+    Spec(SpecError),
+    /// The weights cannot be read (a single-vessel file is refused with its architecture).
+    Weights(WeightsError),
+}
+
+impl fmt::Display for MultiPlannerError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            MultiPlannerError::Spec(e) => e.fmt(f),
+            MultiPlannerError::Weights(e) => e.fmt(f),
+        }
+    }
+}
+
+impl std::error::Error for MultiPlannerError {}
+
+impl MultiLoadedPlanner {
+    /// Parses `text` and loads its weights.
+    pub fn load(text: &str) -> Result<MultiLoadedPlanner, MultiPlannerError> {
+        let kind = parse_multi_planner(text).map_err(MultiPlannerError::Spec)?;
+        let weights = |path: &PathBuf| path.clone();
+        let (iqn, dqn) = match &kind {
+            MultiPlannerKind::Spec(PlannerSpec { kind: PlannerKind::Iqn { weights: w, .. }, .. }) => {
+                (Some(Arc::from(weights_io::load_multi_iqn(&weights(w)).map_err(MultiPlannerError::Weights)?)), None)
+            }
+            MultiPlannerKind::Spec(PlannerSpec { kind: PlannerKind::Dqn { weights: w }, .. }) => {
+                (None, Some(Arc::from(weights_io::load_multi_dqn(&weights(w)).map_err(MultiPlannerError::Weights)?)))
+            }
+            _ => (None, None),
+        };
+        Ok(MultiLoadedPlanner { text: text.to_owned(), kind, iqn, dqn })
+    }
+
+    /// An IQN planner over weights already in memory (tests, the trainer).
+    pub fn from_iqn(text: &str, weights: Arc<MultiIqnWeights>, risk: eddy_core::Risk, taus: TauSpec) -> Self {
+        let spec = PlannerSpec {
+            text: text.to_owned(),
+            kind: PlannerKind::Iqn { weights: PathBuf::new(), risk, taus, quant: false },
+        };
+        MultiLoadedPlanner { text: text.to_owned(), kind: MultiPlannerKind::Spec(spec), iqn: Some(weights), dqn: None }
+    }
+
+    /// A fresh planner for episode `episode` (only random fractions depend on it).
+    pub fn instantiate(&self, episode: u64) -> Result<Box<dyn Planner<MultiObservation> + Send + '_>, ConfigError> {
+        Ok(match (&self.kind, &self.iqn, &self.dqn) {
+            (MultiPlannerKind::Rvo, _, _) => Box::new(MultiRvoPlanner::new()),
+            (MultiPlannerKind::Spec(spec), iqn, dqn) => match (&spec.kind, iqn, dqn) {
+                (PlannerKind::Iqn { risk, taus, .. }, Some(w), _) => {
+                    Box::new(MultiIqnPlanner::new(w, *risk, tau_source(*taus, episode))?)
+                }
+                (PlannerKind::Dqn { .. }, _, Some(w)) => Box::new(MultiDqnPlanner::new(w)),
+                (PlannerKind::Apf, _, _) => Box::new(MultiApfPlanner::new()),
+                // Weights missing (never after `load`) or a kind `parse_multi_planner` refuses.
+                _ => return Err(ConfigError::PhiOutOfRange),
+            },
+        })
+    }
+}
+
+/// One vessel's episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VesselResult {
+    /// How it ended: goal, collision, out of bounds (strict) or timeout (neither after the
+    /// last action). A vessel flagged with both collision and goal counts as at its goal,
+    /// as the authors' success test counts it.
+    pub outcome: VesselOutcome,
+    /// Actions taken.
+    pub steps: u32,
+    /// Every action index, in order.
+    pub actions: Vec<u8>,
+    /// 0.5 s per action.
+    pub time: f64,
+    /// `sum |a| / max a + |w| / max w`.
+    pub energy: f64,
+    /// `sum 0.99^t r_t` over its actions, t the episode's step.
+    pub discounted_reward: f64,
+}
+
+/// One multi-vessel episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MultiEpisode {
+    /// Per vessel, in list order.
+    pub vessels: Vec<VesselResult>,
+    /// Every vessel reached its goal.
+    pub success: bool,
+    /// Env steps taken.
+    pub steps: u32,
+    /// Wall time of every decision, nanoseconds (not part of the equality of results).
+    pub decision_ns: Vec<u64>,
+}
+
+/// Runs one episode from the world's current (reset) state with `planner` deciding for
+/// every active vessel, at most `max_actions` env steps ([`MULTI_MAX_ACTIONS`] in the
+/// authors' protocol).
+pub fn run_multi_episode(
+    world: &mut MultiWorld,
+    planner: &mut dyn Planner<MultiObservation>,
+    max_actions: u32,
+) -> MultiEpisode {
+    let n = world.len();
+    let mut observations: Vec<Option<[f64; super::N_OBS_MULTI]>> = world.reset().into_iter().map(Some).collect();
+    // The authors' loop deactivates after each step only; flags set by the first perception
+    // are acted upon then too.
+    let mut results: Vec<VesselResult> = (0..n)
+        .map(|_| VesselResult {
+            outcome: VesselOutcome::Timeout,
+            steps: 0,
+            actions: Vec::new(),
+            time: 0.0,
+            energy: 0.0,
+            discounted_reward: 0.0,
+        })
+        .collect();
+    let mut decision_ns = Vec::new();
+    let mut length: u32 = 0;
+    let mut actions: Vec<Option<Action>> = vec![None; n];
+    loop {
+        for (i, slot) in actions.iter_mut().enumerate() {
+            *slot = match (world.vessel(i).is_some_and(|v| !v.deactivated()), observations.get(i).copied().flatten()) {
+                (true, Some(obs)) => {
+                    let t0 = Instant::now();
+                    let decision = planner.decide(&MultiObservation::from_f64(&obs));
+                    decision_ns.push(u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX));
+                    Some(decision.action)
+                }
+                _ => None,
+            };
+        }
+        let active: Vec<bool> = (0..n).map(|i| world.vessel(i).is_some_and(|v| !v.deactivated())).collect();
+        let Ok(steps) = world.step(&actions) else { break };
+        let discount = GAMMA.powf(f64::from(length));
+        for (i, (step, was_active)) in steps.iter().zip(&active).enumerate() {
+            if let Some(slot) = observations.get_mut(i) {
+                *slot = step.observation;
+            }
+            let (Some(r), Some(action), true) = (results.get_mut(i), actions.get(i).copied().flatten(), *was_active)
+            else {
+                continue;
+            };
+            r.discounted_reward += discount * step.reward;
+            r.steps += 1;
+            r.actions.push(action.index() as u8);
+            if let Some(v) = world.vessel(i) {
+                let cfg = v.config();
+                r.time += cfg.dt * f64::from(cfg.n_substeps);
+                let a_max = cfg.a.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let w_max = cfg.w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let (a, w) = (
+                    cfg.a.get(action.a_index()).copied().unwrap_or(0.0),
+                    cfg.w.get(action.w_index()).copied().unwrap_or(0.0),
+                );
+                r.energy += (a / a_max).abs() + (w / w_max).abs();
+            }
+        }
+        world.deactivate_finished();
+        let end = length >= max_actions.saturating_sub(1) || world.all_deactivated();
+        length += 1;
+        if end {
+            break;
+        }
+    }
+    for (i, r) in results.iter_mut().enumerate() {
+        if let Some(v) = world.vessel(i) {
+            r.outcome = if v.reach_goal() {
+                VesselOutcome::Goal
+            } else if v.collision() {
+                VesselOutcome::Collision
+            } else if v.out_of_bounds() {
+                VesselOutcome::OutOfBounds
+            } else {
+                VesselOutcome::Timeout
+            };
+        }
+    }
+    MultiEpisode { vessels: results, success: world.all_reached_goal(), steps: length, decision_ns }
+}
