@@ -192,6 +192,10 @@ pub(crate) struct EvalArgs {
     /// Write every episode and the summaries as JSON.
     #[arg(long, value_name = "OUT")]
     pub(crate) json: Option<PathBuf>,
+    /// With a multi-vessel scenario file: the authors' results in the layout of
+    /// eval_results_multi.json, whose summary rows are printed beside ours.
+    #[arg(long, value_name = "FILE")]
+    pub(crate) reference: Option<PathBuf>,
     /// Worker threads of the episode pool: N workers, at most one per episode, each running one
     /// episode at a time (a fw:/mav: planner's worker owns one emulated board). Results do not
     /// depend on it.
@@ -234,6 +238,8 @@ pub(crate) fn parse_faults(text: &str) -> Result<FaultSpec, String> {
 pub(crate) enum Entry {
     Host(PlannerSpec),
     Board(BoardSpec),
+    /// `rvo`: the multi-vessel RVO baseline (with a multi-vessel scenario file only).
+    Rvo,
 }
 
 impl Entry {
@@ -242,19 +248,24 @@ impl Entry {
         match self {
             Entry::Host(spec) => &spec.text,
             Entry::Board(board) => &board.text,
+            Entry::Rvo => "rvo",
         }
     }
 
-    /// The planner the host or the board runs.
-    pub(crate) fn planner(&self) -> &PlannerSpec {
+    /// The single-vessel planner the host or the board runs (`None` for `rvo`).
+    pub(crate) fn planner(&self) -> Option<&PlannerSpec> {
         match self {
-            Entry::Host(spec) => spec,
-            Entry::Board(board) => &board.planner,
+            Entry::Host(spec) => Some(spec),
+            Entry::Board(board) => Some(&board.planner),
+            Entry::Rvo => None,
         }
     }
 }
 
 pub(crate) fn parse_entry(text: &str) -> Result<Entry, String> {
+    if text == "rvo" {
+        return Ok(Entry::Rvo);
+    }
     match BoardSpec::parse(text) {
         Some(board) => board.map(Entry::Board).map_err(|e| e.to_string()),
         None => text.parse().map(Entry::Host).map_err(|e: eddy_sim::planner_spec::SpecError| e.to_string()),

@@ -79,6 +79,19 @@ fn command_line(args: &EvalArgs, labels: &[String]) -> String {
 }
 
 pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
+    if let Some(path) = &args.scenarios
+        && crate::eval_multi::is_multi_file(path)?
+    {
+        return crate::eval_multi::eval_multi(&args, path);
+    }
+    if args.planners.iter().any(|e| matches!(e, Entry::Rvo)) {
+        return Err("rvo is the multi-vessel RVO baseline: give it a multi-vessel --scenarios file \
+                    (the layout of eval_scenarios_multi.json, e.g. from eddy-sim scenarios --multi)"
+            .into());
+    }
+    if args.reference.is_some() {
+        return Err("--reference prints the authors' multi-vessel rows: give a multi-vessel --scenarios file".into());
+    }
     let mode = mode_of(args.mode);
     if args.faults.is_some() && !args.planners.iter().any(|e| matches!(e, Entry::Board(_))) {
         return Err("--faults puts a faulty wire between eddy-sim and a board: it needs a fw:SPEC planner".into());
@@ -162,7 +175,8 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
             summary.board = board;
         }
         if let Some(case) = set.paper_case {
-            let rows: Vec<_> = args.planners.iter().map(|e| paper::paper_row(case, &e.planner().kind)).collect();
+            let rows: Vec<_> =
+                args.planners.iter().map(|e| e.planner().and_then(|p| paper::paper_row(case, &p.kind))).collect();
             let note = if mode == Mode::Compat { "" } else { " (the paper's numbers are compat-mode ones)" };
             writeln!(stdout, "{}", table_ii_vs_paper(&format!("{title}, {mode_name} mode{note}"), &summaries, &rows))?;
         }

@@ -16,6 +16,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 mod args;
 mod cluster;
 mod eval;
+mod eval_multi;
 mod grid;
 
 use args::{

@@ -58,7 +58,9 @@ impl fmt::Display for WeightsError {
             }
             WeightsError::Architecture { path, expected, found } => write!(
                 f,
-                "{path}: this is {} weight file, not {} one (check the planner kind: iqn: or dqn:)",
+                "{path}: this is {} weight file, not {} one (check the planner kind, iqn: or dqn:, and the \
+                 scenarios: single-vessel networks for one vessel, multi-vessel ones for a multi-vessel file; \
+                 the file's architecture decides)",
                 article(*found),
                 article(*expected)
             ),
@@ -71,8 +73,10 @@ impl fmt::Display for WeightsError {
 
 fn article(a: Architecture) -> &'static str {
     match a {
-        Architecture::Iqn => "an IQN",
-        Architecture::Dqn => "a DQN",
+        Architecture::Iqn => "a single-vessel IQN",
+        Architecture::Dqn => "a single-vessel DQN",
+        Architecture::MultiIqn => "a multi-vessel IQN",
+        Architecture::MultiDqn => "a multi-vessel DQN",
         _ => "another network's",
     }
 }

@@ -246,3 +246,108 @@ pub fn run_multi_episode(
     }
     MultiEpisode { vessels: results, success: world.all_reached_goal(), steps: length, decision_ns }
 }
+
+/// One planner's episode of a scenario file.
+#[derive(Clone, Debug)]
+pub struct MultiRun {
+    /// The planner's index in the list evaluated.
+    pub planner: usize,
+    /// The scenario's index in its file.
+    pub scenario: usize,
+    /// What happened.
+    pub episode: MultiEpisode,
+}
+
+struct MultiWorker<'a> {
+    planners: &'a [MultiLoadedPlanner],
+    scenarios: &'a [super::MultiScenarioEntry],
+    mode: crate::world::Mode,
+    max_actions: u32,
+}
+
+impl crate::pool::Worker for MultiWorker<'_> {
+    type Output = MultiRun;
+    type Report = ();
+    type Error = String;
+
+    fn run(&mut self, job: usize) -> Result<MultiRun, String> {
+        let per = self.scenarios.len().max(1);
+        let (planner, scenario) = (job / per, job % per);
+        let (Some(loaded), Some(entry)) = (self.planners.get(planner), self.scenarios.get(scenario)) else {
+            return Err(format!("job {job} out of range"));
+        };
+        let mut world =
+            MultiWorld::from_scenario(&entry.scenario, self.mode).map_err(|e| format!("scenario {scenario}: {e}"))?;
+        let mut p = loaded.instantiate(scenario as u64).map_err(|e| format!("planner {}: {e}", loaded.text))?;
+        Ok(MultiRun { planner, scenario, episode: run_multi_episode(&mut world, p.as_mut(), self.max_actions) })
+    }
+
+    fn finish(self) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+/// Every planner on every scenario (planner-major job order, results in that order) on
+/// `threads` workers of the episode pool; `progress` gets the number of episodes done.
+/// Results do not depend on `threads` (random fractions come from the scenario's index).
+pub fn evaluate_multi(
+    planners: &[MultiLoadedPlanner],
+    scenarios: &[super::MultiScenarioEntry],
+    mode: crate::world::Mode,
+    threads: usize,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<Vec<MultiRun>, String> {
+    let jobs = planners.len() * scenarios.len();
+    let make = || Ok(MultiWorker { planners, scenarios, mode, max_actions: MULTI_MAX_ACTIONS });
+    Ok(crate::pool::run(jobs, threads, make, progress)?.outputs)
+}
+
+/// One row of the authors' per-schedule summary.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MultiSummary {
+    /// Episodes.
+    pub episodes: usize,
+    /// Episodes where every vessel reached its goal.
+    pub success_rate: f64,
+    /// Vessels at their goal / all vessels.
+    pub goal_rate: f64,
+    /// Vessels that collided.
+    pub collision_rate: f64,
+    /// Vessels with neither (361 actions).
+    pub timeout_rate: f64,
+    /// Mean time of the vessels at their goal, seconds.
+    pub avg_time: f64,
+    /// Mean energy of the vessels at their goal.
+    pub avg_energy: f64,
+    /// Mean discounted reward over all vessels.
+    pub avg_discounted_reward: f64,
+    /// Mean env steps per episode.
+    pub mean_steps: f64,
+    /// Mean and largest decision time, milliseconds (wall clock).
+    pub decision_ms: (f64, f64),
+}
+
+/// The summary of some episodes (the authors' definitions, as `eval_results_multi.json`'s).
+pub fn summarize(episodes: &[&MultiEpisode]) -> MultiSummary {
+    let vessels: Vec<&VesselResult> = episodes.iter().flat_map(|e| &e.vessels).collect();
+    let n = vessels.len().max(1) as f64;
+    let count = |o: VesselOutcome| vessels.iter().filter(|v| v.outcome == o).count() as f64;
+    let at_goal: Vec<&&VesselResult> = vessels.iter().filter(|v| v.outcome == VesselOutcome::Goal).collect();
+    let mean = |xs: &mut dyn Iterator<Item = f64>, k: usize| if k == 0 { f64::NAN } else { xs.sum::<f64>() / k as f64 };
+    let ns: Vec<u64> = episodes.iter().flat_map(|e| e.decision_ns.iter().copied()).collect();
+    MultiSummary {
+        episodes: episodes.len(),
+        success_rate: episodes.iter().filter(|e| e.success).count() as f64 / episodes.len().max(1) as f64,
+        goal_rate: count(VesselOutcome::Goal) / n,
+        collision_rate: count(VesselOutcome::Collision) / n,
+        timeout_rate: (count(VesselOutcome::Timeout) + count(VesselOutcome::OutOfBounds)) / n,
+        avg_time: mean(&mut at_goal.iter().map(|v| v.time), at_goal.len()),
+        avg_energy: mean(&mut at_goal.iter().map(|v| v.energy), at_goal.len()),
+        avg_discounted_reward: mean(&mut vessels.iter().map(|v| v.discounted_reward), vessels.len()),
+        mean_steps: mean(&mut episodes.iter().map(|e| f64::from(e.steps)), episodes.len()),
+        decision_ms: (
+            mean(&mut ns.iter().map(|&t| t as f64 / 1e6), ns.len()),
+            ns.iter().copied().max().map_or(f64::NAN, |t| t as f64 / 1e6),
+        ),
+    }
+}

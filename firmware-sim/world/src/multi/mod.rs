@@ -28,8 +28,8 @@ pub mod scenario;
 use core::fmt;
 
 pub use episode::{
-    GAMMA, MULTI_MAX_ACTIONS, MultiEpisode, MultiLoadedPlanner, MultiPlannerError, MultiPlannerKind, VesselResult,
-    parse_multi_planner, run_multi_episode,
+    GAMMA, MULTI_MAX_ACTIONS, MultiEpisode, MultiLoadedPlanner, MultiPlannerError, MultiPlannerKind, MultiRun,
+    MultiSummary, VesselResult, evaluate_multi, parse_multi_planner, run_multi_episode, summarize,
 };
 pub use perception::{MultiObservation, N_DYNAMIC, N_OBS_MULTI, N_STATIC};
 pub use scenario::{
