@@ -78,12 +78,9 @@ fn command_line(args: &EvalArgs, labels: &[String]) -> String {
     line + &format!(" --budget-ms {}", args.budget_ms)
 }
 
+/// The single-vessel evaluation (`main` sends a multi-vessel scenario file to
+/// `eval_multi::eval_multi` instead).
 pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
-    if let Some(path) = &args.scenarios
-        && crate::eval_multi::is_multi_file(path)?
-    {
-        return crate::eval_multi::eval_multi(&args, path);
-    }
     if args.planners.iter().any(|e| matches!(e, Entry::Rvo)) {
         return Err("rvo is the multi-vessel RVO baseline: give it a multi-vessel --scenarios file \
                     (the layout of eval_scenarios_multi.json, e.g. from eddy-sim scenarios --multi)"

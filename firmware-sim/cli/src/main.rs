@@ -118,7 +118,11 @@ fn main() -> ExitCode {
         return ExitCode::FAILURE;
     }
     let result = match cli.command {
-        Command::Eval(args) => eval::eval(args),
+        Command::Eval(args) => match args.scenarios.as_deref().map(|p| (p, eval_multi::is_multi_file(p))) {
+            Some((_, Err(e))) => Err(e),
+            Some((path, Ok(true))) => eval_multi::eval_multi(&args, path),
+            _ => eval::eval(args),
+        },
         Command::Grid(args) => grid::grid(args),
         Command::GridMerge(args) => grid::grid_merge(args),
         Command::Render(args) => render(args),
