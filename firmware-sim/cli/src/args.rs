@@ -27,9 +27,10 @@ pub(crate) struct RenderArgs {
     /// Scenario index in the file (or in the test case for --case).
     #[arg(long, default_value_t = 0)]
     pub(crate) index: usize,
-    /// Planners to draw (SPEC as for eval). With --distribution, the first must be iqn:.
+    /// Planners to draw (SPEC as for eval). With --distribution, the first must be iqn:. With
+    /// a multi-vessel scenario file: one planner (rvo too), which drives every vessel.
     #[arg(long = "planner", required = true, value_name = "SPEC")]
-    pub(crate) planners: Vec<PlannerSpec>,
+    pub(crate) planners: Vec<String>,
     /// Output picture, .png or .svg.
     #[arg(long, value_name = "FIG")]
     pub(crate) out: PathBuf,
@@ -196,6 +197,10 @@ pub(crate) struct EvalArgs {
     /// eval_results_multi.json, whose summary rows are printed beside ours.
     #[arg(long, value_name = "FILE")]
     pub(crate) reference: Option<PathBuf>,
+    /// With a multi-vessel scenario file: draw success per schedule for every planner into
+    /// this picture (.png or .svg).
+    #[arg(long, value_name = "FIG")]
+    pub(crate) figure: Option<PathBuf>,
     /// Worker threads of the episode pool: N workers, at most one per episode, each running one
     /// episode at a time (a fw:/mav: planner's worker owns one emulated board). Results do not
     /// depend on it.

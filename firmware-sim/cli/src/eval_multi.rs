@@ -9,7 +9,7 @@ use std::path::Path;
 use eddy_sim::multi::{MultiLoadedPlanner, MultiRun, MultiSummary, evaluate_multi, read_multi_scenarios, summarize};
 use serde_json::{Value, json};
 
-use crate::args::{Entry, EvalArgs, Failure, mode_of};
+use crate::args::{Entry, EvalArgs, Failure, RenderArgs, mode_of};
 use crate::eval::progress_bar;
 
 /// Whether `path` holds multi-vessel scenarios (entries with a `scenario` of the authors'
@@ -144,6 +144,31 @@ pub(crate) fn eval_multi(args: &EvalArgs, path: &Path) -> Result<(), Failure> {
         }
         println!();
     }
+    if let Some(fig) = &args.figure {
+        let rows: Vec<eddy_plot::multi_figure::SuccessRow> = planners
+            .iter()
+            .enumerate()
+            .map(|(p, loaded)| {
+                let points = schedules
+                    .iter()
+                    .filter_map(|&ci| {
+                        let runs: Vec<&MultiRun> = runs
+                            .iter()
+                            .filter(|r| {
+                                r.planner == p
+                                    && entries.get(r.scenario).is_some_and(|e| e.config_index.unwrap_or(0) == ci)
+                            })
+                            .collect();
+                        let vessels = runs.first().map(|r| r.episode.vessels.len())?;
+                        Some((vessels, runs.iter().filter(|r| r.episode.success).count(), runs.len()))
+                    })
+                    .collect();
+                (eddy_plot::render::short_label(&loaded.text), points)
+            })
+            .collect();
+        eddy_plot::multi_figure::success_by_schedule(&rows, fig)?;
+        eprintln!("wrote {}", fig.display());
+    }
     if let Some(out) = &args.json {
         let episodes: Vec<Value> = runs.iter().map(|r| episode_json(r, &planners, &entries)).collect();
         let doc = json!({ "scenarios": path.display().to_string(), "mode": mode.name(), "episodes": episodes, "summary": summary_json });
@@ -171,4 +196,39 @@ fn episode_json(
             "time": v.time, "energy": v.energy, "discounted_reward": v.discounted_reward,
         })).collect::<Vec<_>>(),
     })
+}
+
+/// `eddy-sim render --scenarios MULTI_FILE --index K --planner SPEC --out FIG`: one episode,
+/// every vessel's trajectory over the flow field.
+pub(crate) fn render_multi_file(args: &RenderArgs, path: &Path) -> Result<(), Failure> {
+    let [spec] = args.planners.as_slice() else {
+        return Err("a multi-vessel picture shows one planner driving every vessel: give one --planner".into());
+    };
+    if args.distribution.is_some() {
+        return Err("--distribution draws one vessel's decision: not for a multi-vessel file yet".into());
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let file: Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let entries = read_multi_scenarios(&file).map_err(|e| format!("{}: {e}", path.display()))?;
+    let entry = entries.get(args.index).ok_or_else(|| {
+        format!("{}: --index {} but the file has {} scenarios", path.display(), args.index, entries.len())
+    })?;
+    let planner = MultiLoadedPlanner::load(spec)?;
+    let episode = eddy_plot::multi_figure::render_multi(
+        &entry.scenario,
+        &planner,
+        mode_of(args.mode),
+        args.index as u64,
+        &args.out,
+    )?;
+    let outcomes: Vec<&str> = episode.vessels.iter().map(|v| v.outcome.name()).collect();
+    eprintln!(
+        "wrote {}: {} vessels, {} steps, success {}, outcomes {}",
+        args.out.display(),
+        episode.vessels.len(),
+        episode.steps,
+        episode.success,
+        outcomes.join(", ")
+    );
+    Ok(())
 }

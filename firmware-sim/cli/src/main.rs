@@ -260,6 +260,11 @@ fn bench(args: BenchArgs) -> Result<(), Failure> {
 
 fn render(args: RenderArgs) -> Result<(), Failure> {
     let mode = mode_of(args.mode);
+    if let Some(path) = &args.scenarios
+        && eval_multi::is_multi_file(path)?
+    {
+        return eval_multi::render_multi_file(&args, path);
+    }
     let scenario = match (&args.scenarios, args.case) {
         (Some(path), _) => {
             let set = load_scenarios(path)?;
@@ -271,7 +276,9 @@ fn render(args: RenderArgs) -> Result<(), Failure> {
         (None, Some(case)) => generated(case, args.index + 1, args.source)?.pop().ok_or("no scenario")?,
         (None, None) => return Err("give --scenarios FILE or --case tc1|tc2".into()),
     };
-    let planners: Vec<LoadedPlanner> = args.planners.iter().map(LoadedPlanner::load).collect::<Result<_, _>>()?;
+    let specs: Vec<eddy_sim::planner_spec::PlannerSpec> =
+        args.planners.iter().map(|p| p.parse()).collect::<Result<_, eddy_sim::planner_spec::SpecError>>()?;
+    let planners: Vec<LoadedPlanner> = specs.iter().map(LoadedPlanner::load).collect::<Result<_, _>>()?;
     if let Some(step) = args.distribution {
         let first = planners.first().ok_or("no planner")?;
         let picture = render::render_distribution(&scenario, first, mode, args.index as u64, step, &args.out)?;

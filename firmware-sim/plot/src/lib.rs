@@ -9,9 +9,12 @@
 //! - [`grid_figure`]: `eddy-sim grid`'s heatmaps (one metric of one planner over two axes, the
 //!   values printed, one colour scale for all planners) and curves against one axis.
 //! - [`risk_figure`]: the distorted fraction sets of risk rules (RESULTS.md section 4).
+//! - [`multi_figure`]: many vessels: one episode's trajectories over the flow field, and
+//!   success per schedule for every planner.
 
 pub mod fonts;
 pub mod grid_figure;
+pub mod multi_figure;
 pub mod render;
 pub mod risk_figure;
 

@@ -122,6 +122,36 @@ pub fn field_rgb(world: &World, tracks: &[Track<'_>]) -> Result<Vec<u8>, RenderE
     Ok(buffer)
 }
 
+/// What a field picture shows besides the tracks: the current, the map, the obstacles (with
+/// the ring where a vessel's centre touches them), every start and goal. One vessel's
+/// ([`Scene::of_world`]) or many (`crate::multi_figure`).
+pub(crate) struct Scene<'a> {
+    pub(crate) flow: &'a dyn Fn(f64, f64) -> [f64; 2],
+    pub(crate) width: f64,
+    pub(crate) height: f64,
+    pub(crate) obstacles: &'a [eddy_sim::Obstacle],
+    /// The vessels' collision radius.
+    pub(crate) robot_r: f64,
+    pub(crate) goal_r: f64,
+    /// Start and goal of each vessel, with the colour of its ring (None: the single vessel's
+    /// red ring and black start).
+    pub(crate) ends: Vec<([f64; 2], [f64; 2], Option<RGBColor>)>,
+}
+
+impl<'a> Scene<'a> {
+    pub(crate) fn of_world(world: &'a World, flow: &'a dyn Fn(f64, f64) -> [f64; 2]) -> Scene<'a> {
+        Scene {
+            flow,
+            width: world.env().width,
+            height: world.env().height,
+            obstacles: world.obstacles(),
+            robot_r: world.robot().r,
+            goal_r: world.env().goal_dis,
+            ends: vec![(world.env().start, world.goal(), None)],
+        }
+    }
+}
+
 fn draw_field<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     world: &World,
@@ -130,9 +160,22 @@ fn draw_field<DB: DrawingBackend>(
 where
     DB::ErrorType: 'static,
 {
+    let flow = |x: f64, y: f64| world.flow_at(x, y);
+    draw_scene(root, &Scene::of_world(world, &flow), tracks)
+}
+
+/// Draws `scene` and `tracks` (track `k` in planner colour `k`).
+pub(crate) fn draw_scene<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    scene: &Scene<'_>,
+    tracks: &[Track<'_>],
+) -> Result<(), Box<dyn std::error::Error>>
+where
+    DB::ErrorType: 'static,
+{
     root.fill(&WHITE)?;
     let (area, bar) = root.split_horizontally(790);
-    let (w, h) = (world.env().width, world.env().height);
+    let (w, h) = (scene.width, scene.height);
     let mut chart = ChartBuilder::on(&area)
         .caption("vortex flow, obstacles (ring: collision distance) and trajectories", ("sans-serif", 20))
         .margin(10)
@@ -149,7 +192,7 @@ where
     chart.draw_series((0..cells * cells).map(|k| {
         let (i, j) = ((k % cells) as f64, (k / cells) as f64);
         let (x, y) = (i * dx, j * dy);
-        let v = world.flow_at(x + dx / 2.0, y + dy / 2.0);
+        let v = (scene.flow)(x + dx / 2.0, y + dy / 2.0);
         let speed = (v[0] * v[0] + v[1] * v[1]).sqrt();
         Rectangle::new([(x, y), (x + dx, y + dy)], viridis(speed / v_max).filled())
     }))?;
@@ -160,7 +203,7 @@ where
     while y < h {
         let mut x = step / 2.0;
         while x < w {
-            let v = world.flow_at(x, y);
+            let v = (scene.flow)(x, y);
             let speed = (v[0] * v[0] + v[1] * v[1]).sqrt();
             if speed > 1e-6 {
                 let len = 1.1 * speed.min(v_max) / v_max + 0.3;
@@ -177,7 +220,7 @@ where
     }
     chart.draw_series(arrows.into_iter().map(|pts| PathElement::new(pts, WHITE.mix(0.7).stroke_width(1))))?;
     // Obstacles, as filled circles in data units (a polygon, so that SVG and PNG agree).
-    for obstacle in world.obstacles() {
+    for obstacle in scene.obstacles {
         let poly: Vec<(f64, f64)> = (0..48)
             .map(|k| {
                 let a = k as f64 / 48.0 * std::f64::consts::TAU;
@@ -186,7 +229,7 @@ where
             .collect();
         chart.draw_series(std::iter::once(Polygon::new(poly, RGBColor(60, 60, 60).filled())))?;
         // Where the vessel's centre collides: obstacle radius + robot radius.
-        let reach = obstacle.r + world.robot().r;
+        let reach = obstacle.r + scene.robot_r;
         let ring: Vec<(f64, f64)> = (0..=48)
             .map(|k| {
                 let a = k as f64 / 48.0 * std::f64::consts::TAU;
@@ -200,18 +243,19 @@ where
         vec![(0.0, 0.0), (w, 0.0), (w, h), (0.0, h), (0.0, 0.0)],
         BLACK.stroke_width(2),
     )))?;
-    // Goal region and start.
-    let goal = world.goal();
-    let r_goal = world.env().goal_dis;
-    let ring: Vec<(f64, f64)> = (0..=48)
-        .map(|k| {
-            let a = k as f64 / 48.0 * std::f64::consts::TAU;
-            (goal[0] + r_goal * a.cos(), goal[1] + r_goal * a.sin())
-        })
-        .collect();
-    chart.draw_series(std::iter::once(PathElement::new(ring, RED.stroke_width(2))))?;
-    let start = world.env().start;
-    chart.draw_series(std::iter::once(Circle::new((start[0], start[1]), 6, BLACK.filled())))?;
+    // Goal regions and starts.
+    for (start, goal, colour) in &scene.ends {
+        let r_goal = scene.goal_r;
+        let ring: Vec<(f64, f64)> = (0..=48)
+            .map(|k| {
+                let a = k as f64 / 48.0 * std::f64::consts::TAU;
+                (goal[0] + r_goal * a.cos(), goal[1] + r_goal * a.sin())
+            })
+            .collect();
+        let (ring_colour, start_colour) = colour.map_or((RED, BLACK), |c| (c, c));
+        chart.draw_series(std::iter::once(PathElement::new(ring, ring_colour.stroke_width(2))))?;
+        chart.draw_series(std::iter::once(Circle::new((start[0], start[1]), 6, start_colour.filled())))?;
+    }
     // Trajectories.
     for (k, track) in tracks.iter().enumerate() {
         let colour = PLANNER_COLOURS[k % PLANNER_COLOURS.len()];

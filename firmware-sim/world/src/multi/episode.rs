@@ -157,8 +157,10 @@ pub struct MultiEpisode {
     pub success: bool,
     /// Env steps taken.
     pub steps: u32,
-    /// Wall time of every decision, nanoseconds (not part of the equality of results).
+    /// Wall time of every decision, nanoseconds.
     pub decision_ns: Vec<u64>,
+    /// Each vessel's positions: the start, then after each of its actions.
+    pub trajectories: Vec<Vec<[f64; 2]>>,
 }
 
 /// Runs one episode from the world's current (reset) state with `planner` deciding for
@@ -184,6 +186,8 @@ pub fn run_multi_episode(
         })
         .collect();
     let mut decision_ns = Vec::new();
+    let mut trajectories: Vec<Vec<[f64; 2]>> =
+        (0..n).map(|i| world.vessel(i).map(|v| vec![v.position()]).unwrap_or_default()).collect();
     let mut length: u32 = 0;
     let mut actions: Vec<Option<Action>> = vec![None; n];
     loop {
@@ -211,6 +215,9 @@ pub fn run_multi_episode(
             };
             r.discounted_reward += discount * step.reward;
             r.steps += 1;
+            if let (Some(t), Some(v)) = (trajectories.get_mut(i), world.vessel(i)) {
+                t.push(v.position());
+            }
             r.actions.push(action.index() as u8);
             if let Some(v) = world.vessel(i) {
                 let cfg = v.config();
@@ -244,7 +251,7 @@ pub fn run_multi_episode(
             };
         }
     }
-    MultiEpisode { vessels: results, success: world.all_reached_goal(), steps: length, decision_ns }
+    MultiEpisode { vessels: results, success: world.all_reached_goal(), steps: length, decision_ns, trajectories }
 }
 
 /// One planner's episode of a scenario file.
