@@ -41,7 +41,7 @@ fn gradient_steps(c: &mut Criterion) {
 
     let mut iqn_init = Box::new(IqnWeights::zeroed());
     pytorch_default_init(iqn_init.as_mut(), &mut rng);
-    let mut iqn = IqnLearner::new(&iqn_init, LearnConfig::spec(0.5));
+    let mut iqn = IqnLearner::new(&iqn_init, LearnConfig::spec(0.5)).unwrap();
     let mut sync = Box::new(IqnWeights::zeroed());
     time_steps(c, "iqn_gradient_step", &replay, &mut rng, &mut batch, &mut |batch, rng| {
         iqn.update(batch, rng).unwrap();
@@ -50,7 +50,7 @@ fn gradient_steps(c: &mut Criterion) {
 
     let mut dqn_init = Box::new(DqnWeights::zeroed());
     pytorch_default_init(dqn_init.as_mut(), &mut rng);
-    let mut dqn = DqnLearner::new(&dqn_init, LearnConfig::spec(10.0));
+    let mut dqn = DqnLearner::new(&dqn_init, LearnConfig::spec(10.0)).unwrap();
     let mut sync = Box::new(DqnWeights::zeroed());
     time_steps(c, "dqn_gradient_step", &replay, &mut rng, &mut batch, &mut |batch, _| {
         dqn.update(batch).unwrap();

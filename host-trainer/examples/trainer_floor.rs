@@ -107,7 +107,7 @@ fn main() -> anyhow::Result<()> {
     let replay = ReplayBuffer::filled_at_random(20_000)?;
     let mut init = Box::new(IqnWeights::zeroed());
     pytorch_default_init(init.as_mut(), &mut rng);
-    let mut learner = IqnLearner::new(&init, config);
+    let mut learner = IqnLearner::new(&init, config)?;
     let mut sync = Box::new(IqnWeights::zeroed());
     let mut batch = Batch::default();
     let mut failed = None;

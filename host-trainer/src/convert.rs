@@ -3,6 +3,12 @@
 //! burn's `Linear.weight` is `[d_in, d_out]` row-major, which is exactly eddy-core's
 //! `Dense::weight_t` (`[IN][OUT]`), so both directions are plain copies of f32 values: no
 //! arithmetic touches a weight, and a round trip returns the same bits.
+//!
+//! After each gradient step the trainer copies the online network into eddy-core (for
+//! acting); the `*_from` variants read the values from the optimizer's host copy
+//! ([`HostAdam::values`], the very values the step wrote into the module) instead of asking
+//! burn for each tensor's data, which copies it (a parameter of the autodiff device is
+//! shared, so `into_data` cannot take it): 54 -> 37 us per DQN update in a profile.
 
 use burn::module::Param;
 use burn::nn::Linear;
@@ -11,6 +17,7 @@ use eddy_core::dense::Dense;
 use eddy_core::iqn::Encoders;
 use eddy_core::{DqnWeights, IqnWeights};
 
+use crate::adam::HostAdam;
 use crate::model::{DqnFeatures, DqnHead, DqnNet, DqnQNetwork, IqnNet};
 
 /// A burn layer whose shape differs from the eddy-core layer it is copied into.
@@ -51,25 +58,50 @@ fn with_values<T>(
     f(values)
 }
 
+/// Runs `f` on a parameter's values: `host`'s copy when it holds the parameter, else burn's.
+fn with_param<const D: usize, T>(
+    param: &Param<Tensor<D>>,
+    host: Option<&HostAdam>,
+    layer: &'static str,
+    f: impl FnOnce(&[f32]) -> Result<T, ShapeError>,
+) -> Result<T, ShapeError> {
+    match host.and_then(|h| h.values(param.id)) {
+        Some(values) => f(values),
+        None => with_values(&param.val().into_data(), layer, f),
+    }
+}
+
 /// Copies a burn `Linear` into an eddy-core `Dense`.
 pub fn linear_to_dense<const IN: usize, const OUT: usize>(
     linear: &Linear,
     dense: &mut Dense<IN, OUT>,
     layer: &'static str,
 ) -> Result<(), ShapeError> {
-    let weight = linear.weight.val();
-    let dims = weight.dims();
+    linear_to_dense_from(linear, dense, layer, None)
+}
+
+/// [`linear_to_dense`], reading the values from `host` where it holds them.
+pub fn linear_to_dense_from<const IN: usize, const OUT: usize>(
+    linear: &Linear,
+    dense: &mut Dense<IN, OUT>,
+    layer: &'static str,
+    host: Option<&HostAdam>,
+) -> Result<(), ShapeError> {
+    let dims = linear.weight.val().dims();
     if dims != [IN, OUT] {
         return Err(ShapeError { layer, found: dims.to_vec(), expected: vec![IN, OUT] });
     }
-    with_values(&weight.into_data(), layer, |w| {
+    with_param(&linear.weight, host, layer, |w| {
+        if w.len() != IN * OUT {
+            return Err(ShapeError { layer, found: vec![w.len()], expected: vec![IN * OUT] });
+        }
         for (row, src) in dense.weight_t.iter_mut().zip(w.chunks_exact(OUT)) {
             row.copy_from_slice(src);
         }
         Ok(())
     })?;
     match &linear.bias {
-        Some(bias) => with_values(&bias.val().into_data(), layer, |b| {
+        Some(bias) => with_param(bias, host, layer, |b| {
             if b.len() != OUT {
                 return Err(ShapeError { layer, found: vec![b.len()], expected: vec![OUT] });
             }
@@ -92,19 +124,30 @@ pub fn dense_to_linear<const IN: usize, const OUT: usize>(dense: &Dense<IN, OUT>
     Linear { weight: Param::from_tensor(weight), bias: Some(Param::from_tensor(bias)) }
 }
 
-fn encoders_to_core(velocity: &Linear, goal: &Linear, sensor: &Linear, out: &mut Encoders) -> Result<(), ShapeError> {
-    linear_to_dense(velocity, &mut out.velocity_encoder, "velocity_encoder")?;
-    linear_to_dense(goal, &mut out.goal_encoder, "goal_encoder")?;
-    linear_to_dense(sensor, &mut out.sensor_encoder, "sensor_encoder")
+fn encoders_to_core(
+    velocity: &Linear,
+    goal: &Linear,
+    sensor: &Linear,
+    out: &mut Encoders,
+    host: Option<&HostAdam>,
+) -> Result<(), ShapeError> {
+    linear_to_dense_from(velocity, &mut out.velocity_encoder, "velocity_encoder", host)?;
+    linear_to_dense_from(goal, &mut out.goal_encoder, "goal_encoder", host)?;
+    linear_to_dense_from(sensor, &mut out.sensor_encoder, "sensor_encoder", host)
 }
 
 /// burn IQN -> eddy-core weights.
 pub fn iqn_to_core(net: &IqnNet, out: &mut IqnWeights) -> Result<(), ShapeError> {
-    encoders_to_core(&net.velocity_encoder, &net.goal_encoder, &net.sensor_encoder, &mut out.encoders)?;
-    linear_to_dense(&net.cos_embedding, &mut out.cos_embedding, "cos_embedding")?;
-    linear_to_dense(&net.hidden_layer, &mut out.hidden_layer, "hidden_layer")?;
-    linear_to_dense(&net.hidden_layer_2, &mut out.hidden_layer_2, "hidden_layer_2")?;
-    linear_to_dense(&net.output_layer, &mut out.output_layer, "output_layer")
+    iqn_to_core_from(net, out, None)
+}
+
+/// [`iqn_to_core`], reading the values from `host` where it holds them.
+pub fn iqn_to_core_from(net: &IqnNet, out: &mut IqnWeights, host: Option<&HostAdam>) -> Result<(), ShapeError> {
+    encoders_to_core(&net.velocity_encoder, &net.goal_encoder, &net.sensor_encoder, &mut out.encoders, host)?;
+    linear_to_dense_from(&net.cos_embedding, &mut out.cos_embedding, "cos_embedding", host)?;
+    linear_to_dense_from(&net.hidden_layer, &mut out.hidden_layer, "hidden_layer", host)?;
+    linear_to_dense_from(&net.hidden_layer_2, &mut out.hidden_layer_2, "hidden_layer_2", host)?;
+    linear_to_dense_from(&net.output_layer, &mut out.output_layer, "output_layer", host)
 }
 
 /// eddy-core weights -> burn IQN on `device`.
@@ -122,15 +165,20 @@ pub fn iqn_from_core(w: &IqnWeights, device: &Device) -> IqnNet {
 
 /// burn DQN -> eddy-core weights.
 pub fn dqn_to_core(net: &DqnNet, out: &mut DqnWeights) -> Result<(), ShapeError> {
+    dqn_to_core_from(net, out, None)
+}
+
+/// [`dqn_to_core`], reading the values from `host` where it holds them.
+pub fn dqn_to_core_from(net: &DqnNet, out: &mut DqnWeights, host: Option<&HostAdam>) -> Result<(), ShapeError> {
     let f = &net.q_net.features_extractor;
-    encoders_to_core(&f.velocity_encoder, &f.goal_encoder, &f.sensor_encoder, &mut out.encoders)?;
-    linear_to_dense(&f.hidden_layer, &mut out.hidden_layer, "q_net.features_extractor.hidden_layer")?;
-    linear_to_dense(&f.hidden_layer_2, &mut out.hidden_layer_2, "q_net.features_extractor.hidden_layer_2")?;
-    linear_to_dense(&f.output_layer, &mut out.output_layer, "q_net.features_extractor.output_layer")?;
+    encoders_to_core(&f.velocity_encoder, &f.goal_encoder, &f.sensor_encoder, &mut out.encoders, host)?;
+    linear_to_dense_from(&f.hidden_layer, &mut out.hidden_layer, "q_net.features_extractor.hidden_layer", host)?;
+    linear_to_dense_from(&f.hidden_layer_2, &mut out.hidden_layer_2, "q_net.features_extractor.hidden_layer_2", host)?;
+    linear_to_dense_from(&f.output_layer, &mut out.output_layer, "q_net.features_extractor.output_layer", host)?;
     let h = &net.q_net.q_net;
-    linear_to_dense(&h.layer_0, &mut out.head_0, "q_net.q_net.0")?;
-    linear_to_dense(&h.layer_2, &mut out.head_2, "q_net.q_net.2")?;
-    linear_to_dense(&h.layer_4, &mut out.head_4, "q_net.q_net.4")
+    linear_to_dense_from(&h.layer_0, &mut out.head_0, "q_net.q_net.0", host)?;
+    linear_to_dense_from(&h.layer_2, &mut out.head_2, "q_net.q_net.2", host)?;
+    linear_to_dense_from(&h.layer_4, &mut out.head_4, "q_net.q_net.4", host)
 }
 
 /// eddy-core weights -> burn DQN on `device`.

@@ -4,16 +4,18 @@
 //! host (the target rule is a 32 x 8 x 9 argmax, not worth graph nodes), forward of the
 //! online network with autodiff, the loss, backward, **global** gradient-norm clipping (the
 //! norm over all parameters at once, as `torch.nn.utils.clip_grad_norm_`; burn's built-in
-//! clipping is per tensor), and burn's Adam (PyTorch's defaults: betas 0.9/0.999, eps 1e-8).
+//! clipping is per tensor), and Adam (PyTorch's defaults: betas 0.9/0.999, eps 1e-8): both
+//! fused into one host pass, burn's arithmetic bit for bit ([`crate::adam`]).
 
 use anyhow::{Context, Result, anyhow};
 use burn::module::{Module, ModuleVisitor, Param};
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::GradientsParams;
 use burn::store::ModuleRecord;
 use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use eddy_core::{DqnWeights, IqnWeights, N_ACTIONS};
 use serde::{Deserialize, Serialize};
 
+use crate::adam::HostAdam;
 use crate::convert;
 use crate::model::{DqnNet, IqnNet, obs_tensor, training_cosine_tensor};
 use crate::profile::{self, Phase};
@@ -145,26 +147,29 @@ pub fn clip_global_norm<M: Module>(model: &M, grads: &mut GradientsParams, max_n
 }
 
 /// How both learners' updates end: the loss's gradients, clipped to the global norm, one Adam
-/// step on `model` (`placeholder` stands in for it meanwhile).
+/// step on `model` (`placeholder` stands in for it meanwhile), both in [`HostAdam::step`].
 fn descend<M: Module>(
     model: &mut M,
     placeholder: M,
-    optim: &mut ModuleOptimizer,
+    optim: &mut HostAdam,
     config: &LearnConfig,
     loss: Tensor<1>,
-) -> UpdateStats {
+) -> Result<UpdateStats> {
     let loss_value = profile::time(Phase::OnlineForward, || loss.clone().into_scalar::<f32>());
-    let mut grads = profile::time(Phase::Backward, || GradientsParams::from_grads(loss.backward(), &*model));
-    let grad_norm = profile::time(Phase::Clip, || clip_global_norm(&*model, &mut grads, config.max_grad_norm));
-    // Moving the module in (not a clone) lets Adam update parameters whose buffers
-    // nothing else holds.
+    let grads = profile::time(Phase::Backward, || GradientsParams::from_grads(loss.backward(), &*model));
+    // Moving the module in (not a clone) lets the old parameter buffers go as soon as the new
+    // ones exist.
     let online = std::mem::replace(model, placeholder);
-    *model = profile::time(Phase::Optimizer, || optim.step(config.learning_rate, online, grads));
-    UpdateStats { loss: loss_value, grad_norm }
+    let (updated, grad_norm) =
+        profile::time(Phase::Optimizer, || optim.step(config.learning_rate, online, grads, config.max_grad_norm))?;
+    *model = updated;
+    Ok(UpdateStats { loss: loss_value, grad_norm })
 }
 
-fn adam(config: &LearnConfig) -> ModuleOptimizer {
-    AdamConfig::new().with_epsilon(config.adam_epsilon).init()
+/// Adam as `AdamConfig::new().with_epsilon(config.adam_epsilon)` (betas 0.9 / 0.999) for
+/// `model`'s parameters.
+fn adam<M: Module>(model: &M, config: &LearnConfig) -> Result<HostAdam> {
+    HostAdam::new(model, 0.9, 0.999, config.adam_epsilon)
 }
 
 fn bytes_of<M: Module>(model: &M) -> Result<Vec<u8>> {
@@ -194,17 +199,13 @@ struct Loaded<M> {
     inner: Device,
     model: M,
     target: M,
-    optim: ModuleOptimizer,
+    optim: HostAdam,
 }
 
 impl LearnerState {
     /// The bytes of an online network, its target and their optimizer.
-    fn of<M: Module>(model: &M, target: &M, optim: &ModuleOptimizer) -> Result<Self> {
-        Ok(LearnerState {
-            model: bytes_of(model)?,
-            target: bytes_of(target)?,
-            optimizer: optim.into_bytes().map_err(|e| anyhow!("optimizer state: {e}"))?.to_vec(),
-        })
+    fn of<M: Module>(model: &M, target: &M, optim: &HostAdam) -> Result<Self> {
+        Ok(LearnerState { model: bytes_of(model)?, target: bytes_of(target)?, optimizer: optim.to_bytes()? })
     }
 
     /// The networks (online on the training device, target on its inner one) and the
@@ -214,9 +215,8 @@ impl LearnerState {
         let inner = device.clone().inner();
         let model = load_module(empty(&device), &self.model, &format!("online {name}"))?;
         let target = load_module(empty(&inner), &self.target, &format!("target {name}"))?;
-        let optim = adam(config)
-            .from_bytes(Bytes::from_bytes_vec(self.optimizer.clone()))
-            .map_err(|e| anyhow!("optimizer state: {e}"))?;
+        let mut optim = adam(&model, config)?;
+        optim.load_bytes(&self.optimizer)?;
         Ok(Loaded { device, inner, model, target, optim })
     }
 }
@@ -252,17 +252,17 @@ pub struct IqnLearner {
     inner: Device,
     model: IqnNet,
     target: IqnNet,
-    optim: ModuleOptimizer,
+    optim: HostAdam,
 }
 
 impl IqnLearner {
     /// A learner starting from `init` (target = online).
-    pub fn new(init: &IqnWeights, config: LearnConfig) -> Self {
+    pub fn new(init: &IqnWeights, config: LearnConfig) -> Result<Self> {
         let device = training_device();
         let inner = device.clone().inner();
         let model = convert::iqn_from_core(init, &device);
         let target = model.valid();
-        IqnLearner { config, device, inner, optim: adam(&config), model, target }
+        Ok(IqnLearner { config, device, inner, optim: adam(&model, &config)?, model, target })
     }
 
     /// One gradient step on `batch`; fractions come from `rng`.
@@ -319,7 +319,7 @@ impl IqnLearner {
         // Sum over i, mean over j, mean over the batch.
         let loss = weight.mul(huber(td)).sum().mul_scalar(1.0 / (b * n2) as f32);
         drop(online_span);
-        Ok(descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss))
+        descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss)
     }
 
     /// Hard copy online -> target.
@@ -329,7 +329,7 @@ impl IqnLearner {
 
     /// The online network's weights in eddy-core's layout.
     pub fn weights(&self, out: &mut IqnWeights) -> Result<()> {
-        convert::iqn_to_core(&self.model, out).context("online IQN to eddy-core")
+        convert::iqn_to_core_from(&self.model, out, Some(&self.optim)).context("online IQN to eddy-core")
     }
 
     /// The target network's weights in eddy-core's layout.
@@ -367,17 +367,17 @@ pub struct DqnLearner {
     inner: Device,
     model: DqnNet,
     target: DqnNet,
-    optim: ModuleOptimizer,
+    optim: HostAdam,
 }
 
 impl DqnLearner {
     /// A learner starting from `init` (target = online).
-    pub fn new(init: &DqnWeights, config: LearnConfig) -> Self {
+    pub fn new(init: &DqnWeights, config: LearnConfig) -> Result<Self> {
         let device = training_device();
         let inner = device.clone().inner();
         let model = convert::dqn_from_core(init, &device);
         let target = model.valid();
-        DqnLearner { config, device, inner, optim: adam(&config), model, target }
+        Ok(DqnLearner { config, device, inner, optim: adam(&model, &config)?, model, target })
     }
 
     /// One gradient step: Huber (smooth L1, mean) between Q(s, a) and
@@ -402,7 +402,7 @@ impl DqnLearner {
         let target = Tensor::<2>::from_data(TensorData::new(targets, [b, 1]), dev);
         let loss = huber(q_a.sub(target)).mean();
         drop(online_span);
-        Ok(descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss))
+        descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss)
     }
 
     /// Hard copy online -> target.
@@ -412,7 +412,7 @@ impl DqnLearner {
 
     /// The online network's weights in eddy-core's layout.
     pub fn weights(&self, out: &mut DqnWeights) -> Result<()> {
-        convert::dqn_to_core(&self.model, out).context("online DQN to eddy-core")
+        convert::dqn_to_core_from(&self.model, out, Some(&self.optim)).context("online DQN to eddy-core")
     }
 
     /// The online network.

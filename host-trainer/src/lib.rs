@@ -42,6 +42,7 @@
 //! weights are copied into eddy-core's `IqnWeights`/`DqnWeights` and the environment steps
 //! run eddy-core's forward pass, the same code the vessel runs.
 
+pub mod adam;
 pub mod checkpoint;
 pub mod choose;
 pub mod config;

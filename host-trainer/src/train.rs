@@ -54,12 +54,12 @@ impl Agent {
             Algo::Iqn => {
                 let mut weights = Box::new(IqnWeights::zeroed());
                 pytorch_default_init(weights.as_mut(), &mut rng);
-                Agent::Iqn { learner: Box::new(IqnLearner::new(&weights, config.learn)), weights }
+                Agent::Iqn { learner: Box::new(IqnLearner::new(&weights, config.learn)?), weights }
             }
             Algo::Dqn => {
                 let mut weights = Box::new(DqnWeights::zeroed());
                 pytorch_default_init(weights.as_mut(), &mut rng);
-                Agent::Dqn { learner: Box::new(DqnLearner::new(&weights, config.learn)), weights }
+                Agent::Dqn { learner: Box::new(DqnLearner::new(&weights, config.learn)?), weights }
             }
         })
     }
