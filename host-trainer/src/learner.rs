@@ -146,24 +146,154 @@ pub fn clip_global_norm<M: Module>(model: &M, grads: &mut GradientsParams, max_n
     total
 }
 
-/// How both learners' updates end: the loss's gradients, clipped to the global norm, one Adam
-/// step on `model` (`placeholder` stands in for it meanwhile), both in [`HostAdam::step`].
+/// Which way a loss and its gradient are computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LossPath {
+    /// The loss and its gradient with respect to the network's output on the host (closed
+    /// form), entering burn's graph as one product `(output * G).sum()`: what training runs.
+    Host,
+    /// The loss written as burn tensor operations and differentiated by burn's autodiff (the
+    /// trainer's path before issue 28 item 4; the reference the host path is tested against).
+    Graph,
+}
+
+/// The gradients of `loss` (a scalar of the graph) for `model`'s parameters.
+fn backward<M: Module>(model: &M, loss: Tensor<1>) -> GradientsParams {
+    profile::time(Phase::Backward, || GradientsParams::from_grads(loss.backward(), model))
+}
+
+/// How both learners' updates end: the gradients clipped to the global norm and one Adam step
+/// on `model` (`placeholder` stands in for it meanwhile), both in [`HostAdam::step`].
 fn descend<M: Module>(
     model: &mut M,
     placeholder: M,
     optim: &mut HostAdam,
     config: &LearnConfig,
-    loss: Tensor<1>,
+    (loss, grads): (f32, GradientsParams),
 ) -> Result<UpdateStats> {
-    let loss_value = profile::time(Phase::OnlineForward, || loss.clone().into_scalar::<f32>());
-    let grads = profile::time(Phase::Backward, || GradientsParams::from_grads(loss.backward(), &*model));
     // Moving the module in (not a clone) lets the old parameter buffers go as soon as the new
     // ones exist.
     let online = std::mem::replace(model, placeholder);
     let (updated, grad_norm) =
         profile::time(Phase::Optimizer, || optim.step(config.learning_rate, online, grads, config.max_grad_norm))?;
     *model = updated;
-    Ok(UpdateStats { loss: loss_value, grad_norm })
+    Ok(UpdateStats { loss, grad_norm })
+}
+
+/// The quantile Huber loss (kappa = 1) of Z(s, a) against the TD targets and its gradient
+/// with respect to every Z(s, .), on the host.
+///
+/// `z` is `[B, N, 9]`, `targets` `[B, N']`, `taus` `[B, N]` (the online fractions). With
+/// `delta_bij = T_bj - Z_bi(a_b)` and `w_bij = |tau_bi - 1{delta_bij < 0}|`:
+/// `L = (1 / (B N')) sum_b sum_i sum_j w_bij huber(delta_bij)` and
+/// `dL/dZ_bi(a_b) = -sum_j ((1 / (B N')) w_bij) clamp(delta_bij, -1, 1)`, zero for the other
+/// actions. The same terms as [`quantile_huber_graph`]; their sums run in another order
+/// (the loss in f64 here), so the results differ in the last bits (tests/host_loss.rs
+/// measures by how much).
+pub fn quantile_huber_host(
+    z: &[f32],
+    actions: &[u8],
+    targets: &[f32],
+    taus: &[f32],
+    n: usize,
+    n2: usize,
+) -> (f32, Vec<f32>) {
+    let b = actions.len();
+    let scale = 1.0 / (b * n2) as f32;
+    let mut grad = vec![0.0f32; b * n * N_ACTIONS];
+    let mut sum = 0.0f64;
+    for (bi, &a) in actions.iter().enumerate() {
+        let a = usize::from(a).min(N_ACTIONS - 1);
+        let t = &targets[bi * n2..(bi + 1) * n2];
+        for i in 0..n {
+            let row = (bi * n + i) * N_ACTIONS;
+            let za = z[row + a];
+            let tau = taus[bi * n + i];
+            let mut g = 0.0f32;
+            for &tj in t {
+                let delta = tj - za;
+                let below = if delta < 0.0 { 1.0 } else { 0.0 };
+                let w = (tau - below).abs();
+                let abs = delta.abs();
+                let small = abs.min(1.0);
+                sum += f64::from(w * (small * small * 0.5 + (abs - small)));
+                g -= (scale * w) * delta.clamp(-1.0, 1.0);
+            }
+            grad[row + a] = g;
+        }
+    }
+    ((sum as f32) * scale, grad)
+}
+
+/// [`quantile_huber_host`]'s loss as burn operations (the reference, [`LossPath::Graph`]).
+pub fn quantile_huber_graph(z: Tensor<3>, actions: &[u8], targets: Vec<f32>, taus: Vec<f32>, n2: usize) -> Tensor<1> {
+    let [b, n, _] = z.dims();
+    let dev = z.device();
+    let mask = Tensor::<3>::from_data(TensorData::new(action_mask(actions), [b, 1, N_ACTIONS]), &dev);
+    let z_a = z.mul(mask).sum_dim(2); // [B, N, 1]
+    let target = Tensor::<3>::from_data(TensorData::new(targets, [b, 1, n2]), &dev);
+    let td = target.sub(z_a); // [B, N, N']: delta_ij = T_j - Z_i
+    let below = td.clone().detach().lower_elem(0.0).float();
+    let tau = Tensor::<3>::from_data(TensorData::new(taus, [b, n, 1]), &dev);
+    let weight = tau.sub(below).abs();
+    // Sum over i, mean over j, mean over the batch.
+    weight.mul(huber(td)).sum().mul_scalar(1.0 / (b * n2) as f32)
+}
+
+/// The DQN's loss, SB3's smooth L1 (Huber, kappa = 1, mean over the batch) between Q(s, a)
+/// and the targets, and its gradient with respect to every Q(s, .), on the host:
+/// `dL/dQ_b(a_b) = clamp(Q_b(a_b) - y_b, -1, 1) / B`.
+pub fn dqn_huber_host(q: &[f32], actions: &[u8], targets: &[f32]) -> (f32, Vec<f32>) {
+    let b = actions.len();
+    let scale = 1.0 / b as f32;
+    let mut grad = vec![0.0f32; b * N_ACTIONS];
+    let mut sum = 0.0f64;
+    for (bi, (&a, &y)) in actions.iter().zip(targets).enumerate() {
+        let index = bi * N_ACTIONS + usize::from(a).min(N_ACTIONS - 1);
+        let d = q[index] - y;
+        let abs = d.abs();
+        let small = abs.min(1.0);
+        sum += f64::from(small * small * 0.5 + (abs - small));
+        grad[index] = d.clamp(-1.0, 1.0) * scale;
+    }
+    ((sum as f32) * scale, grad)
+}
+
+/// [`dqn_huber_host`]'s loss as burn operations (the reference, [`LossPath::Graph`]).
+pub fn dqn_huber_graph(q: Tensor<2>, actions: &[u8], targets: Vec<f32>) -> Tensor<1> {
+    let [b, _] = q.dims();
+    let dev = q.device();
+    let mask = Tensor::<2>::from_data(TensorData::new(action_mask(actions), [b, N_ACTIONS]), &dev);
+    let q_a = q.mul(mask).sum_dim(1); // [B, 1]
+    let target = Tensor::<2>::from_data(TensorData::new(targets, [b, 1]), &dev);
+    huber(q_a.sub(target)).mean()
+}
+
+/// The loss value and the gradients, by `path`: the host's closed form enters the graph as
+/// `(output * G).sum()`, whose gradient with respect to the output is `G` exactly.
+fn loss_gradients<M: Module, const D: usize>(
+    model: &M,
+    output: Tensor<D>,
+    path: LossPath,
+    host: impl FnOnce(&[f32]) -> (f32, Vec<f32>),
+    graph: impl FnOnce(Tensor<D>) -> Tensor<1>,
+) -> Result<(f32, GradientsParams)> {
+    let online_span = profile::span(Phase::OnlineForward);
+    let loss = match path {
+        LossPath::Host => {
+            let dims = output.dims();
+            let values = tensor_values(output.clone())?;
+            let (loss, grad) = host(&values);
+            let grad = Tensor::<D>::from_data(TensorData::new(grad, dims), &output.device());
+            (loss, output.mul(grad).sum())
+        }
+        LossPath::Graph => {
+            let loss = graph(output);
+            (loss.clone().into_scalar::<f32>(), loss)
+        }
+    };
+    drop(online_span);
+    Ok((loss.0, backward(model, loss.1)))
 }
 
 /// Adam as `AdamConfig::new().with_epsilon(config.adam_epsilon)` (betas 0.9 / 0.999) for
@@ -267,6 +397,13 @@ impl IqnLearner {
 
     /// One gradient step on `batch`; fractions come from `rng`.
     pub fn update(&mut self, batch: &Batch, rng: &mut TrainRng) -> Result<UpdateStats> {
+        let loss = self.loss_gradients(batch, rng, LossPath::Host)?;
+        descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss)
+    }
+
+    /// The loss on `batch` and its gradients for the online network (fractions from `rng`),
+    /// computed by `path`; what [`IqnLearner::update`] descends along.
+    pub fn loss_gradients(&self, batch: &Batch, rng: &mut TrainRng, path: LossPath) -> Result<(f32, GradientsParams)> {
         let b = batch.len();
         let (n, n2) = (self.config.n_tau, self.config.n_tau_target);
         let target_span = profile::span(Phase::TargetForward);
@@ -304,22 +441,19 @@ impl IqnLearner {
         }
 
         drop(target_span);
-        let online_span = profile::span(Phase::OnlineForward);
         // Online: Z(s, a) at N fresh fractions.
         let taus: Vec<f32> = (0..b * n).map(|_| rng.next_f32()).collect();
         let dev = &self.device;
-        let z = self.model.quantiles(obs_tensor(&batch.obs, dev), training_cosine_tensor(&taus, dev), n);
-        let mask = Tensor::<3>::from_data(TensorData::new(action_mask(&batch.actions), [b, 1, N_ACTIONS]), dev);
-        let z_a = z.mul(mask).sum_dim(2); // [B, N, 1]
-        let target = Tensor::<3>::from_data(TensorData::new(targets, [b, 1, n2]), dev);
-        let td = target.sub(z_a); // [B, N, N']: delta_ij = T_j - Z_i
-        let below = td.clone().detach().lower_elem(0.0).float();
-        let tau = Tensor::<3>::from_data(TensorData::new(taus, [b, n, 1]), dev);
-        let weight = tau.sub(below).abs();
-        // Sum over i, mean over j, mean over the batch.
-        let loss = weight.mul(huber(td)).sum().mul_scalar(1.0 / (b * n2) as f32);
-        drop(online_span);
-        descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss)
+        let z = profile::time(Phase::OnlineForward, || {
+            self.model.quantiles(obs_tensor(&batch.obs, dev), training_cosine_tensor(&taus, dev), n)
+        });
+        loss_gradients(
+            &self.model,
+            z,
+            path,
+            |z| quantile_huber_host(z, &batch.actions, &targets, &taus, n, n2),
+            |z| quantile_huber_graph(z, &batch.actions, targets.clone(), taus.clone(), n2),
+        )
     }
 
     /// Hard copy online -> target.
@@ -383,7 +517,12 @@ impl DqnLearner {
     /// One gradient step: Huber (smooth L1, mean) between Q(s, a) and
     /// `r + gamma * (1 - done) * max_a' Q_target(s', a')`.
     pub fn update(&mut self, batch: &Batch) -> Result<UpdateStats> {
-        let b = batch.len();
+        let loss = self.loss_gradients(batch, LossPath::Host)?;
+        descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss)
+    }
+
+    /// The loss on `batch` and its gradients for the online network, computed by `path`.
+    pub fn loss_gradients(&self, batch: &Batch, path: LossPath) -> Result<(f32, GradientsParams)> {
         let target_span = profile::span(Phase::TargetForward);
         let q_next = tensor_values(self.target.q_values(obs_tensor(&batch.next_obs, &self.inner)))?;
         let targets: Vec<f32> = q_next
@@ -394,15 +533,14 @@ impl DqnLearner {
             })
             .collect();
         drop(target_span);
-        let online_span = profile::span(Phase::OnlineForward);
-        let dev = &self.device;
-        let q = self.model.q_values(obs_tensor(&batch.obs, dev));
-        let mask = Tensor::<2>::from_data(TensorData::new(action_mask(&batch.actions), [b, N_ACTIONS]), dev);
-        let q_a = q.mul(mask).sum_dim(1); // [B, 1]
-        let target = Tensor::<2>::from_data(TensorData::new(targets, [b, 1]), dev);
-        let loss = huber(q_a.sub(target)).mean();
-        drop(online_span);
-        descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss)
+        let q = profile::time(Phase::OnlineForward, || self.model.q_values(obs_tensor(&batch.obs, &self.device)));
+        loss_gradients(
+            &self.model,
+            q,
+            path,
+            |q| dqn_huber_host(q, &batch.actions, &targets),
+            |q| dqn_huber_graph(q, &batch.actions, targets.clone()),
+        )
     }
 
     /// Hard copy online -> target.
