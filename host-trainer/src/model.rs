@@ -200,6 +200,50 @@ pub fn cosine_tensor(t: &[f32], device: &Device) -> Tensor<2> {
 /// the test), which is noise for learning. Acting, evaluation and the parity tests keep
 /// eddy-core's exact arithmetic ([`cosine_tensor`]).
 pub fn training_cosine_tensor(t: &[f32], device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(training_cosines(t), [t.len(), N_COS]), device)
+}
+
+/// Fractions whose recurrences [`training_cosines`] runs side by side.
+const COS_LANES: usize = 8;
+
+/// The values of [`training_cosine_tensor`], row after row.
+///
+/// Each row's recurrence is a chain of dependent f64 operations (about 7 cycles a step);
+/// [`COS_LANES`] rows run interleaved so that the chains overlap (the CPU, or the
+/// compiler's vectorisation, works on several at once). Every row sees the same operations
+/// in the same order as alone, so the values are the same bits (tests/cosines.rs).
+pub fn training_cosines(t: &[f32]) -> Vec<f32> {
+    let mut data = vec![0.0f32; t.len() * N_COS];
+    for (rows, ts) in data.chunks_mut(COS_LANES * N_COS).zip(t.chunks(COS_LANES)) {
+        let mut c1 = [0.0f64; COS_LANES];
+        for (c, &tk) in c1.iter_mut().zip(ts) {
+            *c = (std::f64::consts::PI * f64::from(tk)).cos();
+        }
+        // Column i of the lanes' rows, transposed into `rows` at the end.
+        let mut columns = [[0.0f32; COS_LANES]; N_COS];
+        columns[0] = [1.0; COS_LANES];
+        let mut prev = [1.0f64; COS_LANES];
+        let mut cur = c1;
+        for column in columns.iter_mut().skip(1) {
+            for k in 0..COS_LANES {
+                column[k] = cur[k] as f32;
+                let next = 2.0 * c1[k] * cur[k] - prev[k];
+                prev[k] = cur[k];
+                cur[k] = next;
+            }
+        }
+        for (k, row) in rows.chunks_exact_mut(N_COS).enumerate() {
+            for (v, column) in row.iter_mut().zip(&columns) {
+                *v = column[k];
+            }
+        }
+    }
+    data
+}
+
+/// The one-row recurrence [`training_cosines`] interleaves (the reference its tests compare
+/// against).
+pub fn training_cosines_one_by_one(t: &[f32]) -> Vec<f32> {
     let mut data = vec![0.0f32; t.len() * N_COS];
     for (row, &tj) in data.chunks_exact_mut(N_COS).zip(t) {
         let c1 = (std::f64::consts::PI * f64::from(tj)).cos();
@@ -212,7 +256,7 @@ pub fn training_cosine_tensor(t: &[f32], device: &Device) -> Tensor<2> {
             cur = next;
         }
     }
-    Tensor::from_data(TensorData::new(data, [t.len(), N_COS]), device)
+    data
 }
 
 /// Quantiles `[K][9]` and Q values of one observation through the burn IQN, the way

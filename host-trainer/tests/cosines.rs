@@ -24,3 +24,18 @@ fn training_cosines_match_the_exact_ones() {
     assert!(worst_true <= 6e-8, "{worst_true}");
     assert!(worst_authors <= 2e-5, "{worst_authors}");
 }
+
+#[test]
+fn interleaved_training_cosines_are_the_one_by_one_bits() {
+    use eddy_trainer::model::{training_cosines, training_cosines_one_by_one};
+    let mut rng = eddy_trainer::rng::TrainRng::for_stream(31, 0);
+    // 256 fractions (one update's), and lengths that leave a partial group of lanes.
+    for len in [256usize, 1, 7, 9, 13] {
+        let mut t: Vec<f32> = (0..len).map(|_| rng.next_f32()).collect();
+        t[0] = 0.0;
+        let fast: Vec<u32> = training_cosines(&t).into_iter().map(f32::to_bits).collect();
+        let slow: Vec<u32> = training_cosines_one_by_one(&t).into_iter().map(f32::to_bits).collect();
+        assert_eq!(fast.len(), len * eddy_core::N_COS);
+        assert_eq!(fast, slow, "{len} fractions");
+    }
+}
