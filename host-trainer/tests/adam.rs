@@ -27,7 +27,7 @@ fn bits<M: Module>(model: &M) -> Vec<Vec<u32>> {
     struct Bits(Vec<Vec<u32>>);
     impl ModuleVisitor for Bits {
         fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-            let v = param.val().into_data().to_vec::<f32>().unwrap();
+            let v = param.val().into_data().try_to_vec::<f32>().unwrap();
             self.0.push(v.into_iter().map(f32::to_bits).collect());
         }
     }
@@ -98,7 +98,7 @@ fn fused_adam_and_clipping_match_burn_bit_for_bit_iqn() {
         (burn_model, host_model) = step_both(burn_model, &mut burn_optim, host_model, &mut host_optim, grads, 0.5);
         assert_eq!(bits(&burn_model), bits(&host_model), "step {step}");
     }
-    assert!(clipped >= 2 && clipped <= 5, "the scales should clip some steps and not others ({clipped} clipped)");
+    assert!((2..=5).contains(&clipped), "the scales should clip some steps and not others ({clipped} clipped)");
     // The parameters moved (the comparison is not of two untouched networks).
     assert_ne!(bits(&burn_model), bits(&iqn_pair(11).0));
 }

@@ -23,7 +23,7 @@ fn gradient_values<M: Module>(model: &M, grads: &GradientsParams) -> Vec<Vec<f32
     impl ModuleVisitor for Collect<'_> {
         fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
             let g = self.0.get::<D>(param.id).expect("every parameter has a gradient");
-            self.1.push(g.into_data().to_vec::<f32>().unwrap());
+            self.1.push(g.into_data().try_to_vec::<f32>().unwrap());
         }
     }
     let mut c = Collect(grads, Vec::new());
@@ -67,8 +67,8 @@ fn quantile_huber_gradient_matches_autodiff() {
     let loss = quantile_huber_graph(leaf.clone(), &actions, targets, taus, n2);
     let graph_loss = loss.clone().into_scalar::<f32>();
     let grads = loss.backward();
-    let graph_grad = leaf.grad(&grads).unwrap().into_data().to_vec::<f32>().unwrap();
-    let (abs, rel) = differences(&[host_grad.clone()], &[graph_grad]);
+    let graph_grad = leaf.grad(&grads).unwrap().into_data().try_to_vec::<f32>().unwrap();
+    let (abs, rel) = differences(std::slice::from_ref(&host_grad), &[graph_grad]);
     let loss_rel = (host_loss - graph_loss).abs() / graph_loss.abs();
     eprintln!(
         "quantile Huber on random Z: loss {host_loss} vs {graph_loss} (rel {loss_rel:.2e}); dL/dZ max abs {abs:.2e}, rel {rel:.2e}"
