@@ -11,7 +11,8 @@
 //!
 //! Layout: `EDDYCKPT`, a little-endian u32 format version, then five sections, each a u64
 //! length and its bytes: the run metadata (JSON), the online network, the target network
-//! (burnpack records), the optimizer state (burnpack), the replay buffer
+//! (burnpack records), the optimizer state (burn's Adam record in burnpack, written and read
+//! by [`crate::adam::HostAdam`], so format 1 holds across issue 28 item 4), the replay buffer
 //! ([`crate::replay::ReplayBuffer::write_to`]); and last the SHA-256 of everything before it.
 
 use std::fs::{self, File};

@@ -32,9 +32,10 @@ pub enum Phase {
     OnlineForward,
     /// `loss.backward()`.
     Backward,
-    /// Global gradient norm and clipping.
+    /// Global gradient norm and clipping: no longer timed apart (zero), since
+    /// [`crate::adam::HostAdam`] clips and steps in one pass, counted as [`Phase::Optimizer`].
     Clip,
-    /// Adam.
+    /// Adam (and, in the same pass, the global-norm clipping).
     Optimizer,
     /// Online weights copied into eddy-core for acting.
     Sync,

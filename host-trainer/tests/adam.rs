@@ -128,6 +128,24 @@ fn optimizer_records_are_read_both_ways() {
         let grads = (iqn_grads(&burn_model, step, 2.0), iqn_grads(&host_model, step, 2.0));
         (burn_model, host_model) = step_both(burn_model, &mut burn_optim, host_model, &mut host_optim, grads, 0.5);
     }
+    // The two records carry the same paths, step counts and ranks (the parameter ids differ:
+    // two networks).
+    let summary = |bytes: Vec<u8>| {
+        let reader = burn_pack::Reader::from_bytes(Bytes::from_bytes_vec(bytes)).unwrap();
+        let mut paths: Vec<String> = reader.metadata().values().cloned().collect();
+        paths.sort();
+        let mut scalars: Vec<String> =
+            reader.scalars().iter().map(|(k, v)| format!("{} {v:?}", k.split_once('.').unwrap().1)).collect();
+        scalars.sort();
+        let mut tensors: Vec<String> =
+            reader.tensor_names().iter().map(|k| k.split_once('.').unwrap().1.to_string()).collect();
+        tensors.sort();
+        (paths, scalars, tensors)
+    };
+    let (burn_summary, host_summary) =
+        (summary(burn_optim.into_bytes().unwrap().to_vec()), summary(host_optim.to_bytes().unwrap()));
+    assert!(burn_summary.0.contains(&"hidden_layer.weight".to_string()), "{:?}", burn_summary.0);
+    assert_eq!(burn_summary, host_summary);
     // burn -> host (an old checkpoint read by this build), host -> burn (a new one read by
     // an old build).
     let mut host_from_burn = host_adam(&burn_model);
