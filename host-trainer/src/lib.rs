@@ -10,8 +10,9 @@
 //! 2. [`replay`]: the preallocated uniform replay buffer.
 //! 3. [`model`]: the networks as burn modules, field names = PyTorch names.
 //! 4. [`convert`]: burn <-> eddy-core weights, bit for bit.
-//! 5. [`learner`]: one gradient step (quantile Huber / Huber, global gradient-norm clipping,
-//!    Adam), the target rules.
+//! 5. [`learner`]: one gradient step (quantile Huber / Huber with their gradients on the
+//!    host, the target rules), and [`adam`]: global gradient-norm clipping and Adam fused in
+//!    one host pass, burn's arithmetic and record format.
 //! 6. [`config`]: what defines a run ([`config::TrainConfig`]) and what it leaves in its
 //!    directory (checkpoint metadata, the evaluation and validation records, file names).
 //! 7. [`train`]: the schedule (epsilon, learning starts, update and target periods),

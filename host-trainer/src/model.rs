@@ -209,7 +209,7 @@ const COS_LANES: usize = 8;
 /// The values of [`training_cosine_tensor`], row after row.
 ///
 /// Each row's recurrence is a chain of dependent f64 operations (about 7 cycles a step);
-/// [`COS_LANES`] rows run interleaved so that the chains overlap (the CPU, or the
+/// `COS_LANES` (8) rows run interleaved so that the chains overlap (the CPU, or the
 /// compiler's vectorisation, works on several at once). Every row sees the same operations
 /// in the same order as alone, so the values are the same bits (tests/cosines.rs).
 pub fn training_cosines(t: &[f32]) -> Vec<f32> {
