@@ -216,3 +216,55 @@ pub fn pytorch_default_init<W: eddy_core::NetworkWeights>(w: &mut W, rng: &mut c
         index += 1;
     }
 }
+
+/// eddy-core multi-vessel IQN weights -> burn on `device`.
+pub fn multi_iqn_from_core(w: &eddy_core::multi::MultiIqnWeights, device: &Device) -> crate::model_multi::MultiIqnNet {
+    crate::model_multi::MultiIqnNet {
+        self_encoder: dense_to_linear(&w.encoders.self_encoder, device),
+        static_encoder: dense_to_linear(&w.encoders.static_encoder, device),
+        dynamic_encoder: dense_to_linear(&w.encoders.dynamic_encoder, device),
+        cos_embedding: dense_to_linear(&w.cos_embedding, device),
+        hidden_layer: dense_to_linear(&w.hidden_layer, device),
+        hidden_layer_2: dense_to_linear(&w.hidden_layer_2, device),
+        output_layer: dense_to_linear(&w.output_layer, device),
+    }
+}
+
+/// burn multi-vessel IQN -> eddy-core weights.
+pub fn multi_iqn_to_core(
+    net: &crate::model_multi::MultiIqnNet,
+    out: &mut eddy_core::multi::MultiIqnWeights,
+) -> Result<(), ShapeError> {
+    linear_to_dense(&net.self_encoder, &mut out.encoders.self_encoder, "self_encoder.0")?;
+    linear_to_dense(&net.static_encoder, &mut out.encoders.static_encoder, "static_encoder.0")?;
+    linear_to_dense(&net.dynamic_encoder, &mut out.encoders.dynamic_encoder, "dynamic_encoder.0")?;
+    linear_to_dense(&net.cos_embedding, &mut out.cos_embedding, "cos_embedding")?;
+    linear_to_dense(&net.hidden_layer, &mut out.hidden_layer, "hidden_layer")?;
+    linear_to_dense(&net.hidden_layer_2, &mut out.hidden_layer_2, "hidden_layer_2")?;
+    linear_to_dense(&net.output_layer, &mut out.output_layer, "output_layer")
+}
+
+/// eddy-core multi-vessel DQN weights -> burn on `device`.
+pub fn multi_dqn_from_core(w: &eddy_core::multi::MultiDqnWeights, device: &Device) -> crate::model_multi::MultiDqnNet {
+    crate::model_multi::MultiDqnNet {
+        self_encoder: dense_to_linear(&w.encoders.self_encoder, device),
+        static_encoder: dense_to_linear(&w.encoders.static_encoder, device),
+        dynamic_encoder: dense_to_linear(&w.encoders.dynamic_encoder, device),
+        hidden_layer: dense_to_linear(&w.hidden_layer, device),
+        hidden_layer_2: dense_to_linear(&w.hidden_layer_2, device),
+        output_layer: dense_to_linear(&w.output_layer, device),
+    }
+}
+
+/// burn multi-vessel DQN -> eddy-core weights.
+pub fn multi_dqn_to_core(
+    net: &crate::model_multi::MultiDqnNet,
+    out: &mut eddy_core::multi::MultiDqnWeights,
+) -> Result<(), ShapeError> {
+    linear_to_dense(&net.self_encoder, &mut out.encoders.self_encoder, "self_encoder.0")?;
+    linear_to_dense(&net.static_encoder, &mut out.encoders.static_encoder, "static_encoder.0")?;
+    linear_to_dense(&net.dynamic_encoder, &mut out.encoders.dynamic_encoder, "dynamic_encoder.0")?;
+    linear_to_dense(&net.hidden_layer, &mut out.hidden_layer, "hidden_layer")?;
+    linear_to_dense(&net.hidden_layer_2, &mut out.hidden_layer_2, "hidden_layer_2")?;
+    linear_to_dense(&net.output_layer, &mut out.output_layer, "output_layer")
+}

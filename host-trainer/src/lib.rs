@@ -55,6 +55,7 @@ pub mod export;
 pub mod import;
 pub mod learner;
 pub mod model;
+pub mod model_multi;
 pub mod profile;
 pub mod replay;
 pub mod rng;

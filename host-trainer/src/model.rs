@@ -49,7 +49,7 @@ pub struct IqnNet {
     pub output_layer: Linear,
 }
 
-fn linear(d_in: usize, d_out: usize, device: &Device) -> Linear {
+pub(crate) fn linear(d_in: usize, d_out: usize, device: &Device) -> Linear {
     LinearConfig::new(d_in, d_out).init(device)
 }
 
@@ -81,12 +81,27 @@ impl IqnNet {
     pub fn quantiles(&self, obs: Tensor<2>, cosines: Tensor<2>, n_tau: usize) -> Tensor<3> {
         let [batch, _] = obs.dims();
         let features = encode(&self.velocity_encoder, &self.goal_encoder, &self.sensor_encoder, obs);
-        let embedded = relu(self.cos_embedding.forward(cosines)).reshape([batch, n_tau, N_FEAT]);
-        let h = (embedded * features.unsqueeze_dim::<3>(1)).reshape([batch * n_tau, N_FEAT]);
-        let h = relu(self.hidden_layer.forward(h));
-        let h = relu(self.hidden_layer_2.forward(h));
-        self.output_layer.forward(h).reshape([batch, n_tau, N_ACTIONS])
+        let head = [&self.cos_embedding, &self.hidden_layer, &self.hidden_layer_2, &self.output_layer];
+        quantile_head(head, features, cosines, batch, n_tau)
     }
+}
+
+/// The IQN's layers after its encoders, for any feature width (the single vessel's and the
+/// multi-vessel network run this one code): `ReLU(cos_embedding(cos))` times the features
+/// `[B, F]`, `hidden_layer`, `hidden_layer_2` (ReLU), `output_layer`; `[B, N, 9]`.
+pub(crate) fn quantile_head(
+    [cos_embedding, hidden_layer, hidden_layer_2, output_layer]: [&Linear; 4],
+    features: Tensor<2>,
+    cosines: Tensor<2>,
+    batch: usize,
+    n_tau: usize,
+) -> Tensor<3> {
+    let [_, feat] = features.dims();
+    let embedded = relu(cos_embedding.forward(cosines)).reshape([batch, n_tau, feat]);
+    let h = (embedded * features.unsqueeze_dim::<3>(1)).reshape([batch * n_tau, feat]);
+    let h = relu(hidden_layer.forward(h));
+    let h = relu(hidden_layer_2.forward(h));
+    output_layer.forward(h).reshape([batch, n_tau, N_ACTIONS])
 }
 
 /// The DQN's feature extractor (SB3 `features_extractor`): the three encoders, then
