@@ -263,6 +263,13 @@ pub trait NetworkWeights {
         Ok(())
     }
 
+    /// True if every parameter is finite (always so for weights from [`decode_into`]).
+    fn all_finite(&self) -> bool {
+        let mut finite = true;
+        self.for_each_param(&mut |w| finite &= w.is_finite());
+        finite
+    }
+
     /// Calls `f` on every parameter in file order.
     fn for_each_param(&self, f: &mut dyn FnMut(f32)) {
         let mut index = 0;

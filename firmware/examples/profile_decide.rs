@@ -18,30 +18,13 @@ mod common;
 
 use core::hint::black_box;
 
-use common::{instructions, start_systick};
+use common::{eddy_decide_begin, eddy_decide_end, instructions, start_systick};
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use eddy_core::{
     ApfPlanner, BugPlanner, DqnPlanner, EmbeddingTable, IqnPlanner, Observation, PAPER_TAUS, Planner, Risk, TauSource,
     Xoshiro128pp,
 };
-
-/// The cycle model's markers (as in the firmware's `hw` module): `eddy-sim cycles IMAGE`
-/// estimates the cycles of what runs between them.
-#[allow(unsafe_code)]
-#[unsafe(no_mangle)]
-#[inline(never)]
-pub extern "C" fn eddy_decide_begin() {
-    black_box(0xB0u32);
-}
-
-/// See [`eddy_decide_begin`].
-#[allow(unsafe_code)]
-#[unsafe(no_mangle)]
-#[inline(never)]
-pub extern "C" fn eddy_decide_end() {
-    black_box(0xE0u32);
-}
 
 fn report(name: &str, planner: &mut dyn Planner, obs: &Observation) {
     let _ = black_box(planner.decide(black_box(obs)));
@@ -215,14 +198,6 @@ fn stages(w: &eddy_core::IqnWeights, obs: &Observation) {
     let od = instructions(&mut || w.output_layer.forward_lanes(black_box(&h2), &mut Store(&mut z)));
     let os = instructions(&mut || w.output_layer.forward_lanes_active(black_box(&h2), &active, &mut Store(&mut z)));
     hprintln!("stage: output_layer 64->9 dense {} / sparse {} ({} of 64 active)", od, os, active.indices().len());
-}
-
-#[panic_handler]
-fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
-    debug::exit(debug::EXIT_FAILURE);
-    loop {
-        cortex_m::asm::wfi();
-    }
 }
 
 /// Issue 27, item 3: the f32 decision near an obstacle with every IQN weight in RAM instead

@@ -18,29 +18,13 @@ mod common;
 
 use core::hint::black_box;
 
-use common::{instructions, start_systick, weights};
+use common::{eddy_decide_begin, eddy_decide_end, instructions, start_systick, weights};
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use eddy_core::multi::{
     MultiApfPlanner, MultiDqnPlanner, MultiIqnPlanner, MultiObservation, MultiRvoPlanner, N_MULTI_OBS,
 };
 use eddy_core::{Planner, Risk, TauSource};
-
-/// The cycle model's markers (as in the firmware's `hw` module).
-#[allow(unsafe_code)]
-#[unsafe(no_mangle)]
-#[inline(never)]
-pub extern "C" fn eddy_decide_begin() {
-    black_box(0xB0u32);
-}
-
-/// See [`eddy_decide_begin`].
-#[allow(unsafe_code)]
-#[unsafe(no_mangle)]
-#[inline(never)]
-pub extern "C" fn eddy_decide_end() {
-    black_box(0xE0u32);
-}
 
 fn report(name: &str, planner: &mut dyn Planner<MultiObservation>, obs: &MultiObservation) {
     let _ = black_box(planner.decide(black_box(obs)));
@@ -82,14 +66,6 @@ fn main() -> ! {
         ),
     }
     debug::exit(debug::EXIT_SUCCESS);
-    loop {
-        cortex_m::asm::wfi();
-    }
-}
-
-#[panic_handler]
-fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
-    debug::exit(debug::EXIT_FAILURE);
     loop {
         cortex_m::asm::wfi();
     }

@@ -204,10 +204,7 @@ impl IqnWeights {
     /// True if every parameter is finite (always so for weights from
     /// [`crate::decode_into`]): then a zero input contributes exactly nothing to a sum.
     pub fn is_finite(&self) -> bool {
-        use crate::weights::NetworkWeights;
-        let mut finite = true;
-        self.for_each_param(&mut |w| finite &= w.is_finite());
-        finite
+        crate::weights::NetworkWeights::all_finite(self)
     }
 
     /// The full forward pass for K fractions: `quantiles[j]` = Z(tau_j * phi) and

@@ -255,10 +255,7 @@ impl MultiIqnWeights {
 
     /// True if every parameter is finite.
     pub fn is_finite(&self) -> bool {
-        use crate::weights::NetworkWeights;
-        let mut finite = true;
-        self.for_each_param(&mut |w| finite &= w.is_finite());
-        finite
+        crate::weights::NetworkWeights::all_finite(self)
     }
 
     fn head(&self) -> QuantileHead<'_, N_MULTI_FEAT, N_MULTI_HIDDEN> {

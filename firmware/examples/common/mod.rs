@@ -2,8 +2,11 @@
 //! has none; the counts do not depend on the values) and SysTick as an instruction counter
 //! (`-icount shift=0`: one tick is 40 instructions).
 
+use core::hint::black_box;
+
 use cortex_m::peripheral::SYST;
 use cortex_m::peripheral::syst::SystClkSource;
+use cortex_m_semihosting::debug;
 
 #[allow(unused_imports, dead_code)]
 pub mod weights {
@@ -38,4 +41,30 @@ pub fn instructions(f: &mut dyn FnMut()) -> u32 {
     f();
     let end = SYST::get_current();
     (start.wrapping_sub(end) & 0x00FF_FFFF) * 40
+}
+
+/// The cycle model's markers (as in the firmware's `hw` module): `eddy-sim cycles IMAGE`
+/// estimates the cycles of what runs between them.
+#[allow(unsafe_code)]
+#[unsafe(no_mangle)]
+#[inline(never)]
+pub extern "C" fn eddy_decide_begin() {
+    black_box(0xB0u32);
+}
+
+/// See [`eddy_decide_begin`].
+#[allow(unsafe_code)]
+#[unsafe(no_mangle)]
+#[inline(never)]
+pub extern "C" fn eddy_decide_end() {
+    black_box(0xE0u32);
+}
+
+/// A panic ends the QEMU run with a failure.
+#[panic_handler]
+fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
+    debug::exit(debug::EXIT_FAILURE);
+    loop {
+        cortex_m::asm::wfi();
+    }
 }

@@ -90,13 +90,12 @@ impl MultiLoadedPlanner {
     /// Parses `text` and loads its weights.
     pub fn load(text: &str) -> Result<MultiLoadedPlanner, MultiPlannerError> {
         let kind = parse_multi_planner(text).map_err(MultiPlannerError::Spec)?;
-        let weights = |path: &PathBuf| path.clone();
         let (iqn, dqn) = match &kind {
             MultiPlannerKind::Spec(PlannerSpec { kind: PlannerKind::Iqn { weights: w, .. }, .. }) => {
-                (Some(Arc::from(weights_io::load_multi_iqn(&weights(w)).map_err(MultiPlannerError::Weights)?)), None)
+                (Some(Arc::from(weights_io::load_multi_iqn(w).map_err(MultiPlannerError::Weights)?)), None)
             }
             MultiPlannerKind::Spec(PlannerSpec { kind: PlannerKind::Dqn { weights: w }, .. }) => {
-                (None, Some(Arc::from(weights_io::load_multi_dqn(&weights(w)).map_err(MultiPlannerError::Weights)?)))
+                (None, Some(Arc::from(weights_io::load_multi_dqn(w).map_err(MultiPlannerError::Weights)?)))
             }
             _ => (None, None),
         };
