@@ -227,7 +227,7 @@ pub fn snapshots(dir: &Path) -> Result<Vec<Candidate>> {
             run: name(dir),
             label: format!("step {}", r.step),
             algo: config.algo,
-            target_rule: (config.algo == Algo::Iqn).then_some(config.learn.target_rule),
+            target_rule: config.algo.is_iqn().then_some(config.learn.target_rule),
             boundary_penalty: config.boundary_penalty,
             seed: config.seed,
             step: r.step,
@@ -278,6 +278,8 @@ pub fn average_snapshots(algo: Algo, paths: &[PathBuf]) -> Result<Vec<u8>> {
     match algo {
         Algo::Iqn => mean_of(paths, IqnWeights::zeroed),
         Algo::Dqn => mean_of(paths, DqnWeights::zeroed),
+        Algo::MultiIqn => mean_of(paths, eddy_core::multi::MultiIqnWeights::zeroed),
+        Algo::MultiDqn => mean_of(paths, eddy_core::multi::MultiDqnWeights::zeroed),
     }
 }
 
@@ -288,6 +290,7 @@ pub fn validate_file(algo: Algo, weights: &Path, files: &[PathBuf]) -> Result<Ve
     let (iqn, dqn) = match algo {
         Algo::Iqn => (Some(read_weights(weights, IqnWeights::zeroed)?), None),
         Algo::Dqn => (None, Some(read_weights(weights, DqnWeights::zeroed)?)),
+        Algo::MultiIqn | Algo::MultiDqn => return crate::multi_train::validate_multi_file(algo, weights, files),
     };
     let mut sets = Vec::new();
     for file in files {
@@ -401,7 +404,7 @@ fn energy(p: Option<&EvalSummary>) -> String {
 
 /// The ranking as a Markdown table (the first `top` rows, and each run's best).
 pub fn table(ranked: &[Candidate], top: usize) -> String {
-    let policy = if ranked.first().is_some_and(|c| c.algo == Algo::Iqn) { "adaptive" } else { "greedy" };
+    let policy = if ranked.first().is_some_and(|c| c.algo.is_iqn()) { "adaptive" } else { "greedy" };
     let mut out = format!(
         "Validation success ({policy} policy; +- one standard error, sqrt(p (1 - p) / n)), best first.\n\n\
          | rank | run | candidate | target rule | boundary | seed | TC2 success | TC2 out of bounds | TC2 energy | TC1 success | TC1 out of bounds | TC1 energy | TC2 greedy | TC1 greedy |\n\

@@ -25,6 +25,26 @@ pub enum Algo {
     Iqn,
     /// DQN (SB3 as the authors ran it).
     Dqn,
+    /// The multi-vessel IQN (issue 30; the authors' ICRA 2024 `IQN_Policy`).
+    #[value(name = "multi-iqn")]
+    #[serde(rename = "multi-iqn")]
+    MultiIqn,
+    /// The multi-vessel DQN (the authors' ICRA 2024 `DQN_Policy`).
+    #[value(name = "multi-dqn")]
+    #[serde(rename = "multi-dqn")]
+    MultiDqn,
+}
+
+impl Algo {
+    /// A multi-vessel learner.
+    pub fn is_multi(self) -> bool {
+        matches!(self, Algo::MultiIqn | Algo::MultiDqn)
+    }
+
+    /// A distributional learner (IQN, single or multi-vessel).
+    pub fn is_iqn(self) -> bool {
+        matches!(self, Algo::Iqn | Algo::MultiIqn)
+    }
 }
 
 /// The scenarios evaluated during training.
@@ -203,11 +223,13 @@ fn read_jsonl<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result
 }
 
 impl TrainConfig {
-    /// The SPEC's configuration for `algo`.
+    /// The SPEC's configuration for `algo`; for a multi-vessel learner, the authors'
+    /// multi-vessel trainer's ([`TrainConfig::multi`]).
     pub fn spec(algo: Algo, seed: u64, total_steps: u64, eval_set: EvalSet) -> Self {
         let (train_freq, max_grad_norm) = match algo {
             Algo::Iqn => (4, 0.5),
             Algo::Dqn => (1, 10.0),
+            Algo::MultiIqn | Algo::MultiDqn => return Self::multi(algo, seed, total_steps, eval_set),
         };
         TrainConfig {
             algo,
@@ -226,6 +248,38 @@ impl TrainConfig {
             checkpoint_every: 100_000,
             eval_set,
             learn: LearnConfig::spec(max_grad_norm),
+            boundary_penalty: None,
+            energy_penalty: None,
+            validation: None,
+        }
+    }
+
+    /// The authors' multi-vessel trainer (`policy/trainer.py`, `policy/agent.py`,
+    /// `config/config_IQN.json` at 889bfed): their curriculum, one shared replay of 1e6,
+    /// batch 32, learning from step 2,000, an update every 4 env steps for both learners,
+    /// a hard target copy every 10,000, epsilon 0.6 -> 0.05 over the first 25 %, Adam 1e-4,
+    /// gradient norm 0.5 for both, IQN N = N' = 8 with the authors' per-fraction target max,
+    /// evaluation every 60,000 steps.
+    pub fn multi(algo: Algo, seed: u64, total_steps: u64, eval_set: EvalSet) -> Self {
+        let mut learn = LearnConfig::spec(0.5);
+        learn.target_rule = crate::learner::TargetRule::Authors;
+        TrainConfig {
+            algo,
+            seed,
+            total_steps,
+            curriculum: Curriculum::MultiPaper,
+            buffer_size: 1_000_000,
+            batch_size: 32,
+            learning_starts: 2_000,
+            train_freq: 4,
+            target_update: 10_000,
+            eps_start: 0.6,
+            eps_end: 0.05,
+            eps_fraction: 0.25,
+            eval_every: 60_000,
+            checkpoint_every: 100_000,
+            eval_set,
+            learn,
             boundary_penalty: None,
             energy_penalty: None,
             validation: None,
@@ -277,6 +331,16 @@ impl TrainConfig {
         {
             bail!("energy penalty {e} must be in [0, {MAX_ENERGY_PENALTY}]");
         }
+        if self.algo.is_multi() != self.curriculum.is_multi() {
+            bail!(
+                "learner {:?} and curriculum {:?} do not match: multi-iqn and multi-dqn train on multi-paper or multi-tiny, the others on paper or tiny",
+                self.algo,
+                self.curriculum
+            );
+        }
+        if self.algo.is_multi() && self.boundary_penalty.is_some() {
+            bail!("the multi-vessel training world has no boundary (the authors' env has none)");
+        }
         if let Some(v) = &self.validation {
             if v.every == 0 {
                 bail!("validation period must be positive");
@@ -320,8 +384,11 @@ pub struct Meta {
     pub updates: u64,
     /// Training episodes finished.
     pub episodes: u64,
-    /// The episode in progress.
+    /// The episode in progress (single vessel; default for a multi-vessel run).
     pub cursor: EpisodeCursor,
+    /// The multi-vessel episode in progress.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub multi_cursor: Option<crate::multi_env::MultiCursor>,
     /// Acting stream.
     pub rng_act: TrainRng,
     /// Learning stream.

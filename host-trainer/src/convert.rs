@@ -235,13 +235,31 @@ pub fn multi_iqn_to_core(
     net: &crate::model_multi::MultiIqnNet,
     out: &mut eddy_core::multi::MultiIqnWeights,
 ) -> Result<(), ShapeError> {
-    linear_to_dense(&net.self_encoder, &mut out.encoders.self_encoder, "self_encoder.0")?;
-    linear_to_dense(&net.static_encoder, &mut out.encoders.static_encoder, "static_encoder.0")?;
-    linear_to_dense(&net.dynamic_encoder, &mut out.encoders.dynamic_encoder, "dynamic_encoder.0")?;
-    linear_to_dense(&net.cos_embedding, &mut out.cos_embedding, "cos_embedding")?;
-    linear_to_dense(&net.hidden_layer, &mut out.hidden_layer, "hidden_layer")?;
-    linear_to_dense(&net.hidden_layer_2, &mut out.hidden_layer_2, "hidden_layer_2")?;
-    linear_to_dense(&net.output_layer, &mut out.output_layer, "output_layer")
+    multi_iqn_to_core_from(net, out, None)
+}
+
+/// [`multi_iqn_to_core`], reading the values from `host` where it holds them.
+pub fn multi_iqn_to_core_from(
+    net: &crate::model_multi::MultiIqnNet,
+    out: &mut eddy_core::multi::MultiIqnWeights,
+    host: Option<&HostAdam>,
+) -> Result<(), ShapeError> {
+    multi_encoders_to_core(net.encoders(), &mut out.encoders, host)?;
+    linear_to_dense_from(&net.cos_embedding, &mut out.cos_embedding, "cos_embedding", host)?;
+    linear_to_dense_from(&net.hidden_layer, &mut out.hidden_layer, "hidden_layer", host)?;
+    linear_to_dense_from(&net.hidden_layer_2, &mut out.hidden_layer_2, "hidden_layer_2", host)?;
+    linear_to_dense_from(&net.output_layer, &mut out.output_layer, "output_layer", host)
+}
+
+/// The multi-vessel encoders (self, static, dynamic) into eddy-core's.
+fn multi_encoders_to_core(
+    [self_encoder, static_encoder, dynamic_encoder]: [&Linear; 3],
+    out: &mut eddy_core::multi::MultiEncoders,
+    host: Option<&HostAdam>,
+) -> Result<(), ShapeError> {
+    linear_to_dense_from(self_encoder, &mut out.self_encoder, "self_encoder.0", host)?;
+    linear_to_dense_from(static_encoder, &mut out.static_encoder, "static_encoder.0", host)?;
+    linear_to_dense_from(dynamic_encoder, &mut out.dynamic_encoder, "dynamic_encoder.0", host)
 }
 
 /// eddy-core multi-vessel DQN weights -> burn on `device`.
@@ -261,10 +279,17 @@ pub fn multi_dqn_to_core(
     net: &crate::model_multi::MultiDqnNet,
     out: &mut eddy_core::multi::MultiDqnWeights,
 ) -> Result<(), ShapeError> {
-    linear_to_dense(&net.self_encoder, &mut out.encoders.self_encoder, "self_encoder.0")?;
-    linear_to_dense(&net.static_encoder, &mut out.encoders.static_encoder, "static_encoder.0")?;
-    linear_to_dense(&net.dynamic_encoder, &mut out.encoders.dynamic_encoder, "dynamic_encoder.0")?;
-    linear_to_dense(&net.hidden_layer, &mut out.hidden_layer, "hidden_layer")?;
-    linear_to_dense(&net.hidden_layer_2, &mut out.hidden_layer_2, "hidden_layer_2")?;
-    linear_to_dense(&net.output_layer, &mut out.output_layer, "output_layer")
+    multi_dqn_to_core_from(net, out, None)
+}
+
+/// [`multi_dqn_to_core`], reading the values from `host` where it holds them.
+pub fn multi_dqn_to_core_from(
+    net: &crate::model_multi::MultiDqnNet,
+    out: &mut eddy_core::multi::MultiDqnWeights,
+    host: Option<&HostAdam>,
+) -> Result<(), ShapeError> {
+    multi_encoders_to_core(net.encoders(), &mut out.encoders, host)?;
+    linear_to_dense_from(&net.hidden_layer, &mut out.hidden_layer, "hidden_layer", host)?;
+    linear_to_dense_from(&net.hidden_layer_2, &mut out.hidden_layer_2, "hidden_layer_2", host)?;
+    linear_to_dense_from(&net.output_layer, &mut out.output_layer, "output_layer", host)
 }

@@ -134,6 +134,8 @@ pub fn load_curves(dirs: &[PathBuf]) -> Result<Vec<Curve>> {
             Algo::Dqn => {
                 format!("DQN{}", if boundary.is_empty() { String::new() } else { format!(" ({})", &boundary[2..]) })
             }
+            Algo::MultiIqn => format!("multi-vessel IQN{boundary}"),
+            Algo::MultiDqn => format!("multi-vessel DQN{boundary}"),
         };
         let log = read_eval_log(dir)?;
         let validation = read_validation_log(dir)?;

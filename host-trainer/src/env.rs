@@ -34,6 +34,15 @@ pub enum Curriculum {
     Paper,
     /// A small fixed world for tests: 1 core, 2 obstacles, start and goal more than 20 m apart.
     Tiny,
+    /// Many vessels (issue 30): the authors' multi-vessel curriculum
+    /// ([`crate::multi_env::MULTI_SCHEDULE`]: 3 -> 7 vessels, 4 -> 8 cores, 0 -> 10 obstacles).
+    #[value(name = "multi-paper")]
+    #[serde(rename = "multi-paper")]
+    MultiPaper,
+    /// Many vessels, a small fixed world for tests ([`crate::multi_env::MULTI_TINY`]).
+    #[value(name = "multi-tiny")]
+    #[serde(rename = "multi-tiny")]
+    MultiTiny,
 }
 
 /// The largest out-of-bounds penalty magnitude a run may set (a reward scale far beyond the
@@ -44,7 +53,13 @@ pub const MAX_BOUNDARY_PENALTY: f64 = 1e4;
 pub const TINY_WORLD: (usize, usize, f64) = (1, 2, 20.0);
 
 impl Curriculum {
-    /// Generation parameters for an episode reset after `total_steps` training steps.
+    /// Whether its worlds hold many vessels.
+    pub fn is_multi(self) -> bool {
+        matches!(self, Curriculum::MultiPaper | Curriculum::MultiTiny)
+    }
+
+    /// Generation parameters for a single-vessel episode reset after `total_steps` training
+    /// steps (a multi-vessel curriculum's are [`crate::multi_env::multi_counts`]).
     pub fn params(self, total_steps: u64) -> GenerationParams {
         let mut params = GenerationParams::training(total_steps);
         if self == Curriculum::Tiny {
@@ -81,7 +96,7 @@ pub struct Transition {
 }
 
 /// Where the current training episode stands, enough to rebuild it exactly.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeCursor {
     /// Index of the episode in the run's stream.
     pub episode: u64,
@@ -146,7 +161,7 @@ impl Shaping {
         Shaping { boundary: Boundary::from_penalty(boundary_penalty), energy_penalty: energy_penalty.unwrap_or(0.0) }
     }
 
-    fn check(&self) -> Result<()> {
+    pub(crate) fn check(&self) -> Result<()> {
         if let Boundary::Terminal { penalty } = self.boundary
             && !(penalty.is_finite() && penalty.abs() <= MAX_BOUNDARY_PENALTY)
         {
@@ -197,6 +212,9 @@ impl TrainEnv {
     /// Rebuilds an episode in progress by regenerating its scenario and replaying its actions.
     pub fn restore(seed: u64, curriculum: Curriculum, shaping: Shaping, cursor: EpisodeCursor) -> Result<Self> {
         shaping.check()?;
+        if curriculum.is_multi() {
+            bail!("curriculum {curriculum:?} is a multi-vessel one: it trains the multi-iqn or multi-dqn learner");
+        }
         let mut scenario = eddy_sim::generate_episode(&curriculum.params(cursor.reset_at_step), seed, cursor.episode);
         if let Boundary::Terminal { .. } = shaping.boundary {
             scenario.set_boundary = true;

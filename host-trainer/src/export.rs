@@ -90,6 +90,7 @@ pub fn export_checkpoint(checkpoint: &Path, out: &Path) -> Result<ExportMeta> {
             learner.weights(&mut w)?;
             (encode(w.as_ref(), &mut Box::new(DqnWeights::zeroed()))?, DqnWeights::PARAMS)
         }
+        Algo::MultiIqn | Algo::MultiDqn => crate::multi_train::export_multi(&config, &loaded.learner)?,
     };
     let sha256 = write_weight_file(out, &bytes)?;
     let export = ExportMeta {
@@ -101,7 +102,7 @@ pub fn export_checkpoint(checkpoint: &Path, out: &Path) -> Result<ExportMeta> {
         seed: config.seed,
         steps: meta.step,
         updates: meta.updates,
-        target_rule: (config.algo == Algo::Iqn).then_some(config.learn.target_rule),
+        target_rule: config.algo.is_iqn().then_some(config.learn.target_rule),
         git_revision: meta.git_revision.clone(),
         training_config: config,
         final_evaluation: meta.last_eval.clone(),

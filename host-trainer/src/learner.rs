@@ -12,12 +12,14 @@ use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
 use burn::store::ModuleRecord;
 use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use eddy_core::multi::{MultiDqnWeights, MultiIqnWeights};
 use eddy_core::{DqnWeights, IqnWeights, N_ACTIONS};
 use serde::{Deserialize, Serialize};
 
 use crate::adam::HostAdam;
-use crate::convert;
-use crate::model::{DqnNet, IqnNet, obs_tensor, training_cosine_tensor};
+use crate::convert::{self, ShapeError};
+use crate::model::{DqnNet, IqnNet, obs_tensor_of_width, training_cosine_tensor};
+use crate::model_multi::{MultiDqnNet, MultiIqnNet};
 use crate::profile::{self, Phase};
 use crate::replay::Batch;
 use crate::rng::TrainRng;
@@ -375,24 +377,125 @@ fn huber<const D: usize>(td: Tensor<D>) -> Tensor<D> {
     small.clone().mul(small.clone()).mul_scalar(0.5).add(abs.sub(small))
 }
 
-/// The IQN learner: online and target networks, Adam.
-pub struct IqnLearner {
+/// A network a learner trains, with its eddy-core counterpart: the single vessel's
+/// ([`IqnNet`], [`DqnNet`]) or the multi-vessel ones ([`MultiIqnNet`], [`MultiDqnNet`]); the
+/// learners' code is the same for all four.
+pub trait Net: Module + Sized {
+    /// Its eddy-core weights.
+    type Core;
+    /// Observation width.
+    const OBS: usize;
+    /// Its name in errors.
+    const NAME: &'static str;
+    /// An untrained network on `device` (to load a record into).
+    fn empty(device: &Device) -> Self;
+    /// From eddy-core weights.
+    fn from_core(w: &Self::Core, device: &Device) -> Self;
+    /// Into eddy-core weights, the values from `host` where it holds them.
+    fn to_core(&self, out: &mut Self::Core, host: Option<&HostAdam>) -> Result<(), ShapeError>;
+}
+
+/// A network the IQN learner trains.
+pub trait QuantileNet: Net {
+    /// Quantile values `[B, N, 9]` of observations `[B, OBS]` at the cosine features
+    /// `[B * N, 64]`.
+    fn quantile_values(&self, obs: Tensor<2>, cosines: Tensor<2>, n_tau: usize) -> Tensor<3>;
+}
+
+/// A network the DQN learner trains.
+pub trait ValueNet: Net {
+    /// Q values `[B, 9]` of observations `[B, OBS]`.
+    fn values(&self, obs: Tensor<2>) -> Tensor<2>;
+}
+
+/// [`Net`] for a burn network, its eddy-core weights, width, name and converters.
+macro_rules! net {
+    ($net:ty, $core:ty, $obs:expr, $name:literal, $from:path, $to:path) => {
+        impl Net for $net {
+            type Core = $core;
+            const OBS: usize = $obs;
+            const NAME: &'static str = $name;
+            fn empty(device: &Device) -> Self {
+                <$net>::new(device)
+            }
+            fn from_core(w: &$core, device: &Device) -> Self {
+                $from(w, device)
+            }
+            fn to_core(&self, out: &mut $core, host: Option<&HostAdam>) -> Result<(), ShapeError> {
+                $to(self, out, host)
+            }
+        }
+    };
+}
+
+net!(IqnNet, IqnWeights, eddy_core::N_OBS, "IQN", convert::iqn_from_core, convert::iqn_to_core_from);
+net!(DqnNet, DqnWeights, eddy_core::N_OBS, "DQN", convert::dqn_from_core, convert::dqn_to_core_from);
+net!(
+    MultiIqnNet,
+    MultiIqnWeights,
+    eddy_core::multi::N_MULTI_OBS,
+    "multi-vessel IQN",
+    convert::multi_iqn_from_core,
+    convert::multi_iqn_to_core_from
+);
+net!(
+    MultiDqnNet,
+    MultiDqnWeights,
+    eddy_core::multi::N_MULTI_OBS,
+    "multi-vessel DQN",
+    convert::multi_dqn_from_core,
+    convert::multi_dqn_to_core_from
+);
+
+impl QuantileNet for IqnNet {
+    fn quantile_values(&self, obs: Tensor<2>, cosines: Tensor<2>, n_tau: usize) -> Tensor<3> {
+        self.quantiles(obs, cosines, n_tau)
+    }
+}
+
+impl QuantileNet for MultiIqnNet {
+    fn quantile_values(&self, obs: Tensor<2>, cosines: Tensor<2>, n_tau: usize) -> Tensor<3> {
+        self.quantiles(obs, cosines, n_tau)
+    }
+}
+
+impl ValueNet for DqnNet {
+    fn values(&self, obs: Tensor<2>) -> Tensor<2> {
+        self.q_values(obs)
+    }
+}
+
+impl ValueNet for MultiDqnNet {
+    fn values(&self, obs: Tensor<2>) -> Tensor<2> {
+        self.q_values(obs)
+    }
+}
+
+/// The IQN learner: online and target networks, Adam; `N` the network (the single
+/// vessel's by default).
+pub struct QuantileLearner<N: QuantileNet> {
     config: LearnConfig,
     device: Device,
     inner: Device,
-    model: IqnNet,
-    target: IqnNet,
+    model: N,
+    target: N,
     optim: HostAdam,
 }
 
-impl IqnLearner {
+/// The single vessel's IQN learner.
+pub type IqnLearner = QuantileLearner<IqnNet>;
+
+/// The multi-vessel IQN learner.
+pub type MultiIqnLearner = QuantileLearner<MultiIqnNet>;
+
+impl<N: QuantileNet> QuantileLearner<N> {
     /// A learner starting from `init` (target = online).
-    pub fn new(init: &IqnWeights, config: LearnConfig) -> Result<Self> {
+    pub fn new(init: &N::Core, config: LearnConfig) -> Result<Self> {
         let device = training_device();
         let inner = device.clone().inner();
-        let model = convert::iqn_from_core(init, &device);
+        let model = N::from_core(init, &device);
         let target = model.valid();
-        Ok(IqnLearner { config, device, inner, optim: adam(&model, &config)?, model, target })
+        Ok(QuantileLearner { config, device, inner, optim: adam(&model, &config)?, model, target })
     }
 
     /// One gradient step on `batch`; fractions come from `rng`.
@@ -402,15 +505,15 @@ impl IqnLearner {
     }
 
     /// The loss on `batch` and its gradients for the online network (fractions from `rng`),
-    /// computed by `path`; what [`IqnLearner::update`] descends along.
+    /// computed by `path`; what [`QuantileLearner::update`] descends along.
     pub fn loss_gradients(&self, batch: &Batch, rng: &mut TrainRng, path: LossPath) -> Result<(f32, GradientsParams)> {
         let b = batch.len();
         let (n, n2) = (self.config.n_tau, self.config.n_tau_target);
         let target_span = profile::span(Phase::TargetForward);
         // Target: Z'(s', .) at N' fresh fractions (phi = 1, so t = tau).
         let t_next: Vec<f32> = (0..b * n2).map(|_| rng.next_f32()).collect();
-        let z_next = self.target.quantiles(
-            obs_tensor(&batch.next_obs, &self.inner),
+        let z_next = self.target.quantile_values(
+            obs_tensor_of_width(&batch.next_obs, N::OBS, &self.inner),
             training_cosine_tensor(&t_next, &self.inner),
             n2,
         );
@@ -445,7 +548,11 @@ impl IqnLearner {
         let taus: Vec<f32> = (0..b * n).map(|_| rng.next_f32()).collect();
         let dev = &self.device;
         let z = profile::time(Phase::OnlineForward, || {
-            self.model.quantiles(obs_tensor(&batch.obs, dev), training_cosine_tensor(&taus, dev), n)
+            self.model.quantile_values(
+                obs_tensor_of_width(&batch.obs, N::OBS, dev),
+                training_cosine_tensor(&taus, dev),
+                n,
+            )
         });
         loss_gradients(
             &self.model,
@@ -462,17 +569,17 @@ impl IqnLearner {
     }
 
     /// The online network's weights in eddy-core's layout.
-    pub fn weights(&self, out: &mut IqnWeights) -> Result<()> {
-        convert::iqn_to_core_from(&self.model, out, Some(&self.optim)).context("online IQN to eddy-core")
+    pub fn weights(&self, out: &mut N::Core) -> Result<()> {
+        self.model.to_core(out, Some(&self.optim)).with_context(|| format!("online {} to eddy-core", N::NAME))
     }
 
     /// The target network's weights in eddy-core's layout.
-    pub fn target_weights(&self, out: &mut IqnWeights) -> Result<()> {
-        convert::iqn_to_core(&self.target, out).context("target IQN to eddy-core")
+    pub fn target_weights(&self, out: &mut N::Core) -> Result<()> {
+        self.target.to_core(out, None).with_context(|| format!("target {} to eddy-core", N::NAME))
     }
 
     /// The online network (for parity checks and benchmarks).
-    pub fn model(&self) -> &IqnNet {
+    pub fn model(&self) -> &N {
         &self.model
     }
 
@@ -481,10 +588,10 @@ impl IqnLearner {
         LearnerState::of(&self.model, &self.target, &self.optim)
     }
 
-    /// Rebuilds a learner from [`IqnLearner::state`].
+    /// Rebuilds a learner from [`QuantileLearner::state`].
     pub fn from_state(state: &LearnerState, config: LearnConfig) -> Result<Self> {
-        let Loaded { device, inner, model, target, optim } = state.load(&config, IqnNet::new, "IQN")?;
-        Ok(IqnLearner { config, device, inner, model, target, optim })
+        let Loaded { device, inner, model, target, optim } = state.load(&config, N::empty, N::NAME)?;
+        Ok(QuantileLearner { config, device, inner, model, target, optim })
     }
 }
 
@@ -494,24 +601,31 @@ pub fn first_argmax(values: &[f32; N_ACTIONS]) -> usize {
     eddy_core::argmax_first(values).map_or(eddy_core::Action::SAFE.index(), eddy_core::Action::index)
 }
 
-/// The DQN learner (SB3's DQN as the authors ran it).
-pub struct DqnLearner {
+/// The DQN learner (SB3's DQN as the authors ran it; their multi-vessel DQN is the same
+/// update); `N` the network.
+pub struct ValueLearner<N: ValueNet> {
     config: LearnConfig,
     device: Device,
     inner: Device,
-    model: DqnNet,
-    target: DqnNet,
+    model: N,
+    target: N,
     optim: HostAdam,
 }
 
-impl DqnLearner {
+/// The single vessel's DQN learner.
+pub type DqnLearner = ValueLearner<DqnNet>;
+
+/// The multi-vessel DQN learner.
+pub type MultiDqnLearner = ValueLearner<MultiDqnNet>;
+
+impl<N: ValueNet> ValueLearner<N> {
     /// A learner starting from `init` (target = online).
-    pub fn new(init: &DqnWeights, config: LearnConfig) -> Result<Self> {
+    pub fn new(init: &N::Core, config: LearnConfig) -> Result<Self> {
         let device = training_device();
         let inner = device.clone().inner();
-        let model = convert::dqn_from_core(init, &device);
+        let model = N::from_core(init, &device);
         let target = model.valid();
-        Ok(DqnLearner { config, device, inner, optim: adam(&model, &config)?, model, target })
+        Ok(ValueLearner { config, device, inner, optim: adam(&model, &config)?, model, target })
     }
 
     /// One gradient step: Huber (smooth L1, mean) between Q(s, a) and
@@ -524,7 +638,7 @@ impl DqnLearner {
     /// The loss on `batch` and its gradients for the online network, computed by `path`.
     pub fn loss_gradients(&self, batch: &Batch, path: LossPath) -> Result<(f32, GradientsParams)> {
         let target_span = profile::span(Phase::TargetForward);
-        let q_next = tensor_values(self.target.q_values(obs_tensor(&batch.next_obs, &self.inner)))?;
+        let q_next = tensor_values(self.target.values(obs_tensor_of_width(&batch.next_obs, N::OBS, &self.inner)))?;
         let targets: Vec<f32> = q_next
             .chunks_exact(N_ACTIONS)
             .zip(batch.rewards.iter().zip(&batch.dones))
@@ -533,7 +647,9 @@ impl DqnLearner {
             })
             .collect();
         drop(target_span);
-        let q = profile::time(Phase::OnlineForward, || self.model.q_values(obs_tensor(&batch.obs, &self.device)));
+        let q = profile::time(Phase::OnlineForward, || {
+            self.model.values(obs_tensor_of_width(&batch.obs, N::OBS, &self.device))
+        });
         loss_gradients(
             &self.model,
             q,
@@ -549,12 +665,12 @@ impl DqnLearner {
     }
 
     /// The online network's weights in eddy-core's layout.
-    pub fn weights(&self, out: &mut DqnWeights) -> Result<()> {
-        convert::dqn_to_core_from(&self.model, out, Some(&self.optim)).context("online DQN to eddy-core")
+    pub fn weights(&self, out: &mut N::Core) -> Result<()> {
+        self.model.to_core(out, Some(&self.optim)).with_context(|| format!("online {} to eddy-core", N::NAME))
     }
 
     /// The online network.
-    pub fn model(&self) -> &DqnNet {
+    pub fn model(&self) -> &N {
         &self.model
     }
 
@@ -563,9 +679,9 @@ impl DqnLearner {
         LearnerState::of(&self.model, &self.target, &self.optim)
     }
 
-    /// Rebuilds a learner from [`DqnLearner::state`].
+    /// Rebuilds a learner from [`ValueLearner::state`].
     pub fn from_state(state: &LearnerState, config: LearnConfig) -> Result<Self> {
-        let Loaded { device, inner, model, target, optim } = state.load(&config, DqnNet::new, "DQN")?;
-        Ok(DqnLearner { config, device, inner, model, target, optim })
+        let Loaded { device, inner, model, target, optim } = state.load(&config, N::empty, N::NAME)?;
+        Ok(ValueLearner { config, device, inner, model, target, optim })
     }
 }

@@ -56,6 +56,8 @@ pub mod import;
 pub mod learner;
 pub mod model;
 pub mod model_multi;
+pub mod multi_env;
+pub mod multi_train;
 pub mod profile;
 pub mod replay;
 pub mod rng;

@@ -160,12 +160,13 @@ struct TrainArgs {
     /// Run directory (config.json, eval.jsonl, checkpoint.bin).
     #[arg(long, required_unless_present = "resume")]
     out: Option<PathBuf>,
-    /// IQN target: the paper's equation or the authors' per-fraction max.
-    #[arg(long, value_enum, default_value = "paper")]
-    target_rule: TargetRule,
-    /// Training worlds.
-    #[arg(long, value_enum, default_value = "paper")]
-    curriculum: Curriculum,
+    /// IQN target: the paper's equation or the authors' per-fraction max [default: paper;
+    /// multi-vessel: authors, as their trainer].
+    #[arg(long, value_enum)]
+    target_rule: Option<TargetRule>,
+    /// Training worlds [default: paper; multi-vessel: multi-paper].
+    #[arg(long, value_enum)]
+    curriculum: Option<Curriculum>,
     /// Training-evaluation scenarios from a file (the authors' eval_config.json layout, e.g.
     /// ../shared/reference/iqn_seed3/eval_config.json). Default: 30 generated scenarios of the
     /// same kind (10 per curriculum stage, seed 348), no file needed.
@@ -193,21 +194,21 @@ struct TrainArgs {
     /// action's energy as the test counts it (|a/0.4| + |w/(pi/6)|: 0, 1 or 2), in [0, 100].
     #[arg(long, value_name = "WEIGHT")]
     energy_penalty: Option<f64>,
-    /// Evaluation period in steps.
-    #[arg(long, default_value_t = 10_000)]
-    eval_every: u64,
-    /// Checkpoint period in steps.
-    #[arg(long, default_value_t = 100_000)]
-    checkpoint_every: u64,
-    /// Steps before the first gradient step.
-    #[arg(long, default_value_t = 10_000)]
-    learning_starts: u64,
-    /// Replay capacity.
-    #[arg(long, default_value_t = 1_000_000)]
-    buffer_size: usize,
-    /// Hard target copy period in steps.
-    #[arg(long, default_value_t = 10_000)]
-    target_update: u64,
+    /// Evaluation period in steps [default: the recipe's, 10,000; multi-vessel 60,000].
+    #[arg(long)]
+    eval_every: Option<u64>,
+    /// Checkpoint period in steps [default: 100,000].
+    #[arg(long)]
+    checkpoint_every: Option<u64>,
+    /// Steps before the first gradient step [default: the recipe's, 10,000; multi-vessel 2,000].
+    #[arg(long)]
+    learning_starts: Option<u64>,
+    /// Replay capacity [default: 1,000,000].
+    #[arg(long)]
+    buffer_size: Option<usize>,
+    /// Hard target copy period in steps [default: 10,000].
+    #[arg(long)]
+    target_update: Option<u64>,
     /// With --resume: lengthen the run to this many steps in total (a longer last curriculum
     /// stage, at the final epsilon). Copy the run directory first to keep the shorter run.
     #[arg(long, value_name = "STEPS")]
@@ -234,6 +235,10 @@ fn import(pytorch: &Path, arch: Algo, out: &Path) -> Result<()> {
             let w = import_dqn(pytorch)?;
             (encode(w.as_ref(), &mut Box::new(eddy_core::DqnWeights::zeroed()))?, eddy_core::DqnWeights::PARAMS)
         }
+        Algo::MultiIqn | Algo::MultiDqn => bail!(
+            "the authors' multi-vessel networks come as JSON: `eddy-sim weights import-json --arch {}`",
+            if arch == Algo::MultiIqn { "multi-iqn" } else { "multi-dqn" }
+        ),
     };
     let sha = write_weight_file(out, &bytes)?;
     println!("{}: {params} parameters, {} bytes, sha256 {sha}", out.display(), bytes.len());
@@ -279,13 +284,17 @@ fn train(args: TrainArgs) -> Result<()> {
             let files = args.validate.iter().map(|f| absolute(f, "validation scenarios")).collect::<Result<_>>()?;
             config.validation = Some(Validation { files, every: args.validate_every, from: args.validate_from });
         }
-        config.curriculum = args.curriculum;
-        config.learn.target_rule = args.target_rule;
-        config.eval_every = args.eval_every;
-        config.checkpoint_every = args.checkpoint_every;
-        config.learning_starts = args.learning_starts;
-        config.buffer_size = args.buffer_size;
-        config.target_update = args.target_update;
+        if let Some(curriculum) = args.curriculum {
+            config.curriculum = curriculum;
+        }
+        if let Some(rule) = args.target_rule {
+            config.learn.target_rule = rule;
+        }
+        config.eval_every = args.eval_every.unwrap_or(config.eval_every);
+        config.checkpoint_every = args.checkpoint_every.unwrap_or(config.checkpoint_every);
+        config.learning_starts = args.learning_starts.unwrap_or(config.learning_starts);
+        config.buffer_size = args.buffer_size.unwrap_or(config.buffer_size);
+        config.target_update = args.target_update.unwrap_or(config.target_update);
         Trainer::start(out, config)?
     };
     trainer.run(&options)

@@ -188,8 +188,14 @@ impl DqnNet {
 
 /// `[B, 26]` observations as a tensor.
 pub fn obs_tensor(obs: &[f32], device: &Device) -> Tensor<2> {
-    let batch = obs.len() / N_OBS;
-    Tensor::from_data(TensorData::new(obs[..batch * N_OBS].to_vec(), [batch, N_OBS]), device)
+    obs_tensor_of_width(obs, N_OBS, device)
+}
+
+/// `[B, width]` observations (row-major, whole rows only) as a tensor.
+pub fn obs_tensor_of_width(obs: &[f32], width: usize, device: &Device) -> Tensor<2> {
+    let width = width.max(1);
+    let batch = obs.len() / width;
+    Tensor::from_data(TensorData::new(obs[..batch * width].to_vec(), [batch, width]), device)
 }
 
 /// The cosine features `[taus.len(), 64]` of risk-scaled fractions `t` (one row per

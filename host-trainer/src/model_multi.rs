@@ -8,7 +8,7 @@
 use burn::module::Module;
 use burn::nn::Linear;
 use burn::tensor::activation::relu;
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 use eddy_core::multi::{
     N_DYNAMIC_FEAT, N_DYNAMIC_IN, N_MULTI_FEAT, N_MULTI_HIDDEN, N_MULTI_OBS, N_SELF_FEAT, N_SELF_IN, N_STATIC_FEAT,
     N_STATIC_IN,
@@ -62,6 +62,11 @@ fn encode(self_encoder: &Linear, static_encoder: &Linear, dynamic_encoder: &Line
 }
 
 impl MultiIqnNet {
+    /// The three encoders: self, static, dynamic.
+    pub fn encoders(&self) -> [&Linear; 3] {
+        [&self.self_encoder, &self.static_encoder, &self.dynamic_encoder]
+    }
+
     /// A network with burn's default initialisation.
     pub fn new(device: &Device) -> Self {
         MultiIqnNet {
@@ -86,6 +91,11 @@ impl MultiIqnNet {
 }
 
 impl MultiDqnNet {
+    /// The three encoders: self, static, dynamic.
+    pub fn encoders(&self) -> [&Linear; 3] {
+        [&self.self_encoder, &self.static_encoder, &self.dynamic_encoder]
+    }
+
     /// A network with burn's default initialisation.
     pub fn new(device: &Device) -> Self {
         MultiDqnNet {
@@ -109,8 +119,7 @@ impl MultiDqnNet {
 
 /// `[B, 39]` observations as a tensor.
 pub fn multi_obs_tensor(obs: &[f32], device: &Device) -> Tensor<2> {
-    let batch = obs.len() / N_MULTI_OBS;
-    Tensor::from_data(TensorData::new(obs[..batch * N_MULTI_OBS].to_vec(), [batch, N_MULTI_OBS]), device)
+    crate::model::obs_tensor_of_width(obs, N_MULTI_OBS, device)
 }
 
 /// Quantiles `[K][9]` of one observation through the burn network at fractions `taus` times

@@ -1,6 +1,7 @@
 //! The uniform replay buffer: preallocated once, no allocation per step.
 //!
-//! Structure of arrays, f32 observations. At the SPEC's capacity of 1e6 transitions it
+//! Structure of arrays, f32 observations of a width fixed at construction (26 for the
+//! single vessel, 39 for the multi-vessel trainer, whose vessels share one buffer). At the SPEC's capacity of 1e6 transitions it
 //! holds `1e6 x (26 + 26 + 3) x 4 B` = 220 MB; the pages are only touched as the buffer
 //! fills (the zeroed allocation is lazy).
 
@@ -9,12 +10,12 @@ use std::io::{Read, Write};
 use anyhow::{Result, bail};
 use eddy_core::N_OBS;
 
-use crate::env::Obs;
 use crate::rng::TrainRng;
 
 /// A ring buffer of transitions `(s, a, r, s', done)`.
 pub struct ReplayBuffer {
     capacity: usize,
+    width: usize,
     len: usize,
     next: usize,
     obs: Vec<f32>,
@@ -27,13 +28,13 @@ pub struct ReplayBuffer {
 /// A sampled minibatch, reused between updates.
 #[derive(Clone, Debug, Default)]
 pub struct Batch {
-    /// `[B, 26]` row-major.
+    /// `[B, width]` row-major.
     pub obs: Vec<f32>,
     /// `[B]`.
     pub actions: Vec<u8>,
     /// `[B]`.
     pub rewards: Vec<f32>,
-    /// `[B, 26]` row-major.
+    /// `[B, width]` row-major.
     pub next_obs: Vec<f32>,
     /// `[B]`, 1.0 if terminal.
     pub dones: Vec<f32>,
@@ -71,15 +72,22 @@ impl ReplayBuffer {
         Ok(replay)
     }
 
-    /// An empty buffer of `capacity` transitions, allocated now.
+    /// An empty buffer of `capacity` single-vessel transitions, allocated now.
     pub fn new(capacity: usize) -> Self {
+        Self::with_width(capacity, N_OBS)
+    }
+
+    /// An empty buffer of `capacity` transitions of `width`-float observations.
+    pub fn with_width(capacity: usize, width: usize) -> Self {
         let capacity = capacity.max(1);
+        let width = width.max(1);
         ReplayBuffer {
             capacity,
+            width,
             len: 0,
             next: 0,
-            obs: vec![0.0; capacity * N_OBS],
-            next_obs: vec![0.0; capacity * N_OBS],
+            obs: vec![0.0; capacity * width],
+            next_obs: vec![0.0; capacity * width],
             actions: vec![0; capacity],
             rewards: vec![0.0; capacity],
             dones: vec![0; capacity],
@@ -101,11 +109,17 @@ impl ReplayBuffer {
         self.capacity
     }
 
-    /// Stores one transition, overwriting the oldest when full.
-    pub fn push(&mut self, obs: &Obs, action: usize, reward: f32, next_obs: &Obs, done: bool) {
-        let i = self.next;
-        self.obs[i * N_OBS..(i + 1) * N_OBS].copy_from_slice(obs);
-        self.next_obs[i * N_OBS..(i + 1) * N_OBS].copy_from_slice(next_obs);
+    /// Observation width.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Stores one transition, overwriting the oldest when full; observations of another
+    /// width than the buffer's are cut or zero-padded (the trainers never give one).
+    pub fn push(&mut self, obs: &[f32], action: usize, reward: f32, next_obs: &[f32], done: bool) {
+        let (i, w) = (self.next, self.width);
+        copy_row(&mut self.obs[i * w..(i + 1) * w], obs);
+        copy_row(&mut self.next_obs[i * w..(i + 1) * w], next_obs);
         self.actions[i] = action as u8;
         self.rewards[i] = reward;
         self.dones[i] = u8::from(done);
@@ -122,8 +136,9 @@ impl ReplayBuffer {
         batch.dones.clear();
         for _ in 0..batch_size {
             let i = rng.below(self.len.max(1) as u64) as usize;
-            batch.obs.extend_from_slice(&self.obs[i * N_OBS..(i + 1) * N_OBS]);
-            batch.next_obs.extend_from_slice(&self.next_obs[i * N_OBS..(i + 1) * N_OBS]);
+            let w = self.width;
+            batch.obs.extend_from_slice(&self.obs[i * w..(i + 1) * w]);
+            batch.next_obs.extend_from_slice(&self.next_obs[i * w..(i + 1) * w]);
             batch.actions.push(self.actions[i]);
             batch.rewards.push(self.rewards[i]);
             batch.dones.push(f32::from(self.dones[i]));
@@ -132,7 +147,7 @@ impl ReplayBuffer {
 
     /// Bytes [`ReplayBuffer::write_to`] writes.
     pub fn encoded_len(&self) -> usize {
-        24 + self.len * (2 * 4 * N_OBS + 1 + 4 + 1)
+        24 + self.len * (2 * 4 * self.width + 1 + 4 + 1)
     }
 
     /// Writes the stored part (`len` transitions, in slot order) and the ring position.
@@ -141,14 +156,15 @@ impl ReplayBuffer {
             out.write_all(&v.to_le_bytes())?;
         }
         let n = self.len;
-        write_f32s(out, &self.obs[..n * N_OBS])?;
-        write_f32s(out, &self.next_obs[..n * N_OBS])?;
+        write_f32s(out, &self.obs[..n * self.width])?;
+        write_f32s(out, &self.next_obs[..n * self.width])?;
         out.write_all(&self.actions[..n])?;
         write_f32s(out, &self.rewards[..n])?;
         out.write_all(&self.dones[..n])
     }
 
-    /// Reads what [`ReplayBuffer::write_to`] wrote into a buffer of the same capacity.
+    /// Reads what [`ReplayBuffer::write_to`] wrote into a buffer of the same capacity and
+    /// width (the width is the run's, not in the section).
     pub fn read_from(&mut self, input: &mut impl Read) -> Result<()> {
         let mut word = [0u8; 8];
         let mut header = [0u64; 3];
@@ -163,8 +179,8 @@ impl ReplayBuffer {
                 self.capacity
             );
         }
-        read_f32s(input, &mut self.obs[..len * N_OBS])?;
-        read_f32s(input, &mut self.next_obs[..len * N_OBS])?;
+        read_f32s(input, &mut self.obs[..len * self.width])?;
+        read_f32s(input, &mut self.next_obs[..len * self.width])?;
         input.read_exact(&mut self.actions[..len])?;
         read_f32s(input, &mut self.rewards[..len])?;
         input.read_exact(&mut self.dones[..len])?;
@@ -175,6 +191,13 @@ impl ReplayBuffer {
         self.next = next;
         Ok(())
     }
+}
+
+/// `src` into `dst`, cut or zero-padded to `dst`'s length.
+fn copy_row(dst: &mut [f32], src: &[f32]) {
+    let n = dst.len().min(src.len());
+    dst[..n].copy_from_slice(&src[..n]);
+    dst[n..].fill(0.0);
 }
 
 fn write_f32s(out: &mut impl Write, values: &[f32]) -> std::io::Result<()> {

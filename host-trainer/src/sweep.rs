@@ -95,6 +95,8 @@ impl Sweep {
         match self.algo {
             Algo::Iqn => "iqn",
             Algo::Dqn => "dqn",
+            Algo::MultiIqn => "multi-iqn",
+            Algo::MultiDqn => "multi-dqn",
         }
     }
 

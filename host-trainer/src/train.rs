@@ -37,14 +37,31 @@ use crate::env::{
 use crate::eval::{EvalSummary, evaluate_dqn, evaluate_iqn};
 use crate::export::{encode, write_weight_file};
 use crate::learner::{DqnLearner, IqnLearner, LearnerState, UpdateStats, first_argmax};
+use crate::multi_env::{MultiTrainEnv, load_multi_scenarios, multi_eval_scenarios};
+use crate::multi_train::MultiAgent;
 use crate::profile::{self, Phase};
 use crate::replay::{Batch, ReplayBuffer};
 use crate::rng::TrainRng;
+use eddy_sim::multi::MultiScenarioEntry;
 
-/// The learner and the eddy-core copy of its online weights that acting uses.
+/// The learner and the eddy-core copy of its online weights that acting uses (a
+/// multi-vessel learner acts through its own copy, [`MultiAgent`]).
 enum Agent {
     Iqn { learner: Box<IqnLearner>, weights: Box<IqnWeights> },
     Dqn { learner: Box<DqnLearner>, weights: Box<DqnWeights> },
+    Multi(Box<MultiAgent>),
+}
+
+/// The training world: one vessel's episode stream, or many vessels'.
+enum Env {
+    Single(Box<TrainEnv>),
+    Multi(Box<MultiTrainEnv>),
+}
+
+/// Evaluation or validation scenarios of the run's kind.
+enum Scenarios {
+    Single(Vec<Scenario>),
+    Multi(Vec<MultiScenarioEntry>),
 }
 
 impl Agent {
@@ -61,6 +78,7 @@ impl Agent {
                 pytorch_default_init(weights.as_mut(), &mut rng);
                 Agent::Dqn { learner: Box::new(DqnLearner::new(&weights, config.learn)?), weights }
             }
+            Algo::MultiIqn | Algo::MultiDqn => Agent::Multi(Box::new(MultiAgent::new(config)?)),
         })
     }
 
@@ -74,6 +92,7 @@ impl Agent {
                 learner: Box::new(DqnLearner::from_state(state, config.learn)?),
                 weights: Box::new(DqnWeights::zeroed()),
             },
+            Algo::MultiIqn | Algo::MultiDqn => Agent::Multi(Box::new(MultiAgent::from_state(config, state)?)),
         };
         agent.sync()?;
         Ok(agent)
@@ -84,6 +103,7 @@ impl Agent {
         match self {
             Agent::Iqn { learner, weights } => learner.weights(weights),
             Agent::Dqn { learner, weights } => learner.weights(weights),
+            Agent::Multi(_) => Ok(()),
         }
     }
 
@@ -103,6 +123,8 @@ impl Agent {
                 weights.forward(&o, &mut q);
                 first_argmax(&q)
             }
+            // Never called: a multi-vessel run acts through `MultiAgent::act_all`.
+            Agent::Multi(_) => eddy_core::Action::SAFE.index(),
         }
     }
 
@@ -110,6 +132,7 @@ impl Agent {
         let stats = match self {
             Agent::Iqn { learner, .. } => learner.update(batch, rng)?,
             Agent::Dqn { learner, .. } => learner.update(batch)?,
+            Agent::Multi(m) => m.update(batch, rng)?,
         };
         profile::time(Phase::Sync, || self.sync())?;
         Ok(stats)
@@ -119,6 +142,7 @@ impl Agent {
         match self {
             Agent::Iqn { learner, .. } => learner.copy_target(),
             Agent::Dqn { learner, .. } => learner.copy_target(),
+            Agent::Multi(m) => m.copy_target(),
         }
     }
 
@@ -126,6 +150,7 @@ impl Agent {
         match self {
             Agent::Iqn { learner, .. } => learner.state(),
             Agent::Dqn { learner, .. } => learner.state(),
+            Agent::Multi(m) => m.state(),
         }
     }
 
@@ -134,16 +159,19 @@ impl Agent {
         match self {
             Agent::Iqn { weights, .. } => encode(weights.as_ref(), &mut Box::new(IqnWeights::zeroed())),
             Agent::Dqn { weights, .. } => encode(weights.as_ref(), &mut Box::new(DqnWeights::zeroed())),
+            Agent::Multi(m) => m.encoded(),
         }
     }
 
-    fn evaluate(&self, scenarios: &[Scenario]) -> Result<(EvalSummary, Option<EvalSummary>)> {
-        match self {
-            Agent::Iqn { weights, .. } => Ok((
+    fn evaluate(&self, scenarios: &Scenarios) -> Result<(EvalSummary, Option<EvalSummary>)> {
+        match (self, scenarios) {
+            (Agent::Iqn { weights, .. }, Scenarios::Single(scenarios)) => Ok((
                 evaluate_iqn(weights, Risk::Fixed(1.0), scenarios)?,
                 Some(evaluate_iqn(weights, Risk::Adaptive, scenarios)?),
             )),
-            Agent::Dqn { weights, .. } => Ok((evaluate_dqn(weights, scenarios)?, None)),
+            (Agent::Dqn { weights, .. }, Scenarios::Single(scenarios)) => Ok((evaluate_dqn(weights, scenarios)?, None)),
+            (Agent::Multi(m), Scenarios::Multi(scenarios)) => m.evaluate(scenarios),
+            _ => bail!("evaluation scenarios of the other kind (one vessel / many vessels) than the learner"),
         }
     }
 }
@@ -161,7 +189,7 @@ pub struct RunOptions {
 pub struct Trainer {
     dir: PathBuf,
     config: TrainConfig,
-    env: TrainEnv,
+    env: Env,
     replay: ReplayBuffer,
     agent: Agent,
     rng_act: TrainRng,
@@ -171,7 +199,7 @@ pub struct Trainer {
     episodes: u64,
     wall_before: f64,
     started: Instant,
-    scenarios: Vec<Scenario>,
+    scenarios: Scenarios,
     validation_sets: Vec<LoadedValidation>,
     batch: Batch,
     last_eval: Option<EvalRecord>,
@@ -180,25 +208,53 @@ pub struct Trainer {
 }
 
 /// A validation file, its common test case and its scenarios.
-type LoadedValidation = (PathBuf, Option<String>, Vec<Scenario>);
+type LoadedValidation = (PathBuf, Option<String>, Scenarios);
 
 fn validation_sets(config: &TrainConfig) -> Result<Vec<LoadedValidation>> {
     let Some(v) = &config.validation else { return Ok(Vec::new()) };
     v.files
         .iter()
         .map(|f| {
+            if config.algo.is_multi() {
+                let entries = load_multi_scenarios(f).context("multi-vessel validation scenarios")?;
+                return Ok((f.clone(), Some(crate::multi_train::MULTI_CASE.to_owned()), Scenarios::Multi(entries)));
+            }
             let (case, scenarios) = load_validation_set(f)?;
-            Ok((f.clone(), case, scenarios))
+            Ok((f.clone(), case, Scenarios::Single(scenarios)))
         })
         .collect()
 }
 
-fn eval_scenarios(set: &EvalSet) -> Result<Vec<Scenario>> {
-    match set {
-        EvalSet::Generated { seed } => Ok(default_eval_scenarios(*seed)),
-        EvalSet::File { path } => load_eval_scenarios(path),
-        EvalSet::Tiny { count, seed } => Ok(tiny_eval_scenarios(*count, *seed)),
+fn eval_scenarios(config: &TrainConfig) -> Result<Scenarios> {
+    if config.algo.is_multi() {
+        return Ok(Scenarios::Multi(match &config.eval_set {
+            EvalSet::Generated { seed } => multi_eval_scenarios(config.curriculum, *seed, 0)?,
+            EvalSet::File { path } => load_multi_scenarios(path)?,
+            EvalSet::Tiny { count, seed } => {
+                multi_eval_scenarios(crate::env::Curriculum::MultiTiny, *seed, *count as usize)?
+            }
+        }));
     }
+    Ok(Scenarios::Single(match &config.eval_set {
+        EvalSet::Generated { seed } => default_eval_scenarios(*seed),
+        EvalSet::File { path } => load_eval_scenarios(path)?,
+        EvalSet::Tiny { count, seed } => tiny_eval_scenarios(*count, *seed),
+    }))
+}
+
+/// A fresh training world for `config`.
+fn new_env(config: &TrainConfig) -> Result<Env> {
+    Ok(if config.algo.is_multi() {
+        Env::Multi(Box::new(MultiTrainEnv::new(config.seed, config.curriculum, config.shaping())?))
+    } else {
+        Env::Single(Box::new(TrainEnv::with_shaping(config.seed, config.curriculum, config.shaping())?))
+    })
+}
+
+/// The replay buffer of `config`'s observation width.
+fn new_replay(config: &TrainConfig) -> ReplayBuffer {
+    let width = if config.algo.is_multi() { eddy_core::multi::N_MULTI_OBS } else { eddy_core::N_OBS };
+    ReplayBuffer::with_width(config.buffer_size, width)
 }
 
 impl Trainer {
@@ -212,7 +268,7 @@ impl Trainer {
             bail!("{} already holds a run; continue it with --resume {}", dir.display(), dir.display());
         }
         fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        let scenarios = eval_scenarios(&config.eval_set)?;
+        let scenarios = eval_scenarios(&config)?;
         let validation_sets = validation_sets(&config)?;
         let json = serde_json::to_vec_pretty(&config)?;
         checkpoint::write_atomic(&config_path(dir), |out| Ok(out.write_all(&json)?))?;
@@ -220,8 +276,8 @@ impl Trainer {
             .with_context(|| format!("cannot create {}", eval_log_path(dir).display()))?;
         Ok(Trainer {
             dir: dir.to_owned(),
-            env: TrainEnv::with_shaping(config.seed, config.curriculum, config.shaping())?,
-            replay: ReplayBuffer::new(config.buffer_size),
+            env: new_env(&config)?,
+            replay: new_replay(&config),
             agent: Agent::new(&config)?,
             rng_act: TrainRng::for_stream(config.seed, 1),
             rng_learn: TrainRng::for_stream(config.seed, 2),
@@ -257,12 +313,25 @@ impl Trainer {
             .with_context(|| format!("{}: metadata section is not valid", ckpt.display()))?;
         let config = meta.config.clone();
         config.validate()?;
-        let mut replay = ReplayBuffer::new(config.buffer_size);
+        let mut replay = new_replay(&config);
         replay
             .read_from(&mut loaded.replay.as_slice())
             .with_context(|| format!("{}: replay section", ckpt.display()))?;
         let agent = Agent::from_state(&config, &loaded.learner)?;
-        let env = TrainEnv::restore(config.seed, config.curriculum, config.shaping(), meta.cursor.clone())?;
+        let env = if config.algo.is_multi() {
+            let cursor = meta
+                .multi_cursor
+                .clone()
+                .with_context(|| format!("{}: a multi-vessel run without its episode cursor", ckpt.display()))?;
+            Env::Multi(Box::new(MultiTrainEnv::restore(config.seed, config.curriculum, config.shaping(), cursor)?))
+        } else {
+            Env::Single(Box::new(TrainEnv::restore(
+                config.seed,
+                config.curriculum,
+                config.shaping(),
+                meta.cursor.clone(),
+            )?))
+        };
         let log = eval_log_path(dir);
         let kept: Vec<EvalRecord> = if log.exists() {
             read_eval_log(dir)?.into_iter().filter(|r| r.step <= meta.step).collect()
@@ -278,7 +347,7 @@ impl Trainer {
         }
         Ok(Trainer {
             dir: dir.to_owned(),
-            scenarios: eval_scenarios(&config.eval_set)?,
+            scenarios: eval_scenarios(&config)?,
             validation_sets: validation_sets(&config)?,
             env,
             replay,
@@ -340,7 +409,14 @@ impl Trainer {
             step: self.step,
             updates: self.updates,
             episodes: self.episodes,
-            cursor: self.env.cursor().clone(),
+            cursor: match &self.env {
+                Env::Single(env) => env.cursor().clone(),
+                Env::Multi(_) => crate::env::EpisodeCursor::default(),
+            },
+            multi_cursor: match &self.env {
+                Env::Single(_) => None,
+                Env::Multi(env) => Some(env.cursor().clone()),
+            },
             rng_act: self.rng_act.clone(),
             rng_learn: self.rng_learn.clone(),
             wall_seconds: self.wall_seconds(),
@@ -393,25 +469,43 @@ impl Trainer {
 
     /// One environment step and whatever the schedule does after it.
     pub fn train_step(&mut self) -> Result<()> {
-        let c = &self.config;
-        let epsilon = c.epsilon(self.step);
-        let obs = *self.env.obs();
-        let action = profile::time(Phase::Act, || {
-            if self.rng_act.next_f64() < epsilon {
-                self.rng_act.below(N_ACTIONS as u64) as usize
-            } else {
-                self.agent.act(&obs, &mut self.rng_act)
+        let epsilon = self.config.epsilon(self.step);
+        let ended = match &mut self.env {
+            Env::Single(env) => {
+                let obs = *env.obs();
+                let (agent, rng) = (&self.agent, &mut self.rng_act);
+                let action = profile::time(Phase::Act, || {
+                    if rng.next_f64() < epsilon { rng.below(N_ACTIONS as u64) as usize } else { agent.act(&obs, rng) }
+                });
+                let transition = profile::time(Phase::Env, || env.step(action));
+                profile::time(Phase::ReplayPush, || {
+                    self.replay.push(&obs, action, transition.reward, &transition.next_obs, transition.done)
+                });
+                transition.done
             }
-        });
-        let transition = profile::time(Phase::Env, || self.env.step(action));
-        profile::time(Phase::ReplayPush, || {
-            self.replay.push(&obs, action, transition.reward, &transition.next_obs, transition.done)
-        });
+            Env::Multi(env) => {
+                let Agent::Multi(agent) = &self.agent else {
+                    bail!("a multi-vessel world with a single-vessel learner")
+                };
+                let rng = &mut self.rng_act;
+                let actions = profile::time(Phase::Act, || agent.act_all(env.observations(), epsilon, rng))?;
+                let (transitions, ended) = profile::time(Phase::Env, || env.step(&actions))?;
+                profile::time(Phase::ReplayPush, || {
+                    for t in &transitions {
+                        self.replay.push(&t.obs, t.action, t.reward, &t.next_obs, t.done);
+                    }
+                });
+                ended
+            }
+        };
         self.step += 1;
         let t = self.step;
-        if transition.done {
+        if ended {
             self.episodes += 1;
-            profile::time(Phase::Env, || self.env.reset_next(t))?;
+            profile::time(Phase::Env, || match &mut self.env {
+                Env::Single(env) => env.reset_next(t),
+                Env::Multi(env) => env.reset_next(t),
+            })?;
         }
         let c = &self.config;
         if t >= c.learning_starts && t.is_multiple_of(c.train_freq) && self.replay.len() >= c.batch_size {

@@ -122,6 +122,9 @@ fn export_writes_what_the_checkpoint_holds() {
                 DqnLearner::from_state(&loaded.learner, config.learn).unwrap().weights(&mut expected).unwrap();
                 assert_eq!(common::bits(decoded.as_ref()), common::bits(expected.as_ref()));
             }
+            Algo::MultiIqn | Algo::MultiDqn => {
+                unreachable!("single-vessel learners only here (tests/multi_training.rs)")
+            }
         }
         std::fs::remove_dir_all(&dir).ok();
     }
@@ -161,15 +164,7 @@ const RUN: &[&str] = &[
 
 /// The evaluation log without its wall-clock fields.
 fn eval_log(dir: &Path) -> Vec<String> {
-    read_eval_log(dir)
-        .unwrap()
-        .into_iter()
-        .map(|mut r| {
-            r.wall_seconds = 0.0;
-            r.eval_seconds = 0.0;
-            serde_json::to_string(&r).unwrap()
-        })
-        .collect()
+    common::eval_log_without_seconds(dir)
 }
 
 fn final_weights(dir: &Path) -> Vec<u8> {

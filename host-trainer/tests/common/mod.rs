@@ -94,3 +94,16 @@ pub fn bits<W: NetworkWeights>(w: &W) -> Vec<u32> {
     w.for_each_param(&mut |v| out.push(v.to_bits()));
     out
 }
+
+/// A run's `eval.jsonl` records as JSON lines without their wall-clock fields.
+pub fn eval_log_without_seconds(dir: &std::path::Path) -> Vec<String> {
+    eddy_trainer::config::read_eval_log(dir)
+        .unwrap()
+        .into_iter()
+        .map(|mut r| {
+            r.wall_seconds = 0.0;
+            r.eval_seconds = 0.0;
+            serde_json::to_string(&r).unwrap()
+        })
+        .collect()
+}

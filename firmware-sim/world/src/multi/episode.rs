@@ -111,6 +111,12 @@ impl MultiLoadedPlanner {
         MultiLoadedPlanner { text: text.to_owned(), kind: MultiPlannerKind::Spec(spec), iqn: Some(weights), dqn: None }
     }
 
+    /// A DQN planner over weights already in memory (the trainer).
+    pub fn from_dqn(text: &str, weights: Arc<MultiDqnWeights>) -> Self {
+        let spec = PlannerSpec { text: text.to_owned(), kind: PlannerKind::Dqn { weights: PathBuf::new() } };
+        MultiLoadedPlanner { text: text.to_owned(), kind: MultiPlannerKind::Spec(spec), iqn: None, dqn: Some(weights) }
+    }
+
     /// A fresh planner for episode `episode` (only random fractions depend on it).
     pub fn instantiate(&self, episode: u64) -> Result<Box<dyn Planner<MultiObservation> + Send + '_>, ConfigError> {
         Ok(match (&self.kind, &self.iqn, &self.dqn) {
