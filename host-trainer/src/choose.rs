@@ -71,8 +71,19 @@ pub struct Candidate {
     pub confirm: Vec<ValidationSet>,
 }
 
+/// The validation cases a single-vessel choice ranks by, first the one that decides first.
+pub const SINGLE_CASES: &[&str] = &["TC2", "TC1"];
+
+/// The one validation case of a multi-vessel choice ([`crate::multi_train::MULTI_CASE`]).
+pub const MULTI_CASES: &[&str] = &[crate::multi_train::MULTI_CASE];
+
 impl Candidate {
-    /// The shipped policy's results on the validation set of `case` (`TC1`, `TC2`).
+    /// The validation cases this candidate is ranked by ([`SINGLE_CASES`], [`MULTI_CASES`]).
+    pub fn cases(&self) -> &'static [&'static str] {
+        if self.algo.is_multi() { MULTI_CASES } else { SINGLE_CASES }
+    }
+
+    /// The shipped policy's results on the validation set of `case` (`TC1`, `TC2`, `multi`).
     pub fn policy(&self, case: &str) -> Option<&EvalSummary> {
         let set = self.sets.iter().find(|s| s.test_case.as_deref() == Some(case))?;
         Some(set.adaptive.as_ref().unwrap_or(&set.greedy))
@@ -110,7 +121,7 @@ impl Candidate {
     }
 
     fn out_of_bounds(&self) -> f64 {
-        ["TC1", "TC2"].iter().filter_map(|c| self.pooled(c)).map(|(_, o, n)| o / n).sum()
+        self.cases().iter().rev().filter_map(|c| self.pooled(c)).map(|(_, o, n)| o / n).sum()
     }
 
     /// Energy per successful episode of `case`, over both stages (weighted by successes).
@@ -127,11 +138,12 @@ impl Candidate {
         (wins > 0.0).then(|| energy / wins)
     }
 
-    /// The mean over TC1 and TC2 of [`Candidate::pooled_energy`] (infinite without a
-    /// success in either).
+    /// The mean over the cases (TC1 and TC2; multi) of [`Candidate::pooled_energy`]
+    /// (infinite without a success in one).
     pub fn energy(&self) -> f64 {
-        match (self.pooled_energy("TC1"), self.pooled_energy("TC2")) {
-            (Some(a), Some(b)) => 0.5 * (a + b),
+        let energies: Option<Vec<f64>> = self.cases().iter().rev().map(|c| self.pooled_energy(c)).collect();
+        match energies {
+            Some(e) if !e.is_empty() => e.iter().sum::<f64>() / e.len() as f64,
             _ => f64::INFINITY,
         }
     }
@@ -141,8 +153,9 @@ impl Candidate {
         self.confirm
             .is_empty()
             .cmp(&other.confirm.is_empty())
-            .then(other.success("TC2").total_cmp(&self.success("TC2")))
-            .then(other.success("TC1").total_cmp(&self.success("TC1")))
+            .then_with(|| {
+                self.cases().iter().fold(Ordering::Equal, |o, c| o.then(other.success(c).total_cmp(&self.success(c))))
+            })
             .then(self.out_of_bounds().total_cmp(&other.out_of_bounds()))
             .then(other.step.cmp(&self.step))
             .then(self.run.cmp(&other.run))
@@ -186,8 +199,11 @@ pub fn sort(all: &mut [Candidate], key: Key) {
     let (first, rest) = all.split_at_mut(confirmed);
     for group in [first, rest] {
         let best = |case: &str| group.iter().map(|c| c.success(case)).fold(f64::NEG_INFINITY, f64::max);
-        let (best1, best2) = (best("TC1"), best("TC2"));
-        let shortfall = |c: &Candidate| (best1 - c.success("TC1")).max(best2 - c.success("TC2"));
+        let cases = group.first().map_or(SINGLE_CASES, Candidate::cases);
+        let bests: Vec<f64> = cases.iter().map(|c| best(c)).collect();
+        let shortfall = |c: &Candidate| {
+            cases.iter().zip(&bests).map(|(case, b)| b - c.success(case)).fold(f64::NEG_INFINITY, f64::max)
+        };
         let least = group.iter().map(shortfall).fold(f64::INFINITY, f64::min);
         let tied = |c: &Candidate| shortfall(c) <= least + tie;
         group.sort_by(|a, b| {
@@ -405,10 +421,19 @@ fn energy(p: Option<&EvalSummary>) -> String {
 /// The ranking as a Markdown table (the first `top` rows, and each run's best).
 pub fn table(ranked: &[Candidate], top: usize) -> String {
     let policy = if ranked.first().is_some_and(|c| c.algo.is_iqn()) { "adaptive" } else { "greedy" };
+    let cases = ranked.first().map_or(SINGLE_CASES, Candidate::cases);
+    let mut header = String::from("| rank | run | candidate | target rule | boundary | seed |");
+    let mut rule = String::from("|---:|---|---|---|---|---:|");
+    for case in cases {
+        header.push_str(&format!(" {case} success | {case} out of bounds | {case} energy |"));
+        rule.push_str("---:|---:|---:|");
+    }
+    for case in cases {
+        header.push_str(&format!(" {case} greedy |"));
+        rule.push_str("---:|");
+    }
     let mut out = format!(
-        "Validation success ({policy} policy; +- one standard error, sqrt(p (1 - p) / n)), best first.\n\n\
-         | rank | run | candidate | target rule | boundary | seed | TC2 success | TC2 out of bounds | TC2 energy | TC1 success | TC1 out of bounds | TC1 energy | TC2 greedy | TC1 greedy |\n\
-         |---:|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
+        "Validation success ({policy} policy; +- one standard error, sqrt(p (1 - p) / n)), best first.\n\n{header}\n{rule}\n"
     );
     let mut seen = std::collections::BTreeSet::new();
     for (i, c) in ranked.iter().enumerate() {
@@ -424,33 +449,46 @@ pub fn table(ranked: &[Candidate], top: usize) -> String {
             }
         };
         out.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} |",
             i + 1,
             c.run,
             c.label,
             c.target_rule.map_or("-".to_owned(), |r| format!("{r:?}").to_lowercase()),
             c.boundary_penalty.map_or("open".to_owned(), |p| format!("terminal {p}")),
             c.seed,
-            cell(c.policy("TC2")),
-            oob(c.policy("TC2")),
-            energy(c.policy("TC2")),
-            cell(c.policy("TC1")),
-            oob(c.policy("TC1")),
-            energy(c.policy("TC1")),
-            greedy("TC2"),
-            greedy("TC1"),
         ));
+        for case in cases {
+            let p = c.policy(case);
+            out.push_str(&format!(" {} | {} | {} |", cell(p), oob(p), energy(p)));
+        }
+        for case in cases {
+            out.push_str(&format!(" {} |", greedy(case)));
+        }
+        out.push('\n');
     }
     out
 }
 
 /// The second stage's ranking as a Markdown table: every confirmed candidate, best first.
 pub fn confirm_table(ranked: &[Candidate]) -> String {
-    let mut out = String::from(
+    let cases = ranked.first().map_or(SINGLE_CASES, Candidate::cases);
+    let mut header = String::from("| rank | run | candidate |");
+    let mut rule = String::from("|---:|---|---|");
+    for case in cases {
+        header.push_str(&format!(" {case} first | {case} confirm | {case} pooled |"));
+        rule.push_str("---:|---:|---:|");
+    }
+    let names =
+        |sep: &str, order: &mut dyn Iterator<Item = &&str>| order.map(|c| c.to_string()).collect::<Vec<_>>().join(sep);
+    header.push_str(&format!(
+        " out of bounds pooled ({}) | energy pooled ({}) |",
+        names(" + ", &mut cases.iter().rev()),
+        names(" / ", &mut cases.iter())
+    ));
+    rule.push_str("---:|---:|");
+    let mut out = format!(
         "Second stage (--confirm): the first stage's best, validated again on independent files; \
-         ranked by success pooled over both stages (+- one standard error).\n\n\
-         | rank | run | candidate | TC2 first | TC2 confirm | TC2 pooled | TC1 first | TC1 confirm | TC1 pooled | out of bounds pooled (TC1 + TC2) | energy pooled (TC2 / TC1) |\n\
-         |---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+         ranked by success pooled over both stages (+- one standard error).\n\n{header}\n{rule}\n"
     );
     let rate = |p: Option<&EvalSummary>| p.map_or("-".to_owned(), |p| format!("{:.3}", p.success_rate));
     let pooled = |c: &Candidate, case: &str| match c.pooled(case) {
@@ -461,21 +499,13 @@ pub fn confirm_table(ranked: &[Candidate]) -> String {
         None => "-".to_owned(),
     };
     for (i, c) in ranked.iter().take_while(|c| !c.confirm.is_empty()).enumerate() {
-        out.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.3} | {} / {} |\n",
-            i + 1,
-            c.run,
-            c.label,
-            rate(c.policy("TC2")),
-            rate(c.confirmed("TC2")),
-            pooled(c, "TC2"),
-            rate(c.policy("TC1")),
-            rate(c.confirmed("TC1")),
-            pooled(c, "TC1"),
-            c.out_of_bounds(),
-            c.pooled_energy("TC2").map_or("-".to_owned(), |e| format!("{e:.2}")),
-            c.pooled_energy("TC1").map_or("-".to_owned(), |e| format!("{e:.2}")),
-        ));
+        out.push_str(&format!("| {} | {} | {} |", i + 1, c.run, c.label));
+        for case in cases {
+            out.push_str(&format!(" {} | {} | {} |", rate(c.policy(case)), rate(c.confirmed(case)), pooled(c, case)));
+        }
+        let energies: Vec<String> =
+            cases.iter().map(|case| c.pooled_energy(case).map_or("-".to_owned(), |e| format!("{e:.2}"))).collect();
+        out.push_str(&format!(" {:.3} | {} |\n", c.out_of_bounds(), energies.join(" / ")));
     }
     out
 }
@@ -620,5 +650,49 @@ mod tests {
         let mut v = vec![candidate("x", (0.99, 1.0), (0.99, 1.0), None), c];
         sort(&mut v, Key::SuccessThenEnergy { tie: 1.0 });
         assert_eq!(runs(&v), ["a", "x"]);
+    }
+
+    /// A multi-vessel candidate: one validation set, case `multi`.
+    fn multi(run: &str, (success, energy): (f64, f64)) -> Candidate {
+        let mut c = candidate(run, (success, energy), (success, energy), None);
+        c.algo = Algo::MultiIqn;
+        c.sets.truncate(1);
+        c.sets[0].test_case = Some(MULTI_CASES[0].to_owned());
+        c
+    }
+
+    #[test]
+    fn a_multi_vessel_choice_ranks_by_its_one_case() {
+        let all = [multi("a", (0.80, 90.0)), multi("b", (0.79, 70.0)), multi("c", (0.60, 50.0))];
+        let mut v = all.to_vec();
+        sort(&mut v, Key::Success);
+        assert_eq!(runs(&v), ["a", "b", "c"]);
+        sort(&mut v, Key::SuccessThenEnergy { tie: 0.02 });
+        assert_eq!(runs(&v), ["b", "a", "c"]);
+        assert!((v[0].energy() - 70.0).abs() < 1e-12);
+        let t = table(&v, 10);
+        assert!(t.contains("| multi success | multi out of bounds | multi energy | multi greedy |"), "{t}");
+        assert!(!t.contains("TC1"), "{t}");
+        assert_eq!(t.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| rank")).count(), 3);
+    }
+
+    #[test]
+    fn the_single_vessel_tables_keep_their_columns() {
+        let mut c = candidate("a", (0.9, 80.0), (0.8, 90.0), None);
+        let t = table(std::slice::from_ref(&c), 1);
+        assert!(t.contains(
+            "| rank | run | candidate | target rule | boundary | seed | TC2 success | TC2 out of bounds | TC2 energy | \
+             TC1 success | TC1 out of bounds | TC1 energy | TC2 greedy | TC1 greedy |\n\
+             |---:|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
+        ));
+        assert!(t.contains("| 1 | a | step 1 | - | open | 0 | 0.800 +- 0.018 | 0.000 | 90.00 | 0.900 +- 0.013 | 0.000 | 80.00 | 0.800 | 0.900 |"), "{t}");
+        c.confirm = c.sets.clone();
+        let t = confirm_table(std::slice::from_ref(&c));
+        assert!(t.contains(
+            "| rank | run | candidate | TC2 first | TC2 confirm | TC2 pooled | TC1 first | TC1 confirm | TC1 pooled | \
+             out of bounds pooled (TC1 + TC2) | energy pooled (TC2 / TC1) |\n\
+             |---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n"
+        ), "{t}");
+        assert!(t.contains("| 1 | a | step 1 | 0.800 | 0.800 | 0.800 +- 0.013 | 0.900 | 0.900 | 0.900 +- 0.009 | 0.000 | 90.00 / 80.00 |"), "{t}");
     }
 }
