@@ -27,7 +27,7 @@
 //!   the `i32` accumulators (and `SMLAD`'s wrapping adds) are exact: `|acc| <= A x sum_i
 //!   |w_q[o][i]|` with `A` the input's range ([`COS_ONE`], [`H_MAX`], [`H1_MAX`]), and each
 //!   row is quantised to as many steps (at most [`W_MAX`]) as keep `A x sum_i |w_q[o][i]|
-//!   <= 2^31 - 1` (`QLayer::quantize_from`; with the authors' weights about 5,200 steps for
+//!   <= 2^31 - 1` (`QLayer::quantize_padded`; with the authors' weights about 5,200 steps for
 //!   the embedding's widest row, 3,900 for `hidden_layer`'s and `hidden_layer_2`'s).
 //! - Epilogues in integers: `y = clamp(B[o] + round(acc * M[o] / 2^32))` (`SMMLAR`), with the
 //!   per-decision multipliers `M`, `B` computed once per decision in f32 from the scales.
@@ -135,15 +135,18 @@ impl<const IN: usize, const OUT: usize> QLayer<IN, OUT> {
         (0..IN).map(|i| i32::from(self.weight(o, i)).abs()).sum()
     }
 
-    /// Quantises `layer`, each row to at most `W_MAX` steps and so that `row_l1 x a_max`
-    /// stays below 2^31 (a non-finite weight gives a non-finite step, hence non-finite
-    /// outputs, which the planner answers with the safe action).
-    fn quantize_from(&mut self, layer: &Dense<IN, OUT>, a_max: i32) {
+    /// Quantises `layer` (`RI <= IN` inputs, `RO <= OUT` outputs; the weights and biases past
+    /// its shape are zero: a zero row has step 1 and every output 0), each row to at most
+    /// `W_MAX` steps and so that `row_l1 x a_max` stays below 2^31 (a non-finite weight gives
+    /// a non-finite step, hence non-finite outputs, which the planner answers with the safe
+    /// action).
+    fn quantize_padded<const RI: usize, const RO: usize>(&mut self, layer: &Dense<RI, RO>, a_max: i32) {
+        let weight = |o: usize, i: usize| if o < RO && i < RI { layer.weight_at(o, i) } else { 0.0 };
         let l1_cap = i64::from(i32::MAX) / i64::from(a_max.max(1));
         for o in 0..OUT {
             let (mut max, mut sum) = (0.0f32, 0.0f64);
             for i in 0..IN {
-                let a = layer.weight_at(o, i).abs();
+                let a = weight(o, i).abs();
                 if a > max || a.is_nan() {
                     max = a;
                 }
@@ -166,11 +169,13 @@ impl<const IN: usize, const OUT: usize> QLayer<IN, OUT> {
             for i in 0..IN {
                 let (r, c) = Self::slot(o, i);
                 if let Some(q) = self.w.0.get_mut(r).and_then(|row| row.get_mut(c)) {
-                    *q = round_i32(layer.weight_at(o, i) * inv).clamp(-W_MAX, W_MAX) as i16;
+                    *q = round_i32(weight(o, i) * inv).clamp(-W_MAX, W_MAX) as i16;
                 }
             }
         }
-        self.bias = layer.bias;
+        for (o, b) in self.bias.iter_mut().enumerate() {
+            *b = layer.bias.get(o).copied().unwrap_or(0.0);
+        }
     }
 
     /// The 8 sums of one group of 4 outputs for a block of 2 fractions: `acc[b][k] = sum_i
@@ -238,32 +243,40 @@ fn mul_round(acc: i32, m: i32, b: i32) -> i32 {
     (t >> 32) as i32
 }
 
-/// The int16 network's smaller parts (about 17 KB): the cosine table, `hidden_layer_2`, a
-/// copy of the f32 output layer and the bounds the per-decision scales come from.
+/// The int16 network's smaller parts (about 17 KB for the single vessel's): the cosine
+/// table, `hidden_layer_2`, a copy of the f32 output layer and the bounds the per-decision
+/// scales come from; `F` features, `H` hidden units and `G = F / BOUND_GROUP` groups (the
+/// multi-vessel network's widths padded to the kernel's multiples, [`crate::multi::quant`]).
 #[derive(Clone, Debug, PartialEq)]
-pub struct QuantHead {
+pub struct QuantHeadOf<const F: usize, const H: usize, const G: usize> {
     /// `cos(2 pi k / 1024)` in Q14, k = 0..=1024.
     pub cos_table: Aligned<[i16; COS_TABLE + 1]>,
-    /// `hidden_layer_2`, 64 -> 64.
-    pub hidden_layer_2: QLayer<N_HIDDEN, N_HIDDEN>,
-    /// `output_layer`, 64 -> 9, f32 (a copy, so that it is read from RAM on the board).
-    pub output_layer: Dense<N_HIDDEN, N_ACTIONS>,
+    /// `hidden_layer_2`, H -> H.
+    pub hidden_layer_2: QLayer<H, H>,
+    /// `output_layer`, H -> 9, f32 (a copy, so that it is read from RAM on the board).
+    pub output_layer: Dense<H, N_ACTIONS>,
     /// The embedding's bound before the features: `max(0, sum_i |w[o][i]| + b[o])` (f32
     /// weights, summed in input order).
-    pub embed_bound: [f32; N_FEAT],
+    pub embed_bound: [f32; F],
     /// `hidden_layer`'s `sum |w_q[o][i]|` over each group of [`BOUND_GROUP`] inputs.
-    pub group_l1: [[u16; N_GROUPS]; N_HIDDEN],
+    pub group_l1: [[u16; G]; H],
 }
 
-impl QuantHead {
+/// The single vessel's int16 head (64 -> 64, 208 features).
+pub type QuantHead = QuantHeadOf<N_FEAT, N_HIDDEN, N_GROUPS>;
+
+impl<const F: usize, const H: usize, const G: usize> QuantHeadOf<F, H, G> {
+    const SHAPE: () = assert!(F == G * BOUND_GROUP, "QuantHeadOf: G = F / BOUND_GROUP");
+
     /// All zero.
     pub const fn zeroed() -> Self {
-        QuantHead {
+        let () = Self::SHAPE;
+        QuantHeadOf {
             cos_table: Aligned([0; COS_TABLE + 1]),
             hidden_layer_2: QLayer::zeroed(),
             output_layer: Dense::zeroed(),
-            embed_bound: [0.0; N_FEAT],
-            group_l1: [[0; N_GROUPS]; N_HIDDEN],
+            embed_bound: [0.0; F],
+            group_l1: [[0; G]; H],
         }
     }
 }
@@ -312,20 +325,44 @@ pub fn quantize_into(
     hidden_layer: &mut QLayer<N_FEAT, N_HIDDEN>,
     head: &mut QuantHead,
 ) {
+    let layers = (&weights.cos_embedding, &weights.hidden_layer, &weights.hidden_layer_2, &weights.output_layer);
+    quantize_padded(layers, cos_embedding, hidden_layer, head);
+}
+
+/// The f32 layers an int16 network is quantised from: `cos_embedding` (64 -> FR),
+/// `hidden_layer` (FR -> HR), `hidden_layer_2` (HR -> HR), `output_layer` (HR -> 9).
+pub type HeadLayers<'a, const FR: usize, const HR: usize> =
+    (&'a Dense<N_COS, FR>, &'a Dense<FR, HR>, &'a Dense<HR, HR>, &'a Dense<HR, N_ACTIONS>);
+
+/// Quantises an IQN head of `FR` features and `HR` hidden units into parts of `F >= FR`
+/// features and `H >= HR` hidden units (zero past the real widths: those features and units
+/// are 0 in every decision); `F = FR`, `H = HR` for the single vessel's.
+pub fn quantize_padded<const FR: usize, const HR: usize, const F: usize, const H: usize, const G: usize>(
+    (cos, hidden, hidden_2, output): HeadLayers<'_, FR, HR>,
+    cos_embedding: &mut QLayer<N_COS, F>,
+    hidden_layer: &mut QLayer<F, H>,
+    head: &mut QuantHeadOf<F, H, G>,
+) {
     for (k, c) in head.cos_table.0.iter_mut().enumerate() {
         let angle = 2.0 * core::f64::consts::PI * k as f64 / COS_TABLE as f64;
         *c = libm::round(libm::cos(angle) * f64::from(COS_ONE)) as i16;
     }
-    cos_embedding.quantize_from(&weights.cos_embedding, COS_ONE);
-    hidden_layer.quantize_from(&weights.hidden_layer, H_MAX);
-    head.hidden_layer_2.quantize_from(&weights.hidden_layer_2, H1_MAX);
-    head.output_layer = weights.output_layer.clone();
+    cos_embedding.quantize_padded(cos, COS_ONE);
+    hidden_layer.quantize_padded(hidden, H_MAX);
+    head.hidden_layer_2.quantize_padded(hidden_2, H1_MAX);
+    head.output_layer = Dense::zeroed();
+    for (dst, src) in head.output_layer.weight_t.iter_mut().zip(output.weight_t.iter()) {
+        *dst = *src;
+    }
+    head.output_layer.bias = output.bias;
     for (o, p) in head.embed_bound.iter_mut().enumerate() {
         let mut sum = 0.0f32;
-        for i in 0..N_COS {
-            sum += weights.cos_embedding.weight_at(o, i).abs();
+        if o < FR {
+            for i in 0..N_COS {
+                sum += cos.weight_at(o, i).abs();
+            }
         }
-        let bias = weights.cos_embedding.bias.get(o).copied().unwrap_or(0.0);
+        let bias = cos.bias.get(o).copied().unwrap_or(0.0);
         *p = relu(sum + bias);
     }
     for (o, row) in head.group_l1.iter_mut().enumerate() {
@@ -350,7 +387,48 @@ pub struct QuantNet<'w> {
     pub head: &'w QuantHead,
 }
 
-impl QuantNet<'_> {
+impl<'w> QuantNet<'w> {
+    /// The quantised layers after the encoders.
+    pub fn core(&self) -> QuantCore<'w, N_FEAT, N_HIDDEN, N_GROUPS> {
+        QuantCore { cos_embedding: self.cos_embedding, hidden_layer: self.hidden_layer, head: self.head }
+    }
+
+    /// `cos(pi i t)` in Q14 for i = 0..63 ([`QuantCore::cosines`]).
+    pub fn cosines(&self, t: f32, out: &mut [i16; N_COS]) {
+        self.core().cosines(t, out);
+    }
+
+    /// The quantiles of `K` fractions at `phi` and their mean, reading the embedding's sums
+    /// from `table` when it holds exactly these fractions at this phi (the same integers).
+    /// False if a value went non-finite (then the outputs are unspecified).
+    pub fn forward(
+        &self,
+        obs: &Observation,
+        taus: &[f32; K],
+        phi: f32,
+        table: Option<&QuantTable>,
+        quantiles: &mut [[f32; N_ACTIONS]; K],
+        q: &mut [f32; N_ACTIONS],
+    ) -> bool {
+        let mut features = [0.0f32; N_FEAT];
+        self.encoders.features(obs, &mut features);
+        self.core().forward_features(&features, taus, phi, table, quantiles, q)
+    }
+}
+
+/// The quantised layers of an int16 IQN after its encoders, by reference: `F` features, `H`
+/// hidden units, `G` bound groups ([`QuantHeadOf`]).
+#[derive(Clone, Copy, Debug)]
+pub struct QuantCore<'w, const F: usize, const H: usize, const G: usize> {
+    /// `cos_embedding`, quantised.
+    pub cos_embedding: &'w QLayer<N_COS, F>,
+    /// `hidden_layer`, quantised.
+    pub hidden_layer: &'w QLayer<F, H>,
+    /// The rest.
+    pub head: &'w QuantHeadOf<F, H, G>,
+}
+
+impl<const F: usize, const H: usize, const G: usize> QuantCore<'_, F, H, G> {
     /// `cos(pi i t)` in Q14 for i = 0..63, from the table with linear interpolation: the
     /// phase `i t` in units of 2^-24 half-turns, its top 10 bits of the period the entry,
     /// the next 15 the interpolation. Exact integers; `t` is a fraction in [0, 1] (NaN and
@@ -372,12 +450,13 @@ impl QuantNet<'_> {
     }
 
     /// The cosines of a block of 2 (risk-scaled) fractions, in the kernel's block layout.
-    fn fill_cosines(&self, t: &[f32; BLOCK], x: &mut Aligned<[i16; BLOCK * N_COS]>) {
+    fn fill_cosines(&self, t: &[f32; BLOCK], x: &mut Aligned<[[i16; N_COS]; BLOCK]>) {
+        let x = x.0.as_flattened_mut();
         for (b, &tb) in t.iter().enumerate() {
             let mut c = [0i16; N_COS];
             self.cosines(tb, &mut c);
             for (i, &ci) in c.iter().enumerate() {
-                if let Some(dst) = x.0.get_mut(4 * (i / 2) + 2 * b + i % 2) {
+                if let Some(dst) = x.get_mut(4 * (i / 2) + 2 * b + i % 2) {
                     *dst = ci;
                 }
             }
@@ -385,10 +464,10 @@ impl QuantNet<'_> {
     }
 
     /// The cosine embedding's sums for a block of 2 fractions (risk-scaled): `acc[b][o]`.
-    fn embed_sums(&self, t: &[f32; BLOCK], x: &mut Aligned<[i16; BLOCK * N_COS]>, acc: &mut [[i32; N_FEAT]; BLOCK]) {
+    fn embed_sums(&self, t: &[f32; BLOCK], x: &mut Aligned<[[i16; N_COS]; BLOCK]>, acc: &mut [[i32; F]; BLOCK]) {
         self.fill_cosines(t, x);
-        for g in 0..N_FEAT / 4 {
-            let sums = self.cos_embedding.group(g, &x.0);
+        for g in 0..F / 4 {
+            let sums = self.cos_embedding.group(g, x.0.as_flattened());
             for (row, s) in acc.iter_mut().zip(sums.iter()) {
                 if let Some(dst) = row.get_mut(4 * g..4 * g + 4) {
                     dst.copy_from_slice(s);
@@ -398,9 +477,9 @@ impl QuantNet<'_> {
     }
 
     /// The per-decision scales and epilogue constants from the state features.
-    fn prepare(&self, features: &[f32; N_FEAT], e: &mut Epilogues) -> bool {
+    fn prepare(&self, features: &[f32; F], e: &mut Epilogues<F, H>) -> bool {
         // The embedding's output bound |h[o]| <= P[o] |f[o]|, and its largest.
-        let mut bound = [0.0f32; N_FEAT];
+        let mut bound = [0.0f32; F];
         let mut h_bound = 0.0f32;
         for ((b, &p), &f) in bound.iter_mut().zip(self.head.embed_bound.iter()).zip(features.iter()) {
             *b = p * f.abs();
@@ -414,7 +493,7 @@ impl QuantNet<'_> {
         // One step of h (a zero bound: every h is 0 and any step will do).
         let h_step = if h_bound > 0.0 { h_bound / H_MAX as f32 } else { 1.0 };
         let inv_h = 1.0 / h_step;
-        for o in 0..N_FEAT {
+        for o in 0..F {
             let (f, step, bias) = (
                 features.get(o).copied().unwrap_or(0.0),
                 self.cos_embedding.step.get(o).copied().unwrap_or(0.0),
@@ -433,7 +512,7 @@ impl QuantNet<'_> {
             }
         }
         // hidden_layer's output bound, by groups of inputs, in h steps.
-        let mut group_max = [0.0f32; N_GROUPS];
+        let mut group_max = [0.0f32; G];
         for (g, m) in group_max.iter_mut().enumerate() {
             for v in bound.iter().skip(g * BOUND_GROUP).take(BOUND_GROUP) {
                 if *v > *m {
@@ -443,7 +522,7 @@ impl QuantNet<'_> {
             *m *= inv_h;
         }
         let mut h1_bound = 0.0f32;
-        for o in 0..N_HIDDEN {
+        for o in 0..H {
             let mut s = 0.0f32;
             if let Some(row) = self.head.group_l1.get(o) {
                 for (&l1, &m) in row.iter().zip(group_max.iter()) {
@@ -462,7 +541,7 @@ impl QuantNet<'_> {
         }
         let h1_step = if h1_bound > 0.0 { h1_bound / (H1_HEADROOM * H1_MAX as f32) } else { 1.0 };
         let inv_h1 = 1.0 / h1_step;
-        for o in 0..N_HIDDEN {
+        for o in 0..H {
             let step = self.hidden_layer.step.get(o).copied().unwrap_or(0.0);
             let bias = self.hidden_layer.bias.get(o).copied().unwrap_or(0.0);
             if let Some(m) = e.m2.get_mut(o) {
@@ -482,8 +561,8 @@ impl QuantNet<'_> {
     /// `h = sign(f) clamp(B + round(acc M / 2^32), 0, H_MAX)` into `hidden_layer`'s input
     /// block, both fractions of each output from one load of its constants.
     #[inline(always)]
-    fn embed_out(e: &Epilogues, g: usize, sums: &[[i32; 4]; BLOCK], h: &mut Aligned<[i16; BLOCK * N_FEAT]>) {
-        let (pairs, _) = h.0.as_chunks_mut::<4>();
+    fn embed_out(e: &Epilogues<F, H>, g: usize, sums: &[[i32; 4]; BLOCK], h: &mut Aligned<[[i16; F]; BLOCK]>) {
+        let (pairs, _) = h.0.as_flattened_mut().as_chunks_mut::<4>();
         let (m, b, n) = (e.m1.as_chunks::<4>().0, e.b1.as_chunks::<4>().0, e.neg1.as_chunks::<4>().0);
         let (Some(m), Some(b), Some(n)) = (m.get(g), b.get(g), n.get(g)) else { return };
         let [s0, s1] = sums;
@@ -501,12 +580,12 @@ impl QuantNet<'_> {
     }
 
     /// The 9 quantile values of a block of 2 fractions from the embedding's sums.
-    fn head(&self, e: &Epilogues, s: &mut QuantScratch, z: &mut [[f32; N_ACTIONS]; BLOCK]) {
+    fn head(&self, e: &Epilogues<F, H>, s: &mut QuantScratch<F, H>, z: &mut [[f32; N_ACTIONS]; BLOCK]) {
         // hidden_layer, its epilogue h1 = clamp(B + round(acc M / 2^32), 0, H1_MAX).
         let (m2, b2) = (e.m2.as_chunks::<4>().0, e.b2.as_chunks::<4>().0);
-        let (pairs, _) = s.h1.0.as_chunks_mut::<4>();
+        let (pairs, _) = s.h1.0.as_flattened_mut().as_chunks_mut::<4>();
         for (g, ((m, b), out)) in m2.iter().zip(b2.iter()).zip(pairs.chunks_exact_mut(2)).enumerate() {
-            let [s0, s1] = self.hidden_layer.group(g, &s.h.0);
+            let [s0, s1] = self.hidden_layer.group(g, s.h.0.as_flattened());
             for (k, (((&mk, &bk), &a0), &a1)) in m.iter().zip(b.iter()).zip(s0.iter()).zip(s1.iter()).enumerate() {
                 let y0 = mul_round(a0, mk, bk).clamp(0, H1_MAX) as i16;
                 let y1 = mul_round(a1, mk, bk).clamp(0, H1_MAX) as i16;
@@ -516,8 +595,8 @@ impl QuantNet<'_> {
             }
         }
         // hidden_layer_2, its epilogue in f32: h2 = ReLU(acc x step + bias).
-        for g in 0..N_HIDDEN / 4 {
-            let sums = self.head.hidden_layer_2.group(g, &s.h1.0);
+        for g in 0..H / 4 {
+            let sums = self.head.hidden_layer_2.group(g, s.h1.0.as_flattened());
             for (b, sb) in sums.iter().enumerate() {
                 for (k, &a) in sb.iter().enumerate() {
                     let o = 4 * g + k;
@@ -534,22 +613,19 @@ impl QuantNet<'_> {
         }
     }
 
-    /// The quantiles of `K` fractions at `phi` and their mean, reading the embedding's sums
-    /// from `table` when it holds exactly these fractions at this phi (the same integers).
-    /// False if a value went non-finite (then the outputs are unspecified).
-    pub fn forward(
+    /// [`QuantNet::forward`] from the state features `features` (the encoders' output,
+    /// zero past the network's real width).
+    pub fn forward_features(
         &self,
-        obs: &Observation,
+        features: &[f32; F],
         taus: &[f32; K],
         phi: f32,
-        table: Option<&QuantTable>,
+        table: Option<&QuantTableOf<F>>,
         quantiles: &mut [[f32; N_ACTIONS]; K],
         q: &mut [f32; N_ACTIONS],
     ) -> bool {
-        let mut features = [0.0f32; N_FEAT];
-        self.encoders.features(obs, &mut features);
         let mut e = Epilogues::new();
-        if !self.prepare(&features, &mut e) {
+        if !self.prepare(features, &mut e) {
             return false;
         }
         let table = table.filter(|t| t.matches(taus, phi));
@@ -567,8 +643,8 @@ impl QuantNet<'_> {
                 None => {
                     // The authors multiply in f32: float32(tau) * float32(phi).
                     self.fill_cosines(&tb.map(|tau| tau * phi), &mut s.x);
-                    for g in 0..N_FEAT / 4 {
-                        let sums = self.cos_embedding.group(g, &s.x.0);
+                    for g in 0..F / 4 {
+                        let sums = self.cos_embedding.group(g, s.x.0.as_flattened());
                         Self::embed_out(&e, g, &sums, &mut s.h);
                     }
                 }
@@ -588,77 +664,81 @@ impl QuantNet<'_> {
     }
 }
 
-/// The per-decision epilogue constants (about 2.6 KB, on the stack during a decision).
-struct Epilogues {
-    m1: [i32; N_FEAT],
-    b1: [i32; N_FEAT],
-    neg1: [i32; N_FEAT],
-    m2: [i32; N_HIDDEN],
-    b2: [i32; N_HIDDEN],
-    m3: [f32; N_HIDDEN],
+/// The per-decision epilogue constants (about 2.6 KB for the single vessel's, on the stack
+/// during a decision).
+struct Epilogues<const F: usize, const H: usize> {
+    m1: [i32; F],
+    b1: [i32; F],
+    neg1: [i32; F],
+    m2: [i32; H],
+    b2: [i32; H],
+    m3: [f32; H],
 }
 
-impl Epilogues {
+impl<const F: usize, const H: usize> Epilogues<F, H> {
     const fn new() -> Self {
-        Epilogues {
-            m1: [0; N_FEAT],
-            b1: [0; N_FEAT],
-            neg1: [0; N_FEAT],
-            m2: [0; N_HIDDEN],
-            b2: [0; N_HIDDEN],
-            m3: [0.0; N_HIDDEN],
-        }
+        Epilogues { m1: [0; F], b1: [0; F], neg1: [0; F], m2: [0; H], b2: [0; H], m3: [0.0; H] }
     }
 }
 
 /// A block's activations in the kernel's layout: value `(b, i)` of fraction `b` of the block
-/// at `4 (i / 2) + 2 b + i % 2`, so that one word holds one fraction's pair of inputs and two
-/// words both fractions' (about 1.9 KB).
-struct QuantScratch {
-    x: Aligned<[i16; BLOCK * N_COS]>,
-    h: Aligned<[i16; BLOCK * N_FEAT]>,
-    h1: Aligned<[i16; BLOCK * N_HIDDEN]>,
-    h2: [[f32; N_HIDDEN]; BLOCK],
+/// at `4 (i / 2) + 2 b + i % 2` of the flattened array, so that one word holds one
+/// fraction's pair of inputs and two words both fractions' (about 1.9 KB for the single
+/// vessel's).
+struct QuantScratch<const F: usize, const H: usize> {
+    x: Aligned<[[i16; N_COS]; BLOCK]>,
+    h: Aligned<[[i16; F]; BLOCK]>,
+    h1: Aligned<[[i16; H]; BLOCK]>,
+    h2: [[f32; H]; BLOCK],
 }
 
-impl QuantScratch {
+impl<const F: usize, const H: usize> QuantScratch<F, H> {
     const fn new() -> Self {
         QuantScratch {
-            x: Aligned([0; BLOCK * N_COS]),
-            h: Aligned([0; BLOCK * N_FEAT]),
-            h1: Aligned([0; BLOCK * N_HIDDEN]),
-            h2: [[0.0; N_HIDDEN]; BLOCK],
+            x: Aligned([[0; N_COS]; BLOCK]),
+            h: Aligned([[0; F]; BLOCK]),
+            h1: Aligned([[0; H]; BLOCK]),
+            h2: [[0.0; H]; BLOCK],
         }
     }
 }
 
 /// The int16 path's open-water table: the cosine embedding's integer sums for one fixed set
-/// of K fractions at one phi (26.8 KB). With the table a decision at that phi skips the
-/// cosines and the embedding's multiply-adds (43 % of them) and computes the same bits.
+/// of K fractions at one phi (26.8 KB for the single vessel's). With the table a decision at
+/// that phi skips the cosines and the embedding's multiply-adds (43 % of them) and computes
+/// the same bits.
 #[derive(Clone, Debug, PartialEq)]
-pub struct QuantTable {
-    sums: [[i32; N_FEAT]; K],
+pub struct QuantTableOf<const F: usize> {
+    sums: [[i32; F]; K],
     taus: [f32; K],
     phi: f32,
 }
 
-impl Default for QuantTable {
+/// The single vessel's table.
+pub type QuantTable = QuantTableOf<N_FEAT>;
+
+impl<const F: usize> Default for QuantTableOf<F> {
     fn default() -> Self {
         Self::zeroed()
     }
 }
 
-impl QuantTable {
+impl<const F: usize> QuantTableOf<F> {
     /// A table that matches no decision (phi = 0 is never a valid risk level).
     pub const fn zeroed() -> Self {
-        QuantTable { sums: [[0; N_FEAT]; K], taus: [0.0; K], phi: 0.0 }
+        QuantTableOf { sums: [[0; F]; K], taus: [0.0; K], phi: 0.0 }
     }
 
-    /// Computes the table of `taus` at `phi` from `weights`, in place.
-    pub fn fill(&mut self, net: QuantNet<'_>, taus: &[f32; K], phi: f32) {
+    /// Computes the table of `taus` at `phi` from the network's layers, in place.
+    pub fn fill_core<const H: usize, const G: usize>(
+        &mut self,
+        net: QuantCore<'_, F, H, G>,
+        taus: &[f32; K],
+        phi: f32,
+    ) {
         self.taus = *taus;
         self.phi = phi;
-        let mut x = Aligned([0i16; BLOCK * N_COS]);
+        let mut x = Aligned([[0i16; N_COS]; BLOCK]);
         let (tau_blocks, _) = taus.as_chunks::<BLOCK>();
         let (blocks, _) = self.sums.as_chunks_mut::<BLOCK>();
         for (tb, sums) in tau_blocks.iter().zip(blocks.iter_mut()) {
@@ -666,10 +746,10 @@ impl QuantTable {
         }
     }
 
-    /// True if `fill(net, self.taus(), self.phi())` would give these sums.
-    pub fn is_for(&self, net: QuantNet<'_>) -> bool {
-        let mut x = Aligned([0i16; BLOCK * N_COS]);
-        let mut sums = [[0i32; N_FEAT]; BLOCK];
+    /// True if `fill_core(net, self.taus(), self.phi())` would give these sums.
+    pub fn is_for_core<const H: usize, const G: usize>(&self, net: QuantCore<'_, F, H, G>) -> bool {
+        let mut x = Aligned([[0i16; N_COS]; BLOCK]);
+        let mut sums = [[0i32; F]; BLOCK];
         let (tau_blocks, _) = self.taus.as_chunks::<BLOCK>();
         let (blocks, _) = self.sums.as_chunks::<BLOCK>();
         tau_blocks.iter().zip(blocks.iter()).all(|(tb, stored)| {
@@ -692,6 +772,18 @@ impl QuantTable {
     /// The risk level.
     pub fn phi(&self) -> f32 {
         self.phi
+    }
+}
+
+impl QuantTable {
+    /// Computes the table of `taus` at `phi` from `net`, in place.
+    pub fn fill(&mut self, net: QuantNet<'_>, taus: &[f32; K], phi: f32) {
+        self.fill_core(net.core(), taus, phi);
+    }
+
+    /// True if `fill(net, self.taus(), self.phi())` would give these sums.
+    pub fn is_for(&self, net: QuantNet<'_>) -> bool {
+        self.is_for_core(net.core())
     }
 }
 

@@ -5,7 +5,9 @@
 //!     cargo build --release --example profile_multi
 //! eddy-sim cycles target/thumbv7em-none-eabihf/release/examples/profile_multi
 //! ```
-//! The weights sit in flash (`build.rs`), as a board would hold them; the observation has 3
+//! The weights sit in flash (`build.rs`), as a board would hold them; the int16 path's
+//! quantised layers (about 210 KB) are quantised at boot onto the stack (QEMU's 4 MiB of RAM;
+//! an STM32F407's 192 KB would need them in flash). The observation has 3
 //! obstacles (nearest clearance 3.2 m: adaptive phi = 0.32) and 2 other vessels. Each case
 //! is one decision after one warm-up decision, between the cycle model's markers;
 //! instructions by SysTick (x 40 under `-icount shift=0`). Without the weight files the
@@ -21,6 +23,7 @@ use core::hint::black_box;
 use common::{eddy_decide_begin, eddy_decide_end, instructions, start_systick, weights};
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
+use eddy_core::multi::quant::{MultiQuantIqnPlanner, MultiQuantIqnWeights};
 use eddy_core::multi::{
     MultiApfPlanner, MultiDqnPlanner, MultiIqnPlanner, MultiObservation, MultiRvoPlanner, N_MULTI_OBS,
 };
@@ -56,6 +59,15 @@ fn main() -> ! {
             }
             if let Ok(mut p) = MultiIqnPlanner::new(iqn, Risk::Fixed(1.0), TauSource::Paper) {
                 report("multi_iqn_phi_1", &mut p, &obs);
+            }
+            let mut quant = MultiQuantIqnWeights::zeroed();
+            quant.quantize_from(iqn);
+            if let Ok(mut p) = MultiQuantIqnPlanner::new(quant.net(iqn), Risk::Adaptive, TauSource::Paper) {
+                report("multi_iqn_int16_adaptive_obstacles", &mut p, &obs);
+                report("multi_iqn_int16_adaptive_open_water", &mut p, &open);
+            }
+            if let Ok(mut p) = MultiQuantIqnPlanner::new(quant.net(iqn), Risk::Fixed(1.0), TauSource::Paper) {
+                report("multi_iqn_int16_phi_1", &mut p, &obs);
             }
             report("multi_dqn", &mut MultiDqnPlanner::new(dqn), &obs);
             report("multi_apf", &mut MultiApfPlanner::new(), &obs);

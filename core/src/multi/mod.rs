@@ -18,6 +18,8 @@
 //! with the reason, as every planner of this crate.
 
 mod apf;
+#[cfg(feature = "quant")]
+pub mod quant;
 mod rvo;
 
 pub use apf::MultiApfPlanner;

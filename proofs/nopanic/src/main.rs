@@ -158,9 +158,24 @@ fn multi(risk: Risk, taus: TauSource) {
         black_box(p.quantiles());
     }
     black_box(MultiDqnPlanner::new(black_box(&MULTI_DQN)).decide(&obs));
+    multi_int16(&obs, &obs64, risk, taus_for_int16());
     black_box(MultiApfPlanner::new().decide(&obs64));
     black_box(MultiRvoPlanner::new().decide(&obs64));
     black_box(MultiRvoPlanner::half_plane(&obs));
+}
+
+/// The multi-vessel int16 path: quantising, the planner.
+fn multi_int16(obs: &MultiObservation, obs64: &MultiObservation, risk: Risk, taus: TauSource) {
+    use eddy_core::multi::quant::{MultiQuantIqnPlanner, MultiQuantIqnWeights};
+    static QUANT: MultiQuantIqnWeights = MultiQuantIqnWeights::zeroed();
+    if let Ok(mut p) = MultiQuantIqnPlanner::new(black_box(&QUANT).net(black_box(&MULTI_IQN)), risk, taus) {
+        black_box(p.decide(obs));
+        black_box(p.decide(obs64));
+        black_box(p.quantiles());
+    }
+    let mut q = MultiQuantIqnWeights::zeroed();
+    q.quantize_from(black_box(&MULTI_IQN));
+    black_box(&q);
 }
 
 fn taus_for_int16() -> TauSource {

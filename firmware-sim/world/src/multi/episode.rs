@@ -15,6 +15,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 
+use eddy_core::multi::quant::{MultiQuantIqnPlanner, MultiQuantIqnWeights};
 use eddy_core::multi::{
     MultiApfPlanner, MultiDqnPlanner, MultiDqnWeights, MultiIqnPlanner, MultiIqnWeights, MultiObservation,
     MultiRvoPlanner,
@@ -41,7 +42,7 @@ pub enum MultiPlannerKind {
 }
 
 /// Parses a multi-vessel planner: `rvo`, or a single-vessel specification that has a
-/// multi-vessel version (`ba` does not; nor does `,quant` yet).
+/// multi-vessel version (`ba` does not; `,quant` is the multi-vessel int16 path).
 pub fn parse_multi_planner(text: &str) -> Result<MultiPlannerKind, SpecError> {
     if text == "rvo" {
         return Ok(MultiPlannerKind::Rvo);
@@ -49,9 +50,6 @@ pub fn parse_multi_planner(text: &str) -> Result<MultiPlannerKind, SpecError> {
     let spec: PlannerSpec = text.parse()?;
     match &spec.kind {
         PlannerKind::Bug => Err(SpecError(format!("planner `{text}`: the Bug algorithm has no multi-vessel version"))),
-        PlannerKind::Iqn { quant: true, .. } => {
-            Err(SpecError(format!("planner `{text}`: the int16 IQN has no multi-vessel version yet")))
-        }
         _ => Ok(MultiPlannerKind::Spec(spec)),
     }
 }
@@ -63,6 +61,8 @@ pub struct MultiLoadedPlanner {
     pub text: String,
     kind: MultiPlannerKind,
     iqn: Option<Arc<MultiIqnWeights>>,
+    /// The int16 network quantised from `iqn` (`,quant`).
+    quant: Option<Arc<MultiQuantIqnWeights>>,
     dqn: Option<Arc<MultiDqnWeights>>,
 }
 
@@ -99,7 +99,15 @@ impl MultiLoadedPlanner {
             }
             _ => (None, None),
         };
-        Ok(MultiLoadedPlanner { text: text.to_owned(), kind, iqn, dqn })
+        let quant = match (&kind, &iqn) {
+            (MultiPlannerKind::Spec(PlannerSpec { kind: PlannerKind::Iqn { quant: true, .. }, .. }), Some(w)) => {
+                let mut q = Box::new(MultiQuantIqnWeights::zeroed());
+                q.quantize_from(w);
+                Some(Arc::from(q))
+            }
+            _ => None,
+        };
+        Ok(MultiLoadedPlanner { text: text.to_owned(), kind, iqn, quant, dqn })
     }
 
     /// An IQN planner over weights already in memory (tests, the trainer).
@@ -108,13 +116,25 @@ impl MultiLoadedPlanner {
             text: text.to_owned(),
             kind: PlannerKind::Iqn { weights: PathBuf::new(), risk, taus, quant: false },
         };
-        MultiLoadedPlanner { text: text.to_owned(), kind: MultiPlannerKind::Spec(spec), iqn: Some(weights), dqn: None }
+        MultiLoadedPlanner {
+            text: text.to_owned(),
+            kind: MultiPlannerKind::Spec(spec),
+            iqn: Some(weights),
+            quant: None,
+            dqn: None,
+        }
     }
 
     /// A DQN planner over weights already in memory (the trainer).
     pub fn from_dqn(text: &str, weights: Arc<MultiDqnWeights>) -> Self {
         let spec = PlannerSpec { text: text.to_owned(), kind: PlannerKind::Dqn { weights: PathBuf::new() } };
-        MultiLoadedPlanner { text: text.to_owned(), kind: MultiPlannerKind::Spec(spec), iqn: None, dqn: Some(weights) }
+        MultiLoadedPlanner {
+            text: text.to_owned(),
+            kind: MultiPlannerKind::Spec(spec),
+            iqn: None,
+            quant: None,
+            dqn: Some(weights),
+        }
     }
 
     /// A fresh planner for episode `episode` (only random fractions depend on it).
@@ -122,6 +142,10 @@ impl MultiLoadedPlanner {
         Ok(match (&self.kind, &self.iqn, &self.dqn) {
             (MultiPlannerKind::Rvo, _, _) => Box::new(MultiRvoPlanner::new()),
             (MultiPlannerKind::Spec(spec), iqn, dqn) => match (&spec.kind, iqn, dqn) {
+                (PlannerKind::Iqn { risk, taus, quant: true, .. }, Some(w), _) => match &self.quant {
+                    Some(q) => Box::new(MultiQuantIqnPlanner::new(q.net(w), *risk, tau_source(*taus, episode))?),
+                    None => return Err(ConfigError::PhiOutOfRange),
+                },
                 (PlannerKind::Iqn { risk, taus, .. }, Some(w), _) => {
                     Box::new(MultiIqnPlanner::new(w, *risk, tau_source(*taus, episode))?)
                 }
