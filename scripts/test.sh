@@ -12,7 +12,7 @@
 #     recommended C++ libraries) and the host's gcc and g++: the C programs of the C library
 #     (capi/tests/c_programs.rs: host, and the Cortex-M4 in QEMU).
 # Then: cargo test --workspace --release, and the feature-gated test of eddy-core's quantised
-# path (cargo test --release -p eddy-core --features quant --test quant), eddy-core's kernel
+# paths (cargo test --release -p eddy-core --features quant --test quant --test quant_multi), eddy-core's kernel
 # test without run-time CPU detection (--no-default-features --test kernels), then the real Slurm
 # test (scripts/slurm-test.sh: it installs slurmctld, slurmd and munge from Debian's packages
 # where missing and needs root or sudo; `EDDY_SKIP_SLURM=1` skips it).
@@ -72,8 +72,8 @@ fi
 
 say "cargo test --workspace --release"
 cargo test --workspace --release "$@"
-say "cargo test --release -p eddy-core --features quant --test quant"
-cargo test --release -p eddy-core --features quant --test quant
+say "cargo test --release -p eddy-core --features quant --test quant --test quant_multi"
+cargo test --release -p eddy-core --features quant --test quant --test quant_multi
 # Without run-time CPU detection (no `std` feature) the AVX2 / AVX-512 kernels must be refused
 # (the workspace run above compares every path this CPU has; this one checks the refusal).
 say "cargo test --release -p eddy-core --no-default-features --test kernels"
