@@ -10,6 +10,8 @@
 # while OTHER is still running, the queue waits for it (later lines wait too).
 # Logs: RUNS_DIR/NAME/train.log. Binary: RUNS_DIR/bin/eddy-train (copied once, so that a
 # rebuild of the tree cannot change a running job's program).
+# EDDY_QUEUE_SHARED=1: JOBS counts every `eddy-train train` process on the machine (other
+# queues' included), so that two queues with their own binaries share the cores.
 set -uo pipefail
 queue=$1
 runs=$2
@@ -20,7 +22,9 @@ if [ ! -x "$runs/bin/eddy-train" ]; then
   cp target/release/eddy-train "$runs/bin/eddy-train"
   git rev-parse HEAD > "$runs/bin/REVISION"
 fi
-running() { pgrep -f "$runs/bin/eddy-train train" | wc -l; }
+running() {
+  if [ -n "${EDDY_QUEUE_SHARED:-}" ]; then pgrep -f "bin/eddy-train train" | wc -l; else pgrep -f "$runs/bin/eddy-train train" | wc -l; fi
+}
 is_running() { pgrep -f "eddy-train train.*(--out|--resume) $runs/$1( |\$)" >/dev/null; }
 finished() { grep -q "\"step\":$(sed -n 's/.*"total_steps": *\([0-9]*\).*/\1/p' "$runs/$1/config.json")," "$runs/$1/eval.jsonl" 2>/dev/null; }
 grep -v '^\s*#' "$queue" | grep -v '^\s*$' | while read -r name args; do
