@@ -168,8 +168,10 @@ struct TrainArgs {
     #[arg(long, value_enum)]
     curriculum: Option<Curriculum>,
     /// Training-evaluation scenarios from a file (the authors' eval_config.json layout, e.g.
-    /// ../shared/reference/iqn_seed3/eval_config.json). Default: 30 generated scenarios of the
-    /// same kind (10 per curriculum stage, seed 348), no file needed.
+    /// ../shared/reference/iqn_seed3/eval_config.json; a multi-vessel scenario file for a
+    /// multi-vessel learner). Default: 30 generated scenarios of the same kind (10 per
+    /// curriculum stage, seed 348), no file needed; multi-vessel: the authors' training
+    /// evaluation (10 of each of their 6 eval_schedule counts, env seed 253).
     #[arg(long, conflicts_with = "eval_tiny")]
     eval_config: Option<PathBuf>,
     /// Evaluate on N generated tiny-curriculum scenarios instead.
@@ -275,6 +277,8 @@ fn train(args: TrainArgs) -> Result<()> {
         let eval_set = match (&args.eval_config, args.eval_tiny) {
             (Some(path), _) => EvalSet::File { path: absolute(path, "evaluation scenarios")? },
             (None, Some(count)) => EvalSet::Tiny { count, seed: 1_000_003 },
+            // The multi-vessel default: the authors' training evaluation (env seed 253).
+            (None, None) if algo.is_multi() => EvalSet::Generated { seed: eddy_trainer::multi_env::MULTI_EVAL_SEED },
             (None, None) => EvalSet::Generated { seed: DEFAULT_EVAL_SEED },
         };
         let mut config = TrainConfig::spec(algo, args.seed, args.steps, eval_set);
