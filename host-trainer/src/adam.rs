@@ -164,13 +164,25 @@ struct WriteBack<'a> {
     slots: &'a [Slot],
     theta: &'a [f32],
     index: usize,
+    /// Every parameter (a rebuild), not only those the step had a gradient for.
+    all: bool,
+}
+
+/// Counts a module's parameters.
+#[derive(Default)]
+struct ParamCount(usize);
+
+impl ModuleVisitor for ParamCount {
+    fn visit_float<const D: usize>(&mut self, _param: &Param<Tensor<D>>) {
+        self.0 += 1;
+    }
 }
 
 impl ModuleMapper for WriteBack<'_> {
     fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
         let index = self.index;
         self.index += 1;
-        let Some(slot) = self.slots.get(index).filter(|s| s.id == param.id && s.has_grad) else {
+        let Some(slot) = self.slots.get(index).filter(|s| s.id == param.id && (s.has_grad || self.all)) else {
             return param;
         };
         let (id, tensor, mapper) = param.consume();
@@ -182,7 +194,9 @@ impl ModuleMapper for WriteBack<'_> {
         if tensor.is_require_grad() {
             updated = updated.require_grad();
         }
-        if tensor.is_distributed() {
+        // (`is_distributed` asks an autodiff tensor only: a target network lives on the
+        // plain device.)
+        if tensor.is_autodiff() && tensor.is_distributed() {
             updated = updated.set_distributed(id);
         }
         Param::from_mapped_value(id, updated, mapper)
@@ -268,14 +282,30 @@ impl HostAdam {
         if visited != self.slots.len() {
             bail!("optimizer: the module has {visited} parameters, the optimizer {}", self.slots.len());
         }
+        let norm = self.descend(lr, sum_sq, max_norm, |slot, index| {
+            taken[index].as_ref().and_then(|d| d.as_slice::<f32>().ok()).filter(|_| slot.has_grad)
+        });
+        let model = model.map(&mut WriteBack { slots: &self.slots, theta: &self.theta, index: 0, all: false });
+        Ok((model, norm))
+    }
+
+    /// Clipping and Adam from the sum of squares of the gradients: `gradient(slot, index)`
+    /// gives each slot's gradient (`None`: no step for it); returns the norm.
+    fn descend<'g>(
+        &mut self,
+        lr: f64,
+        sum_sq: f64,
+        max_norm: f32,
+        gradient: impl Fn(&Slot, usize) -> Option<&'g [f32]>,
+    ) -> f32 {
         let norm = sum_sq.sqrt() as f32;
         let factor = max_norm / (norm + 1e-6);
         let lr = lr as f32;
         let (b1, b2, eps) = (self.beta_1, self.beta_2, self.epsilon);
         let (f1, f2) = (1.0 - b1, 1.0 - b2);
         let clip = factor < 1.0;
-        for (slot, data) in self.slots.iter_mut().zip(&taken) {
-            let Some(g) = data.as_ref().and_then(|d| d.as_slice::<f32>().ok()).filter(|_| slot.has_grad) else {
+        for (index, slot) in self.slots.iter_mut().enumerate() {
+            let Some(g) = gradient(slot, index) else {
                 continue;
             };
             let range = slot.offset..slot.offset + slot.len;
@@ -305,8 +335,69 @@ impl HostAdam {
                 *p -= ((m * c) / (v.sqrt() + e)) * lr;
             }
         }
-        let model = model.map(&mut WriteBack { slots: &self.slots, theta: &self.theta, index: 0 });
-        Ok((model, norm))
+        norm
+    }
+
+    /// [`HostAdam::step`] for gradients already in the flat layout (every parameter has
+    /// one; [`crate::hostnet`] computes them): the same clipping (the f64 sum of squares,
+    /// each slot's partial sum first, in slot order) and the same Adam arithmetic. The values
+    /// change here only; a burn module made for this optimizer is out of date until
+    /// [`HostAdam::rebuild`]. Returns the norm before clipping.
+    pub fn step_flat(&mut self, lr: f64, grads: &[f32], max_norm: f32) -> Result<f32> {
+        if grads.len() != self.theta.len() {
+            bail!("optimizer: {} gradient values for {} parameters", grads.len(), self.theta.len());
+        }
+        let mut sum_sq = 0.0f64;
+        for slot in self.slots.iter_mut() {
+            let g = &grads[slot.offset..slot.offset + slot.len];
+            sum_sq += g.iter().map(|&g| f64::from(g) * f64::from(g)).sum::<f64>();
+            slot.has_grad = true;
+        }
+        Ok(self.descend(lr, sum_sq, max_norm, |slot, _| Some(&grads[slot.offset..slot.offset + slot.len])))
+    }
+
+    /// The parameters' values in the flat layout (slot order).
+    pub fn theta(&self) -> &[f32] {
+        &self.theta
+    }
+
+    /// The offset and shape of the parameter at module path `path` (`hidden_layer.weight`).
+    pub fn slot(&self, path: &str) -> Option<(usize, &[usize])> {
+        self.slots.iter().find(|s| s.path == path).map(|s| (s.offset, s.shape.as_slice()))
+    }
+
+    /// Each parameter's module path and place in the flat layout, in slot order.
+    pub fn layout(&self) -> Vec<(String, std::ops::Range<usize>)> {
+        self.slots.iter().map(|s| (s.path.clone(), s.offset..s.offset + s.len)).collect()
+    }
+
+    /// `model` (the module this optimizer was made for, or a copy of its structure with the
+    /// same parameter ids, such as its target) holding `values` (the flat layout; the
+    /// optimizer's own values when `None`), every parameter replaced.
+    pub fn rebuild<M: Module>(&self, model: M, values: Option<&[f32]>) -> Result<M> {
+        let theta = values.unwrap_or(&self.theta);
+        if theta.len() != self.theta.len() {
+            bail!("optimizer: {} values for {} parameters", theta.len(), self.theta.len());
+        }
+        let mut count = ParamCount::default();
+        model.visit(&mut count);
+        if count.0 != self.slots.len() {
+            bail!("optimizer: the module has {} parameters, the optimizer {}", count.0, self.slots.len());
+        }
+        Ok(model.map(&mut WriteBack { slots: &self.slots, theta, index: 0, all: true }))
+    }
+
+    /// The values of `model`'s parameters in visit order (the flat layout of an optimizer
+    /// made for it).
+    pub fn values_of<M: Module>(model: &M) -> Result<Vec<f32>> {
+        let mut slots = Vec::new();
+        let mut theta = Vec::new();
+        let mut collect = Collect { path: Vec::new(), slots: &mut slots, theta: &mut theta, failed: None };
+        model.visit(&mut collect);
+        if let Some(e) = collect.failed {
+            bail!("optimizer: {e}");
+        }
+        Ok(theta)
     }
 
     /// The state in burn's optimizer record format (see the module docs).

@@ -1,4 +1,6 @@
-//! The gradient steps (SPEC section 6), on burn's autodiff over the flex CPU backend.
+//! The gradient steps (SPEC section 6), on the host ([`GradientPath::Host`], what new runs
+//! train with: [`crate::hostnet`]'s forward and backward passes) or on burn's autodiff over
+//! the flex CPU backend ([`GradientPath::Burn`], what runs made before it resume with).
 //!
 //! One update = forward of the target network (no autodiff) on `s'`, the TD targets on the
 //! host (the target rule is a 32 x 8 x 9 argmax, not worth graph nodes), forward of the
@@ -7,7 +9,7 @@
 //! clipping is per tensor), and Adam (PyTorch's defaults: betas 0.9/0.999, eps 1e-8): both
 //! fused into one host pass, burn's arithmetic bit for bit ([`crate::adam`]).
 
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Context, Result, anyhow, bail};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::GradientsParams;
 use burn::store::ModuleRecord;
@@ -18,7 +20,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::adam::HostAdam;
 use crate::convert::{self, ShapeError};
-use crate::model::{DqnNet, IqnNet, obs_tensor_of_width, training_cosine_tensor};
+use crate::hostnet::{HostNet, NetSpec, Workspace};
+use crate::model::{DqnNet, IqnNet, obs_tensor_of_width, training_cosine_tensor, training_cosines};
 use crate::model_multi::{MultiDqnNet, MultiIqnNet};
 use crate::profile::{self, Phase};
 use crate::replay::Batch;
@@ -33,6 +36,22 @@ pub enum TargetRule {
     Paper,
     /// The authors' code: for each target fraction j separately, max_a Z'_j(s', a).
     Authors,
+}
+
+/// Which code computes the networks' forward and backward passes of a gradient step. Part
+/// of a run's configuration: the two give the same gradients up to the last bits
+/// (tests/host_gradient.rs), so a run keeps the path it started with.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum GradientPath {
+    /// burn's autodiff graph over the flex backend (the trainer's path before issue 28
+    /// item 4; the default of a configuration that names none, so every run and checkpoint
+    /// made before resumes with its own numerics).
+    #[default]
+    Burn,
+    /// [`crate::hostnet`]: matrix products through matrixmultiply on one thread, the
+    /// backward pass written out, no graph (new runs, [`LearnConfig::spec`]).
+    Host,
 }
 
 /// The learning constants shared by both learners.
@@ -52,11 +71,15 @@ pub struct LearnConfig {
     pub n_tau_target: usize,
     /// IQN: the target rule.
     pub target_rule: TargetRule,
+    /// Which code runs the networks' passes in a gradient step (burn when a configuration
+    /// names none).
+    #[serde(default)]
+    pub gradient: GradientPath,
 }
 
 impl LearnConfig {
     /// The SPEC's constants (section 6), with the gradient-norm bound of the algorithm
-    /// (IQN 0.5, DQN 10).
+    /// (IQN 0.5, DQN 10), on the host gradient path.
     pub fn spec(max_grad_norm: f32) -> Self {
         LearnConfig {
             gamma: 0.99,
@@ -66,6 +89,7 @@ impl LearnConfig {
             n_tau: 8,
             n_tau_target: 8,
             target_rule: TargetRule::Paper,
+            gradient: GradientPath::Host,
         }
     }
 }
@@ -393,6 +417,8 @@ pub trait Net: Module + Sized {
     fn from_core(w: &Self::Core, device: &Device) -> Self;
     /// Into eddy-core weights, the values from `host` where it holds them.
     fn to_core(&self, out: &mut Self::Core, host: Option<&HostAdam>) -> Result<(), ShapeError>;
+    /// Its layers for [`crate::hostnet`] (module paths and widths).
+    fn host_spec() -> NetSpec;
 }
 
 /// A network the IQN learner trains.
@@ -408,9 +434,9 @@ pub trait ValueNet: Net {
     fn values(&self, obs: Tensor<2>) -> Tensor<2>;
 }
 
-/// [`Net`] for a burn network, its eddy-core weights, width, name and converters.
+/// [`Net`] for a burn network, its eddy-core weights, width, name, converters and layers.
 macro_rules! net {
-    ($net:ty, $core:ty, $obs:expr, $name:literal, $from:path, $to:path) => {
+    ($net:ty, $core:ty, $obs:expr, $name:literal, $from:path, $to:path, $spec:path) => {
         impl Net for $net {
             type Core = $core;
             const OBS: usize = $obs;
@@ -424,19 +450,23 @@ macro_rules! net {
             fn to_core(&self, out: &mut $core, host: Option<&HostAdam>) -> Result<(), ShapeError> {
                 $to(self, out, host)
             }
+            fn host_spec() -> NetSpec {
+                $spec()
+            }
         }
     };
 }
 
-net!(IqnNet, IqnWeights, eddy_core::N_OBS, "IQN", convert::iqn_from_core, convert::iqn_to_core_from);
-net!(DqnNet, DqnWeights, eddy_core::N_OBS, "DQN", convert::dqn_from_core, convert::dqn_to_core_from);
+net!(IqnNet, IqnWeights, eddy_core::N_OBS, "IQN", convert::iqn_from_core, convert::iqn_to_core_from, IqnNet::host_spec);
+net!(DqnNet, DqnWeights, eddy_core::N_OBS, "DQN", convert::dqn_from_core, convert::dqn_to_core_from, DqnNet::host_spec);
 net!(
     MultiIqnNet,
     MultiIqnWeights,
     eddy_core::multi::N_MULTI_OBS,
     "multi-vessel IQN",
     convert::multi_iqn_from_core,
-    convert::multi_iqn_to_core_from
+    convert::multi_iqn_to_core_from,
+    MultiIqnNet::host_spec
 );
 net!(
     MultiDqnNet,
@@ -444,7 +474,8 @@ net!(
     eddy_core::multi::N_MULTI_OBS,
     "multi-vessel DQN",
     convert::multi_dqn_from_core,
-    convert::multi_dqn_to_core_from
+    convert::multi_dqn_to_core_from,
+    MultiDqnNet::host_spec
 );
 
 impl QuantileNet for IqnNet {
@@ -471,6 +502,84 @@ impl ValueNet for MultiDqnNet {
     }
 }
 
+/// What both learners keep for the host passes (on either gradient path: the host forward
+/// serves acting and the tests too).
+#[derive(Clone, Debug)]
+struct HostPart {
+    net: HostNet,
+    ws: Workspace,
+    /// The target network's values in the flat layout.
+    target: Vec<f32>,
+    /// The last host backward's gradients.
+    grad: Vec<f32>,
+    /// Whether the burn modules lag the host values (after a host update, until a rebuild).
+    stale: bool,
+}
+
+impl HostPart {
+    fn new<N: Net>(optim: &HostAdam, target: &N) -> Result<Self> {
+        let net = HostNet::new(&N::host_spec(), optim).with_context(|| format!("{} on the host", N::NAME))?;
+        let target = HostAdam::values_of(target)?;
+        if target.len() != net.params() {
+            bail!("{}: the target has {} parameters, the online network {}", N::NAME, target.len(), net.params());
+        }
+        Ok(HostPart { grad: vec![0.0; net.params()], net, ws: Workspace::default(), target, stale: false })
+    }
+}
+
+/// The online and target burn modules as the host values say (a rebuild when they lag).
+fn burn_modules<N: Net>(model: &N, target: &N, optim: &HostAdam, host: &HostPart) -> Result<(N, N)> {
+    if host.stale {
+        Ok((optim.rebuild(model.clone(), None)?, optim.rebuild(target.clone(), Some(&host.target))?))
+    } else {
+        Ok((model.clone(), target.clone()))
+    }
+}
+
+/// The IQN's TD targets `[B, N']` from the target network's `Z'(s', .)` (`[B, N', 9]`).
+fn quantile_targets(z_next: &[f32], batch: &Batch, config: &LearnConfig) -> Vec<f32> {
+    let n2 = config.n_tau_target;
+    let mut targets = vec![0.0f32; batch.len() * n2];
+    for (i, (row, zb)) in targets.chunks_exact_mut(n2).zip(z_next.chunks_exact(n2 * N_ACTIONS)).enumerate() {
+        let best = match config.target_rule {
+            TargetRule::Paper => {
+                let mut mean = [0.0f32; N_ACTIONS];
+                for z in zb.chunks_exact(N_ACTIONS) {
+                    for (m, v) in mean.iter_mut().zip(z) {
+                        *m += *v;
+                    }
+                }
+                Some(first_argmax(&mean))
+            }
+            TargetRule::Authors => None,
+        };
+        let (r, d) = (batch.rewards[i], batch.dones[i]);
+        for (t, z) in row.iter_mut().zip(zb.chunks_exact(N_ACTIONS)) {
+            let next = match best {
+                Some(a) => z[a],
+                None => z.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+            };
+            // The authors' order: r + gamma * Z' * (1 - done).
+            *t = r + config.gamma * next * (1.0 - d);
+        }
+    }
+    targets
+}
+
+/// The DQN's TD targets `r + (1 - done) * gamma * max_a' Q'(s', a')` from `Q'(s', .)`.
+fn value_targets(q_next: &[f32], batch: &Batch, gamma: f32) -> Vec<f32> {
+    q_next
+        .chunks_exact(N_ACTIONS)
+        .zip(batch.rewards.iter().zip(&batch.dones))
+        .map(|(q, (&r, &d))| r + (1.0 - d) * gamma * q.iter().copied().fold(f32::NEG_INFINITY, f32::max))
+        .collect()
+}
+
+/// The observations of `batch` (whole rows of `width`), as the burn path reads them.
+fn rows(obs: &[f32], width: usize) -> &[f32] {
+    &obs[..obs.len() / width.max(1) * width]
+}
+
 /// The IQN learner: online and target networks, Adam; `N` the network (the single
 /// vessel's by default).
 pub struct QuantileLearner<N: QuantileNet> {
@@ -480,6 +589,7 @@ pub struct QuantileLearner<N: QuantileNet> {
     model: N,
     target: N,
     optim: HostAdam,
+    host: HostPart,
 }
 
 /// The single vessel's IQN learner.
@@ -495,67 +605,98 @@ impl<N: QuantileNet> QuantileLearner<N> {
         let inner = device.clone().inner();
         let model = N::from_core(init, &device);
         let target = model.valid();
-        Ok(QuantileLearner { config, device, inner, optim: adam(&model, &config)?, model, target })
+        let optim = adam(&model, &config)?;
+        let host = HostPart::new(&optim, &target)?;
+        Ok(QuantileLearner { config, device, inner, optim, model, target, host })
     }
 
-    /// One gradient step on `batch`; fractions come from `rng`.
+    /// One gradient step on `batch`; fractions come from `rng`. The passes run on the
+    /// configuration's [`GradientPath`].
     pub fn update(&mut self, batch: &Batch, rng: &mut TrainRng) -> Result<UpdateStats> {
-        let loss = self.loss_gradients(batch, rng, LossPath::Host)?;
-        descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss)
+        match self.config.gradient {
+            GradientPath::Burn => {
+                let loss = self.loss_gradients(batch, rng, LossPath::Host)?;
+                descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss)
+            }
+            GradientPath::Host => {
+                let loss = self.host_loss_gradients(batch, rng)?;
+                let (optim, host, config) = (&mut self.optim, &mut self.host, &self.config);
+                let grad_norm = profile::time(Phase::Optimizer, || {
+                    optim.step_flat(config.learning_rate, &host.grad, config.max_grad_norm)
+                })?;
+                host.stale = true;
+                Ok(UpdateStats { loss, grad_norm })
+            }
+        }
+    }
+
+    /// The loss on `batch` and its gradients for the online network (fractions from `rng`,
+    /// drawn as [`QuantileLearner::loss_gradients`] draws them), all on the host; the
+    /// gradients are left in the flat layout ([`QuantileLearner::host_gradients`]).
+    fn host_loss_gradients(&mut self, batch: &Batch, rng: &mut TrainRng) -> Result<f32> {
+        let b = batch.len();
+        let (n, n2) = (self.config.n_tau, self.config.n_tau_target);
+        let host = &mut self.host;
+        let theta = self.optim.theta();
+        let target_span = profile::span(Phase::TargetForward);
+        let t_next: Vec<f32> = (0..b * n2).map(|_| rng.next_f32()).collect();
+        let cos_next = training_cosines(&t_next);
+        let z_next =
+            host.net.forward(&host.target, rows(&batch.next_obs, N::OBS), Some((&cos_next, n2)), &mut host.ws)?;
+        let targets = quantile_targets(z_next, batch, &self.config);
+        drop(target_span);
+        let online_span = profile::span(Phase::OnlineForward);
+        let taus: Vec<f32> = (0..b * n).map(|_| rng.next_f32()).collect();
+        let cosines = training_cosines(&taus);
+        let obs = rows(&batch.obs, N::OBS);
+        let z = host.net.forward(theta, obs, Some((&cosines, n)), &mut host.ws)?;
+        let (loss, dz) = quantile_huber_host(z, &batch.actions, &targets, &taus, n, n2);
+        drop(online_span);
+        profile::time(Phase::Backward, || {
+            host.net.backward(theta, obs, Some(&cosines), &mut host.ws, &dz, &mut host.grad)
+        })?;
+        Ok(loss)
+    }
+
+    /// The loss on `batch` and every parameter's gradient (the flat layout of
+    /// [`HostAdam::layout`]) by the host passes, fractions from `rng` as
+    /// [`QuantileLearner::loss_gradients`] draws them (for the tests against burn).
+    pub fn host_gradients(&mut self, batch: &Batch, rng: &mut TrainRng) -> Result<(f32, Vec<f32>)> {
+        let loss = self.host_loss_gradients(batch, rng)?;
+        Ok((loss, self.host.grad.clone()))
+    }
+
+    /// Quantile values `[B * n, 9]` of the online network on the host, for observations
+    /// `obs` (`[B, OBS]`) at cosine features `cosines` (`[B * n, 64]`, row `b * n + j`).
+    pub fn host_quantiles(&mut self, obs: &[f32], cosines: &[f32], n: usize) -> Result<&[f32]> {
+        self.host.net.forward(self.optim.theta(), obs, Some((cosines, n)), &mut self.host.ws)
     }
 
     /// The loss on `batch` and its gradients for the online network (fractions from `rng`),
-    /// computed by `path`; what [`QuantileLearner::update`] descends along.
+    /// computed by `path` through burn's autodiff (the burn gradient path's step, and the
+    /// reference of the host one).
     pub fn loss_gradients(&self, batch: &Batch, rng: &mut TrainRng, path: LossPath) -> Result<(f32, GradientsParams)> {
+        let (model, target) = burn_modules(&self.model, &self.target, &self.optim, &self.host)?;
         let b = batch.len();
         let (n, n2) = (self.config.n_tau, self.config.n_tau_target);
         let target_span = profile::span(Phase::TargetForward);
         // Target: Z'(s', .) at N' fresh fractions (phi = 1, so t = tau).
         let t_next: Vec<f32> = (0..b * n2).map(|_| rng.next_f32()).collect();
-        let z_next = self.target.quantile_values(
+        let z_next = target.quantile_values(
             obs_tensor_of_width(&batch.next_obs, N::OBS, &self.inner),
             training_cosine_tensor(&t_next, &self.inner),
             n2,
         );
-        let z_next = tensor_values(z_next)?;
-        let mut targets = vec![0.0f32; b * n2];
-        for (i, (row, zb)) in targets.chunks_exact_mut(n2).zip(z_next.chunks_exact(n2 * N_ACTIONS)).enumerate() {
-            let best = match self.config.target_rule {
-                TargetRule::Paper => {
-                    let mut mean = [0.0f32; N_ACTIONS];
-                    for z in zb.chunks_exact(N_ACTIONS) {
-                        for (m, v) in mean.iter_mut().zip(z) {
-                            *m += *v;
-                        }
-                    }
-                    Some(first_argmax(&mean))
-                }
-                TargetRule::Authors => None,
-            };
-            let (r, d) = (batch.rewards[i], batch.dones[i]);
-            for (t, z) in row.iter_mut().zip(zb.chunks_exact(N_ACTIONS)) {
-                let next = match best {
-                    Some(a) => z[a],
-                    None => z.iter().copied().fold(f32::NEG_INFINITY, f32::max),
-                };
-                // The authors' order: r + gamma * Z' * (1 - done).
-                *t = r + self.config.gamma * next * (1.0 - d);
-            }
-        }
-
+        let targets = quantile_targets(&tensor_values(z_next)?, batch, &self.config);
         drop(target_span);
         // Online: Z(s, a) at N fresh fractions.
         let taus: Vec<f32> = (0..b * n).map(|_| rng.next_f32()).collect();
         let dev = &self.device;
         let z = profile::time(Phase::OnlineForward, || {
-            self.model.quantile_values(
-                obs_tensor_of_width(&batch.obs, N::OBS, dev),
-                training_cosine_tensor(&taus, dev),
-                n,
-            )
+            model.quantile_values(obs_tensor_of_width(&batch.obs, N::OBS, dev), training_cosine_tensor(&taus, dev), n)
         });
         loss_gradients(
-            &self.model,
+            &model,
             z,
             path,
             |z| quantile_huber_host(z, &batch.actions, &targets, &taus, n, n2),
@@ -565,7 +706,10 @@ impl<N: QuantileNet> QuantileLearner<N> {
 
     /// Hard copy online -> target.
     pub fn copy_target(&mut self) {
-        self.target = self.model.valid();
+        self.host.target.copy_from_slice(self.optim.theta());
+        if !self.host.stale {
+            self.target = self.model.valid();
+        }
     }
 
     /// The online network's weights in eddy-core's layout.
@@ -575,23 +719,37 @@ impl<N: QuantileNet> QuantileLearner<N> {
 
     /// The target network's weights in eddy-core's layout.
     pub fn target_weights(&self, out: &mut N::Core) -> Result<()> {
-        self.target.to_core(out, None).with_context(|| format!("target {} to eddy-core", N::NAME))
+        let (_, target) = burn_modules(&self.model, &self.target, &self.optim, &self.host)?;
+        target.to_core(out, None).with_context(|| format!("target {} to eddy-core", N::NAME))
     }
 
-    /// The online network (for parity checks and benchmarks).
-    pub fn model(&self) -> &N {
-        &self.model
+    /// The online network as a burn module (rebuilt from the host values after host
+    /// updates; for parity checks, benchmarks and burn-side acting).
+    pub fn model(&self) -> Result<N> {
+        Ok(burn_modules(&self.model, &self.target, &self.optim, &self.host)?.0)
     }
 
-    /// Serialises networks and optimizer.
+    /// The parameters' values in the flat layout ([`HostAdam::layout`]).
+    pub fn parameters(&self) -> &[f32] {
+        self.optim.theta()
+    }
+
+    /// The optimizer (its layout and values).
+    pub fn optimizer(&self) -> &HostAdam {
+        &self.optim
+    }
+
+    /// Serialises networks and optimizer (burn records, whichever the gradient path).
     pub fn state(&self) -> Result<LearnerState> {
-        LearnerState::of(&self.model, &self.target, &self.optim)
+        let (model, target) = burn_modules(&self.model, &self.target, &self.optim, &self.host)?;
+        LearnerState::of(&model, &target, &self.optim)
     }
 
     /// Rebuilds a learner from [`QuantileLearner::state`].
     pub fn from_state(state: &LearnerState, config: LearnConfig) -> Result<Self> {
         let Loaded { device, inner, model, target, optim } = state.load(&config, N::empty, N::NAME)?;
-        Ok(QuantileLearner { config, device, inner, model, target, optim })
+        let host = HostPart::new(&optim, &target)?;
+        Ok(QuantileLearner { config, device, inner, model, target, optim, host })
     }
 }
 
@@ -610,6 +768,7 @@ pub struct ValueLearner<N: ValueNet> {
     model: N,
     target: N,
     optim: HostAdam,
+    host: HostPart,
 }
 
 /// The single vessel's DQN learner.
@@ -625,33 +784,74 @@ impl<N: ValueNet> ValueLearner<N> {
         let inner = device.clone().inner();
         let model = N::from_core(init, &device);
         let target = model.valid();
-        Ok(ValueLearner { config, device, inner, optim: adam(&model, &config)?, model, target })
+        let optim = adam(&model, &config)?;
+        let host = HostPart::new(&optim, &target)?;
+        Ok(ValueLearner { config, device, inner, optim, model, target, host })
     }
 
     /// One gradient step: Huber (smooth L1, mean) between Q(s, a) and
-    /// `r + gamma * (1 - done) * max_a' Q_target(s', a')`.
+    /// `r + gamma * (1 - done) * max_a' Q_target(s', a')`, on the configuration's
+    /// [`GradientPath`].
     pub fn update(&mut self, batch: &Batch) -> Result<UpdateStats> {
-        let loss = self.loss_gradients(batch, LossPath::Host)?;
-        descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss)
+        match self.config.gradient {
+            GradientPath::Burn => {
+                let loss = self.loss_gradients(batch, LossPath::Host)?;
+                descend(&mut self.model, self.target.clone(), &mut self.optim, &self.config, loss)
+            }
+            GradientPath::Host => {
+                let loss = self.host_loss_gradients(batch)?;
+                let (optim, host, config) = (&mut self.optim, &mut self.host, &self.config);
+                let grad_norm = profile::time(Phase::Optimizer, || {
+                    optim.step_flat(config.learning_rate, &host.grad, config.max_grad_norm)
+                })?;
+                host.stale = true;
+                Ok(UpdateStats { loss, grad_norm })
+            }
+        }
     }
 
-    /// The loss on `batch` and its gradients for the online network, computed by `path`.
-    pub fn loss_gradients(&self, batch: &Batch, path: LossPath) -> Result<(f32, GradientsParams)> {
+    /// The loss on `batch` and its gradients, all on the host, left in the flat layout.
+    fn host_loss_gradients(&mut self, batch: &Batch) -> Result<f32> {
+        let host = &mut self.host;
+        let theta = self.optim.theta();
         let target_span = profile::span(Phase::TargetForward);
-        let q_next = tensor_values(self.target.values(obs_tensor_of_width(&batch.next_obs, N::OBS, &self.inner)))?;
-        let targets: Vec<f32> = q_next
-            .chunks_exact(N_ACTIONS)
-            .zip(batch.rewards.iter().zip(&batch.dones))
-            .map(|(q, (&r, &d))| {
-                r + (1.0 - d) * self.config.gamma * q.iter().copied().fold(f32::NEG_INFINITY, f32::max)
-            })
-            .collect();
+        let q_next = host.net.forward(&host.target, rows(&batch.next_obs, N::OBS), None, &mut host.ws)?;
+        let targets = value_targets(q_next, batch, self.config.gamma);
         drop(target_span);
-        let q = profile::time(Phase::OnlineForward, || {
-            self.model.values(obs_tensor_of_width(&batch.obs, N::OBS, &self.device))
-        });
+        let online_span = profile::span(Phase::OnlineForward);
+        let obs = rows(&batch.obs, N::OBS);
+        let q = host.net.forward(theta, obs, None, &mut host.ws)?;
+        let (loss, dq) = dqn_huber_host(q, &batch.actions, &targets);
+        drop(online_span);
+        profile::time(Phase::Backward, || host.net.backward(theta, obs, None, &mut host.ws, &dq, &mut host.grad))?;
+        Ok(loss)
+    }
+
+    /// The loss on `batch` and every parameter's gradient (the flat layout of
+    /// [`HostAdam::layout`]) by the host passes (for the tests against burn).
+    pub fn host_gradients(&mut self, batch: &Batch) -> Result<(f32, Vec<f32>)> {
+        let loss = self.host_loss_gradients(batch)?;
+        Ok((loss, self.host.grad.clone()))
+    }
+
+    /// Q values `[B, 9]` of the online network on the host for observations `obs`
+    /// (`[B, OBS]`).
+    pub fn host_values(&mut self, obs: &[f32]) -> Result<&[f32]> {
+        self.host.net.forward(self.optim.theta(), obs, None, &mut self.host.ws)
+    }
+
+    /// The loss on `batch` and its gradients for the online network, computed by `path`
+    /// through burn's autodiff.
+    pub fn loss_gradients(&self, batch: &Batch, path: LossPath) -> Result<(f32, GradientsParams)> {
+        let (model, target) = burn_modules(&self.model, &self.target, &self.optim, &self.host)?;
+        let target_span = profile::span(Phase::TargetForward);
+        let q_next = tensor_values(target.values(obs_tensor_of_width(&batch.next_obs, N::OBS, &self.inner)))?;
+        let targets = value_targets(&q_next, batch, self.config.gamma);
+        drop(target_span);
+        let q =
+            profile::time(Phase::OnlineForward, || model.values(obs_tensor_of_width(&batch.obs, N::OBS, &self.device)));
         loss_gradients(
-            &self.model,
+            &model,
             q,
             path,
             |q| dqn_huber_host(q, &batch.actions, &targets),
@@ -661,7 +861,10 @@ impl<N: ValueNet> ValueLearner<N> {
 
     /// Hard copy online -> target.
     pub fn copy_target(&mut self) {
-        self.target = self.model.valid();
+        self.host.target.copy_from_slice(self.optim.theta());
+        if !self.host.stale {
+            self.target = self.model.valid();
+        }
     }
 
     /// The online network's weights in eddy-core's layout.
@@ -669,19 +872,32 @@ impl<N: ValueNet> ValueLearner<N> {
         self.model.to_core(out, Some(&self.optim)).with_context(|| format!("online {} to eddy-core", N::NAME))
     }
 
-    /// The online network.
-    pub fn model(&self) -> &N {
-        &self.model
+    /// The online network as a burn module (rebuilt from the host values after host
+    /// updates).
+    pub fn model(&self) -> Result<N> {
+        Ok(burn_modules(&self.model, &self.target, &self.optim, &self.host)?.0)
     }
 
-    /// Serialises networks and optimizer.
+    /// The parameters' values in the flat layout ([`HostAdam::layout`]).
+    pub fn parameters(&self) -> &[f32] {
+        self.optim.theta()
+    }
+
+    /// The optimizer (its layout and values).
+    pub fn optimizer(&self) -> &HostAdam {
+        &self.optim
+    }
+
+    /// Serialises networks and optimizer (burn records, whichever the gradient path).
     pub fn state(&self) -> Result<LearnerState> {
-        LearnerState::of(&self.model, &self.target, &self.optim)
+        let (model, target) = burn_modules(&self.model, &self.target, &self.optim, &self.host)?;
+        LearnerState::of(&model, &target, &self.optim)
     }
 
     /// Rebuilds a learner from [`ValueLearner::state`].
     pub fn from_state(state: &LearnerState, config: LearnConfig) -> Result<Self> {
         let Loaded { device, inner, model, target, optim } = state.load(&config, N::empty, N::NAME)?;
-        Ok(ValueLearner { config, device, inner, model, target, optim })
+        let host = HostPart::new(&optim, &target)?;
+        Ok(ValueLearner { config, device, inner, model, target, optim, host })
     }
 }

@@ -52,6 +52,7 @@ pub mod curves;
 pub mod env;
 pub mod eval;
 pub mod export;
+pub mod hostnet;
 pub mod import;
 pub mod learner;
 pub mod model;

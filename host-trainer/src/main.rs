@@ -10,7 +10,7 @@ use eddy_trainer::config::{Algo, DEFAULT_EVAL_SEED, EvalSet, TrainConfig, Valida
 use eddy_trainer::env::Curriculum;
 use eddy_trainer::export::{encode, export_checkpoint, write_weight_file};
 use eddy_trainer::import::{import_dqn, import_iqn};
-use eddy_trainer::learner::TargetRule;
+use eddy_trainer::learner::{GradientPath, TargetRule};
 use eddy_trainer::train::{RunOptions, Trainer};
 use eddy_trainer::{choose, curves, sweep, sweep_cluster};
 
@@ -164,6 +164,12 @@ struct TrainArgs {
     /// multi-vessel: authors, as their trainer].
     #[arg(long, value_enum)]
     target_rule: Option<TargetRule>,
+    /// The code that computes the gradient step's network passes: host (matrixmultiply, the
+    /// backward pass written out; new runs) or burn (burn's autodiff, the path of the runs
+    /// made before it; the same gradients up to rounding, tests/host_gradient.rs). A run
+    /// keeps its path when resumed.
+    #[arg(long, value_enum, conflicts_with = "resume")]
+    gradient: Option<GradientPath>,
     /// Training worlds [default: paper; multi-vessel: multi-paper].
     #[arg(long, value_enum)]
     curriculum: Option<Curriculum>,
@@ -289,6 +295,9 @@ fn train(args: TrainArgs) -> Result<()> {
         }
         if let Some(rule) = args.target_rule {
             config.learn.target_rule = rule;
+        }
+        if let Some(gradient) = args.gradient {
+            config.learn.gradient = gradient;
         }
         config.eval_every = args.eval_every.unwrap_or(config.eval_every);
         config.checkpoint_every = args.checkpoint_every.unwrap_or(config.checkpoint_every);

@@ -14,6 +14,7 @@
 //! a constant `[B * N, 64]` tensor: they need no gradient, and it keeps the autodiff graph
 //! small.
 
+use crate::hostnet::{LayerSpec, NetSpec};
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::relu;
@@ -53,6 +54,16 @@ pub(crate) fn linear(d_in: usize, d_out: usize, device: &Device) -> Linear {
     LinearConfig::new(d_in, d_out).init(device)
 }
 
+/// The three encoders' layers at module paths `paths` (velocity, goal, sonar).
+fn encoder_specs(paths: [&'static str; 3]) -> Vec<(usize, LayerSpec)> {
+    let [velocity, goal, sonar] = paths;
+    vec![
+        (VELOCITY.0, LayerSpec { path: velocity, d_in: VELOCITY.1, d_out: N_VEL_FEAT }),
+        (GOAL.0, LayerSpec { path: goal, d_in: GOAL.1, d_out: N_GOAL_FEAT }),
+        (SONAR.0, LayerSpec { path: sonar, d_in: SONAR.1, d_out: N_SONAR_FEAT }),
+    ]
+}
+
 /// The 208 state features `[velocity(16), goal(16), sonar(176)]`, no activation.
 fn encode(velocity: &Linear, goal: &Linear, sensor: &Linear, obs: Tensor<2>) -> Tensor<2> {
     let v = velocity.forward(obs.clone().narrow(1, VELOCITY.0, VELOCITY.1));
@@ -73,6 +84,21 @@ impl IqnNet {
             hidden_layer: linear(N_FEAT, N_HIDDEN, device),
             hidden_layer_2: linear(N_HIDDEN, N_HIDDEN, device),
             output_layer: linear(N_HIDDEN, N_ACTIONS, device),
+        }
+    }
+
+    /// Its layers for the host passes ([`crate::hostnet`]).
+    pub fn host_spec() -> NetSpec {
+        NetSpec {
+            obs: N_OBS,
+            encoders: encoder_specs(["velocity_encoder", "goal_encoder", "sensor_encoder"]),
+            encoder_relu: false,
+            embedding: Some(LayerSpec { path: "cos_embedding", d_in: N_COS, d_out: N_FEAT }),
+            chain: vec![
+                (LayerSpec { path: "hidden_layer", d_in: N_FEAT, d_out: N_HIDDEN }, true),
+                (LayerSpec { path: "hidden_layer_2", d_in: N_HIDDEN, d_out: N_HIDDEN }, true),
+                (LayerSpec { path: "output_layer", d_in: N_HIDDEN, d_out: N_ACTIONS }, false),
+            ],
         }
     }
 
@@ -169,6 +195,28 @@ impl DqnNet {
                     layer_4: linear(N_HIDDEN, N_ACTIONS, device),
                 },
             },
+        }
+    }
+
+    /// Its layers for the host passes ([`crate::hostnet`]).
+    pub fn host_spec() -> NetSpec {
+        NetSpec {
+            obs: N_OBS,
+            encoders: encoder_specs([
+                "q_net.features_extractor.velocity_encoder",
+                "q_net.features_extractor.goal_encoder",
+                "q_net.features_extractor.sensor_encoder",
+            ]),
+            encoder_relu: false,
+            embedding: None,
+            chain: vec![
+                (LayerSpec { path: "q_net.features_extractor.hidden_layer", d_in: N_FEAT, d_out: N_HIDDEN }, true),
+                (LayerSpec { path: "q_net.features_extractor.hidden_layer_2", d_in: N_HIDDEN, d_out: N_HIDDEN }, true),
+                (LayerSpec { path: "q_net.features_extractor.output_layer", d_in: N_HIDDEN, d_out: N_ACTIONS }, false),
+                (LayerSpec { path: "q_net.q_net.layer_0", d_in: N_ACTIONS, d_out: N_HIDDEN }, true),
+                (LayerSpec { path: "q_net.q_net.layer_2", d_in: N_HIDDEN, d_out: N_HIDDEN }, true),
+                (LayerSpec { path: "q_net.q_net.layer_4", d_in: N_HIDDEN, d_out: N_ACTIONS }, false),
+            ],
         }
     }
 

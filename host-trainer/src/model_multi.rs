@@ -15,6 +15,7 @@ use eddy_core::multi::{
 };
 use eddy_core::{K, N_ACTIONS, N_COS};
 
+use crate::hostnet::{LayerSpec, NetSpec};
 use crate::model::{cosine_tensor, linear, quantile_head};
 
 /// The multi-vessel IQN (100,453 parameters).
@@ -53,6 +54,24 @@ pub struct MultiDqnNet {
     pub output_layer: Linear,
 }
 
+/// The three encoders' layers (ReLU after each).
+fn encoder_specs() -> Vec<(usize, LayerSpec)> {
+    vec![
+        (0, LayerSpec { path: "self_encoder", d_in: N_SELF_IN, d_out: N_SELF_FEAT }),
+        (N_SELF_IN, LayerSpec { path: "static_encoder", d_in: N_STATIC_IN, d_out: N_STATIC_FEAT }),
+        (N_SELF_IN + N_STATIC_IN, LayerSpec { path: "dynamic_encoder", d_in: N_DYNAMIC_IN, d_out: N_DYNAMIC_FEAT }),
+    ]
+}
+
+/// The layers after the features: hidden_layer, hidden_layer_2 (ReLU), output_layer.
+fn chain_specs() -> Vec<(LayerSpec, bool)> {
+    vec![
+        (LayerSpec { path: "hidden_layer", d_in: N_MULTI_FEAT, d_out: N_MULTI_HIDDEN }, true),
+        (LayerSpec { path: "hidden_layer_2", d_in: N_MULTI_HIDDEN, d_out: N_MULTI_HIDDEN }, true),
+        (LayerSpec { path: "output_layer", d_in: N_MULTI_HIDDEN, d_out: N_ACTIONS }, false),
+    ]
+}
+
 /// The 312 features: each encoder's ReLU output, concatenated.
 fn encode(self_encoder: &Linear, static_encoder: &Linear, dynamic_encoder: &Linear, obs: Tensor<2>) -> Tensor<2> {
     let s = relu(self_encoder.forward(obs.clone().narrow(1, 0, N_SELF_IN)));
@@ -77,6 +96,17 @@ impl MultiIqnNet {
             hidden_layer: linear(N_MULTI_FEAT, N_MULTI_HIDDEN, device),
             hidden_layer_2: linear(N_MULTI_HIDDEN, N_MULTI_HIDDEN, device),
             output_layer: linear(N_MULTI_HIDDEN, N_ACTIONS, device),
+        }
+    }
+
+    /// Its layers for the host passes ([`crate::hostnet`]).
+    pub fn host_spec() -> NetSpec {
+        NetSpec {
+            obs: N_MULTI_OBS,
+            encoders: encoder_specs(),
+            encoder_relu: true,
+            embedding: Some(LayerSpec { path: "cos_embedding", d_in: N_COS, d_out: N_MULTI_FEAT }),
+            chain: chain_specs(),
         }
     }
 
@@ -105,6 +135,17 @@ impl MultiDqnNet {
             hidden_layer: linear(N_MULTI_FEAT, N_MULTI_HIDDEN, device),
             hidden_layer_2: linear(N_MULTI_HIDDEN, N_MULTI_HIDDEN, device),
             output_layer: linear(N_MULTI_HIDDEN, N_ACTIONS, device),
+        }
+    }
+
+    /// Its layers for the host passes ([`crate::hostnet`]).
+    pub fn host_spec() -> NetSpec {
+        NetSpec {
+            obs: N_MULTI_OBS,
+            encoders: encoder_specs(),
+            encoder_relu: true,
+            embedding: None,
+            chain: chain_specs(),
         }
     }
 

@@ -2,12 +2,15 @@
 //! at once, the updates (the single vessel's learner code over the multi-vessel networks),
 //! evaluation through eddy-core's multi-vessel planners.
 //!
-//! Acting is the one place where the trainer calls burn outside a gradient step: eddy-core's
-//! multi-vessel IQN forward pass runs on portable kernels (439 us for one vessel's K = 32
-//! decision, BENCHMARKS.md), and 3-7 vessels act at every env step, so the trainer runs one
-//! batched forward pass of the online network for all vessels that act greedily (the
-//! authors' `act`: K = 32 fresh fractions, phi = 1, the mean over fractions, the first
-//! maximum). Evaluation and validation run eddy-core's planners, the vessel's code.
+//! Acting does not run eddy-core: its multi-vessel IQN forward pass runs on portable kernels
+//! (439 us for one vessel's K = 32 decision, BENCHMARKS.md), and 3-7 vessels act at every env
+//! step, so the trainer runs one batched forward pass of the online network for all vessels
+//! that act greedily (the authors' `act`: K = 32 fresh fractions, phi = 1, the mean over
+//! fractions, the first maximum): on the host ([`crate::hostnet`], the learner's own values,
+//! no copy) when the run's gradient path is the host's, through burn (an acting copy of the
+//! online network on the plain device, refreshed after every update) for a run on burn's
+//! path, so that each run keeps the numerics it started with. Evaluation and validation run
+//! eddy-core's planners, the vessel's code.
 
 use std::sync::Arc;
 
@@ -23,9 +26,9 @@ use crate::config::{Algo, TrainConfig, ValidationSet};
 use crate::convert::pytorch_default_init;
 use crate::eval::EvalSummary;
 use crate::learner::{
-    LearnerState, MultiDqnLearner, MultiIqnLearner, QuantileNet, UpdateStats, ValueNet, first_argmax,
+    GradientPath, LearnerState, MultiDqnLearner, MultiIqnLearner, QuantileNet, UpdateStats, ValueNet, first_argmax,
 };
-use crate::model::{obs_tensor_of_width, training_cosine_tensor};
+use crate::model::{obs_tensor_of_width, training_cosine_tensor, training_cosines};
 use crate::model_multi::{MultiDqnNet, MultiIqnNet};
 use crate::multi_env::{MultiObs, evaluate_multi_planner};
 use crate::replay::Batch;
@@ -38,23 +41,32 @@ fn encode<W: eddy_core::NetworkWeights>(w: &W, scratch: &mut W) -> Result<Vec<u8
 /// The `test_case` of a multi-vessel validation set in `validation.jsonl`.
 pub const MULTI_CASE: &str = "multi";
 
-/// A multi-vessel learner and the copy of its online network that acts (on the plain
-/// device, refreshed after every update).
+/// A multi-vessel learner and, on burn's gradient path, the copy of its online network
+/// that acts (on the plain device, refreshed after every update; `None` on the host path,
+/// which acts through the learner's host forward).
 pub enum MultiAgent {
     /// IQN.
     Iqn {
         /// The learner.
         learner: Box<MultiIqnLearner>,
-        /// The acting copy.
-        acting: MultiIqnNet,
+        /// The acting copy (burn's path).
+        acting: Option<MultiIqnNet>,
     },
     /// DQN.
     Dqn {
         /// The learner.
         learner: Box<MultiDqnLearner>,
-        /// The acting copy.
-        acting: MultiDqnNet,
+        /// The acting copy (burn's path).
+        acting: Option<MultiDqnNet>,
     },
+}
+
+/// The acting copy of `model` for a run on `path`.
+fn acting_copy<N: burn::module::Module>(path: GradientPath, model: impl FnOnce() -> Result<N>) -> Result<Option<N>> {
+    Ok(match path {
+        GradientPath::Burn => Some(model()?.valid()),
+        GradientPath::Host => None,
+    })
 }
 
 fn tensor_values<const D: usize>(t: burn::tensor::Tensor<D>) -> Result<Vec<f32>> {
@@ -70,13 +82,13 @@ impl MultiAgent {
                 let mut w = Box::new(MultiIqnWeights::zeroed());
                 pytorch_default_init(w.as_mut(), &mut rng);
                 let learner = Box::new(MultiIqnLearner::new(&w, config.learn)?);
-                MultiAgent::Iqn { acting: learner.model().valid(), learner }
+                MultiAgent::Iqn { acting: acting_copy(config.learn.gradient, || learner.model())?, learner }
             }
             Algo::MultiDqn => {
                 let mut w = Box::new(MultiDqnWeights::zeroed());
                 pytorch_default_init(w.as_mut(), &mut rng);
                 let learner = Box::new(MultiDqnLearner::new(&w, config.learn)?);
-                MultiAgent::Dqn { acting: learner.model().valid(), learner }
+                MultiAgent::Dqn { acting: acting_copy(config.learn.gradient, || learner.model())?, learner }
             }
             other => return Err(anyhow!("{other:?} is not a multi-vessel learner")),
         })
@@ -87,11 +99,11 @@ impl MultiAgent {
         Ok(match config.algo {
             Algo::MultiIqn => {
                 let learner = Box::new(MultiIqnLearner::from_state(state, config.learn)?);
-                MultiAgent::Iqn { acting: learner.model().valid(), learner }
+                MultiAgent::Iqn { acting: acting_copy(config.learn.gradient, || learner.model())?, learner }
             }
             Algo::MultiDqn => {
                 let learner = Box::new(MultiDqnLearner::from_state(state, config.learn)?);
-                MultiAgent::Dqn { acting: learner.model().valid(), learner }
+                MultiAgent::Dqn { acting: acting_copy(config.learn.gradient, || learner.model())?, learner }
             }
             other => return Err(anyhow!("{other:?} is not a multi-vessel learner")),
         })
@@ -101,7 +113,12 @@ impl MultiAgent {
     /// active vessel in order, a draw below `epsilon` takes a uniformly random action (a
     /// second draw); the others act greedily, in one batched forward pass (IQN: K fresh
     /// fractions per vessel from `rng`, after the epsilon draws).
-    pub fn act_all(&self, obs: &[Option<MultiObs>], epsilon: f64, rng: &mut TrainRng) -> Result<Vec<Option<usize>>> {
+    pub fn act_all(
+        &mut self,
+        obs: &[Option<MultiObs>],
+        epsilon: f64,
+        rng: &mut TrainRng,
+    ) -> Result<Vec<Option<usize>>> {
         let mut actions = vec![None; obs.len()];
         let mut greedy = Vec::with_capacity(obs.len());
         for (i, o) in obs.iter().enumerate() {
@@ -118,15 +135,19 @@ impl MultiAgent {
         }
         let flat: Vec<f32> = greedy.iter().filter_map(|&i| obs[i]).flatten().collect();
         let q: Vec<f32> = match self {
-            MultiAgent::Iqn { acting, .. } => {
-                let device = Device::flex();
+            MultiAgent::Iqn { learner, acting } => {
                 let taus: Vec<f32> = (0..greedy.len() * K).map(|_| rng.next_f32()).collect();
-                let z = acting.quantile_values(
-                    obs_tensor_of_width(&flat, N_MULTI_OBS, &device),
-                    training_cosine_tensor(&taus, &device),
-                    K,
-                );
-                let z = tensor_values(z)?;
+                let z = match acting {
+                    Some(acting) => {
+                        let device = Device::flex();
+                        tensor_values(acting.quantile_values(
+                            obs_tensor_of_width(&flat, N_MULTI_OBS, &device),
+                            training_cosine_tensor(&taus, &device),
+                            K,
+                        ))?
+                    }
+                    None => learner.host_quantiles(&flat, &training_cosines(&taus), K)?.to_vec(),
+                };
                 let mut q = vec![0.0f32; greedy.len() * N_ACTIONS];
                 for (qv, zv) in q.chunks_exact_mut(N_ACTIONS).zip(z.chunks_exact(K * N_ACTIONS)) {
                     for row in zv.chunks_exact(N_ACTIONS) {
@@ -140,9 +161,10 @@ impl MultiAgent {
                 }
                 q
             }
-            MultiAgent::Dqn { acting, .. } => {
-                tensor_values(acting.values(obs_tensor_of_width(&flat, N_MULTI_OBS, &Device::flex())))?
-            }
+            MultiAgent::Dqn { learner, acting } => match acting {
+                Some(acting) => tensor_values(acting.values(obs_tensor_of_width(&flat, N_MULTI_OBS, &Device::flex())))?,
+                None => learner.host_values(&flat)?.to_vec(),
+            },
         };
         for (&i, qv) in greedy.iter().zip(q.chunks_exact(N_ACTIONS)) {
             let mut values = [0.0f32; N_ACTIONS];
@@ -152,17 +174,21 @@ impl MultiAgent {
         Ok(actions)
     }
 
-    /// One gradient step, then the acting copy refreshed.
+    /// One gradient step, then the acting copy (if any) refreshed.
     pub fn update(&mut self, batch: &Batch, rng: &mut TrainRng) -> Result<UpdateStats> {
         Ok(match self {
             MultiAgent::Iqn { learner, acting } => {
                 let stats = learner.update(batch, rng)?;
-                *acting = learner.model().valid();
+                if let Some(acting) = acting {
+                    *acting = learner.model()?.valid();
+                }
                 stats
             }
             MultiAgent::Dqn { learner, acting } => {
                 let stats = learner.update(batch)?;
-                *acting = learner.model().valid();
+                if let Some(acting) = acting {
+                    *acting = learner.model()?.valid();
+                }
                 stats
             }
         })

@@ -484,7 +484,7 @@ impl Trainer {
                 transition.done
             }
             Env::Multi(env) => {
-                let Agent::Multi(agent) = &self.agent else {
+                let Agent::Multi(agent) = &mut self.agent else {
                     bail!("a multi-vessel world with a single-vessel learner")
                 };
                 let rng = &mut self.rng_act;

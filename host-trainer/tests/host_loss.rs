@@ -98,7 +98,8 @@ fn iqn_parameter_gradients_match_the_autodiff_loss() {
         let fractions = rng.clone();
         let (host_loss, host) = learner.loss_gradients(&batch, &mut fractions.clone(), LossPath::Host).unwrap();
         let (graph_loss, graph) = learner.loss_gradients(&batch, &mut fractions.clone(), LossPath::Graph).unwrap();
-        let (host, graph) = (gradient_values(learner.model(), &host), gradient_values(learner.model(), &graph));
+        let (host, graph) =
+            (gradient_values(&learner.model().unwrap(), &host), gradient_values(&learner.model().unwrap(), &graph));
         assert!(any_nonzero(&host));
         let (abs, rel) = differences(&host, &graph);
         worst_abs = worst_abs.max(abs);
@@ -125,7 +126,8 @@ fn dqn_parameter_gradients_match_the_autodiff_loss() {
         replay.sample(32, &mut rng, &mut batch);
         let (host_loss, host) = learner.loss_gradients(&batch, LossPath::Host).unwrap();
         let (graph_loss, graph) = learner.loss_gradients(&batch, LossPath::Graph).unwrap();
-        let (host, graph) = (gradient_values(learner.model(), &host), gradient_values(learner.model(), &graph));
+        let (host, graph) =
+            (gradient_values(&learner.model().unwrap(), &host), gradient_values(&learner.model().unwrap(), &graph));
         assert!(any_nonzero(&host));
         let (abs, rel) = differences(&host, &graph);
         worst_abs = worst_abs.max(abs);

@@ -584,3 +584,46 @@ fn a_finished_run_can_be_lengthened() {
         std::fs::remove_dir_all(d).ok();
     }
 }
+
+/// A run on burn's gradient path (`--gradient burn`, what every run made before the host path
+/// trains with) stopped and resumed ends bit for bit as the uninterrupted one, and differs
+/// from the host path's run of the same configuration (the two paths' last bits differ, and
+/// RL amplifies them: the path must be part of the configuration).
+#[test]
+fn a_burn_path_run_stopped_and_resumed_ends_as_the_uninterrupted_one() {
+    let burn: Vec<&str> = RUN.iter().copied().chain(["--gradient", "burn"]).collect();
+    let whole = tmp("burn-whole");
+    assert!(train_cli(&burn, &whole).status().unwrap().success());
+    let config: serde_json::Value = serde_json::from_slice(&std::fs::read(whole.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["learn"]["gradient"], "burn");
+    let stopped = tmp("burn-stopped");
+    let args: Vec<&str> = burn.iter().copied().chain(["--stop-after", "3000"]).collect();
+    assert!(train_cli(&args, &stopped).status().unwrap().success());
+    assert_eq!(checkpoint_step(&stopped), Some(3000));
+    assert!(train_cli(&["--resume", stopped.to_str().unwrap()], &stopped).status().unwrap().success());
+    assert_eq!(eval_log(&stopped), eval_log(&whole));
+    assert_eq!(final_weights(&stopped), final_weights(&whole));
+    assert_ne!(final_weights(&whole), reference().weights, "the burn and host paths gave the same run");
+    for d in [whole, stopped] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}
+
+/// A configuration written before the gradient path existed (no `learn.gradient`) reads as
+/// burn's path, so such runs resume with the numerics they started with; new runs are on
+/// the host's.
+#[test]
+fn a_configuration_without_a_gradient_path_is_burns() {
+    use eddy_trainer::learner::GradientPath;
+    let config = tiny(Algo::Iqn, 1, 1_000);
+    assert_eq!(config.learn.gradient, GradientPath::Host);
+    assert_eq!(
+        TrainConfig::multi(Algo::MultiDqn, 1, 1_000, EvalSet::Tiny { count: 1, seed: 1 }).learn.gradient,
+        GradientPath::Host
+    );
+    let mut json = serde_json::to_value(&config).unwrap();
+    assert_eq!(json["learn"]["gradient"], "host");
+    json["learn"].as_object_mut().unwrap().remove("gradient");
+    let old: TrainConfig = serde_json::from_value(json).unwrap();
+    assert_eq!(old.learn.gradient, GradientPath::Burn);
+}
