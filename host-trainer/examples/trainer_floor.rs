@@ -9,8 +9,11 @@
 //!    (`LearnConfig::spec`: batch 32, N = N' = 8): target forward, online forward,
 //!    backward (input and weight gradients; the cosine and observation inputs need none).
 //! 3. The measured step (`IqnLearner::update` plus the weight sync to eddy-core, on
-//!    minibatches of real transitions), and step / floor.
-//! 4. The same rate at each layer's own shape (what small matrices cost), for the record.
+//!    minibatches of real transitions) on both gradient paths (burn's autodiff and the host
+//!    passes of `hostnet`, alternating batch by batch), and step / floor.
+//! 4. The same rate at each layer's own shape (what small matrices cost), through burn flex
+//!    and through matrixmultiply (the host path's products), for the record; and the
+//!    1024^3 rate of matrixmultiply.
 //!
 //! Prints `key value` lines; `scripts/trainer-speed/run.sh` reads them.
 
@@ -22,7 +25,7 @@ use eddy_core::{
     N_VEL_IN,
 };
 use eddy_trainer::convert::pytorch_default_init;
-use eddy_trainer::learner::{IqnLearner, LearnConfig, keep_heap_warm};
+use eddy_trainer::learner::{GradientPath, IqnLearner, LearnConfig, keep_heap_warm};
 use eddy_trainer::replay::{Batch, ReplayBuffer};
 use eddy_trainer::rng::TrainRng;
 
@@ -45,6 +48,19 @@ fn median_seconds(budget: Duration, min_runs: usize, mut f: impl FnMut()) -> f64
 fn random_matrix(rows: usize, cols: usize, rng: &mut TrainRng, device: &Device) -> Tensor<2> {
     let data: Vec<f32> = (0..rows * cols).map(|_| rng.next_f32() - 0.5).collect();
     Tensor::from_data(TensorData::new(data, [rows, cols]), device)
+}
+
+/// Multiply-adds per second of `[m, k] x [k, n]` through matrixmultiply (ndarray's
+/// `general_mat_mul`, one thread: the host path's products).
+fn host_matmul_rate(m: usize, k: usize, n: usize, budget: Duration, rng: &mut TrainRng) -> f64 {
+    let a = ndarray::Array2::from_shape_fn((m, k), |_| rng.next_f32() - 0.5);
+    let b = ndarray::Array2::from_shape_fn((k, n), |_| rng.next_f32() - 0.5);
+    let mut c = ndarray::Array2::<f32>::zeros((m, n));
+    let seconds = median_seconds(budget, 5, || {
+        ndarray::linalg::general_mat_mul(1.0, &a, &b, 0.0, &mut c);
+        std::hint::black_box(&c);
+    });
+    (m * k * n) as f64 / seconds
 }
 
 /// Multiply-adds per second of `[m, k] x [k, n]` through burn flex.
@@ -85,6 +101,8 @@ fn main() -> anyhow::Result<()> {
     // 1. The large multiply.
     let big = matmul_rate(1024, 1024, 1024, budget, &mut rng);
     println!("matmul_1024_gmacs {:.3}", big / 1e9);
+    let big_host = host_matmul_rate(1024, 1024, 1024, budget, &mut rng);
+    println!("matmul_1024_gmacs_matrixmultiply {:.3}", big_host / 1e9);
 
     // 2. The step's multiply-adds.
     let config = LearnConfig::spec(0.5);
@@ -103,31 +121,52 @@ fn main() -> anyhow::Result<()> {
     let floor = total as f64 / big;
     println!("floor_us {:.1}", floor * 1e6);
 
-    // 3. The measured step on real transitions.
+    // 3. The measured step on real transitions, both paths, alternating (one batch each in
+    // turn, the same batches and fractions), so that the load of the machine falls on both.
     let replay = ReplayBuffer::filled_at_random(20_000)?;
     let mut init = Box::new(IqnWeights::zeroed());
     pytorch_default_init(init.as_mut(), &mut rng);
-    let mut learner = IqnLearner::new(&init, config)?;
+    let paths = [("burn", GradientPath::Burn), ("host", GradientPath::Host)];
+    let mut learners = Vec::new();
+    for (_, path) in paths {
+        let mut c = config;
+        c.gradient = path;
+        learners.push(IqnLearner::new(&init, c)?);
+    }
     let mut sync = Box::new(IqnWeights::zeroed());
     let mut batch = Batch::default();
-    let mut failed = None;
-    let step = median_seconds(budget, 50, || {
+    let mut times: Vec<Vec<f64>> = vec![Vec::new(); paths.len()];
+    let began = Instant::now();
+    let mut round = 0usize;
+    while round < 60 || began.elapsed() < budget.mul_f64(2.0) {
         replay.sample(BATCH, &mut rng, &mut batch);
-        if let Err(e) = learner.update(&batch, &mut rng).and_then(|_| learner.weights(&mut sync)) {
-            failed = Some(e);
+        let fractions = TrainRng::for_stream(round as u64, 7);
+        for (learner, times) in learners.iter_mut().zip(times.iter_mut()) {
+            let t = Instant::now();
+            learner.update(&batch, &mut fractions.clone())?;
+            learner.weights(&mut sync)?;
+            // The first rounds warm the caches and the allocator.
+            if round >= 10 {
+                times.push(t.elapsed().as_secs_f64());
+            }
         }
-    });
-    if let Some(e) = failed {
-        return Err(e);
+        round += 1;
     }
-    println!("step_us {:.1}", step * 1e6);
-    println!("step_over_floor {:.2}", step / floor);
-    println!("step_gmacs {:.3}", total as f64 / step / 1e9);
+    for ((name, _), times) in paths.iter().zip(times.iter_mut()) {
+        times.sort_by(f64::total_cmp);
+        let step = times[times.len() / 2];
+        println!("step_us_{name} {:.1}", step * 1e6);
+        println!("step_over_floor_{name} {:.2}", step / floor);
+        println!("step_gmacs_{name} {:.3}", total as f64 / step / 1e9);
+    }
+    println!("step_samples {}", times[0].len());
 
     // 4. The layers' own shapes.
     for (name, rows, d_in, d_out, _) in layers(BATCH, BATCH * n) {
         let rate = matmul_rate(rows, d_in, d_out, budget.mul_f64(0.2), &mut rng);
         println!("layer_gmacs {name} {rows}x{d_in}x{d_out} {:.3}", rate / 1e9);
+        let rate = host_matmul_rate(rows, d_in, d_out, budget.mul_f64(0.2), &mut rng);
+        println!("layer_gmacs_matrixmultiply {name} {rows}x{d_in}x{d_out} {:.3}", rate / 1e9);
     }
     Ok(())
 }

@@ -56,19 +56,30 @@ fn records(dir: &Path) -> (Vec<String>, Vec<String>) {
     (eval, validation)
 }
 
+/// Both learners on the host gradient path (the default), the IQN on burn's too (its acting
+/// copy on the plain device instead of the host forward).
 #[test]
 fn a_stopped_and_resumed_multi_vessel_run_ends_as_the_uninterrupted_one() {
+    use eddy_trainer::learner::GradientPath;
     let root = tmp("resume");
     let file = multi_file(&root, 77, 2);
-    for algo in [Algo::MultiIqn, Algo::MultiDqn] {
-        let whole = root.join(format!("{algo:?}-whole"));
-        Trainer::start(&whole, tiny(algo, &file)).unwrap().run(&RunOptions { stop_after: None, quiet: true }).unwrap();
+    let mut finals = Vec::new();
+    for (algo, path) in [
+        (Algo::MultiIqn, GradientPath::Host),
+        (Algo::MultiDqn, GradientPath::Host),
+        (Algo::MultiIqn, GradientPath::Burn),
+    ] {
+        let config = || {
+            let mut c = tiny(algo, &file);
+            assert_eq!(c.learn.gradient, GradientPath::Host);
+            c.learn.gradient = path;
+            c
+        };
+        let whole = root.join(format!("{algo:?}-{path:?}-whole"));
+        Trainer::start(&whole, config()).unwrap().run(&RunOptions { stop_after: None, quiet: true }).unwrap();
         // 1,700 is not a checkpoint step: the stop writes one mid-episode (the cursor replays it).
-        let split = root.join(format!("{algo:?}-split"));
-        Trainer::start(&split, tiny(algo, &file))
-            .unwrap()
-            .run(&RunOptions { stop_after: Some(1_700), quiet: true })
-            .unwrap();
+        let split = root.join(format!("{algo:?}-{path:?}-split"));
+        Trainer::start(&split, config()).unwrap().run(&RunOptions { stop_after: Some(1_700), quiet: true }).unwrap();
         let mut resumed = Trainer::resume(&split).unwrap();
         assert_eq!(resumed.step(), 1_700);
         resumed.run(&RunOptions { stop_after: None, quiet: true }).unwrap();
@@ -77,12 +88,13 @@ fn a_stopped_and_resumed_multi_vessel_run_ends_as_the_uninterrupted_one() {
         assert_eq!(validation.len(), 2, "validations at 2,000 and 3,000");
         assert_eq!(records(&split), (eval, validation));
 
-        let exported = root.join(format!("{algo:?}-final.eddy"));
+        let exported = root.join(format!("{algo:?}-{path:?}-final.eddy"));
         export_checkpoint(&whole, &exported).unwrap();
         let bytes = std::fs::read(&exported).unwrap();
-        let again = root.join(format!("{algo:?}-final-split.eddy"));
+        let again = root.join(format!("{algo:?}-{path:?}-final-split.eddy"));
         export_checkpoint(&split, &again).unwrap();
-        assert_eq!(bytes, std::fs::read(&again).unwrap(), "{algo:?}: final weights differ");
+        assert_eq!(bytes, std::fs::read(&again).unwrap(), "{algo:?} {path:?}: final weights differ");
+        finals.push(bytes.clone());
 
         // The snapshots are multi-vessel weight files, the last one the final network, and a
         // validation record is the snapshot's own evaluation.
@@ -99,6 +111,7 @@ fn a_stopped_and_resumed_multi_vessel_run_ends_as_the_uninterrupted_one() {
         assert_eq!(last.sets[0].greedy.episodes, 4);
         assert_eq!(last.sets[0].adaptive.is_some(), algo == Algo::MultiIqn);
     }
+    assert_ne!(finals[0], finals[2], "the IQN's host and burn paths gave the same run");
     std::fs::remove_dir_all(&root).ok();
 }
 

@@ -8,8 +8,10 @@
 # Measures, in this order: the authors' IQN (train_IQN_model.py's IQNAgent and environment,
 # IQNAgent.evaluation a no-op) and DQN (their vendored SB3, no evaluation environment), both
 # with torch.set_num_threads(1) and timers patched in by authors_speed.py; eddy-train
-# --algo iqn and --algo dqn with --profile and evaluation off; the trainer_floor example
-# (the IQN gradient step against its multiply-adds at the rate of one 1024^3 multiply).
+# --algo iqn and --algo dqn with --profile and evaluation off, each on both gradient paths
+# (burn's autodiff and the host passes), and --algo multi-iqn likewise; the trainer_floor
+# example (the IQN gradient step on both paths against its multiply-adds at the rate of one
+# 1024^3 multiply).
 # Prints a Markdown table (steps/s before learning starts and while learning, wall clock
 # and CPU time, ratios) and where each one's time goes. Raw outputs stay in $OUT
 # (default /tmp/trainer-speed).
@@ -63,12 +65,25 @@ for algo in iqn dqn; do
   "$py" "$here/authors_speed.py" "$checkout" "$algo" "$steps" > "$out/authors-$algo.json" 2> "$out/authors-$algo.err"
   echo "load_after_authors_$algo $(cut -d' ' -f1-3 /proc/loadavg)" >> "$out/machine.txt"
 done
+# Both gradient paths (--gradient burn: burn's autodiff, the path before issue 28 item 4's
+# host passes; --gradient host: the default of new runs), one after the other per learner.
 for algo in iqn dqn; do
-  echo "eddy-train $algo, $steps steps" >&2
-  rm -rf "$out/run-$algo"
-  "$train" train --algo "$algo" --steps "$steps" --eval-every 1000000000 --checkpoint-every 1000000000 \
-    --quiet --profile --out "$out/run-$algo" 2> "$out/eddy-$algo.txt"
-  echo "load_after_eddy_$algo $(cut -d' ' -f1-3 /proc/loadavg)" >> "$out/machine.txt"
+  for path in burn host; do
+    echo "eddy-train $algo --gradient $path, $steps steps" >&2
+    rm -rf "$out/run-$algo-$path"
+    "$train" train --algo "$algo" --gradient "$path" --steps "$steps" --eval-every 1000000000 \
+      --checkpoint-every 1000000000 --quiet --profile --out "$out/run-$algo-$path" 2> "$out/eddy-$algo-$path.txt"
+    echo "load_after_eddy_${algo}_$path $(cut -d' ' -f1-3 /proc/loadavg)" >> "$out/machine.txt"
+  done
+done
+# The multi-vessel IQN (ours only: the authors' multi-vessel trainer is not timed here),
+# $MULTI_STEPS (20000) steps of the authors' multi-vessel curriculum, learning from 2,000.
+for path in burn host; do
+  echo "eddy-train multi-iqn --gradient $path, ${MULTI_STEPS:-20000} steps" >&2
+  rm -rf "$out/run-multi-iqn-$path"
+  "$train" train --algo multi-iqn --gradient "$path" --steps "${MULTI_STEPS:-20000}" --eval-every 1000000000 \
+    --checkpoint-every 1000000000 --quiet --profile --out "$out/run-multi-iqn-$path" 2> "$out/eddy-multi-iqn-$path.txt"
+  echo "load_after_eddy_multi_iqn_$path $(cut -d' ' -f1-3 /proc/loadavg)" >> "$out/machine.txt"
 done
 echo "trainer_floor" >&2
 "$floor" 3 > "$out/floor.txt"
