@@ -203,6 +203,24 @@ impl ModuleMapper for WriteBack<'_> {
     }
 }
 
+/// The f64 sum of the squares of `g` in eight partial sums (element `i` into sum `i % 8`),
+/// added pairwise at the end: one dependent chain of f64 additions was half of
+/// [`HostAdam::step_flat`]'s time (`perf`, an IQN run on the host path).
+pub fn sum_of_squares(g: &[f32]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let chunks = g.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a += f64::from(v) * f64::from(v);
+        }
+    }
+    for (a, &v) in acc.iter_mut().zip(rest) {
+        *a += f64::from(v) * f64::from(v);
+    }
+    ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
+}
+
 fn moment_name(id: ParamId, which: usize) -> String {
     format!("{}.momentum.moment_{which}", id.val())
 }
@@ -339,9 +357,11 @@ impl HostAdam {
     }
 
     /// [`HostAdam::step`] for gradients already in the flat layout (every parameter has
-    /// one; [`crate::hostnet`] computes them): the same clipping (the f64 sum of squares,
-    /// each slot's partial sum first, in slot order) and the same Adam arithmetic. The values
-    /// change here only; a burn module made for this optimizer is out of date until
+    /// one; [`crate::hostnet`] computes them): the same clipping rule and the same Adam
+    /// arithmetic; the f64 sum of squares runs in eight interleaved partial sums per slot
+    /// ([`sum_of_squares`]) instead of one chain, so the norm may differ from
+    /// [`HostAdam::step`]'s in its last bit (tests/host_gradient.rs). The values change here
+    /// only; a burn module made for this optimizer is out of date until
     /// [`HostAdam::rebuild`]. Returns the norm before clipping.
     pub fn step_flat(&mut self, lr: f64, grads: &[f32], max_norm: f32) -> Result<f32> {
         if grads.len() != self.theta.len() {
@@ -349,8 +369,7 @@ impl HostAdam {
         }
         let mut sum_sq = 0.0f64;
         for slot in self.slots.iter_mut() {
-            let g = &grads[slot.offset..slot.offset + slot.len];
-            sum_sq += g.iter().map(|&g| f64::from(g) * f64::from(g)).sum::<f64>();
+            sum_sq += sum_of_squares(&grads[slot.offset..slot.offset + slot.len]);
             slot.has_grad = true;
         }
         Ok(self.descend(lr, sum_sq, max_norm, |slot, _| Some(&grads[slot.offset..slot.offset + slot.len])))

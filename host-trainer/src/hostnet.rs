@@ -164,12 +164,11 @@ fn column_sums(d: &[f32], stride: usize, dst: &mut [f32]) {
     }
 }
 
-/// Zeroes the gradient where the ReLU's output is not positive.
+/// Zeroes the gradient where the ReLU's output is not positive (a select, not a branch: the
+/// branch compiled to a conditional store per lane, 7 % of an IQN run in `perf`).
 fn relu_mask(d: &mut [f32], out: &[f32]) {
     for (g, &y) in d.iter_mut().zip(out) {
-        if y <= 0.0 {
-            *g = 0.0;
-        }
+        *g = if y > 0.0 { *g } else { 0.0 };
     }
 }
 

@@ -28,9 +28,10 @@ pub enum Phase {
     ReplaySample,
     /// Target network forward and the TD targets (host).
     TargetForward,
-    /// Online network forward and the loss (autodiff graph building and the kernels).
+    /// Online network forward and the loss (burn's path: autodiff graph building and the
+    /// kernels; the host path: [`crate::hostnet`]'s forward).
     OnlineForward,
-    /// `loss.backward()`.
+    /// The backward pass (burn's `loss.backward()`, or [`crate::hostnet`]'s).
     Backward,
     /// Global gradient norm and clipping: no longer timed apart (zero), since
     /// [`crate::adam::HostAdam`] clips and steps in one pass, counted as [`Phase::Optimizer`].

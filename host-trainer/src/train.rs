@@ -1,5 +1,5 @@
-//! The training loop (SPEC section 6): acting through eddy-core, learning through burn,
-//! evaluation, checkpoints and resumption.
+//! The training loop (SPEC section 6): acting through eddy-core, learning on the run's
+//! gradient path (`LearnConfig::gradient`), evaluation, checkpoints and resumption.
 //!
 //! Per environment step, in this order: epsilon-greedy action (greedy = eddy-core's forward
 //! pass with the weights synced after the last update; IQN: K = 32 fresh fractions, phi = 1);

@@ -306,28 +306,48 @@ fn multi_dqn_host_passes_match_burn() {
     m.report_and_check("multi-vessel DQN");
 }
 
-/// `HostAdam::step_flat` on burn's gradients is `HostAdam::step` bit for bit (with and
-/// without clipping, over several steps): the host path's optimizer is the burn path's.
+/// `HostAdam::step_flat` on burn's gradients is `HostAdam::step`: the same Adam arithmetic
+/// bit for bit given the same norm, the norm itself within one f32 ulp (its sum of squares
+/// runs in eight partial sums, `adam::sum_of_squares`), with and without clipping, over
+/// several steps; `sum_of_squares` against the serial sum on its own.
 #[test]
-fn step_flat_is_step_bit_for_bit() {
+fn step_flat_is_step() {
     let w = init(Box::new(IqnWeights::zeroed()), 64);
     let batches = single_batches(4);
+    let (mut same_norms, mut steps) = (0, 0);
     for max_norm in [0.5f32, 1e-3, 1e3] {
         let mut learner = IqnLearner::new(&w, config(GradientPath::Burn, max_norm, TargetRule::Paper)).unwrap();
         let mut flat = learner.optimizer().clone();
         for (i, batch) in batches.iter().enumerate() {
-            let (_, grads) =
-                learner.loss_gradients(batch, &mut TrainRng::for_stream(70 + i as u64, 0), LossPath::Host).unwrap();
+            let fractions = TrainRng::for_stream(70 + i as u64, 0);
+            let (_, grads) = learner.loss_gradients(batch, &mut fractions.clone(), LossPath::Host).unwrap();
             let g = flat_gradients(&learner.model().unwrap(), &grads);
+            let before = flat.theta().to_vec();
             let norm = flat.step_flat(1e-4, &g, max_norm).unwrap();
-            let (_, burn_norm) =
-                learner.optimizer().clone().step(1e-4, learner.model().unwrap(), grads, max_norm).unwrap();
-            assert_eq!(norm.to_bits(), burn_norm.to_bits());
             // Advance the learner by the same step through its own (burn) path.
-            learner.update(batch, &mut TrainRng::for_stream(70 + i as u64, 0)).unwrap();
-            let same = flat.theta().iter().zip(learner.parameters()).all(|(a, b)| a.to_bits() == b.to_bits());
-            assert!(same, "max norm {max_norm}, step {i}: step_flat and step differ");
+            let burn_norm = learner.update(batch, &mut fractions.clone()).unwrap().grad_norm;
+            assert!((norm - burn_norm).abs() <= f32::EPSILON * burn_norm, "norm {norm} vs {burn_norm}");
+            steps += 1;
+            if norm.to_bits() == burn_norm.to_bits() {
+                same_norms += 1;
+                let same = flat.theta().iter().zip(learner.parameters()).all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "max norm {max_norm}, step {i}: step_flat and step differ at the same norm");
+            } else {
+                let (d, path) = worst(learner.optimizer(), flat.theta(), learner.parameters(), Some(&before));
+                assert!(d < 1e-5, "max norm {max_norm}, step {i}: {path} differs by {d} of the step");
+            }
+            // Both continue from the burn path's values.
+            flat = learner.optimizer().clone();
         }
-        assert_eq!(flat.to_bytes().unwrap(), learner.optimizer().to_bytes().unwrap());
+    }
+    eprintln!("step_flat against step: the same norm bits in {same_norms} of {steps} steps");
+    let mut rng = TrainRng::for_stream(71, 0);
+    for len in [1usize, 7, 8, 9, 1000, 35_785] {
+        let g: Vec<f32> = (0..len).map(|_| (rng.next_f32() - 0.5) * 1e-2).collect();
+        let serial: f64 = g.iter().map(|&v| f64::from(v) * f64::from(v)).sum();
+        let fast = eddy_trainer::adam::sum_of_squares(&g);
+        // Within the serial sum's own error bound, n eps (measured 6.9e-14 relative at 35,785).
+        let bound = len as f64 * f64::EPSILON * serial;
+        assert!((fast - serial).abs() <= bound, "{len}: {fast} vs {serial}");
     }
 }
