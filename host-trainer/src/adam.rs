@@ -241,17 +241,23 @@ fn f32_bytes(values: &[f32]) -> Bytes {
     Bytes::from_bytes_vec(bytes)
 }
 
+/// `model`'s parameter slots and values in visit order.
+fn collect<M: Module>(model: &M) -> Result<(Vec<Slot>, Vec<f32>)> {
+    let mut slots = Vec::new();
+    let mut theta = Vec::new();
+    let mut collect = Collect { path: Vec::new(), slots: &mut slots, theta: &mut theta, failed: None };
+    model.visit(&mut collect);
+    if let Some(e) = collect.failed {
+        bail!("optimizer: {e}");
+    }
+    Ok((slots, theta))
+}
+
 impl HostAdam {
     /// An optimizer with no state yet for `model`'s parameters (burn's `AdamConfig` with
     /// these betas and epsilon, freshly `init`ed).
     pub fn new<M: Module>(model: &M, beta_1: f32, beta_2: f32, epsilon: f32) -> Result<Self> {
-        let mut slots = Vec::new();
-        let mut theta = Vec::new();
-        let mut collect = Collect { path: Vec::new(), slots: &mut slots, theta: &mut theta, failed: None };
-        model.visit(&mut collect);
-        if let Some(e) = collect.failed {
-            bail!("optimizer: {e}");
-        }
+        let (slots, theta) = collect(model)?;
         let n = theta.len();
         Ok(HostAdam { beta_1, beta_2, epsilon, slots, theta, moment_1: vec![0.0; n], moment_2: vec![0.0; n] })
     }
@@ -409,14 +415,7 @@ impl HostAdam {
     /// The values of `model`'s parameters in visit order (the flat layout of an optimizer
     /// made for it).
     pub fn values_of<M: Module>(model: &M) -> Result<Vec<f32>> {
-        let mut slots = Vec::new();
-        let mut theta = Vec::new();
-        let mut collect = Collect { path: Vec::new(), slots: &mut slots, theta: &mut theta, failed: None };
-        model.visit(&mut collect);
-        if let Some(e) = collect.failed {
-            bail!("optimizer: {e}");
-        }
-        Ok(theta)
+        Ok(collect(model)?.1)
     }
 
     /// The state in burn's optimizer record format (see the module docs).

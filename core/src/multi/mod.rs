@@ -403,19 +403,52 @@ impl<'w> MultiIqnPlanner<'w> {
 
 impl Planner<MultiObservation> for MultiIqnPlanner<'_> {
     fn decide(&mut self, obs: &MultiObservation) -> Decision {
-        // One draw per decision whatever the observation, as the single vessel's planner.
-        self.taus = draw_taus(&mut self.tau_source);
+        let (weights, skip_zeros) = (self.weights, self.skip_zeros);
+        let mut state = DecisionState {
+            risk: self.risk,
+            tau_source: &mut self.tau_source,
+            taus: &mut self.taus,
+            level: &mut self.level,
+            quantiles: &mut self.quantiles,
+        };
+        state.decide(obs, |fractions, phi, quantiles, q| {
+            weights.forward_with(obs, fractions, phi, &mut MultiIqnScratch::new(skip_zeros), quantiles, q);
+            true
+        })
+    }
+}
+
+/// What a multi-vessel IQN planner keeps between decisions, and the decision around its
+/// forward pass (the f32 planner's and the int16 one's).
+pub(crate) struct DecisionState<'a> {
+    pub risk: Risk,
+    pub tau_source: &'a mut TauSource,
+    pub taus: &'a mut [f32; K],
+    pub level: &'a mut f32,
+    pub quantiles: &'a mut [[f32; N_ACTIONS]; K],
+}
+
+impl DecisionState<'_> {
+    /// One draw of fractions per decision whatever the observation (as the single vessel's
+    /// planner); a non-finite observation is the safe action; the risk level from the nearest
+    /// object; `forward(fractions, phi, quantiles, q)` (false: a value went non-finite); the
+    /// first maximum of the mean.
+    pub fn decide(
+        &mut self,
+        obs: &MultiObservation,
+        forward: impl FnOnce(&[f32; K], f32, &mut [[f32; N_ACTIONS]; K], &mut [f32; N_ACTIONS]) -> bool,
+    ) -> Decision {
+        *self.taus = draw_taus(self.tau_source);
         if !obs.is_finite() {
-            self.quantiles = [[0.0; N_ACTIONS]; K];
+            *self.quantiles = [[0.0; N_ACTIONS]; K];
             return Decision::fallback(Fallback::NonFiniteObservation);
         }
-        self.level = self.risk.level_at(nearest_object(obs));
+        *self.level = self.risk.level_at(nearest_object(obs));
         let mut fractions = [0.0f32; K];
-        let phi = self.risk.network_input(self.level, &self.taus, &mut fractions);
+        let phi = self.risk.network_input(*self.level, self.taus, &mut fractions);
         let mut q = [0.0f32; N_ACTIONS];
-        let mut scratch = MultiIqnScratch::new(self.skip_zeros);
-        self.weights.forward_with(obs, &fractions, phi, &mut scratch, &mut self.quantiles, &mut q);
-        finish_decision(&mut self.quantiles, &q, reported_phi(self.risk, phi), true)
+        let ok = forward(&fractions, phi, self.quantiles, &mut q);
+        finish_decision(self.quantiles, &q, reported_phi(self.risk, phi), ok)
     }
 }
 

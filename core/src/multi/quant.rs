@@ -7,10 +7,10 @@
 //! multiply-adds). The encoders and the output layer stay f32, as in
 //! [`super::MultiIqnPlanner`].
 
-use super::{MultiEncoders, MultiIqnWeights, MultiObservation, N_MULTI_FEAT, nearest_object};
+use super::{DecisionState, MultiEncoders, MultiIqnWeights, MultiObservation, N_MULTI_FEAT};
 use crate::action::N_ACTIONS;
-use crate::iqn::{ConfigError, K, N_COS, Risk, TauSource, check_config, draw_taus, finish_decision, reported_phi};
-use crate::planner::{Decision, Fallback, Planner};
+use crate::iqn::{ConfigError, K, N_COS, Risk, TauSource, check_config};
+use crate::planner::{Decision, Planner};
 use crate::quant::{BOUND_GROUP, QLayer, QuantCore, QuantHeadOf, quantize_padded};
 
 /// The features padded to the kernel's multiple of 16.
@@ -130,16 +130,14 @@ impl<'w> MultiQuantIqnPlanner<'w> {
 
 impl Planner<MultiObservation> for MultiQuantIqnPlanner<'_> {
     fn decide(&mut self, obs: &MultiObservation) -> Decision {
-        self.taus = draw_taus(&mut self.tau_source);
-        if !obs.is_finite() {
-            self.quantiles = [[0.0; N_ACTIONS]; K];
-            return Decision::fallback(Fallback::NonFiniteObservation);
-        }
-        self.level = self.risk.level_at(nearest_object(obs));
-        let mut fractions = [0.0f32; K];
-        let phi = self.risk.network_input(self.level, &self.taus, &mut fractions);
-        let mut q = [0.0f32; N_ACTIONS];
-        let ok = self.net.forward(obs, &fractions, phi, &mut self.quantiles, &mut q);
-        finish_decision(&mut self.quantiles, &q, reported_phi(self.risk, phi), ok)
+        let net = self.net;
+        let mut state = DecisionState {
+            risk: self.risk,
+            tau_source: &mut self.tau_source,
+            taus: &mut self.taus,
+            level: &mut self.level,
+            quantiles: &mut self.quantiles,
+        };
+        state.decide(obs, |fractions, phi, quantiles, q| net.forward(obs, fractions, phi, quantiles, q))
     }
 }
