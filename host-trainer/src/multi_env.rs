@@ -19,7 +19,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use eddy_sim::multi::{
     MultiCounts, MultiEpisode, MultiLoadedPlanner, MultiScenario, MultiScenarioEntry, MultiWorld, N_OBS_MULTI,
-    evaluate_multi, generate_multi, multi_stream, read_multi_scenarios,
+    evaluate_multi, generate_multi, multi_stream,
 };
 use eddy_sim::{Action, Mode, RandomState};
 use serde::{Deserialize, Serialize};
@@ -268,14 +268,7 @@ pub fn multi_eval_scenarios(curriculum: Curriculum, seed: u64, count: usize) -> 
 /// A multi-vessel scenario file (`eddy-sim scenarios --multi` output, or the authors'
 /// `eval_scenarios_multi.json`).
 pub fn load_multi_scenarios(path: &Path) -> Result<Vec<MultiScenarioEntry>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-    let entries = read_multi_scenarios(&value).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    if entries.is_empty() {
-        bail!("{}: no scenarios", path.display());
-    }
-    Ok(entries)
+    Ok(eddy_sim::multi::load_multi_scenarios(path)?)
 }
 
 /// `planner` on every scenario (the test protocol: compat, 361 actions, one thread), summed

@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use eddy_sim::multi::{MultiLoadedPlanner, MultiRun, MultiSummary, evaluate_multi, read_multi_scenarios, summarize};
+use eddy_sim::multi::{MultiLoadedPlanner, MultiRun, MultiSummary, evaluate_multi, load_multi_scenarios, summarize};
 use serde_json::{Value, json};
 
 use crate::args::{Entry, EvalArgs, Failure, RenderArgs, mode_of};
@@ -85,9 +85,7 @@ pub(crate) fn eval_multi(args: &EvalArgs, path: &Path) -> Result<(), Failure> {
         }
         planners.push(MultiLoadedPlanner::load(entry.label())?);
     }
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    let file: Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    let entries = read_multi_scenarios(&file).map_err(|e| format!("{}: {e}", path.display()))?;
+    let entries = load_multi_scenarios(path).map_err(|e| e.to_string())?;
     let reference: Option<Value> = match &args.reference {
         Some(p) => {
             let t = std::fs::read_to_string(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
@@ -207,9 +205,7 @@ pub(crate) fn render_multi_file(args: &RenderArgs, path: &Path) -> Result<(), Fa
     if args.distribution.is_some() {
         return Err("--distribution draws one vessel's decision: not for a multi-vessel file yet".into());
     }
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    let file: Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    let entries = read_multi_scenarios(&file).map_err(|e| format!("{}: {e}", path.display()))?;
+    let entries = load_multi_scenarios(path).map_err(|e| e.to_string())?;
     let entry = entries.get(args.index).ok_or_else(|| {
         format!("{}: --index {} but the file has {} scenarios", path.display(), args.index, entries.len())
     })?;

@@ -213,7 +213,7 @@ impl fmt::Display for InvalidScenario {
 
 impl std::error::Error for InvalidScenario {}
 
-fn invalid(field: impl Into<String>, reason: impl Into<String>) -> InvalidScenario {
+pub(crate) fn invalid(field: impl Into<String>, reason: impl Into<String>) -> InvalidScenario {
     InvalidScenario { field: field.into(), reason: reason.into() }
 }
 
@@ -228,7 +228,7 @@ pub const MIN_POSITIVE: f64 = 1e-6;
 /// The longest sub-step [`Scenario::validate`] accepts, seconds (the authors': 0.05).
 pub const MAX_DT: f64 = 10.0;
 
-fn finite(field: &str, value: f64) -> Result<(), InvalidScenario> {
+pub(crate) fn finite(field: &str, value: f64) -> Result<(), InvalidScenario> {
     if !value.is_finite() {
         Err(invalid(field, format!("must be finite, is {value}")))
     } else if value.abs() > MAX_MAGNITUDE {
@@ -238,7 +238,7 @@ fn finite(field: &str, value: f64) -> Result<(), InvalidScenario> {
     }
 }
 
-fn positive(field: &str, value: f64) -> Result<(), InvalidScenario> {
+pub(crate) fn positive(field: &str, value: f64) -> Result<(), InvalidScenario> {
     if !(value.is_finite() && value > 0.0) {
         Err(invalid(field, format!("must be finite and > 0, is {value}")))
     } else if value < MIN_POSITIVE {
@@ -248,11 +248,76 @@ fn positive(field: &str, value: f64) -> Result<(), InvalidScenario> {
     }
 }
 
-fn non_negative(field: &str, value: f64) -> Result<(), InvalidScenario> {
+pub(crate) fn non_negative(field: &str, value: f64) -> Result<(), InvalidScenario> {
     if value.is_finite() && value >= 0.0 {
         finite(field, value)
     } else {
         Err(invalid(field, format!("must be finite and >= 0, is {value}")))
+    }
+}
+
+/// The [`Water`] of an `env` block with these fields (one vessel's `Env`, many vessels'
+/// `MultiEnv`).
+macro_rules! water_of {
+    ($e:expr) => {
+        $crate::scenario::Water {
+            width: $e.width,
+            height: $e.height,
+            core_radius: $e.core_radius,
+            v_rel_max: $e.v_rel_max,
+            p: $e.p,
+            v_range: $e.v_range,
+            obs_r_range: $e.obs_r_range,
+            clear_r: $e.clear_r,
+            cores: &$e.cores,
+            obstacles: &$e.obstacles,
+        }
+    };
+}
+pub(crate) use water_of;
+
+/// The water's numbers that one vessel's and many vessels' scenarios share (`env.*`),
+/// checked with the same bounds ([`Scenario::validate`]).
+pub(crate) struct Water<'a> {
+    pub(crate) width: f64,
+    pub(crate) height: f64,
+    pub(crate) core_radius: f64,
+    pub(crate) v_rel_max: f64,
+    pub(crate) p: f64,
+    pub(crate) v_range: [f64; 2],
+    pub(crate) obs_r_range: [f64; 2],
+    pub(crate) clear_r: f64,
+    pub(crate) cores: &'a [Core],
+    pub(crate) obstacles: &'a [Obstacle],
+}
+
+impl Water<'_> {
+    /// Map size and core radius positive, the generator's numbers finite, every core's centre
+    /// finite and its circulation `>= 0`, every obstacle's centre finite and radius positive.
+    pub(crate) fn validate(&self) -> Result<(), InvalidScenario> {
+        positive("env.width", self.width)?;
+        positive("env.height", self.height)?;
+        positive("env.r", self.core_radius)?;
+        finite("env.v_rel_max", self.v_rel_max)?;
+        finite("env.p", self.p)?;
+        for (i, v) in self.v_range.iter().enumerate() {
+            finite(&format!("env.v_range[{i}]"), *v)?;
+        }
+        for (i, v) in self.obs_r_range.iter().enumerate() {
+            finite(&format!("env.obs_r_range[{i}]"), *v)?;
+        }
+        finite("env.clear_r", self.clear_r)?;
+        for (i, c) in self.cores.iter().enumerate() {
+            finite(&format!("env.cores.positions[{i}][0]"), c.x)?;
+            finite(&format!("env.cores.positions[{i}][1]"), c.y)?;
+            non_negative(&format!("env.cores.Gamma[{i}]"), c.gamma)?;
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            finite(&format!("env.obstacles.positions[{i}][0]"), o.x)?;
+            finite(&format!("env.obstacles.positions[{i}][1]"), o.y)?;
+            positive(&format!("env.obstacles.r[{i}]"), o.r)?;
+        }
+        Ok(())
     }
 }
 
@@ -265,18 +330,7 @@ impl Scenario {
     /// resistance is at most 1e12, the flow of one core at most 1.6e11 m/s).
     pub fn validate(&self) -> Result<(), InvalidScenario> {
         let e = &self.env;
-        positive("env.width", e.width)?;
-        positive("env.height", e.height)?;
-        positive("env.r", e.core_radius)?;
-        finite("env.v_rel_max", e.v_rel_max)?;
-        finite("env.p", e.p)?;
-        for (i, v) in e.v_range.iter().enumerate() {
-            finite(&format!("env.v_range[{i}]"), *v)?;
-        }
-        for (i, v) in e.obs_r_range.iter().enumerate() {
-            finite(&format!("env.obs_r_range[{i}]"), *v)?;
-        }
-        finite("env.clear_r", e.clear_r)?;
+        water_of!(e).validate()?;
         for (i, v) in e.start.iter().enumerate() {
             finite(&format!("env.start[{i}]"), *v)?;
         }
@@ -288,16 +342,6 @@ impl Scenario {
         finite("env.collision_penalty", e.collision_penalty)?;
         finite("env.goal_reward", e.goal_reward)?;
         finite("env.discount", e.discount)?;
-        for (i, c) in e.cores.iter().enumerate() {
-            finite(&format!("env.cores.positions[{i}][0]"), c.x)?;
-            finite(&format!("env.cores.positions[{i}][1]"), c.y)?;
-            non_negative(&format!("env.cores.Gamma[{i}]"), c.gamma)?;
-        }
-        for (i, o) in e.obstacles.iter().enumerate() {
-            finite(&format!("env.obstacles.positions[{i}][0]"), o.x)?;
-            finite(&format!("env.obstacles.positions[{i}][1]"), o.y)?;
-            positive(&format!("env.obstacles.r[{i}]"), o.r)?;
-        }
         let r = &self.robot;
         positive("robot.dt", r.dt)?;
         if r.dt > MAX_DT {

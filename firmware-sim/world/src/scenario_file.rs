@@ -208,7 +208,7 @@ impl Scenario {
 // Reading.
 // ---------------------------------------------------------------------------------------
 
-fn read(path: &Path) -> Result<(String, String), ScenarioFileError> {
+pub(crate) fn read(path: &Path) -> Result<(String, String), ScenarioFileError> {
     let name = path.display().to_string();
     match std::fs::read_to_string(path) {
         Ok(text) => Ok((name, text)),
@@ -216,7 +216,7 @@ fn read(path: &Path) -> Result<(String, String), ScenarioFileError> {
     }
 }
 
-fn parse_json(text: &str, name: &str) -> Result<Value, ScenarioFileError> {
+pub(crate) fn parse_json(text: &str, name: &str) -> Result<Value, ScenarioFileError> {
     serde_json::from_str(text).map_err(|e| ScenarioFileError {
         file: name.to_owned(),
         kind: FileErrorKind::Syntax { line: e.line(), column: e.column(), message: e.to_string() },

@@ -2,6 +2,9 @@
 //! this file cuts from the paper-protocol scenario files (`shared/reference/paper_protocol`,
 //! 2 scenarios each, in every layout the loader reads), and each still loads.
 //!
+//! The seeds of `parse_multi_scenarios` (`fuzz/seeds/parse_multi_scenarios/`) are files of
+//! eddy's own generator ([`multi_seeds`]).
+//!
 //! Regenerate with `EDDY_WRITE_FUZZ_SEEDS=1 cargo test -p eddy-sim --test fuzz_seeds`.
 
 use std::path::PathBuf;
@@ -49,11 +52,12 @@ fn seeds() -> Vec<(&'static str, String)> {
     ]
 }
 
-#[test]
-fn committed_fuzz_seeds_are_current() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fuzz/seeds/parse_scenarios");
+/// Each seed of `seeds` in `fuzz/seeds/TARGET/` is exactly the text, and `count` reads it
+/// into 1-3 scenarios; `EDDY_WRITE_FUZZ_SEEDS` writes them.
+fn check_committed(target: &str, seeds: Vec<(&'static str, String)>, count: impl Fn(&str, &str) -> usize) {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fuzz/seeds").join(target);
     let write = std::env::var_os("EDDY_WRITE_FUZZ_SEEDS").is_some();
-    for (name, text) in seeds() {
+    for (name, text) in seeds {
         let path = dir.join(name);
         if write {
             std::fs::create_dir_all(&dir).unwrap();
@@ -61,7 +65,44 @@ fn committed_fuzz_seeds_are_current() {
         }
         let committed = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         assert!(committed == text, "{name} is stale: regenerate (module docs)");
-        let set = parse_scenarios(&committed, name).unwrap_or_else(|e| panic!("{e}"));
-        assert!(!set.scenarios.is_empty() && set.scenarios.len() <= 3, "{name}");
+        let n = count(&committed, name);
+        assert!((1..=3).contains(&n), "{name}: {n} scenarios");
     }
+}
+
+#[test]
+fn committed_fuzz_seeds_are_current() {
+    check_committed("parse_scenarios", seeds(), |text, name| {
+        parse_scenarios(text, name).unwrap_or_else(|e| panic!("{e}")).scenarios.len()
+    });
+}
+
+/// The seeds of `parse_multi_scenarios`: files of eddy's own generator (the authors' stream at
+/// seed 5), small enough for the fuzzer (1-3 scenarios of 2-5 vessels), in the layouts the
+/// loader reads (`{"scenarios": [...]}` pretty and compact, a bare list, without initial
+/// velocities).
+fn multi_seeds() -> Vec<(&'static str, String)> {
+    use eddy_sim::multi::{MultiCounts, evaluation_set, write_multi_scenarios};
+    let small = evaluation_set(5, &[MultiCounts::new(2, 1, 2, 20.0), MultiCounts::new(3, 4, 3, 40.0)], 1);
+    let five = evaluation_set(5, &[MultiCounts::new(5, 6, 6, 40.0)], 1);
+    let file = write_multi_scenarios(&small);
+    let bare = file["scenarios"].clone();
+    let mut no_velocity = write_multi_scenarios(&five);
+    for entry in no_velocity["scenarios"].as_array_mut().unwrap() {
+        entry.as_object_mut().unwrap().remove("initial_velocity");
+    }
+    let pretty = |v: &Value| serde_json::to_string_pretty(v).unwrap() + "\n";
+    vec![
+        ("two_schedules.json", pretty(&file)),
+        ("two_schedules_compact.json", serde_json::to_string(&file).unwrap()),
+        ("bare_list.json", pretty(&bare)),
+        ("five_vessels_no_velocity.json", pretty(&no_velocity)),
+    ]
+}
+
+#[test]
+fn committed_multi_fuzz_seeds_are_current() {
+    check_committed("parse_multi_scenarios", multi_seeds(), |text, name| {
+        eddy_sim::multi::parse_multi_scenarios(text, name).unwrap_or_else(|e| panic!("{e}")).len()
+    });
 }

@@ -33,9 +33,9 @@ pub use episode::{
 };
 pub use perception::{MultiObservation, N_DYNAMIC, N_OBS_MULTI, N_STATIC};
 pub use scenario::{
-    InitialVelocity, InvalidMultiScenario, MultiCounts, MultiEnv, MultiJsonError, MultiScenario, MultiScenarioEntry,
-    PLACEMENT_TRIES, VesselConfig, evaluation_set, generate_multi, multi_stream, read_multi_scenarios, schedules_json,
-    write_multi_scenarios,
+    InitialVelocity, InvalidMultiScenario, MAX_VESSELS, MultiCounts, MultiEnv, MultiJsonError, MultiScenario,
+    MultiScenarioEntry, PLACEMENT_TRIES, VesselConfig, evaluation_set, generate_multi, load_multi_scenarios,
+    multi_stream, parse_multi_scenarios, read_multi_scenarios, schedules_json, write_multi_scenarios,
 };
 
 use crate::action::Action;

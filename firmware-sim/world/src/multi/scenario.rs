@@ -17,7 +17,11 @@ use crate::world::Rounding;
 /// [`Rounding`]); the whole multi-vessel world rounds this way.
 pub(crate) const ROUNDING: Rounding = Rounding::Plain;
 use crate::numpy_rng::RandomState;
-use crate::scenario::{Core, Obstacle, cores_compatible, distance};
+use crate::scenario::{
+    Core, InvalidScenario, MAX_DT, MAX_SUBSTEPS, Obstacle, cores_compatible, distance, finite, invalid, non_negative,
+    positive, water_of,
+};
+use crate::scenario_file::{FileErrorKind, ScenarioFileError, parse_json, read};
 use crate::world::vessel::Kinematics;
 
 /// numpy's norm of a pair, rounded as the multi-vessel reference data rounds it.
@@ -177,86 +181,134 @@ pub struct MultiScenario {
     pub initial_velocity: InitialVelocity,
 }
 
-/// A scenario that cannot be run, with the reason.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct InvalidMultiScenario(pub String);
+/// The most vessels one scenario may hold in this build: 64, or `EDDY_MAX_VESSELS` at build
+/// time (a whole number >= 1; anything else is a build error). A file with more is refused
+/// before any world is made. The world itself has no fixed arrays; the bound is what a build
+/// promises its callers (the protocol's per-vessel records, the Python env's fixed agent list,
+/// the perception's O(N^2) cost per sub-step), checked in one place.
+pub const MAX_VESSELS: usize = match option_env!("EDDY_MAX_VESSELS") {
+    None => 64,
+    Some(text) => parse_capacity(text),
+};
 
-impl fmt::Display for InvalidMultiScenario {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "invalid multi-vessel scenario: {}", self.0)
+/// `text` as a whole number >= 1, at compile time (a build error otherwise).
+const fn parse_capacity(text: &str) -> usize {
+    let bytes = text.as_bytes();
+    assert!(!bytes.is_empty(), "EDDY_MAX_VESSELS is empty");
+    let mut n = 0usize;
+    let mut i = 0;
+    while i < bytes.len() {
+        let d = bytes[i];
+        assert!(d.is_ascii_digit(), "EDDY_MAX_VESSELS is not a whole number");
+        n = n * 10 + (d - b'0') as usize;
+        i += 1;
     }
+    assert!(n >= 1, "EDDY_MAX_VESSELS must be at least 1");
+    n
 }
 
-impl std::error::Error for InvalidMultiScenario {}
+/// A multi-vessel scenario that cannot be run: the single vessel's error, the field named
+/// in the `episode_data()` layout's terms (`robots.dt[1]`, `env.obstacles.r[3]`,
+/// `initial_velocity[0][1]`, ...).
+pub type InvalidMultiScenario = InvalidScenario;
 
 impl MultiScenario {
-    /// Checks what the world relies on: at least one vessel, finite numbers, positive
-    /// sub-step and sub-step count, positive top speed, non-negative radii, as many given
-    /// initial velocities as vessels.
+    /// Checks what the world relies on, naming the first bad field, with the single
+    /// vessel's bounds ([`Scenario::validate`](crate::Scenario::validate): every number finite
+    /// and at most [`MAX_MAGNITUDE`](crate::scenario::MAX_MAGNITUDE) in magnitude, lengths,
+    /// radii and time steps at least [`MIN_POSITIVE`](crate::scenario::MIN_POSITIVE), the
+    /// sub-step at most [`MAX_DT`], 1 to [`MAX_SUBSTEPS`] sub-steps), and:
+    /// - 1 to [`MAX_VESSELS`] vessels;
+    /// - as many given initial velocities as vessels.
+    ///
+    /// A world can start with vessels in contact (the authors' env runs them: they collide at
+    /// once); a scenario file may not ([`MultiScenario::check_starts`]).
     pub fn validate(&self) -> Result<(), InvalidMultiScenario> {
-        let bad = |what: String| Err(InvalidMultiScenario(what));
-        if self.vessels.is_empty() {
-            return bad("no vessel".into());
+        let n = self.vessels.len();
+        if n == 0 {
+            return Err(invalid("robots.cooperative", "no vessel (a scenario needs at least one)"));
+        }
+        if n > MAX_VESSELS {
+            return Err(invalid(
+                "robots.cooperative",
+                format!("{n} vessels; this build supports at most {MAX_VESSELS}"),
+            ));
         }
         let e = &self.env;
-        for (name, v) in [
-            ("width", e.width),
-            ("height", e.height),
-            ("r", e.core_radius),
-            ("timestep_penalty", e.timestep_penalty),
-            ("collision_penalty", e.collision_penalty),
-            ("goal_reward", e.goal_reward),
-        ] {
-            if !v.is_finite() {
-                return bad(format!("env.{name} = {v} is not finite"));
-            }
-        }
-        for (i, c) in e.cores.iter().enumerate() {
-            if !(c.x.is_finite() && c.y.is_finite() && c.gamma.is_finite()) {
-                return bad(format!("core {i} is not finite"));
-            }
-        }
-        for (i, o) in e.obstacles.iter().enumerate() {
-            if !(o.x.is_finite() && o.y.is_finite() && o.r.is_finite() && o.r >= 0.0) {
-                return bad(format!("obstacle {i} is not finite with r >= 0"));
-            }
-        }
+        water_of!(e).validate()?;
+        finite("env.timestep_penalty", e.timestep_penalty)?;
+        finite("env.collision_penalty", e.collision_penalty)?;
+        finite("env.goal_reward", e.goal_reward)?;
         for (i, v) in self.vessels.iter().enumerate() {
-            let numbers = [
-                ("dt", v.dt),
-                ("r", v.r),
-                ("detect_r", v.detect_r),
-                ("goal_dis", v.goal_dis),
-                ("max_speed", v.max_speed),
-                ("start x", v.start[0]),
-                ("start y", v.start[1]),
-                ("goal x", v.goal[0]),
-                ("goal y", v.goal[1]),
-                ("init_theta", v.init_theta),
-                ("init_speed", v.init_speed),
-                ("perception range", v.perception_range),
-            ];
-            for (name, x) in numbers {
-                if !x.is_finite() {
-                    return bad(format!("vessel {i}: {name} = {x} is not finite"));
+            let at = |key: &str| format!("robots.{key}[{i}]");
+            positive(&at("dt"), v.dt)?;
+            if v.dt > MAX_DT {
+                return Err(invalid(at("dt"), format!("must be at most {MAX_DT}, is {}", v.dt)));
+            }
+            if v.n_substeps == 0 {
+                return Err(invalid(at("N"), "must be at least 1"));
+            }
+            if v.n_substeps > MAX_SUBSTEPS {
+                return Err(invalid(at("N"), format!("must be at most {MAX_SUBSTEPS}, is {}", v.n_substeps)));
+            }
+            finite(&at("length"), v.length)?;
+            finite(&at("width"), v.width)?;
+            non_negative(&at("r"), v.r)?;
+            non_negative(&at("detect_r"), v.detect_r)?;
+            finite(&at("goal_dis"), v.goal_dis)?;
+            finite(&at("obs_dis"), v.obs_dis)?;
+            positive(&at("max_speed"), v.max_speed)?;
+            for (key, values) in [("a", &v.a), ("w", &v.w)] {
+                for (k, x) in values.iter().enumerate() {
+                    finite(&format!("robots.{key}[{i}][{k}]"), *x)?;
                 }
             }
-            if v.a.iter().chain(&v.w).any(|x| !x.is_finite()) {
-                return bad(format!("vessel {i}: an action value is not finite"));
+            for (key, [x, y]) in [("start", v.start), ("goal", v.goal)] {
+                finite(&format!("robots.{key}[{i}][0]"), x)?;
+                finite(&format!("robots.{key}[{i}][1]"), y)?;
             }
-            if v.dt <= 0.0 || v.n_substeps == 0 || v.max_speed <= 0.0 {
-                return bad(format!("vessel {i}: dt, N and max_speed must be positive"));
+            finite(&at("init_theta"), v.init_theta)?;
+            non_negative(&at("init_speed"), v.init_speed)?;
+            non_negative(&format!("robots.perception.range[{i}]"), v.perception_range)?;
+            finite(&format!("robots.perception.angle[{i}]"), v.perception_angle)?;
+        }
+        if let InitialVelocity::Given(given) = &self.initial_velocity {
+            if given.len() != n {
+                return Err(invalid("initial_velocity", format!("{} entries for {n} vessels", given.len())));
             }
-            if v.r < 0.0 || v.detect_r < 0.0 || v.init_speed < 0.0 {
-                return bad(format!("vessel {i}: radii and the initial speed must be >= 0"));
+            for (i, [x, y]) in given.iter().enumerate() {
+                finite(&format!("initial_velocity[{i}][0]"), *x)?;
+                finite(&format!("initial_velocity[{i}][1]"), *y)?;
             }
         }
-        if let InitialVelocity::Given(v) = &self.initial_velocity {
-            if v.len() != self.vessels.len() {
-                return bad(format!("{} initial velocities for {} vessels", v.len(), self.vessels.len()));
+        Ok(())
+    }
+
+    /// What a scenario file must also be (checked by [`MultiScenario::from_episode_data`]):
+    /// no two vessels overlapping at their starts, and no vessel starting inside an obstacle
+    /// (`distance - r_i - r_j <= 0`, the perception's own collision test: such a vessel
+    /// would collide before its first decision). The authors' generator keeps every start
+    /// `clear_r` from the others and `r + clear_r` from every obstacle.
+    pub fn check_starts(&self) -> Result<(), InvalidMultiScenario> {
+        for (j, b) in self.vessels.iter().enumerate() {
+            let [x, y] = b.start;
+            for (i, a) in self.vessels.iter().enumerate().take(j) {
+                let gap = distance(a.start[0], a.start[1], x, y) - a.r - b.r;
+                if gap <= 0.0 {
+                    return Err(invalid(
+                        format!("robots.start[{j}]"),
+                        format!("vessel {j} starts overlapping vessel {i} (gap {gap} m)"),
+                    ));
+                }
             }
-            if v.iter().flatten().any(|x| !x.is_finite()) {
-                return bad("an initial velocity is not finite".into());
+            for (k, o) in self.env.obstacles.iter().enumerate() {
+                let gap = distance(o.x, o.y, x, y) - o.r - b.r;
+                if gap <= 0.0 {
+                    return Err(invalid(
+                        format!("robots.start[{j}]"),
+                        format!("vessel {j} starts inside obstacle {k} (gap {gap} m)"),
+                    ));
+                }
             }
         }
         Ok(())
@@ -630,8 +682,11 @@ impl MultiScenario {
         let mut vessels = Vec::with_capacity(count);
         for i in 0..count {
             let n_sub = big_n[i];
-            if !((1.0..=1e6).contains(&n_sub) && n_sub.fract() == 0.0) {
-                return err(&format!("robots.N[{i}]"), format!("expected a whole number of sub-steps, found {n_sub}"));
+            if !((1.0..=f64::from(MAX_SUBSTEPS)).contains(&n_sub) && n_sub.fract() == 0.0) {
+                return err(
+                    &format!("robots.N[{i}]"),
+                    format!("expected a whole number of sub-steps from 1 to {MAX_SUBSTEPS}, found {n_sub}"),
+                );
             }
             vessels.push(VesselConfig {
                 cooperative: cooperative[i],
@@ -667,8 +722,8 @@ impl MultiScenario {
             }
         };
         let scenario = MultiScenario { env, vessels, initial_velocity };
-        if let Err(e) = scenario.validate() {
-            return err("", e.0);
+        if let Err(e) = scenario.validate().and_then(|()| scenario.check_starts()) {
+            return err(&e.field, e.reason);
         }
         Ok(scenario)
     }
@@ -742,8 +797,12 @@ pub fn read_multi_scenarios(v: &Value) -> Result<Vec<MultiScenarioEntry>, MultiJ
     list.iter()
         .enumerate()
         .map(|(i, entry)| {
-            let at =
-                |e: MultiJsonError| MultiJsonError { path: format!("scenarios[{i}].{}", e.path), message: e.message };
+            // Paths inside the entry: `initial_velocity` is the entry's, the rest the scenario's.
+            let at = |e: MultiJsonError| {
+                let inner =
+                    if e.path.starts_with("initial_velocity") || e.path == "scenario" { "" } else { "scenario." };
+                MultiJsonError { path: format!("scenarios[{i}].{inner}{}", e.path), message: e.message }
+            };
             let scenario = MultiScenario::from_episode_data(
                 field(entry, "", "scenario").map_err(at)?,
                 entry.get("initial_velocity"),
@@ -756,6 +815,29 @@ pub fn read_multi_scenarios(v: &Value) -> Result<Vec<MultiScenarioEntry>, MultiJ
             })
         })
         .collect()
+}
+
+/// A multi-vessel scenario file's text ([`read_multi_scenarios`]'s layouts), `name` naming
+/// it in errors (the single vessel's [`ScenarioFileError`]). Refused: text that is not JSON
+/// (NaN and infinities are not JSON), any field [`read_multi_scenarios`] refuses (its JSON
+/// path and why), and a file without scenarios.
+pub fn parse_multi_scenarios(text: &str, name: &str) -> Result<Vec<MultiScenarioEntry>, ScenarioFileError> {
+    let invalid = |path: String, reason: String| ScenarioFileError {
+        file: name.to_owned(),
+        kind: FileErrorKind::Invalid { path, reason },
+    };
+    let value = parse_json(text, name)?;
+    let entries = read_multi_scenarios(&value).map_err(|e| invalid(e.path, e.message))?;
+    if entries.is_empty() {
+        return Err(invalid("scenarios".into(), "no scenarios".into()));
+    }
+    Ok(entries)
+}
+
+/// [`parse_multi_scenarios`] of the file at `path`.
+pub fn load_multi_scenarios(path: &std::path::Path) -> Result<Vec<MultiScenarioEntry>, ScenarioFileError> {
+    let (name, text) = read(path)?;
+    parse_multi_scenarios(&text, &name)
 }
 
 /// Writes scenario entries in the layout [`read_multi_scenarios`] reads (with the initial
