@@ -19,12 +19,12 @@
 #
 # Then the Python package (python/, its own Cargo workspace): a venv in python/.venv (python3
 # -m venv; Python 3.9+ is required, the script fails loudly without it), `pip install maturin
-# pytest gymnasium numpy cloudpickle stable-baselines3 abi3audit` (stable-baselines3 pulls
+# pytest gymnasium numpy cloudpickle pettingzoo stable-baselines3 abi3audit` (stable-baselines3 pulls
 # torch: the registry's is the CUDA build, about 6 GB; BENCHMARKS.md "Python" has what it adds
 # to the CI), `maturin build` of the abi3 wheel (one wheel for every CPython >= 3.9), checked
 # by abi3audit, installed, and pytest python/tests (which runs target/release/eddy-sim, built
 # by the workspace tests); then the same wheel in a fresh venv (python/.venv-wheel, made anew
-# each run: pip install of the wheel and the test tools only) and pytest python/tests there
+# each run: pip install of the wheel, the test tools and pettingzoo) and pytest python/tests there
 # without the SB3 tests (EDDY_SKIP_SB3=1).
 # In the same venv, `pip install mpmath` and scripts/risk-reference.py --check: the risk
 # measures' reference file (core/tests/data/risk_reference.json, read by
@@ -107,8 +107,8 @@ if [ ! -x "$venv/bin/python" ]; then
   "$python" -m venv "$venv"
 fi
 export PATH="$PWD/$venv/bin:$PATH" # maturin's build backend calls the maturin binary
-say "pip install maturin pytest gymnasium numpy cloudpickle stable-baselines3 abi3audit (torch with SB3: about 6 GB)"
-pip install -q --disable-pip-version-check maturin pytest gymnasium numpy cloudpickle stable-baselines3 abi3audit
+say "pip install maturin pytest gymnasium numpy cloudpickle pettingzoo stable-baselines3 abi3audit (torch with SB3: about 6 GB)"
+pip install -q --disable-pip-version-check maturin pytest gymnasium numpy cloudpickle pettingzoo stable-baselines3 abi3audit
 cargo build --release -p eddy-sim-cli # the eddy-sim binary the protocol and render tests run
 say "maturin build: the abi3 wheel; abi3audit; pip install of the wheel"
 wheels=python/target/wheels
@@ -125,6 +125,6 @@ EDDY_SIM="${CARGO_TARGET_DIR:-$PWD/target}/release/eddy-sim" python -m pytest -q
 say "the wheel in a fresh venv (python/.venv-wheel): pytest python/tests without SB3"
 rm -rf python/.venv-wheel
 "$python" -m venv python/.venv-wheel
-python/.venv-wheel/bin/pip install -q --disable-pip-version-check "$wheel" pytest cloudpickle
+python/.venv-wheel/bin/pip install -q --disable-pip-version-check "$wheel" pytest cloudpickle pettingzoo
 EDDY_SKIP_SB3=1 EDDY_SIM="${CARGO_TARGET_DIR:-$PWD/target}/release/eddy-sim" \
   python/.venv-wheel/bin/python -m pytest -q python/tests

@@ -10,23 +10,23 @@
 //! collided or reached their goal are deactivated; the episode ends after the 1001st step
 //! (`ep_length >= 1000`, where the env marks every vessel done: "too long episode") or when
 //! every vessel is deactivated. Here episode `e` of a run is generated from its own numpy
-//! stream, `RandomState(u32 from (seed, e))` (the authors draw every episode from one
-//! stream), so that a checkpoint stores only the episode index, its reset step and the
-//! actions so far ([`MultiCursor`]), as for the single vessel.
+//! stream, `RandomState(u32 from (seed, e))` (`eddy_sim::multi::generate_multi_episode`, also
+//! the Python `MultiVesselEnv`'s; the authors draw every episode from one stream), so that a
+//! checkpoint stores only the episode index, its reset step and the actions so far
+//! ([`MultiCursor`]), as for the single vessel.
 
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use eddy_sim::multi::{
-    MultiCounts, MultiEpisode, MultiLoadedPlanner, MultiScenario, MultiScenarioEntry, MultiWorld, N_OBS_MULTI,
-    evaluate_multi, generate_multi, multi_stream, read_multi_scenarios,
+    MultiCounts, MultiEpisode, MultiLoadedPlanner, MultiScenarioEntry, MultiWorld, N_OBS_MULTI, evaluate_multi,
+    generate_multi_episode, multi_stream, read_multi_scenarios,
 };
-use eddy_sim::{Action, Mode, RandomState};
+use eddy_sim::{Action, Mode};
 use serde::{Deserialize, Serialize};
 
 use crate::env::{Curriculum, Shaping};
 use crate::eval::{EvalSummary, mean_se};
-use crate::rng::TrainRng;
 
 /// One vessel's observation as the networks see it (`torch.tensor(state).float()`).
 pub type MultiObs = [f32; N_OBS_MULTI];
@@ -68,14 +68,6 @@ pub fn multi_counts(curriculum: Curriculum, total_steps: u64) -> Result<MultiCou
         Curriculum::MultiTiny => Ok(MultiCounts::new(MULTI_TINY.0, MULTI_TINY.1, MULTI_TINY.2, MULTI_TINY.3)),
         Curriculum::Paper | Curriculum::Tiny => bail!("curriculum {curriculum:?} is a single-vessel one"),
     }
-}
-
-/// Episode `episode` of the stream of run seed `seed` under `counts`.
-fn generate(seed: u64, episode: u64, counts: &MultiCounts) -> MultiScenario {
-    // Stream 2^32 + e of the run's generator gives episode e's numpy seed (streams 0..99 are
-    // the trainer's own).
-    let numpy_seed = TrainRng::for_stream(seed, (1 << 32) + episode).next_u64() as u32;
-    generate_multi(counts, &mut RandomState::new(numpy_seed))
 }
 
 /// Marks a deactivated vessel in [`MultiCursor::actions`].
@@ -146,7 +138,7 @@ impl MultiTrainEnv {
             bail!("the multi-vessel training world has no boundary (the authors' env has none)");
         }
         let counts = multi_counts(curriculum, cursor.reset_at_step)?;
-        let scenario = generate(seed, cursor.episode, &counts);
+        let scenario = generate_multi_episode(&counts, seed, cursor.episode);
         let mut world = MultiWorld::from_scenario(&scenario, Mode::Compat)
             .with_context(|| format!("generated multi-vessel training episode {} is invalid", cursor.episode))?;
         let obs = world.reset().iter().map(|o| Some(sensed(o))).collect();

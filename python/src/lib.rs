@@ -1,6 +1,7 @@
 //! # eddy for Python: the native module `eddy._eddy`
 //!
-//! The Python package `eddy` (`pysrc/eddy/`) wraps these classes in Gymnasium's API:
+//! The Python package `eddy` (`pysrc/eddy/`) wraps these classes in Gymnasium's (and
+//! PettingZoo's) API:
 //!
 //! - [`EnvCore`]: one world (eddy-sim's [`World`]) with its scenario source (generated with the
 //!   training curriculum, the paper's test cases and streams, or a scenario list), its
@@ -8,19 +9,27 @@
 //! - [`VecEnvCore`]: many of them, stepped in one call with the GIL released, with Gymnasium
 //!   1.x's autoreset modes (next-step, same-step, disabled);
 //! - [`PlannerCore`]: any planner `eddy-sim` accepts (`apf`, `ba`, `dqn:W`, `iqn:W,...`), also
-//!   from the authors' JSON state dicts.
+//!   from the authors' JSON state dicts;
+//! - [`multi::MultiEnvCore`]: the multi-vessel world (`eddy_sim::multi`, the authors' ICRA
+//!   2024 env) with generated scenarios (counts) or a scenario list, per-vessel observations,
+//!   rewards and ends, and the caller-side deactivation (PettingZoo's `ParallelEnv`,
+//!   `eddy.MultiVesselEnv`).
 //!
-//! One episode loop: [`EnvState`] (scenario source, curriculum clock, limits, counters, the
-//! running world, its saved state as scenario plus actions) is the only place an episode is
-//! run; `EnvCore` holds one, `VecEnvCore` many. A PettingZoo `ParallelEnv` over the
-//! multi-vessel world (issue 30) is meant to be a third holder of the same loop with the
-//! world behind a small trait (reset on a scenario, step on one action per vessel, per-vessel
-//! observations, rewards and ends) and its actions saved per step, not a copy of the loop.
+//! One episode loop: [`episode::EnvState`] (scenario source, limits, counters, the running
+//! episode, its saved state as scenario plus actions) is the only place an episode is run,
+//! generic over the world behind [`episode::Episode`] (start on a scenario, step, the action
+//! log, the values a replay must give back): `EnvCore` holds one over the single vessel
+//! ([`Single`]), `VecEnvCore` many, `MultiEnvCore` one over the multi-vessel world
+//! ([`multi::Multi`]).
 //!
 //! Randomness: a generated scenario is `eddy_sim::generate_episode(params, base_seed,
-//! episode)`, where `base_seed` comes from the environment's Gymnasium `np_random` (drawn by
-//! the Python side at `reset(seed=...)`) and `episode` counts the resets since then: same seed,
-//! same bits, in a single environment or in any sub-environment of a vector one.
+//! episode)` (multi-vessel: `eddy_sim::multi::generate_multi_episode(counts, base_seed,
+//! episode)`, the trainer's), where `base_seed` comes from the environment's `np_random`
+//! (drawn by the Python side at `reset(seed=...)`) and `episode` counts the resets since then:
+//! same seed, same bits, in a single environment or in any sub-environment of a vector one.
+
+mod episode;
+mod multi;
 
 use std::path::Path;
 use std::sync::Arc;
@@ -44,7 +53,8 @@ use eddy_sim::{
 type Obs = [f64; N_OBS];
 
 /// Which step count picks a generated episode's curriculum stage (on top of `total_steps`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 enum Clock {
     /// None: the stage of `total_steps`, fixed.
     Fixed,
@@ -66,25 +76,30 @@ impl Clock {
             ))),
         }
     }
-
-    fn name(self) -> &'static str {
-        match self {
-            Clock::Fixed => "fixed",
-            Clock::Instance => "instance",
-            Clock::Shared => "shared",
-        }
-    }
 }
 
-/// Where an environment's scenarios come from.
-#[derive(Clone, Debug)]
-enum Source {
-    /// Drawn per episode with eddy-sim's generator: the training setting (curriculum stage by
-    /// `total_steps` plus the clock's steps), counts overridable.
-    Generated { clock: Clock, total_steps: u64, num_cores: Option<usize>, num_obstacles: Option<usize> },
-    /// A fixed list (test case, scenario file), taken in order.
-    List(Arc<Vec<Scenario>>),
+/// A generated single-vessel source: eddy-sim's generator in the training setting
+/// (curriculum stage by `total_steps` plus the clock's steps), counts overridable.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct SingleGenerator {
+    clock: Clock,
+    total_steps: u64,
+    num_cores: Option<usize>,
+    num_obstacles: Option<usize>,
 }
+
+/// What applies to every single-vessel scenario: the mode, the overrides, recording.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct SingleSettings {
+    #[serde(with = "episode::mode_name")]
+    mode: Mode,
+    n_substeps: Option<u32>,
+    boundary: Option<bool>,
+    record: bool,
+}
+
+type Source = episode::SourceOf<Single>;
+type EnvState = episode::EnvState<Single>;
 
 fn outcome_code(outcome: Option<Outcome>) -> i8 {
     match outcome {
@@ -110,175 +125,141 @@ struct StepOut {
     outcome: Option<Outcome>,
 }
 
-/// One environment: the source, the settings applied to every scenario, the episode state.
+/// A running single-vessel episode: the world and the episode's tallies and trajectory.
 #[derive(Clone, Debug)]
-struct EnvState {
-    source: Source,
-    mode: Mode,
-    n_substeps: Option<u32>,
-    boundary: Option<bool>,
-    max_steps: u32,
-    /// List sources: the first index and the step between episodes (a vector env's sub-env
-    /// `i` of `n` takes scenarios i, i + n, ...).
-    offset: usize,
-    stride: usize,
-    base_seed: u64,
-    episode: u64,
-    next_index: usize,
-    world: Option<World>,
-    scenario_index: Option<usize>,
-    steps: u32,
-    total_env_steps: u64,
-    done: bool,
+struct Single {
+    world: World,
     episode_return: f64,
     energy: f64,
     outcome: Option<Outcome>,
     last_obs: Obs,
-    record: bool,
     trajectory: Vec<[f64; 2]>,
-    /// The running episode's scenario (with the overrides applied) and its actions so far:
-    /// what a pickled environment replays to rebuild its world bit for bit.
-    current: Option<Scenario>,
-    actions: Vec<u8>,
 }
 
-impl EnvState {
-    fn new(source: Source, mode: Mode, n_substeps: Option<u32>, boundary: Option<bool>, max_steps: u32) -> Self {
-        EnvState {
-            source,
-            mode,
-            n_substeps,
-            boundary,
-            max_steps,
-            offset: 0,
-            stride: 1,
-            base_seed: 0,
-            episode: 0,
-            next_index: 0,
-            world: None,
-            scenario_index: None,
-            steps: 0,
-            total_env_steps: 0,
-            done: false,
-            episode_return: 0.0,
-            energy: 0.0,
-            outcome: None,
-            last_obs: [0.0; N_OBS],
-            record: false,
-            trajectory: Vec::new(),
-            current: None,
-            actions: Vec::new(),
-        }
-    }
+/// A single-vessel episode's [`episode::Episode::Check`].
+#[derive(Serialize, Deserialize, PartialEq)]
+struct SingleCheck {
+    outcome: i8,
+    episode_return: u64,
+    energy: u64,
+    last_obs: Vec<u64>,
+}
 
-    fn seed(&mut self, base_seed: u64) {
-        self.base_seed = base_seed;
-        self.episode = 0;
-        self.next_index = self.offset;
-    }
+impl episode::Episode for Single {
+    type Scenario = Scenario;
+    type Generator = SingleGenerator;
+    type Settings = SingleSettings;
+    type Actions = usize;
+    type Out = StepOut;
+    type Check = SingleCheck;
+    const LIST_OPTIONS: &'static str = "case= or scenarios=";
 
-    fn list_len(&self) -> Option<usize> {
-        match &self.source {
-            Source::List(list) => Some(list.len()),
-            Source::Generated { .. } => None,
-        }
-    }
-
-    /// The next episode's scenario (or scenario `index` of a list); `shared`: the vector
-    /// environment's step count, for [`Clock::Shared`].
-    fn scenario(&mut self, index: Option<usize>, shared: Option<u64>) -> Result<Scenario, String> {
-        let scenario = match &self.source {
-            Source::Generated { clock, total_steps, num_cores, num_obstacles } => {
-                if index.is_some() {
-                    return Err("options['index'] needs a scenario list (case= or scenarios=)".into());
-                }
-                let at = match clock {
-                    Clock::Fixed => *total_steps,
-                    Clock::Instance => total_steps.saturating_add(self.total_env_steps),
-                    Clock::Shared => total_steps.saturating_add(shared.unwrap_or(self.total_env_steps)),
-                };
-                let mut params = GenerationParams::training(at);
-                if let Some(n) = num_cores {
-                    params.num_cores = *n;
-                }
-                if let Some(n) = num_obstacles {
-                    params.num_obstacles = *n;
-                }
-                self.scenario_index = None;
-                eddy_sim::generate_episode(&params, self.base_seed, self.episode)
-            }
-            Source::List(list) => {
-                let i = match index {
-                    Some(i) if i >= list.len() => {
-                        return Err(format!("scenario index {i} is out of range: the list has {}", list.len()));
-                    }
-                    Some(i) => i,
-                    None => self.next_index % list.len(),
-                };
-                self.next_index = (i + self.stride) % list.len();
-                self.scenario_index = Some(i);
-                list[i].clone()
-            }
+    fn generate(g: &SingleGenerator, seed: u64, episode: u64, steps: u64, shared: Option<u64>) -> Scenario {
+        let at = match g.clock {
+            Clock::Fixed => g.total_steps,
+            Clock::Instance => g.total_steps.saturating_add(steps),
+            Clock::Shared => g.total_steps.saturating_add(shared.unwrap_or(steps)),
         };
-        Ok(scenario)
+        let mut params = GenerationParams::training(at);
+        if let Some(n) = g.num_cores {
+            params.num_cores = n;
+        }
+        if let Some(n) = g.num_obstacles {
+            params.num_obstacles = n;
+        }
+        eddy_sim::generate_episode(&params, seed, episode)
     }
 
-    fn reset(&mut self, index: Option<usize>, shared: Option<u64>) -> Result<Obs, String> {
-        let mut scenario = self.scenario(index, shared)?;
-        self.episode = self.episode.wrapping_add(1);
-        if let Some(n) = self.n_substeps {
+    fn prepare(settings: &SingleSettings, mut scenario: Scenario) -> Scenario {
+        if let Some(n) = settings.n_substeps {
             scenario.robot.n_substeps = n;
         }
-        if let Some(b) = self.boundary {
+        if let Some(b) = settings.boundary {
             scenario.set_boundary = b;
         }
-        self.start(scenario)
+        scenario
     }
 
-    /// Starts an episode on `scenario` (the overrides already applied).
-    fn start(&mut self, scenario: Scenario) -> Result<Obs, String> {
-        let mut world = World::from_scenario(&scenario, self.mode).map_err(|e| format!("invalid scenario: {e}"))?;
-        let obs = world.reset();
-        self.current = Some(scenario);
-        self.actions.clear();
-        self.trajectory.clear();
-        if self.record {
-            self.trajectory.push(world.position());
-        }
-        self.world = Some(world);
-        self.steps = 0;
-        self.done = false;
-        self.episode_return = 0.0;
-        self.energy = 0.0;
-        self.outcome = None;
-        self.last_obs = obs;
-        Ok(obs)
+    fn start(scenario: &Scenario, settings: &SingleSettings) -> Result<Single, String> {
+        let mut world = World::from_scenario(scenario, settings.mode).map_err(|e| format!("invalid scenario: {e}"))?;
+        let last_obs = world.reset();
+        let trajectory = if settings.record { vec![world.position()] } else { Vec::new() };
+        Ok(Single { world, episode_return: 0.0, energy: 0.0, outcome: None, last_obs, trajectory })
     }
 
-    fn step(&mut self, action: usize) -> Result<StepOut, String> {
+    fn step(
+        &mut self,
+        &action: &usize,
+        settings: &SingleSettings,
+        steps: u32,
+        max_steps: u32,
+        log: &mut Vec<u8>,
+    ) -> Result<(StepOut, bool), String> {
         let command = eddy_sim::action::action(action).map_err(|e| format!("{e}"))?;
-        if self.done {
-            return Err("the episode has ended: call reset() first".into());
-        }
-        let world = self.world.as_mut().ok_or("call reset() before step()")?;
-        let step = world.step(command);
-        self.actions.push(action as u8);
-        self.steps += 1;
-        self.total_env_steps += 1;
+        let step = self.world.step(command);
+        log.push(action as u8);
         self.episode_return += step.reward;
         self.energy += f64::from(command.energy());
-        if self.record {
-            self.trajectory.extend_from_slice(world.last_action_trajectory());
+        if settings.record {
+            self.trajectory.extend_from_slice(self.world.last_action_trajectory());
         }
         let terminated = step.terminated;
         // The 1000-action limit of the paper's evaluation (the authors' loop stops there),
         // never the world's own 1001st-action timeout.
-        let truncated = !terminated && (step.truncated || self.steps >= self.max_steps);
+        let truncated = !terminated && (step.truncated || steps >= max_steps);
         let outcome = if truncated { Some(Outcome::Timeout) } else { step.outcome };
-        self.done = terminated || truncated;
         self.outcome = outcome;
         self.last_obs = step.observation;
-        Ok(StepOut { obs: step.observation, reward: step.reward, terminated, truncated, outcome })
+        let out = StepOut { obs: step.observation, reward: step.reward, terminated, truncated, outcome };
+        Ok((out, terminated || truncated))
+    }
+
+    fn replay(&self, log: &[u8]) -> Result<Vec<usize>, String> {
+        Ok(log.iter().map(|&a| usize::from(a)).collect())
+    }
+
+    fn check(run: Option<&Single>) -> SingleCheck {
+        let (outcome, episode_return, energy, last_obs) =
+            run.map_or((None, 0.0, 0.0, [0.0; N_OBS]), |r| (r.outcome, r.episode_return, r.energy, r.last_obs));
+        SingleCheck {
+            outcome: outcome_code(outcome),
+            episode_return: episode_return.to_bits(),
+            energy: energy.to_bits(),
+            last_obs: last_obs.iter().map(|v| v.to_bits()).collect(),
+        }
+    }
+
+    fn scenarios_text(scenarios: &[Scenario]) -> Result<String, String> {
+        let set = ScenarioSet { description: None, scenarios: scenarios.to_vec() };
+        scenario_list_to_string(&set).map_err(|e| e.to_string())
+    }
+
+    fn scenarios_of(text: &str) -> Result<Vec<Scenario>, String> {
+        parse_scenarios(text, "(a saved environment)").map(|set| set.scenarios).map_err(|e| e.to_string())
+    }
+}
+
+/// The single-vessel view of the loop's state.
+impl EnvState {
+    fn world(&self) -> Option<&World> {
+        self.run.as_ref().map(|r| &r.world)
+    }
+
+    /// The current observation (zeros before the first reset).
+    fn last_obs(&self) -> Obs {
+        self.run.as_ref().map_or([0.0; N_OBS], |r| r.last_obs)
+    }
+
+    fn episode_return(&self) -> f64 {
+        self.run.as_ref().map_or(0.0, |r| r.episode_return)
+    }
+
+    fn energy(&self) -> f64 {
+        self.run.as_ref().map_or(0.0, |r| r.energy)
+    }
+
+    fn outcome(&self) -> Option<Outcome> {
+        self.run.as_ref().and_then(|r| r.outcome)
     }
 
     /// The largest |value| of each of the 26 observation components over every episode this
@@ -297,24 +278,26 @@ impl EnvState {
             boundary: bool,
             range: f64,
         }
+        let settings = &self.settings;
         let cases: Vec<Case> = match &self.source {
-            Source::Generated { num_cores, .. } => {
+            episode::Source::Generated(g) => {
                 let env = eddy_sim::EnvConfig::default();
                 let robot = eddy_sim::RobotConfig::default();
-                let cores = num_cores
+                let cores = g
+                    .num_cores
                     .unwrap_or_else(|| eddy_sim::scenario::CURRICULUM.iter().map(|s| s.num_cores).max().unwrap_or(0));
-                let n = self.n_substeps.unwrap_or(eddy_sim::scenario::TRAINING_N_SUBSTEPS);
+                let n = settings.n_substeps.unwrap_or(eddy_sim::scenario::TRAINING_N_SUBSTEPS);
                 let diag = env.width.hypot(env.height);
                 vec![Case {
                     v_max: robot.max_speed + cores as f64 * env.v_range[1],
                     start_goal: diag,
                     corner: diag,
                     action_s: robot.dt * f64::from(n),
-                    boundary: self.boundary.unwrap_or(false),
+                    boundary: settings.boundary.unwrap_or(false),
                     range: robot.sonar.range,
                 }]
             }
-            Source::List(list) => list
+            episode::Source::List(list) => list
                 .iter()
                 .map(|sc| {
                     let (env, robot) = (&sc.env, &sc.robot);
@@ -329,8 +312,8 @@ impl EnvState {
                         v_max: robot.max_speed.max(robot.init_speed) + edge,
                         start_goal: (env.start[0] - gx).hypot(env.start[1] - gy),
                         corner,
-                        action_s: robot.dt * f64::from(self.n_substeps.unwrap_or(robot.n_substeps)),
-                        boundary: self.boundary.unwrap_or(sc.set_boundary),
+                        action_s: robot.dt * f64::from(settings.n_substeps.unwrap_or(robot.n_substeps)),
+                        boundary: settings.boundary.unwrap_or(sc.set_boundary),
                         range: robot.sonar.range,
                     }
                 })
@@ -356,177 +339,24 @@ impl EnvState {
     }
 
     fn render(&self, label: &str) -> Result<Vec<u8>, String> {
-        let world = self.world.as_ref().ok_or("call reset() before render()")?;
-        let points = if self.record { &self.trajectory[..] } else { &[] };
-        let tracks = [Track { label: track_label(label, self.outcome, self.steps), points }];
-        field_rgb(world, &tracks).map_err(|e| e.to_string())
+        let run = self.run.as_ref().ok_or("call reset() before render()")?;
+        let points = if self.settings.record { &run.trajectory[..] } else { &[] };
+        let tracks = [Track { label: track_label(label, run.outcome, self.steps), points }];
+        field_rgb(&run.world, &tracks).map_err(|e| e.to_string())
     }
 }
 
 // ---------------------------------------------------------------------------------------
-// Saved state (pickle, copy.deepcopy): an environment is its settings, its counters, and
-// the running episode as (scenario, actions so far); restoring replays the actions on a
-// new world, which is deterministic, so the restored environment continues bit for bit.
+// Saved state (pickle, copy.deepcopy): `episode::SavedEnv` for one environment, its
+// pieces for a vector one, and the planner's.
 // ---------------------------------------------------------------------------------------
 
-/// The format of every saved state ([`SavedEnv`], [`SavedVecEnv`], [`SavedPlanner`]); a
-/// state of another version is refused.
+/// The format of every saved state ([`episode::SavedEnv`] of either world, [`SavedVecEnv`],
+/// [`SavedPlanner`]); a state of another version is refused.
 const STATE_VERSION: u32 = 1;
 
-fn scenarios_text(scenarios: &[Scenario]) -> Result<String, String> {
-    let set = ScenarioSet { description: None, scenarios: scenarios.to_vec() };
-    scenario_list_to_string(&set).map_err(|e| e.to_string())
-}
-
-fn scenarios_of(text: &str) -> Result<Vec<Scenario>, String> {
-    parse_scenarios(text, "(a saved environment)").map(|set| set.scenarios).map_err(|e| e.to_string())
-}
-
-/// A [`Source`], saved.
-#[derive(Serialize, Deserialize)]
-struct SavedSource {
-    /// `None` for a list.
-    clock: Option<String>,
-    total_steps: u64,
-    num_cores: Option<usize>,
-    num_obstacles: Option<usize>,
-    /// A list's scenarios (an `eddy-sim scenarios` file's text).
-    scenarios: Option<String>,
-}
-
-impl SavedSource {
-    fn of(source: &Source) -> Result<SavedSource, String> {
-        Ok(match source {
-            Source::Generated { clock, total_steps, num_cores, num_obstacles } => SavedSource {
-                clock: Some(clock.name().to_owned()),
-                total_steps: *total_steps,
-                num_cores: *num_cores,
-                num_obstacles: *num_obstacles,
-                scenarios: None,
-            },
-            Source::List(list) => SavedSource {
-                clock: None,
-                total_steps: 0,
-                num_cores: None,
-                num_obstacles: None,
-                scenarios: Some(scenarios_text(list)?),
-            },
-        })
-    }
-
-    fn source(&self) -> Result<Source, String> {
-        match (&self.clock, &self.scenarios) {
-            (Some(clock), None) => Ok(Source::Generated {
-                clock: Clock::parse(clock).map_err(|_| format!("unknown curriculum clock {clock:?}"))?,
-                total_steps: self.total_steps,
-                num_cores: self.num_cores,
-                num_obstacles: self.num_obstacles,
-            }),
-            (None, Some(text)) => Ok(Source::List(Arc::new(scenarios_of(text)?))),
-            _ => Err("a saved source is either generated or a list".into()),
-        }
-    }
-}
-
-/// An [`EnvState`] without its source, saved; the last six fields are what replaying the
-/// episode must give back (checked).
-#[derive(Serialize, Deserialize)]
-struct SavedEnvState {
-    mode: String,
-    n_substeps: Option<u32>,
-    boundary: Option<bool>,
-    max_steps: u32,
-    offset: usize,
-    stride: usize,
-    base_seed: u64,
-    episode: u64,
-    next_index: usize,
-    scenario_index: Option<usize>,
-    total_env_steps: u64,
-    record: bool,
-    /// The running episode's scenario (its own list), if an episode was started.
-    scenario: Option<String>,
-    actions: Vec<u8>,
-    steps: u32,
-    done: bool,
-    outcome: i8,
-    episode_return: u64,
-    energy: u64,
-    last_obs: Vec<u64>,
-}
-
-impl SavedEnvState {
-    fn of(e: &EnvState) -> Result<SavedEnvState, String> {
-        let scenario = match &e.current {
-            Some(sc) => Some(scenarios_text(std::slice::from_ref(sc))?),
-            None => None,
-        };
-        Ok(SavedEnvState {
-            mode: e.mode.name().to_owned(),
-            n_substeps: e.n_substeps,
-            boundary: e.boundary,
-            max_steps: e.max_steps,
-            offset: e.offset,
-            stride: e.stride,
-            base_seed: e.base_seed,
-            episode: e.episode,
-            next_index: e.next_index,
-            scenario_index: e.scenario_index,
-            total_env_steps: e.total_env_steps,
-            record: e.record,
-            scenario,
-            actions: e.actions.clone(),
-            steps: e.steps,
-            done: e.done,
-            outcome: outcome_code(e.outcome),
-            episode_return: e.episode_return.to_bits(),
-            energy: e.energy.to_bits(),
-            last_obs: e.last_obs.iter().map(|v| v.to_bits()).collect(),
-        })
-    }
-
-    /// The environment, its episode replayed; refused if the replay does not give back the
-    /// saved counters and observation bit for bit (a state from another build of eddy).
-    fn restore(&self, source: Source) -> Result<EnvState, String> {
-        let mode = Mode::from_name(&self.mode).ok_or_else(|| format!("unknown mode {:?}", self.mode))?;
-        let mut e = EnvState::new(source, mode, self.n_substeps, self.boundary, self.max_steps);
-        e.offset = self.offset;
-        e.stride = self.stride;
-        e.record = self.record;
-        if let Some(text) = &self.scenario {
-            let mut list = scenarios_of(text)?;
-            let scenario = list.pop().filter(|_| list.is_empty()).ok_or("a saved episode has one scenario")?;
-            let replayed = u64::try_from(self.actions.len()).map_err(|e| e.to_string())?;
-            e.total_env_steps = self.total_env_steps.checked_sub(replayed).ok_or("more actions than steps")?;
-            e.start(scenario)?;
-            for &action in &self.actions {
-                e.step(usize::from(action))?;
-            }
-        }
-        e.total_env_steps = self.total_env_steps;
-        e.base_seed = self.base_seed;
-        e.episode = self.episode;
-        e.next_index = self.next_index;
-        e.scenario_index = self.scenario_index;
-        let same = e.steps == self.steps
-            && e.done == self.done
-            && outcome_code(e.outcome) == self.outcome
-            && e.episode_return.to_bits() == self.episode_return
-            && e.energy.to_bits() == self.energy
-            && e.last_obs.iter().map(|v| v.to_bits()).eq(self.last_obs.iter().copied());
-        if !same {
-            return Err("the saved episode does not replay to its saved state (saved by another build of eddy?)".into());
-        }
-        Ok(e)
-    }
-}
-
-#[derive(Serialize, Deserialize)]
-struct SavedEnv {
-    source: SavedSource,
-    env: SavedEnvState,
-    f64_obs: bool,
-}
+type SavedSource = episode::SavedSource<Single>;
+type SavedEnvState = episode::SavedEnvState<Single>;
 
 #[derive(Serialize, Deserialize)]
 struct SavedVecEnv {
@@ -568,6 +398,22 @@ fn read_saved<T: serde::de::DeserializeOwned>(bytes: &[u8], what: &str) -> PyRes
 
 fn state_error(what: &str) -> impl Fn(String) -> PyErr + '_ {
     move |e| PyValueError::new_err(format!("cannot restore the {what}: {e}"))
+}
+
+/// A one-environment core's state (`EnvCore`, `MultiEnvCore`) as the bytes `save` returns.
+fn save_env<'py, W: episode::Episode>(
+    py: Python<'py>,
+    state: &episode::EnvState<W>,
+    f64_obs: bool,
+) -> PyResult<Bound<'py, PyBytes>> {
+    saved_bytes(py, episode::SavedEnv::of(state, f64_obs).map_err(PyRuntimeError::new_err)?)
+}
+
+/// The state and `f64_obs` of a one-environment core from [`save_env`]'s bytes (`what`: the
+/// environment's name in the errors).
+fn restore_env<W: episode::Episode>(bytes: &[u8], what: &str) -> PyResult<(episode::EnvState<W>, bool)> {
+    let saved: episode::SavedEnv<W> = read_saved(bytes, what)?;
+    saved.restore().map_err(state_error(what))
 }
 
 /// `(restore function of this module, (bytes,))`: what `__reduce__` returns.
@@ -630,7 +476,7 @@ fn source_of(
         }
         let list =
             eddy_sim::test_case_scenarios(case, stream, seed, n).map_err(|e| PyValueError::new_err(e.to_string()))?;
-        return Ok(Source::List(Arc::new(list)));
+        return Ok(episode::Source::List(Arc::new(list)));
     }
     let set = match (scenarios_path, scenarios_json) {
         (Some(path), _) => Some(load_scenarios(path).map_err(scenario_error)?),
@@ -645,9 +491,9 @@ fn source_of(
         if let Some(n) = episodes {
             list.truncate(n.max(1));
         }
-        return Ok(Source::List(Arc::new(list)));
+        return Ok(episode::Source::List(Arc::new(list)));
     }
-    Ok(Source::Generated { clock, total_steps, num_cores, num_obstacles })
+    Ok(Source::Generated(SingleGenerator { clock, total_steps, num_cores, num_obstacles }))
 }
 
 fn check_settings(n_substeps: Option<u32>, max_steps: u32) -> PyResult<()> {
@@ -726,8 +572,8 @@ impl EnvCore {
             num_cores,
             num_obstacles,
         )?;
-        let mut state = EnvState::new(source, mode_of(mode)?, n_substeps, boundary, max_steps);
-        state.record = record;
+        let settings = SingleSettings { mode: mode_of(mode)?, n_substeps, boundary, record };
+        let state = EnvState::new(source, settings, max_steps);
         Ok(EnvCore { state, f64_obs })
     }
 
@@ -739,12 +585,7 @@ impl EnvCore {
     /// The whole state as bytes (`pickle`): settings, counters, and the running episode as
     /// its scenario and actions, replayed bit for bit by `_restore_env`.
     fn save<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
-        let saved = SavedEnv {
-            source: SavedSource::of(&self.state.source).map_err(PyRuntimeError::new_err)?,
-            env: SavedEnvState::of(&self.state).map_err(PyRuntimeError::new_err)?,
-            f64_obs: self.f64_obs,
-        };
-        saved_bytes(py, saved)
+        save_env(py, &self.state, self.f64_obs)
     }
 
     fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
@@ -764,7 +605,7 @@ impl EnvCore {
     /// The next episode (or scenario `index` of a list); returns the first observation.
     #[pyo3(signature = (index=None))]
     fn reset<'py>(&mut self, py: Python<'py>, index: Option<usize>) -> PyResult<Bound<'py, PyAny>> {
-        let obs = self.state.reset(index, None).map_err(PyValueError::new_err)?;
+        let obs = self.state.reset(index, None).map_err(PyValueError::new_err)?.last_obs;
         Ok(obs_array(py, &obs, self.f64_obs))
     }
 
@@ -780,7 +621,7 @@ impl EnvCore {
         if index >= eddy_sim::N_ACTIONS {
             return Err(PyValueError::new_err(format!("action {action} is not one of 0..8")));
         }
-        let out = self.state.step(index).map_err(PyRuntimeError::new_err)?;
+        let out = self.state.step(&index).map_err(PyRuntimeError::new_err)?;
         Ok((obs_array(py, &out.obs, self.f64_obs), out.reward, out.terminated, out.truncated, outcome_str(out.outcome)))
     }
 
@@ -812,12 +653,12 @@ impl EnvCore {
     /// Undiscounted return of this episode so far.
     #[getter]
     fn episode_return(&self) -> f64 {
-        self.state.episode_return
+        self.state.episode_return()
     }
     /// Sum over this episode's actions of |a|/0.4 + |w|/(pi/6).
     #[getter]
     fn energy(&self) -> f64 {
-        self.state.energy
+        self.state.energy()
     }
     /// The list index of the running scenario (None for generated ones).
     #[getter]
@@ -832,12 +673,12 @@ impl EnvCore {
     /// Seconds per action (dt x N) of the running scenario.
     #[getter]
     fn seconds_per_action(&self) -> Option<f64> {
-        self.state.world.as_ref().map(|w| w.robot().dt * f64::from(w.robot().n_substeps))
+        self.state.world().map(|w| w.robot().dt * f64::from(w.robot().n_substeps))
     }
     /// Vessel (x, y, heading, speed), world frame.
     #[getter]
     fn vessel(&self) -> Option<(f64, f64, f64, f64)> {
-        self.state.world.as_ref().map(|w| {
+        self.state.world().map(|w| {
             let p = w.position();
             (p[0], p[1], w.heading(), w.speed())
         })
@@ -845,20 +686,21 @@ impl EnvCore {
     /// Velocity over ground (world frame) of the last sub-step.
     #[getter]
     fn velocity(&self) -> Option<(f64, f64)> {
-        self.state.world.as_ref().map(|w| (w.velocity()[0], w.velocity()[1]))
+        self.state.world().map(|w| (w.velocity()[0], w.velocity()[1]))
     }
     /// The authors' `info["state"]` of the last action.
     #[getter]
     fn info_state(&self) -> &'static str {
-        match self.state.outcome {
+        match self.state.outcome() {
             None | Some(Outcome::Timeout) => "normal",
             Some(o) => o.info_state(),
         }
     }
     /// The episode's positions after every sub-step, the start first (when recording).
     fn trajectory<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let flat: Vec<f64> = self.state.trajectory.iter().flatten().copied().collect();
-        let n = self.state.trajectory.len();
+        let trajectory = self.state.run.as_ref().map_or(&[][..], |r| &r.trajectory[..]);
+        let flat: Vec<f64> = trajectory.iter().flatten().copied().collect();
+        let n = trajectory.len();
         let array = Array2::from_shape_vec((n, 2), flat).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
         Ok(array.into_pyarray(py))
     }
@@ -960,7 +802,8 @@ impl VecEnvCore {
             num_cores,
             num_obstacles,
         )?;
-        let template = EnvState::new(source, mode_of(mode)?, n_substeps, boundary, max_steps);
+        let settings = SingleSettings { mode: mode_of(mode)?, n_substeps, boundary, record: false };
+        let template = EnvState::new(source, settings, max_steps);
         let envs = (0..num_envs)
             .map(|i| {
                 let mut e = template.clone();
@@ -1034,7 +877,7 @@ impl VecEnvCore {
                 self.pending[i] = false;
             }
         }
-        let obs: Vec<Obs> = self.envs.iter().map(|e| e.last_obs).collect();
+        let obs: Vec<Obs> = self.envs.iter().map(EnvState::last_obs).collect();
         self.batch(py, &obs)
     }
 
@@ -1073,11 +916,11 @@ impl VecEnvCore {
             let mut ended = vec![0.0; 3 * n];
             for (i, env) in envs.iter_mut().enumerate() {
                 if autoreset == 0 && pending[i] {
-                    obs[i] = env.reset(None, Some(*shared))?;
+                    obs[i] = env.reset(None, Some(*shared))?.last_obs;
                     pending[i] = false;
                     continue;
                 }
-                let out = env.step(actions[i] as usize)?;
+                let out = env.step(&(actions[i] as usize))?;
                 *shared += 1;
                 rewards[i] = out.reward;
                 term[i] = out.terminated;
@@ -1086,12 +929,12 @@ impl VecEnvCore {
                 obs[i] = out.obs;
                 if out.terminated || out.truncated {
                     ended[3 * i] = f64::from(env.steps);
-                    ended[3 * i + 1] = env.episode_return;
-                    ended[3 * i + 2] = env.energy;
+                    ended[3 * i + 1] = env.episode_return();
+                    ended[3 * i + 2] = env.energy();
                     if autoreset == 1 {
                         finals[i] = out.obs;
                         final_mask[i] = true;
-                        obs[i] = env.reset(None, Some(*shared))?;
+                        obs[i] = env.reset(None, Some(*shared))?.last_obs;
                     } else {
                         pending[i] = true;
                     }
@@ -1495,10 +1338,8 @@ fn _restore_planner(state: &[u8]) -> PyResult<PlannerCore> {
 /// An `EnvCore` from `EnvCore.save`'s bytes (pickle's constructor).
 #[pyfunction]
 fn _restore_env(state: &[u8]) -> PyResult<EnvCore> {
-    let what = state_error("environment");
-    let saved: SavedEnv = read_saved(state, "environment")?;
-    let source = saved.source.source().map_err(&what)?;
-    Ok(EnvCore { state: saved.env.restore(source).map_err(&what)?, f64_obs: saved.f64_obs })
+    let (state, f64_obs) = restore_env(state, "environment")?;
+    Ok(EnvCore { state, f64_obs })
 }
 
 /// A `VecEnvCore` from `VecEnvCore.save`'s bytes (pickle's constructor).
@@ -1537,12 +1378,16 @@ fn _eddy(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<EnvCore>()?;
     m.add_class::<VecEnvCore>()?;
     m.add_class::<PlannerCore>()?;
+    m.add_class::<multi::MultiEnvCore>()?;
     m.add_function(wrap_pyfunction!(import_weights, m)?)?;
     m.add_function(wrap_pyfunction!(_restore_env, m)?)?;
     m.add_function(wrap_pyfunction!(_restore_vec_env, m)?)?;
     m.add_function(wrap_pyfunction!(_restore_planner, m)?)?;
+    m.add_function(wrap_pyfunction!(multi::_restore_multi_env, m)?)?;
     m.add("N_OBS", N_OBS)?;
     m.add("N_ACTIONS", eddy_sim::N_ACTIONS)?;
+    m.add("N_OBS_MULTI", eddy_sim::multi::N_OBS_MULTI)?;
+    m.add("MULTI_MAX_STEPS", multi::MULTI_MAX_STEPS)?;
     m.add("MAX_EPISODE_STEPS", MAX_EPISODE_STEPS)?;
     m.add("OUTCOMES", ["goal", "collision", "out_of_bounds", "timeout"])?;
     Ok(())

@@ -1,5 +1,7 @@
-"""eddy for Python: the authors' marine navigation world as a Gymnasium environment, and
-eddy's planners (IQN, DQN, APF, Bug), both running eddy's Rust code.
+"""eddy for Python: the authors' marine navigation world as a Gymnasium environment, their
+multi-vessel world as a PettingZoo parallel environment (:class:`MultiVesselEnv`, with the
+optional ``pettingzoo`` package), and eddy's planners (IQN, DQN, APF, Bug), all running
+eddy's Rust code.
 
 >>> import eddy
 >>> env = eddy.MarineNavEnv(case="tc2", seed=15)       # the paper's Test Case 2 stream
@@ -26,6 +28,7 @@ from ._eddy import (
     MAX_EPISODE_STEPS,
     N_ACTIONS,
     N_OBS,
+    N_OBS_MULTI,
     OUTCOMES,
     EnvCore,
     PlannerCore,
@@ -40,22 +43,34 @@ __all__ = [
     "Decision",
     "import_weights",
     "N_OBS",
+    "N_OBS_MULTI",
     "N_ACTIONS",
     "MAX_EPISODE_STEPS",
     "OUTCOMES",
 ]
+# Also eddy.MultiVesselEnv (eddy.multi), imported on first use: it needs PettingZoo (pip
+# install eddy[pettingzoo]), which `import eddy` and `from eddy import *` do not.
 
+
+
+def __getattr__(name: str):
+    # MultiVesselEnv needs PettingZoo, an optional dependency: imported when first asked for.
+    if name == "MultiVesselEnv":
+        from .multi import MultiVesselEnv
+
+        return MultiVesselEnv
+    raise AttributeError(f"module 'eddy' has no attribute {name!r}")
 
 
 def _obs_space(bounds, dtype) -> spaces.Box:
-    """The observation Box from the native core's bounds (the largest |value| of each of the
-    26 components over every episode the environment can run: ``EnvCore.obs_bounds``),
-    rounded outwards to ``dtype``."""
+    """The observation Box from the native core's bounds (the largest |value| of each
+    component over every episode the environment can run: ``EnvCore.obs_bounds``,
+    ``MultiEnvCore.obs_bounds``), rounded outwards to ``dtype``."""
     dtype = np.dtype(dtype)
     high = np.asarray(bounds, dtype=np.float64)
     high_t = high.astype(dtype)
     high_t = np.where(high_t.astype(np.float64) < high, np.nextafter(high_t, dtype.type(np.inf)), high_t)
-    return spaces.Box(-high_t, high_t, shape=(N_OBS,), dtype=dtype)
+    return spaces.Box(-high_t, high_t, shape=high.shape, dtype=dtype)
 
 
 def _make_time_limit() -> int | None:
@@ -140,18 +155,22 @@ def _core_kwargs(
     )
 
 
-def _check_action(action: Any) -> int:
+def _check_action(action: Any, who: str = "") -> int:
+    """``action`` as an int in 0..8, else a TypeError or ValueError (``who``: whose action,
+    a prefix of the message)."""
     if isinstance(action, (bool, np.bool_)):
-        raise TypeError(f"an action is an integer in 0..8, got {action!r}")
+        raise TypeError(f"{who}an action is an integer in 0..8, got {action!r}")
     if isinstance(action, np.ndarray):
         if action.shape not in ((), (1,)) or not np.issubdtype(action.dtype, np.integer):
-            raise TypeError(f"an action is an integer in 0..8, got an array of shape {action.shape}, {action.dtype}")
+            raise TypeError(
+                f"{who}an action is an integer in 0..8, got an array of shape {action.shape}, {action.dtype}"
+            )
         action = action.reshape(()).item()
     if not isinstance(action, (int, np.integer)):
-        raise TypeError(f"an action is an integer in 0..8, got {type(action).__name__} {action!r}")
+        raise TypeError(f"{who}an action is an integer in 0..8, got {type(action).__name__} {action!r}")
     action = int(action)
     if not 0 <= action < N_ACTIONS:
-        raise ValueError(f"action {action} is not one of 0..8 (index = a_index * 3 + w_index)")
+        raise ValueError(f"{who}action {action} is not one of 0..8 (index = a_index * 3 + w_index)")
     return action
 
 

@@ -34,8 +34,8 @@ pub use episode::{
 pub use perception::{MultiObservation, N_DYNAMIC, N_OBS_MULTI, N_STATIC};
 pub use scenario::{
     InitialVelocity, InvalidMultiScenario, MultiCounts, MultiEnv, MultiJsonError, MultiScenario, MultiScenarioEntry,
-    PLACEMENT_TRIES, VesselConfig, evaluation_set, generate_multi, multi_stream, read_multi_scenarios, schedules_json,
-    write_multi_scenarios,
+    PLACEMENT_TRIES, VesselConfig, evaluation_set, generate_multi, generate_multi_episode, multi_stream,
+    read_multi_scenarios, schedules_json, write_multi_scenarios,
 };
 
 use crate::action::Action;

@@ -409,6 +409,17 @@ pub fn generate_multi(counts: &MultiCounts, rs: &mut RandomState) -> MultiScenar
     MultiScenario { env, vessels, initial_velocity: InitialVelocity::NoFlow }
 }
 
+/// Episode `episode` of the generated stream seeded `seed` (the trainer's training episodes,
+/// the Python `MultiVesselEnv`'s): [`generate_multi`] on its own numpy stream,
+/// `RandomState(u32 of stream 2^32 + episode of Rng::for_stream(seed))` (the authors draw
+/// every episode from one stream; here any episode can be regenerated alone, so that a
+/// checkpoint or a pickled environment stores only the episode index and its actions).
+pub fn generate_multi_episode(counts: &MultiCounts, seed: u64, episode: u64) -> MultiScenario {
+    // Streams 0..99 of the run's generator are the trainer's own; 2^32 + e gives episode e's seed.
+    let numpy_seed = crate::Rng::for_stream(seed, (1 << 32) + episode).next_u64() as u32;
+    generate_multi(counts, &mut RandomState::new(numpy_seed))
+}
+
 /// The authors' evaluation scenarios (`run_experiments.py`): one `MarineNavEnv2(seed)` reset
 /// `per_schedule` times with each of `schedules` in turn (theirs:
 /// [`MultiCounts::evaluation_schedules`], 100 each, seed 3), each entry with its schedule
