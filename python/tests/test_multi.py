@@ -6,6 +6,7 @@ input."""
 import copy
 import json
 import pickle
+import warnings
 
 import numpy as np
 import pytest
@@ -40,18 +41,31 @@ ENVS = {
 }
 
 
+def api_test_warnings(env):
+    """The warnings of PettingZoo's parallel API test on ``env`` (it passes or raises)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        parallel_api_test(env, num_cycles=1000)
+    return {str(w.message) for w in caught}
+
+
+IGNORED_OPTIONS = "MultiVesselEnv.reset ignores the options ['options']; the one option is 'index'"
+
+
 @pytest.mark.parametrize("kind", ENVS)
 def test_parallel_api_test_passes(kind):
-    env = eddy.MultiVesselEnv(**ENVS[kind])
-    with pytest.warns(UserWarning, match="ignores the options"):  # its reset(options={"options": 1})
-        parallel_api_test(env, num_cycles=1000)
+    # the one warning: the test's own reset(options={"options": 1})
+    assert api_test_warnings(eddy.MultiVesselEnv(**ENVS[kind])) == {IGNORED_OPTIONS}
 
 
 def test_parallel_api_test_passes_on_a_scenario_file(eval_scenarios):
     env = eddy.MultiVesselEnv(scenarios=eval_scenarios)
     assert env.possible_agents == [f"vessel_{i}" for i in range(7)]  # schedules of 3 to 7 vessels
-    with pytest.warns(UserWarning):
-        parallel_api_test(env, num_cycles=1000)
+    # and, the first scenarios having 3 vessels of the 7 possible, PettingZoo's note that the
+    # other 4 never ended
+    assert api_test_warnings(env) == {
+        IGNORED_OPTIONS, "No agents present but not all possible_agents are terminated or truncated"
+    }
 
 
 def rollout(env, seed, steps, rng_seed=0, resets=True):
