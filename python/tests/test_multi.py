@@ -1,7 +1,7 @@
 """MultiVesselEnv (issue 30): PettingZoo's parallel API test, observations within the spaces,
 seeding, copies mid-episode, the authors' golden multi-vessel episodes replayed through it
-bit for bit (the tolerance of firmware-sim/world/tests/golden_env_multi.rs: none), and bad
-input."""
+bit for bit (the tolerance of firmware-sim/world/tests/golden_env_multi.rs: none), every
+recorded agent-episode of their evaluation runs replayed to its outcomes, and bad input."""
 
 import copy
 import json
@@ -307,6 +307,48 @@ def test_golden_comparison_detects_a_wrong_constant(golden):
         _, mismatches = replay(env, episode)
         failing += bool(mismatches)
     assert failing == 4
+
+
+def test_the_authors_evaluation_episodes_replay_to_their_outcomes(eval_scenarios):
+    """Every recorded agent-episode of the authors' evaluation runs (eval_results_multi.json,
+    their protocol: at most 361 actions), its actions replayed on its scenario: each vessel's
+    outcome, step count and discounted reward (bits, as firmware-sim/world/tests/
+    eval_multi_fidelity.rs compares them), and the episode's length."""
+    results = json.loads(reference_multi("eval_results_multi.json", "EDDY_EVAL_RESULTS_MULTI").read_text())
+    entries = json.loads(eval_scenarios.read_text())["scenarios"]
+    where = {(e["config_index"], e["episode"]): k for k, e in enumerate(entries)}
+    env = eddy.MultiVesselEnv(scenarios=eval_scenarios, max_cycles=361, dtype=np.float64)
+    env.reset(seed=0)
+    runs, mismatches = 0, []
+    for episode in results["episodes"]:
+        for name, run in episode["agents"].items():
+            env.reset(options={"index": where[(episode["config_index"], episode["episode"])]})
+            robots = run["robots"]
+            assert len(env.agents) == len(robots)
+            discounted = [0.0] * len(robots)
+            outcome = [None] * len(robots)
+            t = 0
+            while env.agents:
+                live = [f"vessel_{i}" for i, r in enumerate(robots) if r["steps"] > t]
+                if live != env.agents:
+                    mismatches.append((episode["config_index"], episode["episode"], name, t, "agents"))
+                    break
+                _, rewards, _, _, infos = env.step({a: robots[int(a[7:])]["actions"][t] for a in live})
+                for a in live:
+                    i = int(a[7:])
+                    discounted[i] += 0.99**t * rewards[a]
+                    outcome[i] = infos[a]["outcome"]
+                t += 1
+            ours = [(o == "goal", o == "collision") for o in outcome]
+            theirs = [(r["reach_goal"], r["collision"]) for r in robots]
+            key = (episode["config_index"], episode["episode"], name)
+            if ours != theirs or t != run["episode_steps"]:
+                mismatches.append((*key, "outcomes", ours, theirs, t, run["episode_steps"]))
+            if [float(d).hex() for d in discounted] != [float(d).hex() for d in run["discounted_rewards"]]:
+                mismatches.append((*key, "discounted rewards"))
+            runs += 1
+    assert runs == sum(len(e["agents"]) for e in results["episodes"]) > 0
+    assert not mismatches, f"{len(mismatches)} of {runs} agent-episodes differ: {mismatches[:5]}"
 
 
 def test_float32_observations_are_the_networks_view(golden):
