@@ -34,8 +34,9 @@ pub use episode::{
 pub use perception::{MultiObservation, N_DYNAMIC, N_OBS_MULTI, N_STATIC};
 pub use scenario::{
     InitialVelocity, InvalidMultiScenario, MAX_VESSELS, MultiCounts, MultiEnv, MultiJsonError, MultiScenario,
-    MultiScenarioEntry, PLACEMENT_TRIES, VesselConfig, evaluation_set, generate_multi, load_multi_scenarios,
-    multi_stream, parse_multi_scenarios, read_multi_scenarios, schedules_json, write_multi_scenarios,
+    MultiScenarioEntry, PLACEMENT_TRIES, VesselConfig, evaluation_set, generate_multi, generate_multi_episode,
+    load_multi_scenarios, multi_stream, parse_multi_scenarios, read_multi_scenarios, schedules_json,
+    write_multi_scenarios,
 };
 
 use crate::action::Action;
