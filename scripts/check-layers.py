@@ -29,6 +29,7 @@ FLOORS = {
     "eddy-sim": 2,
     "eddy-hil": 3,
     "eddy-plot": 3,
+    "eddy-ros": 3,
     "eddy-firmware": 3,
     "eddy-trainer": 4,
     "eddy-sim-cli": 5,

@@ -41,8 +41,9 @@ pub fn beam_angle(beam: usize) -> f64 {
 
 /// The point of a range `r` on `beam` with the valid interval `[min, max]`.
 pub fn point(beam: usize, r: f32, min: f32, max: f32) -> [f32; 2] {
-    // NaN fails every comparison: `!(r >= min)` refuses it too.
-    if !r.is_finite() || !(r >= min) || !(r <= max) || r > SONAR_RANGE {
+    // NaN fails every comparison: a NaN `min` or `max` refuses every reading too.
+    let valid = r.is_finite() && r >= min && r <= max && r <= SONAR_RANGE;
+    if !valid {
         return [0.0, 0.0];
     }
     let Some([c, s]) = BEAM_DIRECTIONS.get(beam).copied() else { return [0.0, 0.0] };

@@ -335,7 +335,8 @@ fn laser_scan_node_against_cyclone_dds() {
     let mut planner = expect.planner.instantiate(0).unwrap();
     let mut rng = Lcg(2026);
     let g = (30.0, -10.0);
-    let (mut last_odom, mut last_scan): (Option<(i64, Vessel, bool)>, Option<(i64, [f32; N_BEAMS])>) = (None, None);
+    let mut last_odom: Option<(i64, Vessel, bool)> = None;
+    let mut last_scan: Option<(i64, [f32; N_BEAMS])> = None;
     let mut goal_frame: Option<&str> = None;
     let mut steps = Vec::new();
     for i in 0..26i64 {
