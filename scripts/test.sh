@@ -8,6 +8,10 @@
 #     (mps2-an386) of tests/tests/firmware_parity.rs and tests/tests/end_to_end.rs;
 #   - pymavlink (pip): the MAVLink peer of firmware-sim/hil/tests/mavlink_board.rs (the
 #     firmware's MAVLink mode against an independent implementation);
+#   - cyclonedds (pip, Eclipse Cyclone DDS's Python package; its wheel carries the C library)
+#     and iproute2 (Debian package: `ip`): the ROS 2 peer of ros/tests/dds.rs (eddy-ros against
+#     an independent DDS implementation, in a network namespace with only `lo`: nothing leaves
+#     the machine);
 #   - gcc-arm-none-eabi, libnewlib-arm-none-eabi (Debian packages, apt-get, without their
 #     recommended C++ libraries) and the host's gcc and g++: the C programs of the C library
 #     (capi/tests/c_programs.rs: host, and the Cortex-M4 in QEMU).
@@ -64,6 +68,17 @@ arm-none-eabi-gcc --version | head -n 1 >&2
 if ! python3 -c "import pymavlink" >/dev/null 2>&1; then
   say "installing pymavlink (pip): the independent MAVLink peer of firmware-sim/hil/tests/mavlink_board.rs"
   python3 -m pip install --quiet pymavlink
+fi
+if ! python3 -c "import cyclonedds" >/dev/null 2>&1; then
+  say "installing cyclonedds (pip): the independent ROS 2 / DDS peer of ros/tests/dds.rs"
+  python3 -m pip install --quiet cyclonedds
+fi
+if ! command -v ip >/dev/null 2>&1 || ! command -v unshare >/dev/null 2>&1; then
+  say "installing iproute2, util-linux (Debian packages): ip and unshare, the network namespace of ros/tests/dds.rs"
+  sudo=""
+  [ "$(id -u)" -eq 0 ] || sudo="sudo"
+  $sudo apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends iproute2 util-linux >/dev/null
 fi
 if [ "${1:-}" = "--setup-only" ]; then
   say "set-up done"
