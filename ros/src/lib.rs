@@ -10,6 +10,8 @@
 //! - [`sonar`]: LaserScan / Range -> the 11 beams.
 //! - [`node`]: the logic, without DDS: [`Node`] (messages and times in, [`Output`] out;
 //!   deterministic given the messages and times).
+//! - [`sample`]: a serialized sample into the node (decode + dispatch): the fuzz and replay
+//!   entry point.
 //! - [`args`]: ROS 2's command line (`--ros-args -r`, `-p`), the environment.
 //! - [`transport`]: the DDS side, a thin loop around [`Node`].
 #![forbid(unsafe_code)]
@@ -18,6 +20,7 @@
 pub mod args;
 pub mod msg;
 pub mod node;
+pub mod sample;
 pub mod sonar;
 pub mod transport;
 

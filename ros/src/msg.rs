@@ -340,8 +340,9 @@ impl std::fmt::Display for DecodeError {
 impl std::error::Error for DecodeError {}
 
 /// A sample's message: `bytes` is the serialized payload as it travels (encapsulation
-/// header, then the CDR body). Never panics; a sequence length beyond the data is refused by
-/// the CDR decoder before it allocates.
+/// header, then the CDR body). Never panics on any input (tests; a fuzz target belongs here);
+/// a string or sequence length beyond the data is refused (serde preallocates at most 1 MiB
+/// of a claimed length).
 pub fn decode<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, DecodeError> {
     use ros2_client::dds::rustdds::cdr_encoding;
     let (head, body) = (bytes.get(..4).ok_or(DecodeError::Short)?, bytes.get(4..).unwrap_or(&[]));
@@ -396,6 +397,14 @@ mod tests {
         assert_eq!(decode::<Range>(&[0, 1]), Err(DecodeError::Short));
         assert_eq!(decode::<Range>(&[0, 7, 0, 0]), Err(DecodeError::Encapsulation(7)));
         assert!(decode::<LaserScan>(&[0, 1, 0, 0, 1, 2, 3]).is_err());
+        // A sequence that claims 4 billion ranges in a short sample: refused, nothing huge allocated.
+        let mut scan = encode(&LaserScan::default()).unwrap();
+        let at = scan.len() - 8; // the two sequence lengths (ranges, intensities) end the sample
+        scan[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(decode::<LaserScan>(&scan).is_err());
+        let mut odom = encode(&Odometry::default()).unwrap();
+        odom[12..16].copy_from_slice(&u32::MAX.to_le_bytes()); // frame_id's length
+        assert!(decode::<Odometry>(&odom).is_err());
     }
 
     #[test]

@@ -474,3 +474,33 @@ fn range_node_remapped_against_cyclone_dds() {
     let Some(result) = run_peer("range", &scenario, &args) else { return };
     check(&result, &steps, &topics, "sensor_msgs::msg::dds_::Range_", weights_crc());
 }
+
+#[test]
+fn system_clock_node_publishes_the_safe_command_at_2_hz() {
+    // Without use_sim_time the clock is the system's: with no input at all the node sends the
+    // safe command and its reasons every 0.5 s.
+    let topics = json!({"odom": "rt/odom", "goal": "rt/goal_pose", "sonar": "rt/scan", "clock": "rt/clock",
+                        "cmd_vel": "rt/cmd_vel", "diagnostics": "rt/diagnostics"});
+    let scenario = json!({"sonar": "scan", "topics": topics, "steps": [], "listen_s": 2.6});
+    let args: Vec<String> = ["--ros-args", "-p", "planner:=apf"].iter().map(|s| s.to_string()).collect();
+    let Some(result) = run_peer("wall", &scenario, &args) else { return };
+    let twists = result["listen"]["twist"].as_array().unwrap();
+    let diags: Vec<eddy_ros::msg::DiagnosticArray> =
+        serde_json::from_value(result["listen"]["diagnostics"].clone()).unwrap();
+    assert!((4..=7).contains(&twists.len()), "{} commands in 2.6 s", twists.len());
+    assert!((4..=7).contains(&diags.len()), "{} diagnostics in 2.6 s", diags.len());
+    for t in twists {
+        assert_eq!(serde_json::from_value::<Twist>(t.clone()).unwrap(), Twist::default());
+    }
+    for pair in diags.windows(2) {
+        let gap = pair[1].header.stamp.nanos() - pair[0].header.stamp.nanos();
+        assert!((450_000_000..=550_000_000).contains(&gap), "{gap} ns between decisions");
+    }
+    for d in &diags {
+        let status = &d.status[0];
+        assert_eq!(status.level, 2);
+        assert_eq!(status.message, "safe: odometry missing; no goal; scan missing");
+        assert!(status.values.iter().any(|kv| kv.key == "weights_crc32" && kv.value == "none"));
+        assert!(status.values.iter().any(|kv| kv.key == "planner" && kv.value == "apf"));
+    }
+}

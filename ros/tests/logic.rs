@@ -222,3 +222,33 @@ fn same_messages_and_times_same_output() {
     assert_eq!(a.1, b.1);
     assert_eq!(a.0.len(), 6);
 }
+
+#[test]
+fn serialized_samples_through_the_decode_path() {
+    use eddy_ros::Topic;
+    use eddy_ros::msg::{Clock, encode};
+    use eddy_ros::sample::feed;
+    let mut node = Node::new(config(SonarSource::Scan), Recorder(vec![], Action::ALL[5]));
+    let t = 3 * S;
+    feed(&mut node, Topic::Odometry, &encode(&odom(t, 0.0, 0.0, 0.0, 1.0, 0.0)).unwrap()).unwrap();
+    feed(&mut node, Topic::Goal, &encode(&goal("odom", 5.0, 0.0)).unwrap()).unwrap();
+    feed(&mut node, Topic::Scan, &encode(&scan(t)).unwrap()).unwrap();
+    let out = feed(&mut node, Topic::Clock, &encode(&Clock { clock: Time::from_nanos(t) }).unwrap()).unwrap().unwrap();
+    assert!(out.reasons.is_empty());
+    assert_eq!(out.observation.unwrap().goal, [5.0, 0.0]);
+    // Garbage on every input topic: an error, never a panic, and the node still decides.
+    let mut x = 0x9E37_79B9u32;
+    for len in 0..300usize {
+        let bytes: Vec<u8> = (0..len)
+            .map(|i| {
+                x ^= x << 13;
+                x ^= x >> 17;
+                x ^= x << 5;
+                if i < 2 { [0u8, 1][i] } else { x as u8 }
+            })
+            .collect();
+        for topic in [Topic::Odometry, Topic::Goal, Topic::Scan, Topic::Range, Topic::Clock] {
+            let _ = feed(&mut node, topic, &bytes);
+        }
+    }
+}

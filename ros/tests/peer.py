@@ -279,6 +279,15 @@ def main():
         result["endpoints"] = endpoints(dp, set(topics.values()))
         result["latched_reader_matches"] = len(r_latched.get_matched_publications())
 
+        if "listen_s" in scenario:  # the node on its own clock: only listen
+            got = {"twist": [], "diagnostics": []}
+            end = time.time() + scenario["listen_s"]
+            while time.time() < end:
+                got["twist"] += [plain(s) for s in r_cmd.take(N=100)]
+                got["diagnostics"] += [plain(s) for s in r_diag.take(N=100)]
+                time.sleep(0.005)
+            result["listen"] = got
+
         for i, step in enumerate(scenario["steps"]):
             for m in step.get("goal", []):
                 w["goal"].write(build(PoseStamped, m))
