@@ -169,13 +169,17 @@ pub fn run<P: Planner>(settings: &Settings, node: &mut Node<P>, stop: &AtomicBoo
         {
             return Err(format!("poll: {e}"));
         }
-        drain(&e.odom, &mut stats, |m| node.on_odometry(&m));
-        drain(&e.goal, &mut stats, |m| node.on_goal(&m));
-        drain(&e.scan, &mut stats, |m| node.on_scan(&m));
-        drain(&e.range, &mut stats, |m| node.on_range(&m));
+        drain_inputs(&e, node, &mut stats);
         let mut outputs = Vec::new();
         if settings.use_sim_time {
-            drain(&e.clock, &mut stats, |m| outputs.extend(node.on_time(m.clock.nanos())));
+            // The clock samples first, then the inputs once more: an input that arrived
+            // before a clock sample is taken before that time is given to the node.
+            let mut times = Vec::new();
+            drain(&e.clock, &mut stats, |m| times.push(m.clock.nanos()));
+            if !times.is_empty() {
+                drain_inputs(&e, node, &mut stats);
+            }
+            outputs.extend(times.into_iter().filter_map(|t| node.on_time(t)));
         } else {
             drain(&e.clock, &mut stats, |_| {});
             outputs.extend(node.on_time(wall_now()));
@@ -185,6 +189,13 @@ pub fn run<P: Planner>(settings: &Settings, node: &mut Node<P>, stop: &AtomicBoo
         }
     }
     Ok(stats)
+}
+
+fn drain_inputs<P: Planner>(e: &Endpoints, node: &mut Node<P>, stats: &mut TransportStats) {
+    drain(&e.odom, stats, |m| node.on_odometry(&m));
+    drain(&e.goal, stats, |m| node.on_goal(&m));
+    drain(&e.scan, stats, |m| node.on_scan(&m));
+    drain(&e.range, stats, |m| node.on_range(&m));
 }
 
 fn publish(e: &Endpoints, out: &Output, stats: &mut TransportStats) {

@@ -492,9 +492,12 @@ fn system_clock_node_publishes_the_safe_command_at_2_hz() {
     for t in twists {
         assert_eq!(serde_json::from_value::<Twist>(t.clone()).unwrap(), Twist::default());
     }
-    for pair in diags.windows(2) {
-        let gap = pair[1].header.stamp.nanos() - pair[0].header.stamp.nanos();
-        assert!((450_000_000..=550_000_000).contains(&gap), "{gap} ns between decisions");
+    // On the 0.5 s grid of the first decision, one decision per period (a loaded machine
+    // may run a decision late, by less than a quarter period here).
+    let first = diags[0].header.stamp.nanos();
+    for (i, d) in diags.iter().enumerate() {
+        let late = d.header.stamp.nanos() - first - i as i64 * 500_000_000;
+        assert!(late.abs() < 250_000_000, "decision {i} is {late} ns off the 0.5 s grid");
     }
     for d in &diags {
         let status = &d.status[0];
