@@ -203,6 +203,17 @@ pub fn parse(args: &[String], env: impl Fn(&str) -> Option<String>) -> Result<Se
         }
         *slot = out;
     }
+    // Two of the node's topics on one name: an output remapped onto an input would feed the
+    // node its own commands (a different type on one DDS topic, or its own samples echoed
+    // back), two inputs would be read as each other.
+    for (i, a) in topics.iter().enumerate() {
+        if let Some(j) = topics.iter().skip(i + 1).position(|b| b == a) {
+            let (x, y) = (TOPICS.get(i).map_or("?", |t| t.0), TOPICS.get(i + 1 + j).map_or("?", |t| t.0));
+            return Err(format!(
+                "topics `{x}` and `{y}` are both remapped to {a}: every topic of the node needs its own name"
+            ));
+        }
+    }
 
     let (mut planner, mut weights, mut phi, mut taus) = (None, None, None, None);
     let (mut use_sim_time, mut sonar, mut prefix) = (false, "scan".to_owned(), "sonar_beam_".to_owned());

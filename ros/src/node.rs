@@ -153,6 +153,10 @@ pub struct NodeStats {
     pub refused_ranges: u64,
     /// Times the clock went backwards.
     pub clock_resets: u64,
+    /// Input samples that did not decode as their topic's type (wrong type, truncated,
+    /// another encapsulation): dropped. The input they would have refreshed goes stale, and
+    /// after its timeout the node sends the safe command with the reason.
+    pub refused_samples: u64,
 }
 
 /// What one decision period publishes.
@@ -255,6 +259,11 @@ impl<P: Planner> Node<P> {
         }
     }
 
+    /// The planner (what it was asked is the planner's own record).
+    pub fn planner(&self) -> &P {
+        &self.planner
+    }
+
     /// The settings.
     pub fn config(&self) -> &NodeConfig {
         &self.config
@@ -290,6 +299,12 @@ impl<P: Planner> Node<P> {
             let (points, uncovered) = sonar::from_scan(m);
             self.scan = Some((m.header.stamp.nanos(), points, uncovered));
         }
+    }
+
+    /// Counts an input sample that did not decode ([`NodeStats::refused_samples`]; shown on
+    /// the diagnostics).
+    pub fn refuse_sample(&mut self) {
+        self.stats.refused_samples = self.stats.refused_samples.saturating_add(1);
     }
 
     /// Takes a Range reading (ignored in scan mode; refused and counted if its frame names no
@@ -454,6 +469,7 @@ impl<P: Planner> Node<P> {
         values.push(kv("decisions", self.stats.decisions.to_string()));
         values.push(kv("safe_periods", self.stats.safe.to_string()));
         values.push(kv("refused_ranges", self.stats.refused_ranges.to_string()));
+        values.push(kv("refused_samples", self.stats.refused_samples.to_string()));
         values.push(kv("clock_resets", self.stats.clock_resets.to_string()));
         let message = if reasons.is_empty() {
             format!("deciding: action {} (a {}, w {:.4})", action.index(), action.acceleration(), action.turn_rate())

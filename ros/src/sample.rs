@@ -10,15 +10,17 @@ use crate::node::{Node, Output};
 
 /// Takes one sample of an input topic (`bytes`: encapsulation header + CDR). `/clock` gives
 /// the node its time (what the loop does with `use_sim_time`) and returns the decision if one
-/// was due; the output topics are not inputs (`Ok(None)`). Never panics.
+/// was due; the output topics are not inputs (`Ok(None)`). A sample that does not decode is
+/// refused (`Err`) and counted on the node ([`Node::refuse_sample`]). Never panics.
 pub fn feed<P: Planner>(node: &mut Node<P>, topic: Topic, bytes: &[u8]) -> Result<Option<Output>, DecodeError> {
-    match topic {
-        Topic::Odometry => node.on_odometry(&msg::decode::<Odometry>(bytes)?),
-        Topic::Goal => node.on_goal(&msg::decode::<PoseStamped>(bytes)?),
-        Topic::Scan => node.on_scan(&msg::decode::<LaserScan>(bytes)?),
-        Topic::Range => node.on_range(&msg::decode::<Range>(bytes)?),
-        Topic::Clock => return Ok(node.on_time(msg::decode::<Clock>(bytes)?.clock.nanos())),
-        Topic::CmdVel | Topic::Diagnostics => {}
-    }
-    Ok(None)
+    let taken = match topic {
+        Topic::Odometry => msg::decode::<Odometry>(bytes).map(|m| node.on_odometry(&m)),
+        Topic::Goal => msg::decode::<PoseStamped>(bytes).map(|m| node.on_goal(&m)),
+        Topic::Scan => msg::decode::<LaserScan>(bytes).map(|m| node.on_scan(&m)),
+        Topic::Range => msg::decode::<Range>(bytes).map(|m| node.on_range(&m)),
+        Topic::Clock => return msg::decode::<Clock>(bytes).map(|m| node.on_time(m.clock.nanos())),
+        Topic::CmdVel | Topic::Diagnostics => Ok(()),
+    };
+    // A sample that does not decode is counted, as the DDS loop counts it.
+    taken.inspect_err(|_| node.refuse_sample()).map(|()| None)
 }

@@ -192,10 +192,14 @@ pub fn run<P: Planner>(settings: &Settings, node: &mut Node<P>, stop: &AtomicBoo
 }
 
 fn drain_inputs<P: Planner>(e: &Endpoints, node: &mut Node<P>, stats: &mut TransportStats) {
+    let before = stats.read_errors;
     drain(&e.odom, stats, |m| node.on_odometry(&m));
     drain(&e.goal, stats, |m| node.on_goal(&m));
     drain(&e.scan, stats, |m| node.on_scan(&m));
     drain(&e.range, stats, |m| node.on_range(&m));
+    for _ in before..stats.read_errors {
+        node.refuse_sample();
+    }
 }
 
 fn publish(e: &Endpoints, out: &Output, stats: &mut TransportStats) {
