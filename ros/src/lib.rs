@@ -14,6 +14,8 @@
 //!   entry point.
 //! - [`args`]: ROS 2's command line (`--ros-args -r`, `-p`), the environment.
 //! - [`transport`]: the DDS side, a thin loop around [`Node`].
+//! - [`sim`]: eddy-sim's side of `eddy-sim eval --planner ros:SPEC`: the vessel's messages
+//!   out, the node's answers in, the node process ([`sim::RosPlanner`], [`sim::evaluate`]).
 #![forbid(unsafe_code)]
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing))]
 
@@ -21,6 +23,7 @@ pub mod args;
 pub mod msg;
 pub mod node;
 pub mod sample;
+pub mod sim;
 pub mod sonar;
 pub mod transport;
 

@@ -172,7 +172,9 @@ pub(crate) struct EvalArgs {
     /// A planner: apf, ba, dqn:WEIGHTS or iqn:WEIGHTS[,phi=adaptive|VALUE][,taus=paper|grid|random:SEED][,quant]
     /// (`,quant`: eddy-core's 12-bit integer IQN); for IQN, risk=MEASURE:ETA or risk=MEASURE:NEAR..FAR[@RANGE]
     /// in place of phi= (cvar, wang, cpw, pow; see the end of --help); prefix fw: to run it inside the firmware on an
-    /// emulated Cortex-M4 (QEMU), mav: for the same over MAVLink with eddy-sim as the autopilot. Repeat for several.
+    /// emulated Cortex-M4 (QEMU), mav: for the same over MAVLink with eddy-sim as the autopilot, ros: for the same
+    /// planner in an eddy-ros node over DDS (ROS 2) with eddy-sim as the vessel (README, "On a ROS 2 vessel",
+    /// "In the simulator"). Repeat for several.
     #[arg(long = "planner", required = true, value_name = "SPEC", value_parser = parse_entry)]
     pub(crate) planners: Vec<Entry>,
     /// Test case(s): tc1 (4 cores, 6 obstacles), tc2 (8 cores, 10 obstacles); scenarios from
@@ -243,6 +245,8 @@ pub(crate) fn parse_faults(text: &str) -> Result<FaultSpec, String> {
 pub(crate) enum Entry {
     Host(PlannerSpec),
     Board(BoardSpec),
+    /// `ros:SPEC`: an eddy-ros node over DDS.
+    Ros(eddy_ros::sim::RosSpec),
     /// `rvo`: the multi-vessel RVO baseline (with a multi-vessel scenario file only).
     Rvo,
 }
@@ -253,6 +257,7 @@ impl Entry {
         match self {
             Entry::Host(spec) => &spec.text,
             Entry::Board(board) => &board.text,
+            Entry::Ros(ros) => &ros.text,
             Entry::Rvo => "rvo",
         }
     }
@@ -262,6 +267,7 @@ impl Entry {
         match self {
             Entry::Host(spec) => Some(spec),
             Entry::Board(board) => Some(&board.planner),
+            Entry::Ros(ros) => Some(&ros.planner),
             Entry::Rvo => None,
         }
     }
@@ -270,6 +276,9 @@ impl Entry {
 pub(crate) fn parse_entry(text: &str) -> Result<Entry, String> {
     if text == "rvo" {
         return Ok(Entry::Rvo);
+    }
+    if let Some(ros) = eddy_ros::sim::RosSpec::parse(text) {
+        return ros.map(Entry::Ros);
     }
     match BoardSpec::parse(text) {
         Some(board) => board.map(Entry::Board).map_err(|e| e.to_string()),

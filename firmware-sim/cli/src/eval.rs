@@ -97,7 +97,7 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
     let (host, host_planners) = host_planners(&args.planners)?;
     let mut part = match args.shard {
         Some(_) if args.faults.is_some() || args.cycles || host.len() < labels.len() => {
-            return Err("--shard runs host planners only (not fw:/mav: planners, --faults or --cycles)".into());
+            return Err("--shard runs host planners only (not fw:/mav:/ros: planners, --faults or --cycles)".into());
         }
         Some(shard) => Some(cluster::part_info(shard, command_line(&args, &labels), mode, &host_planners)?),
         None => None,
@@ -125,6 +125,12 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
     });
     let qemu = QemuOptions { cycles: args.cycles, ..QemuOptions::default() };
     let mode_name = mode.name();
+    // ros: planners: the node's executable and DDS settings from the environment (default:
+    // eddy-ros next to eddy-sim, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
+    let ros = match args.planners.iter().any(|e| matches!(e, Entry::Ros(_))) {
+        true => Some(eddy_ros::sim::SimSettings::from_env(|k| std::env::var(k).ok(), std::env::current_exe().ok())?),
+        false => None,
+    };
     let mut all_json = Vec::new();
     let mut stdout = std::io::stdout().lock();
     for (k, set) in sets.iter().enumerate() {
@@ -163,6 +169,21 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
             }
             boards[position] = run.board_json();
         }
+        for (position, entry) in args.planners.iter().enumerate() {
+            let (Entry::Ros(spec), Some(settings)) = (entry, &ros) else { continue };
+            let bar = progress_bar(args.quiet, scenarios.len(), "episodes over DDS");
+            bar.set_message(spec.text.clone());
+            let progress = |done: usize| bar.set_position(done as u64);
+            let started = std::time::Instant::now();
+            let run = eddy_ros::sim::evaluate(spec, scenarios, mode, &config, args.threads, settings, &progress)?;
+            bar.finish_and_clear();
+            writeln!(stdout, "{}", ros_line(spec, &run, started.elapsed()))?;
+            results.extend(run.episodes.into_iter().map(|e| eddy_sim::protocol::EpisodeResult {
+                planner: position,
+                scenario: e.scenario,
+                record: e.record,
+            }));
+        }
         results.sort_by_key(|r| (r.planner, r.scenario));
         if let Some(part) = &mut part {
             part.set_results(k, &results);
@@ -191,6 +212,32 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
         std::fs::write(path, serde_json::to_string(&value)?).map_err(|e| format!("{}: {e}", path.display()))?;
     }
     Ok(())
+}
+
+/// What a ros: planner's run did: decisions, their wall time over DDS, retries, how many
+/// of the node's observations differ from the host's.
+fn ros_line(spec: &eddy_ros::sim::RosSpec, run: &eddy_ros::sim::RosEvaluation, wall: Duration) -> String {
+    let s = run.stats();
+    let mut timing = eddy_sim::harness::Timing::default();
+    for e in &run.episodes {
+        timing.extend(&e.record.timing);
+    }
+    let t = timing.summary();
+    format!(
+        "{}: {} episodes, {} decisions over DDS in {:.1} s; per decision median {:.2} ms, p99 {:.2} ms, max {:.2} ms; \
+         {} retries, {} clock resends; node observation != host's in {} decisions (largest difference {:e})",
+        spec.text,
+        run.episodes.len(),
+        s.decisions,
+        wall.as_secs_f64(),
+        t.median_ns as f64 / 1e6,
+        t.p99_ns as f64 / 1e6,
+        t.max_ns as f64 / 1e6,
+        s.retries,
+        s.clock_resends,
+        s.observation_differs,
+        s.max_observation_diff,
+    )
 }
 
 /// The host planners of `entries`, loaded, with their position in the list (for the results'

@@ -1,0 +1,145 @@
+//! `eddy-sim eval --planner ros:SPEC` (issue 31): the first episodes of the public TC1 and TC2
+//! files through an eddy-ros node over DDS beside the host planner, every action equal.
+//!
+//! **Only this machine**: eddy-sim and its nodes run in a network namespace the test creates
+//! (`unshare -n` as root, else `unshare --net --map-root-user`) with only `lo` up, multicast
+//! on and the multicast route on it (ros/tests/dds.rs's mechanism): no DDS traffic leaves the
+//! machine. If the namespace cannot be made the test fails when CI=true and skips loudly
+//! otherwise. The node is the `eddy-ros` next to `eddy-sim` (`cargo test --workspace` builds
+//! it) or `EDDY_ROS`.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::{Value, json};
+
+use common::{EXE, tmp, weights};
+
+/// Episodes of each file the test runs.
+const EPISODES: usize = 5;
+
+fn ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| v == "true")
+}
+
+fn skip_or_fail(msg: String) {
+    if ci() {
+        panic!("{msg}");
+    }
+    eprintln!("\n!!!!!!!! SKIPPED (CI is not set): {msg}\n");
+}
+
+/// The namespace prefix that works here, or None (after failing in CI or warning).
+fn namespace() -> Option<Vec<&'static str>> {
+    let mut why = String::new();
+    for prefix in [vec!["unshare", "-n"], vec!["unshare", "--net", "--map-root-user"]] {
+        let probe = Command::new(prefix[0]).args(&prefix[1..]).args(["ip", "link", "set", "lo", "up"]).output();
+        match probe {
+            Ok(o) if o.status.success() => return Some(prefix),
+            Ok(o) => why.push_str(&format!("`{}`: {}; ", prefix.join(" "), String::from_utf8_lossy(&o.stderr).trim())),
+            Err(e) => why.push_str(&format!("`{}`: {e}; ", prefix.join(" "))),
+        }
+    }
+    skip_or_fail(format!(
+        "eddy-sim ros: test: cannot create a network namespace ({why}); the test must not send DDS traffic off this \
+         machine, so it needs `unshare -n` (root) or unprivileged user namespaces, and `ip` (iproute2)"
+    ));
+    None
+}
+
+fn node_program() -> Option<PathBuf> {
+    let path = match std::env::var("EDDY_ROS") {
+        Ok(p) if !p.is_empty() => PathBuf::from(p),
+        _ => Path::new(EXE).with_file_name(format!("eddy-ros{}", std::env::consts::EXE_SUFFIX)),
+    };
+    if path.is_file() {
+        return Some(path);
+    }
+    skip_or_fail(format!(
+        "eddy-sim ros: test: no node at {} (cargo test --workspace builds it; alone: cargo build -p eddy-ros with the \
+         same profile, or set EDDY_ROS)",
+        path.display()
+    ));
+    None
+}
+
+/// The first `n` scenarios of a public file, as a scenario file.
+fn subset(dir: &Path, case: &str, n: usize) -> PathBuf {
+    let file = format!("{}/../../../shared/reference/paper_protocol/scenarios_{case}.json", env!("CARGO_MANIFEST_DIR"));
+    let all: Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    let first: Vec<Value> = all["scenarios"].as_array().unwrap().iter().take(n).cloned().collect();
+    let out = dir.join(format!("{case}-first{n}.json"));
+    std::fs::write(&out, serde_json::to_string(&json!({ "scenarios": first })).unwrap()).unwrap();
+    out
+}
+
+#[test]
+fn ros_planner_takes_the_host_planners_actions() {
+    let Some(node) = node_program() else { return };
+    let Some(prefix) = namespace() else { return };
+    let dir = tmp("ros-eval", "subset");
+    let host = format!("iqn:{}", weights("iqn.eddy"));
+    let ros = format!("ros:{host}");
+    let script = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$@\"";
+    for case in ["tc1", "tc2"] {
+        let scenarios = subset(&dir, case, EPISODES);
+        let json_out = dir.join(format!("{case}.json"));
+        let started = std::time::Instant::now();
+        let out = Command::new(prefix[0])
+            .args(&prefix[1..])
+            .args(["sh", "-c", script, "sh", EXE, "eval", "--quiet", "--threads", "2", "--planner"])
+            .arg(&ros)
+            .arg("--planner")
+            .arg(&host)
+            .arg("--scenarios")
+            .arg(&scenarios)
+            .arg("--json")
+            .arg(&json_out)
+            .env("EDDY_ROS", &node)
+            .env_remove("ROS_DOMAIN_ID")
+            .env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE")
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{case}: eddy-sim eval failed:\n{stderr}\n{stdout}");
+        let line = stdout.lines().find(|l| l.starts_with(&format!("{ros}: "))).unwrap_or("");
+        eprintln!("{case}: {:.1} s; {line}", started.elapsed().as_secs_f64());
+        assert!(line.contains(&format!("{EPISODES} episodes")), "{stdout}");
+        let result: Value = serde_json::from_str(&std::fs::read_to_string(&json_out).unwrap()).unwrap();
+        let episodes = result["episodes"].as_array().unwrap();
+        let actions = |planner: &str, scenario: usize| -> Vec<u64> {
+            let e = episodes.iter().find(|e| e["planner"] == planner && e["scenario"] == scenario);
+            let e = e.unwrap_or_else(|| panic!("{case}: no episode {scenario} of {planner}"));
+            e["actions"].as_array().unwrap().iter().map(|a| a.as_u64().unwrap()).collect()
+        };
+        let mut decisions = 0;
+        for scenario in 0..EPISODES {
+            let (a, b) = (actions(&ros, scenario), actions(&host, scenario));
+            let first = a.iter().zip(&b).position(|(x, y)| x != y);
+            assert!(a == b, "{case} episode {scenario}: the node's actions differ from the host's (first at {first:?})");
+            decisions += a.len();
+        }
+        assert!(decisions > 50, "{case}: only {decisions} decisions");
+        // The node's fallbacks (none on the host's observations) would show as the safe action.
+        let summary = result["summary"].as_array().unwrap();
+        for s in summary {
+            assert_eq!(s["fallbacks"], 0, "{case}: {s}");
+        }
+    }
+}
+
+#[test]
+fn ros_specs_are_checked_before_any_node_starts() {
+    let dir = tmp("ros-eval", "refused");
+    let out = Command::new(EXE)
+        .current_dir(&dir)
+        .args(["eval", "--planner", "ros:iqn:w.eddy,taus=random:3", "--case", "tc1", "--episodes", "1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("taus=random"), "{}", String::from_utf8_lossy(&out.stderr));
+}
