@@ -223,7 +223,8 @@ impl Planner for Keep {
 /// ([`msg::encode`]) and fed to a node through its decode path ([`sample::feed`]), as the
 /// DDS loop does. An error if the node would not decide (a message it refuses).
 pub fn node_observation(goal: &PoseStamped, odom: &Odometry, scan: &LaserScan, t: i64) -> Result<Observation, String> {
-    let config = NodeConfig { name: "shadow".into(), planner: "keep".into(), weights_crc32: None, sonar: SonarSource::Scan };
+    let config =
+        NodeConfig { name: "shadow".into(), planner: "keep".into(), weights_crc32: None, sonar: SonarSource::Scan };
     let mut shadow = Node::new(config, Keep);
     let e = |e: msg::DecodeError| e.to_string();
     sample::feed(&mut shadow, Topic::Goal, &msg::encode(goal).map_err(e)?).map_err(e)?;
@@ -384,7 +385,11 @@ fn err<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> String + '_ {
     move |e| format!("{what}: {e:?}")
 }
 
-fn topic<T: RosType>(node: &ros2_client::Node, name: &str, qos: &QosProfile) -> Result<ros2_client::dds::rustdds::Topic, String> {
+fn topic<T: RosType>(
+    node: &ros2_client::Node,
+    name: &str,
+    qos: &QosProfile,
+) -> Result<ros2_client::dds::rustdds::Topic, String> {
     let parsed = Name::parse(name).map_err(err(name))?;
     node.create_topic(&parsed, MessageTypeName::new(T::PACKAGE, T::NAME), qos).map_err(err(name))
 }
@@ -477,7 +482,12 @@ impl Endpoints {
     }
 
     /// Waits at most `timeout` for a sample, then takes what came.
-    fn receive(&mut self, timeout: Duration, twists: &mut VecDeque<Twist>, diags: &mut Vec<DiagnosticArray>) -> Result<(), String> {
+    fn receive(
+        &mut self,
+        timeout: Duration,
+        twists: &mut VecDeque<Twist>,
+        diags: &mut Vec<DiagnosticArray>,
+    ) -> Result<(), String> {
         if let Err(e) = self.poll.poll(&mut self.events, Some(timeout))
             && e.kind() != std::io::ErrorKind::Interrupted
         {
@@ -647,7 +657,10 @@ impl RosPlanner {
                 self.endpoints.receive(Duration::from_millis(20), &mut self.twists, &mut diags)?;
                 for d in &diags {
                     let a = Answer::parse(d)?;
-                    if a.time_ns == t && a.reasons.is_empty() && a.odom_stamp_ns == Some(t) && a.scan_stamp_ns == Some(t)
+                    if a.time_ns == t
+                        && a.reasons.is_empty()
+                        && a.odom_stamp_ns == Some(t)
+                        && a.scan_stamp_ns == Some(t)
                     {
                         // The command of this decision, then everything before it has come
                         // (reliable, in order); a little longer for stragglers.
@@ -738,13 +751,17 @@ impl RosPlanner {
             };
             if !fresh || (!answer.reasons.is_empty() && answer.reasons.iter().any(|r| planner_fallback(r).is_none())) {
                 self.stats.retries += 1;
-                stale.push(format!("t = {t}: odom {:?}, scan {:?}, {:?}", answer.odom_stamp_ns, answer.scan_stamp_ns, answer.reasons));
+                stale.push(format!(
+                    "t = {t}: odom {:?}, scan {:?}, {:?}",
+                    answer.odom_stamp_ns, answer.scan_stamp_ns, answer.reasons
+                ));
                 continue;
             }
             self.stats.decisions += 1;
             if !same_bits(obs, &seen) {
                 self.stats.observation_differs += 1;
-                self.stats.max_observation_diff = self.stats.max_observation_diff.max(observation_difference(obs, &seen));
+                self.stats.max_observation_diff =
+                    self.stats.max_observation_diff.max(observation_difference(obs, &seen));
             }
             if let Some(fallback) = answer.reasons.first().and_then(|r| planner_fallback(r)) {
                 if twist_bits(&twist) != twist_bits(&node::SAFE_COMMAND) || answer.action != Action::SAFE {
@@ -897,11 +914,8 @@ mod tests {
 
     #[test]
     fn goal_and_velocity_are_exact_sonar_nearest() {
-        let mut obs = Observation {
-            velocity: [1.2345678, -0.0123],
-            goal: [31.25e-3, -17.123456],
-            sonar: [[0.0; 2]; N_BEAMS],
-        };
+        let mut obs =
+            Observation { velocity: [1.2345678, -0.0123], goal: [31.25e-3, -17.123456], sonar: [[0.0; 2]; N_BEAMS] };
         for (k, p) in obs.sonar.iter_mut().enumerate() {
             let [c, s] = BEAM_DIRECTIONS[k];
             *p = if k == 3 { [0.0, 0.0] } else { [3.3 * c + 1e-7, 3.3 * s] };

@@ -127,9 +127,10 @@ pub(crate) fn eval(args: EvalArgs) -> Result<(), Failure> {
     let mode_name = mode.name();
     // ros: planners: the node's executable and DDS settings from the environment (default:
     // eddy-ros next to eddy-sim, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
-    let ros = match args.planners.iter().any(|e| matches!(e, Entry::Ros(_))) {
-        true => Some(eddy_ros::sim::SimSettings::from_env(|k| std::env::var(k).ok(), std::env::current_exe().ok())?),
-        false => None,
+    let ros = if args.planners.iter().any(|e| matches!(e, Entry::Ros(_))) {
+        Some(eddy_ros::sim::SimSettings::from_env(|k| std::env::var(k).ok(), std::env::current_exe().ok())?)
+    } else {
+        None
     };
     let mut all_json = Vec::new();
     let mut stdout = std::io::stdout().lock();

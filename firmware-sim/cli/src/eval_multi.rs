@@ -79,9 +79,11 @@ pub(crate) fn eval_multi(args: &EvalArgs, path: &Path) -> Result<(), Failure> {
     let mut planners = Vec::new();
     for entry in &args.planners {
         if matches!(entry, Entry::Board(_) | Entry::Ros(_)) {
-            return Err(
-                format!("planner `{}`: the boards and the ROS 2 node do not run the multi-vessel planners yet", entry.label()).into()
-            );
+            return Err(format!(
+                "planner `{}`: the boards and the ROS 2 node do not run the multi-vessel planners yet",
+                entry.label()
+            )
+            .into());
         }
         planners.push(MultiLoadedPlanner::load(entry.label())?);
     }

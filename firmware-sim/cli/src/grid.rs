@@ -32,7 +32,9 @@ pub(crate) fn grid(args: GridArgs) -> Result<(), Failure> {
     let heat = heatmap_axes(&grid, args.heatmap);
     let labels: Vec<String> = args.planners.iter().map(|e| e.label().to_owned()).collect();
     if let Some(ros) = args.planners.iter().find(|e| matches!(e, Entry::Ros(_))) {
-        return Err(format!("planner `{}`: grid runs host, fw: and mav: planners (ros: only in eval)", ros.label()).into());
+        return Err(
+            format!("planner `{}`: grid runs host, fw: and mav: planners (ros: only in eval)", ros.label()).into()
+        );
     }
     let (host, host_planners) = host_planners(&args.planners)?;
     let mode_text = mode.name();

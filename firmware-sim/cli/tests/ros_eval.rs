@@ -15,7 +15,7 @@ use std::process::Command;
 
 use serde_json::{Value, json};
 
-use common::{EXE, tmp, weights};
+use common::{EXE, ok, refused, sim, tmp, weights};
 
 /// Episodes of each file the test runs.
 const EPISODES: usize = 5;
@@ -120,7 +120,10 @@ fn ros_planner_takes_the_host_planners_actions() {
         for scenario in 0..EPISODES {
             let (a, b) = (actions(&ros, scenario), actions(&host, scenario));
             let first = a.iter().zip(&b).position(|(x, y)| x != y);
-            assert!(a == b, "{case} episode {scenario}: the node's actions differ from the host's (first at {first:?})");
+            assert!(
+                a == b,
+                "{case} episode {scenario}: the node's actions differ from the host's (first at {first:?})"
+            );
             decisions += a.len();
         }
         assert!(decisions > 50, "{case}: only {decisions} decisions");
@@ -135,11 +138,9 @@ fn ros_planner_takes_the_host_planners_actions() {
 #[test]
 fn ros_specs_are_checked_before_any_node_starts() {
     let dir = tmp("ros-eval", "refused");
-    let out = Command::new(EXE)
-        .current_dir(&dir)
-        .args(["eval", "--planner", "ros:iqn:w.eddy,taus=random:3", "--case", "tc1", "--episodes", "1"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("taus=random"), "{}", String::from_utf8_lossy(&out.stderr));
+    let eval = ["eval", "--case", "tc1", "--episodes", "1", "--planner"];
+    refused(sim(&dir, &[&eval[..], &["ros:iqn:w.eddy,taus=random:3"]].concat()), "taus=random");
+    refused(sim(&dir, &[&eval[..], &["ros:nonsense"]].concat()), "nonsense");
+    let help = String::from_utf8_lossy(&ok(sim(&dir, &["eval", "--help"])).stdout).into_owned();
+    assert!(help.contains("ros:"), "{help}");
 }
