@@ -928,10 +928,12 @@ mod tests {
         assert_eq!(seen.sonar[3], [0.0, 0.0]);
         assert_eq!(seen.sonar[5], [4.0, 0.0], "beam 5's y is 0 in the node");
         assert!(observation_difference(&obs, &seen) < 1e-6);
-        // A point on the beam's f32 direction comes back bit for bit.
+        // A point on the beam's f32 direction comes back bit for bit (from r or a neighbour
+        // with the same products).
         let r = 7.123f32;
         let [c, s] = BEAM_DIRECTIONS[9];
-        assert_eq!(beam_range(9, [r * c, r * s]), r);
+        let back = beam_range(9, [r * c, r * s]);
+        assert_eq!([back * c, back * s], [r * c, r * s]);
         assert_eq!(beam_range(9, [0.0, 0.0]), f32::INFINITY);
         assert!(beam_range(9, [10.0 * c, 10.0 * s + 1e-6]) <= 10.0);
     }

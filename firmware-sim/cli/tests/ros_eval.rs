@@ -18,7 +18,7 @@ use serde_json::{Value, json};
 use common::{EXE, ok, refused, sim, tmp, weights};
 
 /// Episodes of each file the test runs.
-const EPISODES: usize = 5;
+const EPISODES: usize = 20;
 
 fn ci() -> bool {
     std::env::var("CI").is_ok_and(|v| v == "true")
@@ -75,6 +75,29 @@ fn subset(dir: &Path, case: &str, n: usize) -> PathBuf {
     out
 }
 
+/// `eddy-sim ARGS` in a fresh network namespace (only `lo`, multicast on it), with the node
+/// `node`.
+fn sim_in_namespace(
+    prefix: &[&str],
+    dir: &Path,
+    node: &Path,
+    args: &[&std::ffi::OsStr],
+    env: &[(&str, &str)],
+) -> std::process::Output {
+    let script = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$@\"";
+    Command::new(prefix[0])
+        .args(&prefix[1..])
+        .args(["sh", "-c", script, "sh", EXE])
+        .args(args)
+        .env("EDDY_ROS", node)
+        .env_remove("ROS_DOMAIN_ID")
+        .env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE")
+        .envs(env.iter().copied())
+        .current_dir(dir)
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn ros_planner_takes_the_host_planners_actions() {
     let Some(node) = node_program() else { return };
@@ -82,27 +105,14 @@ fn ros_planner_takes_the_host_planners_actions() {
     let dir = tmp("ros-eval", "subset");
     let host = format!("iqn:{}", weights("iqn.eddy"));
     let ros = format!("ros:{host}");
-    let script = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$@\"";
     for case in ["tc1", "tc2"] {
         let scenarios = subset(&dir, case, EPISODES);
         let json_out = dir.join(format!("{case}.json"));
         let started = std::time::Instant::now();
-        let out = Command::new(prefix[0])
-            .args(&prefix[1..])
-            .args(["sh", "-c", script, "sh", EXE, "eval", "--quiet", "--threads", "2", "--planner"])
-            .arg(&ros)
-            .arg("--planner")
-            .arg(&host)
-            .arg("--scenarios")
-            .arg(&scenarios)
-            .arg("--json")
-            .arg(&json_out)
-            .env("EDDY_ROS", &node)
-            .env_remove("ROS_DOMAIN_ID")
-            .env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE")
-            .current_dir(&dir)
-            .output()
-            .unwrap();
+        let args = ["eval", "--quiet", "--threads", "2", "--planner", &ros, "--planner", &host, "--scenarios"];
+        let mut args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_ref()).collect();
+        args.extend([scenarios.as_os_str(), "--json".as_ref(), json_out.as_os_str()]);
+        let out = sim_in_namespace(&prefix, &dir, &node, &args, &[]);
         let stdout = String::from_utf8_lossy(&out.stdout);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(out.status.success(), "{case}: eddy-sim eval failed:\n{stderr}\n{stdout}");
@@ -133,6 +143,31 @@ fn ros_planner_takes_the_host_planners_actions() {
             assert_eq!(s["fallbacks"], 0, "{case}: {s}");
         }
     }
+}
+
+#[test]
+fn a_silent_node_is_an_error_and_is_killed() {
+    // A "node" that never speaks DDS: eddy-sim gives up after the start's deadline (6 x
+    // EDDY_ROS_DEADLINE_S) with an error, and kills it.
+    let Some(prefix) = namespace() else { return };
+    let dir = tmp("ros-eval", "silent");
+    let pid_file = dir.join("pid");
+    let node = dir.join("silent-node");
+    std::fs::write(&node, format!("#!/bin/sh\necho $$ > {}\nexec sleep 600\n", pid_file.display())).unwrap();
+    std::fs::set_permissions(&node, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+    let scenarios = subset(&dir, "tc1", 1);
+    let started = std::time::Instant::now();
+    let args = ["eval", "--quiet", "--threads", "1", "--planner", "ros:apf", "--scenarios"];
+    let mut args: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_ref()).collect();
+    args.push(scenarios.as_os_str());
+    let out = sim_in_namespace(&prefix, &dir, &node, &args, &[("EDDY_ROS_DEADLINE_S", "0.3")]);
+    let took = started.elapsed().as_secs_f64();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "a silent node was accepted");
+    assert!(stderr.contains("did not decide on eddy-sim's messages"), "{stderr}");
+    assert!(took < 20.0, "{took} s");
+    let pid = std::fs::read_to_string(&pid_file).unwrap().trim().to_owned();
+    assert!(!Path::new(&format!("/proc/{pid}")).exists(), "the silent node {pid} is still running");
 }
 
 #[test]
