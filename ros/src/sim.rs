@@ -589,6 +589,10 @@ pub struct RosPlanner {
     domain: u16,
     deadline: Duration,
     twists: VecDeque<Twist>,
+    /// Commands still to come of decisions whose diagnostics were dropped as stale.
+    stale_twists: usize,
+    /// Publish only `/clock` for the next attempts (a test's lost inputs).
+    skip_inputs: u32,
     error: Option<String>,
     /// Counters since the start.
     pub stats: RosStats,
@@ -607,6 +611,8 @@ impl RosPlanner {
             domain,
             deadline: settings.answer_deadline,
             twists: VecDeque::new(),
+            stale_twists: 0,
+            skip_inputs: 0,
             error: None,
             stats: RosStats::default(),
         };
@@ -617,6 +623,13 @@ impl RosPlanner {
     /// The node process.
     pub fn process(&mut self) -> &mut NodeProcess {
         &mut self.process
+    }
+
+    /// For tests of the retry path: the next `n` attempts publish `/clock` only, as if the
+    /// step's inputs were lost on the way; the node then decides on older inputs and the step
+    /// must be published again.
+    pub fn lose_inputs(&mut self, n: u32) {
+        self.skip_inputs = n;
     }
 
     /// The first failure since the last call.
@@ -697,6 +710,9 @@ impl RosPlanner {
                 if a.time_ns > t {
                     return Err(format!("the node decided at {} ns, ahead of eddy-sim's clock ({t} ns)", a.time_ns));
                 }
+                // An earlier decision's answer (none is expected: each waits for its own):
+                // its command is dropped too, keeping the two streams paired.
+                self.stale_twists += 1;
             }
             if started.elapsed() > self.deadline {
                 let state = self.node_gone().unwrap_or_else(|| format!("running; its output: {}", self.process.log()));
@@ -720,7 +736,12 @@ impl RosPlanner {
     fn next_twist(&mut self) -> Result<Twist, String> {
         let started = Instant::now();
         loop {
-            if let Some(t) = self.twists.pop_front() {
+            while self.stale_twists > 0 && self.twists.pop_front().is_some() {
+                self.stale_twists -= 1;
+            }
+            if self.stale_twists == 0
+                && let Some(t) = self.twists.pop_front()
+            {
                 return Ok(t);
             }
             if started.elapsed() > self.deadline {
@@ -737,7 +758,12 @@ impl RosPlanner {
             self.time_ns += DECISION_PERIOD_NS;
             let (odom, scan) = (odometry_message(obs, t), scan_message(obs, t));
             let seen = node_observation(&goal_message(), &odom, &scan, t)?;
-            self.endpoints.publish_step(&odom, &scan, t)?;
+            if self.skip_inputs > 0 {
+                self.skip_inputs -= 1;
+                self.endpoints.publish_clock(t)?;
+            } else {
+                self.endpoints.publish_step(&odom, &scan, t)?;
+            }
             let answer = self.answer_at(t)?;
             let twist = self.next_twist()?;
             if (twist.linear.x, twist.angular.z) != answer.command {
