@@ -30,12 +30,17 @@
 //! the last bits, and an action can differ only at a near tie of the Q values.
 //!
 //! **Ordering.** The node decides on the latest samples when `/clock` crosses a decision time.
-//! A best-effort sample can come late or not at all, so each answer is checked: the
+//! eddy-sim publishes each topic with the node's QoS: the goal reliable; `odom`, `scan` and
+//! `/clock` best effort, because the node's subscriptions are (a reliable writer would still
+//! deliver best effort to them). A best-effort sample can come late or not at all, so each
+//! answer is checked instead of waiting a while before `/clock`: the
 //! diagnostics' `odom_stamp_ns` and `scan_stamp_ns` must be `t` (the node decided on this
 //! step's inputs); if they are not, the step is published again at the next period (ROS time
 //! moves on by 0.5 s, counted as a retry), at most [`MAX_ATTEMPTS`] times. A `/clock` sample
 //! lost on the way is sent again (same `t`: the node decides once per period) every
-//! [`RESEND`]. No answer within the deadline is an error, never a hang.
+//! [`RESEND`]. No answer within the deadline is an error, never a hang. Measured on the
+//! public TC1 and TC2 files (22,398 decisions, BENCHMARKS.md): no retry, 19 clock resends.
+//! The retry path is tested with inputs withheld on purpose (ros/tests/sim.rs).
 //!
 //! **ROS time** starts at [`T0_NS`] and moves by 0.5 s per decision (and per retry) across
 //! the worker's episodes: it never goes back, because a clock that goes back restarts the
