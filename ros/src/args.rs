@@ -13,7 +13,9 @@
 //!   must not leave a vessel on a default). ROS 2's parameter services are not offered:
 //!   parameters are fixed at start.
 //! - Before `--ros-args`: `--dds-interface ADDR` (repeatable): discovery and traffic only on
-//!   the interfaces with these addresses; `--help`.
+//!   the interfaces with these addresses; `--exit-with-stdin`: the node ends when its standard
+//!   input reaches end of file (eddy-sim runs it with a pipe, so the node cannot outlive it,
+//!   even when eddy-sim is killed); `--help`.
 //! - Environment: `ROS_DOMAIN_ID` (0..=232, default 0); `ROS_AUTOMATIC_DISCOVERY_RANGE`
 //!   (`SUBNET`, the default, or `LOCALHOST`) and Humble's `ROS_LOCALHOST_ONLY=1` (=
 //!   LOCALHOST: only 127.0.0.1).
@@ -76,6 +78,8 @@ pub struct Settings {
     pub domain_id: u16,
     /// Only these interfaces (empty: all).
     pub interfaces: Vec<IpAddr>,
+    /// End when standard input reaches end of file (`--exit-with-stdin`).
+    pub exit_with_stdin: bool,
 }
 
 impl Settings {
@@ -88,7 +92,7 @@ impl Settings {
 
 /// The usage text.
 pub const USAGE: &str = "\
-usage: eddy-ros [--dds-interface ADDR]... --ros-args -p planner:=SPEC [-p NAME:=VALUE]... [-r FROM:=TO]...
+usage: eddy-ros [--dds-interface ADDR]... [--exit-with-stdin] --ros-args -p planner:=SPEC [-p NAME:=VALUE]... [-r FROM:=TO]...
 parameters: planner (apf | ba | dqn | iqn | an eddy-sim spec), weights (FILE), phi (adaptive | (0, 1]),
   taus (paper | grid | random:SEED), use_sim_time (bool), sonar (scan | range), range_frame_prefix
 topics (remap with -r): odom, goal_pose, scan, range, /clock, cmd_vel, /diagnostics; __ns, __node
@@ -129,6 +133,7 @@ pub fn resolve(namespace: &str, name: &str) -> String {
 /// variable up).
 pub fn parse(args: &[String], env: impl Fn(&str) -> Option<String>) -> Result<Settings, String> {
     let mut interfaces = Vec::new();
+    let mut exit_with_stdin = false;
     let mut remaps: Vec<(Option<String>, String, String)> = Vec::new();
     let mut params: Vec<(String, String)> = Vec::new();
     let mut it = args.iter();
@@ -165,6 +170,7 @@ pub fn parse(args: &[String], env: impl Fn(&str) -> Option<String>) -> Result<Se
                     interfaces
                         .push(a.parse::<IpAddr>().map_err(|_| format!("--dds-interface `{a}`: not an IP address"))?);
                 }
+                "--exit-with-stdin" => exit_with_stdin = true,
                 "-h" | "--help" => return Err(USAGE.to_owned()),
                 other => return Err(format!("unknown argument `{other}`\n{USAGE}")),
             }
@@ -251,7 +257,7 @@ pub fn parse(args: &[String], env: impl Fn(&str) -> Option<String>) -> Result<Se
             interfaces.push(IpAddr::from([127, 0, 0, 1]));
         }
     }
-    Ok(Settings { name, namespace, planner, use_sim_time, sonar, topics, domain_id, interfaces })
+    Ok(Settings { name, namespace, planner, use_sim_time, sonar, topics, domain_id, interfaces, exit_with_stdin })
 }
 
 /// The eddy-sim specification of the `planner`, `weights`, `phi`, `taus` parameters.
@@ -319,7 +325,8 @@ mod tests {
         assert_eq!(s.topic(Topic::CmdVel), "/usv1/cmd_vel", "a rule for another node");
         assert_eq!(s.topic(Topic::Clock), "/clock");
         assert_eq!(s.topic(Topic::Diagnostics), "/diagnostics");
-        assert_eq!((s.domain_id, s.interfaces.len()), (0, 0));
+        assert_eq!((s.domain_id, s.interfaces.len(), s.exit_with_stdin), (0, 0, false));
+        assert!(parse(&args("--exit-with-stdin --ros-args -p planner:=apf"), |_| None).unwrap().exit_with_stdin);
         // Fully qualified FROM, a quoted value, a whole spec.
         let s = parse(&args("--ros-args -r /cmd_vel:=/boat/cmd -p planner:='apf' --"), |_| None).unwrap();
         assert_eq!((s.topic(Topic::CmdVel), s.planner.text.as_str()), ("/boat/cmd", "apf"));

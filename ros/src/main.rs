@@ -1,6 +1,8 @@
 //! `eddy-ros`: the node. `eddy-ros --help`, and README "On a ROS 2 vessel".
 
-use std::sync::atomic::AtomicBool;
+use std::io::Read;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use eddy_ros::args::{self, TOPICS};
 use eddy_ros::transport;
@@ -53,7 +55,17 @@ fn main() {
         eprintln!("eddy-ros:   {default} -> {full}");
     }
     let mut node = Node::new(config, &mut *planner);
-    let stop = AtomicBool::new(false);
+    let stop = Arc::new(AtomicBool::new(false));
+    if settings.exit_with_stdin {
+        // End of file on stdin (the parent's end of the pipe closed: it ended, however): stop.
+        let stop = Arc::clone(&stop);
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 256];
+            let mut stdin = std::io::stdin();
+            while matches!(stdin.read(&mut buf), Ok(n) if n > 0) {}
+            stop.store(true, Ordering::Relaxed);
+        });
+    }
     match transport::run(&settings, &mut node, &stop) {
         Ok(_) => {}
         Err(e) => {

@@ -56,8 +56,9 @@
 //! **The node process**: [`NodeProcess`] spawns `eddy-ros --ros-args -p planner:=SPEC -p
 //! use_sim_time:=true` with `ROS_DOMAIN_ID` set to the worker's domain and
 //! `ROS_AUTOMATIC_DISCOVERY_RANGE` as eddy-sim's participant uses it; it is killed when the
-//! planner is dropped (end of the run, an error, a panic's unwinding). A `SIGKILL` of eddy-sim
-//! itself leaves the node running (no parent-death signal without `unsafe`).
+//! planner is dropped (end of the run, an error, a panic's unwinding). Its stdin is a pipe and
+//! it runs with `--exit-with-stdin`: if eddy-sim dies without dropping it (a signal,
+//! `SIGKILL`), the pipe closes and the node ends by itself within its 20 ms poll.
 //!
 //! The node makes one planner for its whole life, so specifications whose planner depends on
 //! the episode (`taus=random:SEED`) are refused ([`RosSpec::parse`]).
@@ -331,13 +332,14 @@ impl NodeProcess {
     pub fn spawn(settings: &SimSettings, planner: &str, domain: u16) -> Result<NodeProcess, String> {
         let mut command = Command::new(&settings.program);
         command
-            .args(["--ros-args", "-p"])
+            .args(["--exit-with-stdin", "--ros-args", "-p"])
             .arg(format!("planner:={planner}"))
             .args(["-p", "use_sim_time:=true"])
             .env("ROS_DOMAIN_ID", domain.to_string())
             .env("ROS_AUTOMATIC_DISCOVERY_RANGE", if settings.localhost { "LOCALHOST" } else { "SUBNET" })
             .env_remove("ROS_LOCALHOST_ONLY")
-            .stdin(Stdio::null())
+            // A pipe the node reads until end of file: it ends when eddy-sim does (even killed).
+            .stdin(Stdio::piped())
             .stdout(Stdio::null())
             .stderr(Stdio::piped());
         let mut child = command.spawn().map_err(|e| format!("cannot start {}: {e}", settings.program.display()))?;

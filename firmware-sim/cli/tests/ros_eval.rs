@@ -170,6 +170,71 @@ fn a_silent_node_is_an_error_and_is_killed() {
     assert!(!Path::new(&format!("/proc/{pid}")).exists(), "the silent node {pid} is still running");
 }
 
+/// The parent pid and state of a process (None once it is gone).
+fn stat(pid: u32) -> Option<(u32, char)> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let rest = text.rsplit_once(") ")?.1;
+    let mut fields = rest.split(' ');
+    let state = fields.next()?.chars().next()?;
+    Some((fields.next()?.parse().ok()?, state))
+}
+
+#[test]
+fn the_node_ends_when_eddy_sim_is_killed() {
+    // eddy-sim killed with SIGKILL cannot kill its nodes; each reads its stdin (a pipe from
+    // eddy-sim) and ends at its end of file.
+    let Some(node) = node_program() else { return };
+    let Some(prefix) = namespace() else { return };
+    let dir = tmp("ros-eval", "killed");
+    let scenarios = subset(&dir, "tc1", 150);
+    let script = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$@\"";
+    let mut sim = Command::new(prefix[0])
+        .args(&prefix[1..])
+        .args([
+            "sh",
+            "-c",
+            script,
+            "sh",
+            EXE,
+            "eval",
+            "--quiet",
+            "--threads",
+            "1",
+            "--planner",
+            "ros:apf",
+            "--scenarios",
+        ])
+        .arg(&scenarios)
+        .env("EDDY_ROS", &node)
+        .current_dir(&dir)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // unshare and sh exec: the child's pid is eddy-sim's; its node is its child.
+    let parent = sim.id();
+    let started = std::time::Instant::now();
+    let child = loop {
+        let found =
+            std::fs::read_dir("/proc").unwrap().filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok());
+        if let Some(pid) = found.into_iter().find(|&pid| stat(pid).is_some_and(|(ppid, _)| ppid == parent)) {
+            break pid;
+        }
+        assert!(started.elapsed().as_secs() < 20, "no node started");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    assert!(stat(child).is_some_and(|(_, state)| state != 'Z'), "the node {child} ended before eddy-sim was killed");
+    sim.kill().unwrap();
+    sim.wait().unwrap();
+    let killed = std::time::Instant::now();
+    while stat(child).is_some_and(|(_, state)| state != 'Z') {
+        assert!(killed.elapsed().as_secs() < 10, "the node {child} outlived eddy-sim");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    eprintln!("the node ended {:.0} ms after eddy-sim was killed", killed.elapsed().as_secs_f64() * 1e3);
+}
+
 #[test]
 fn ros_specs_are_checked_before_any_node_starts() {
     let dir = tmp("ros-eval", "refused");
