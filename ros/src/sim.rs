@@ -39,7 +39,8 @@
 //! moves on by 0.5 s, counted as a retry), at most [`MAX_ATTEMPTS`] times. A `/clock` sample
 //! lost on the way is sent again (same `t`: the node decides once per period) every
 //! [`RESEND`]. No answer within the deadline is an error, never a hang. Measured on the
-//! public TC1 and TC2 files (22,398 decisions, BENCHMARKS.md): no retry, 19 clock resends.
+//! public TC1 and TC2 files (22,398 decisions a run, BENCHMARKS.md): 0 and 1 retries, 19 and
+//! 24 clock resends in two runs.
 //! The retry path is tested with inputs withheld on purpose (ros/tests/sim.rs).
 //!
 //! **ROS time** starts at [`T0_NS`] and moves by 0.5 s per decision (and per retry) across
