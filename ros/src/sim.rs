@@ -43,9 +43,13 @@
 //! 24 clock resends in two runs.
 //! The retry path is tested with inputs withheld on purpose (ros/tests/sim.rs).
 //!
-//! **ROS time** starts at [`T0_NS`] and moves by 0.5 s per decision (and per retry) across
-//! the worker's episodes: it never goes back, because a clock that goes back restarts the
-//! node's schedule and forgets its inputs.
+//! **ROS time** starts at [`start_time_ns`] (1 s plus 1000 s per unit of eddy-sim's process id
+//! modulo 10^6: two runs never share stamps) and moves by 0.5 s per decision (and per retry)
+//! across the worker's episodes: it never goes back, because a clock that goes back restarts
+//! the node's schedule and forgets its inputs. Two eddy-sim runs on one domain (outside a
+//! network namespace, with the same `ROS_DOMAIN_ID`) would hear each other; the other run's
+//! stamps then fail the checks above, which is an error, never a silently wrong action: give
+//! concurrent runs their own `ROS_DOMAIN_ID` range (worker k uses `ROS_DOMAIN_ID + k`).
 //!
 //! **The action applied** is the node's diagnostics key `action`. The `cmd_vel` received
 //! must equal [`crate::node::command`]`(action, seen)` bit for bit, `seen` the observation the
@@ -91,13 +95,19 @@ use crate::msg::{
     self, Clock, DiagnosticArray, Header, LaserScan, Odometry, Point, Pose, PoseStamped, Quaternion, RosType, Time,
     Twist, Vector3,
 };
-use crate::node::{self, DECISION_PERIOD_NS, Node, NodeConfig, SonarSource};
+use crate::node::{self, DECISION_PERIOD_NS, Node, NodeConfig, SafeReason, SonarSource};
 use crate::sample;
 
 /// The prefix of a planner run through the node: `ros:SPEC`.
 pub const ROS_PREFIX: &str = "ros:";
-/// The first ROS time eddy-sim sends, ns.
+/// The first ROS time of a run whose process id is 0, ns.
 pub const T0_NS: i64 = 1_000_000_000;
+
+/// The first ROS time this process sends, ns: [`T0_NS`] plus 1000 s per unit of the process
+/// id modulo 10^6 (at most about 10^9 s: within `builtin_interfaces/Time`'s i32 seconds).
+pub fn start_time_ns() -> i64 {
+    T0_NS + i64::from(std::process::id() % 1_000_000) * 1_000 * 1_000_000_000
+}
 /// A step published this many times without the node deciding on it is an error.
 pub const MAX_ATTEMPTS: u32 = 5;
 /// `/clock` (and the step's inputs) are sent again after this long without an answer.
@@ -536,6 +546,8 @@ pub struct Answer {
     pub command: (f64, f64),
     /// The risk level (`phi`).
     pub phi: Option<f32>,
+    /// The planner specification (`planner`).
+    pub planner: String,
 }
 
 impl Answer {
@@ -558,6 +570,7 @@ impl Answer {
             reasons: status.values.iter().filter(|kv| kv.key == "safe_reason").map(|kv| kv.value.clone()).collect(),
             command: (number("cmd_linear_x")?, number("cmd_angular_z")?),
             phi: get("phi").and_then(|v| v.parse().ok()),
+            planner: need("planner")?.to_owned(),
         })
     }
 }
@@ -595,6 +608,7 @@ pub struct RosPlanner {
     endpoints: Endpoints,
     time_ns: i64,
     domain: u16,
+    planner: String,
     deadline: Duration,
     twists: VecDeque<Twist>,
     /// Commands still to come of decisions whose diagnostics were dropped as stale.
@@ -615,8 +629,9 @@ impl RosPlanner {
         let mut p = RosPlanner {
             process,
             endpoints,
-            time_ns: T0_NS,
+            time_ns: start_time_ns(),
             domain,
+            planner: planner.to_owned(),
             deadline: settings.answer_deadline,
             twists: VecDeque::new(),
             stale_twists: 0,
@@ -774,14 +789,17 @@ impl RosPlanner {
             }
             let answer = self.answer_at(t)?;
             let twist = self.next_twist()?;
+            if answer.planner != self.planner {
+                return Err(format!("a node running `{}` answered, not `{}`", answer.planner, self.planner));
+            }
             if (twist.linear.x, twist.angular.z) != answer.command {
                 return Err(format!("cmd_vel {twist:?} is not the diagnostics' command {:?}", answer.command));
             }
             let fresh = answer.odom_stamp_ns == Some(t) && answer.scan_stamp_ns == Some(t);
-            let planner_fallback = |text: &str| match text {
-                "planner fallback: non-finite observation" => Some(Fallback::NonFiniteObservation),
-                "planner fallback: non-finite output" => Some(Fallback::NonFiniteOutput),
-                _ => None,
+            let planner_fallback = |text: &str| {
+                [Fallback::NonFiniteObservation, Fallback::NonFiniteOutput]
+                    .into_iter()
+                    .find(|f| SafeReason::Planner(*f).text() == text)
             };
             if !fresh || (!answer.reasons.is_empty() && answer.reasons.iter().any(|r| planner_fallback(r).is_none())) {
                 self.stats.retries += 1;
