@@ -896,6 +896,8 @@ impl Worker for RosWorker<'_> {
     fn run(&mut self, index: usize) -> Result<RosEpisode, String> {
         let scenario = self.scenarios.get(index).ok_or_else(|| format!("no scenario {index}"))?;
         let mut world = World::from_scenario(scenario, self.mode).map_err(|e| format!("scenario {index}: {e}"))?;
+        // The largest difference per episode; the counts as differences of the running ones.
+        self.planner.stats.max_observation_diff = 0.0;
         let before = self.planner.stats;
         let record = run_episode_at(&mut world, &mut self.planner, self.config, index as u64);
         if let Some(e) = self.planner.take_error() {
