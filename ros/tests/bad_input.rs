@@ -190,16 +190,21 @@ fn huge_and_degenerate_scans_give_a_defined_answer() {
         feed(&mut n, Topic::Odometry, &odom(t)).unwrap();
         feed(&mut n, Topic::Scan, &encode(&m).unwrap()).unwrap();
         let out = n.on_time(t).or_else(|| n.on_time(t + DECISION_PERIOD_NS));
-        if let Some(out) = out {
-            if let Some(obs) = out.observation {
-                assert!(obs.sonar.iter().flatten().all(|x| x.is_finite()), "{angle_min} {inc} {rays}");
-            }
+        if let Some(obs) = out.and_then(|o| o.observation) {
+            assert!(obs.sonar.iter().flatten().all(|x| x.is_finite()), "{angle_min} {inc} {rays}");
         }
     }
-    // NaN ranges: no reflection.
-    let mut m = scan(t, N_BEAMS);
+    // NaN ranges on the beams: no reflection anywhere.
+    let t = 10 * S;
+    let mut m = LaserScan { angle_min: (-60f32).to_radians(), angle_increment: 12f32.to_radians(), ..scan(t, N_BEAMS) };
     m.ranges = vec![f32::NAN; N_BEAMS];
+    // (The loop above gave the clock back in time: the node forgot its inputs.)
+    feed(&mut n, Topic::Goal, &goal("odom")).unwrap();
+    feed(&mut n, Topic::Odometry, &odom(t)).unwrap();
     feed(&mut n, Topic::Scan, &encode(&m).unwrap()).unwrap();
+    let out = feed(&mut n, Topic::Clock, &clock(t)).unwrap().expect("a decision is due");
+    assert!(out.reasons.is_empty(), "{:?}", out.reasons);
+    assert_eq!(out.observation.unwrap().sonar, [[0.0; 2]; N_BEAMS]);
 }
 
 #[test]
