@@ -42,6 +42,7 @@ FLOORS = {
     "eddy-link-fuzz": 6,
     "eddy-mav-fuzz": 6,
     "eddy-sim-fuzz": 6,
+    "eddy-ros-fuzz": 6,
 }
 
 
