@@ -153,7 +153,7 @@ pub struct NodeStats {
     pub refused_ranges: u64,
     /// Times the clock went backwards.
     pub clock_resets: u64,
-    /// Input samples that did not decode as their topic's type (wrong type, truncated,
+    /// Input samples (the clock's too) that did not decode as their topic's type (wrong type, truncated,
     /// another encapsulation): dropped. The input they would have refreshed goes stale, and
     /// after its timeout the node sends the safe command with the reason.
     pub refused_samples: u64,

@@ -18,7 +18,10 @@ pub fn feed<P: Planner>(node: &mut Node<P>, topic: Topic, bytes: &[u8]) -> Resul
         Topic::Goal => msg::decode::<PoseStamped>(bytes).map(|m| node.on_goal(&m)),
         Topic::Scan => msg::decode::<LaserScan>(bytes).map(|m| node.on_scan(&m)),
         Topic::Range => msg::decode::<Range>(bytes).map(|m| node.on_range(&m)),
-        Topic::Clock => return msg::decode::<Clock>(bytes).map(|m| node.on_time(m.clock.nanos())),
+        Topic::Clock => {
+            let clock = msg::decode::<Clock>(bytes).inspect_err(|_| node.refuse_sample())?;
+            return Ok(node.on_time(clock.clock.nanos()));
+        }
         Topic::CmdVel | Topic::Diagnostics => Ok(()),
     };
     // A sample that does not decode is counted, as the DDS loop counts it.

@@ -175,13 +175,17 @@ pub fn run<P: Planner>(settings: &Settings, node: &mut Node<P>, stop: &AtomicBoo
             // The clock samples first, then the inputs once more: an input that arrived
             // before a clock sample is taken before that time is given to the node.
             let mut times = Vec::new();
+            let before = stats.read_errors;
             drain(&e.clock, &mut stats, |m| times.push(m.clock.nanos()));
+            refused_since(node, &stats, before);
             if !times.is_empty() {
                 drain_inputs(&e, node, &mut stats);
             }
             outputs.extend(times.into_iter().filter_map(|t| node.on_time(t)));
         } else {
+            let before = stats.read_errors;
             drain(&e.clock, &mut stats, |_| {});
+            refused_since(node, &stats, before);
             outputs.extend(node.on_time(wall_now()));
         }
         for out in outputs {
@@ -197,6 +201,11 @@ fn drain_inputs<P: Planner>(e: &Endpoints, node: &mut Node<P>, stats: &mut Trans
     drain(&e.goal, stats, |m| node.on_goal(&m));
     drain(&e.scan, stats, |m| node.on_scan(&m));
     drain(&e.range, stats, |m| node.on_range(&m));
+    refused_since(node, stats, before);
+}
+
+/// Counts on the node the samples refused since the transport's count was `before`.
+fn refused_since<P: Planner>(node: &mut Node<P>, stats: &TransportStats, before: u64) {
     for _ in before..stats.read_errors {
         node.refuse_sample();
     }

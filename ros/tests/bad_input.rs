@@ -151,6 +151,13 @@ fn truncated_samples_are_refused_counted_then_the_input_goes_stale_and_recovers(
     for len in 0..whole.len() {
         assert!(feed(&mut n, Topic::Odometry, &whole[..len]).is_err(), "odometry cut at {len}");
     }
+    // Truncated clock samples: refused and counted as well (the fuzzer's first find).
+    let whole = clock(t);
+    for len in 0..whole.len() {
+        let before = n.stats.refused_samples;
+        assert!(feed(&mut n, Topic::Clock, &whole[..len]).is_err(), "clock cut at {len}");
+        assert_eq!(n.stats.refused_samples, before + 1, "clock cut at {len}: counted");
+    }
     // The clock goes on; fresh odometry, but no valid scan since t: stale after 1 s.
     feed(&mut n, Topic::Odometry, &odom(t + S + DECISION_PERIOD_NS)).unwrap();
     let out = feed(&mut n, Topic::Clock, &clock(t + S + DECISION_PERIOD_NS)).unwrap().unwrap();
