@@ -244,15 +244,7 @@ pub fn parse(args: &[String], env: impl Fn(&str) -> Option<String>) -> Result<Se
         other => return Err(format!("parameter sonar: `{other}` is not scan or range")),
     };
 
-    let domain_id = match env("ROS_DOMAIN_ID").filter(|v| !v.is_empty()) {
-        None => 0,
-        Some(v) => v
-            .trim()
-            .parse::<u16>()
-            .ok()
-            .filter(|d| *d <= 232)
-            .ok_or(format!("ROS_DOMAIN_ID `{v}`: expected 0..=232"))?,
-    };
+    let domain_id = domain_from_env(&env)?;
     let localhost = match env("ROS_AUTOMATIC_DISCOVERY_RANGE").as_deref() {
         None | Some("") | Some("SUBNET") | Some("SYSTEM_DEFAULT") => env("ROS_LOCALHOST_ONLY").as_deref() == Some("1"),
         Some("LOCALHOST") => true,
@@ -269,6 +261,16 @@ pub fn parse(args: &[String], env: impl Fn(&str) -> Option<String>) -> Result<Se
         }
     }
     Ok(Settings { name, namespace, planner, use_sim_time, sonar, topics, domain_id, interfaces, exit_with_stdin })
+}
+
+/// `ROS_DOMAIN_ID` (0 when unset or empty; 0..=232, ROS 2's usable range).
+pub fn domain_from_env(env: impl Fn(&str) -> Option<String>) -> Result<u16, String> {
+    match env("ROS_DOMAIN_ID").filter(|v| !v.trim().is_empty()) {
+        None => Ok(0),
+        Some(v) => {
+            v.trim().parse::<u16>().ok().filter(|d| *d <= 232).ok_or(format!("ROS_DOMAIN_ID `{v}`: expected 0..=232"))
+        }
+    }
 }
 
 /// The eddy-sim specification of the `planner`, `weights`, `phi`, `taus` parameters.

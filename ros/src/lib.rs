@@ -21,6 +21,7 @@
 
 pub mod args;
 pub mod msg;
+pub mod netns;
 pub mod node;
 pub mod sample;
 pub mod sim;

@@ -302,15 +302,7 @@ impl SimSettings {
                 exe.with_file_name(format!("eddy-ros{}", std::env::consts::EXE_SUFFIX))
             }
         };
-        let domain_id = match env("ROS_DOMAIN_ID").filter(|v| !v.trim().is_empty()) {
-            None => 0,
-            Some(v) => v
-                .trim()
-                .parse::<u16>()
-                .ok()
-                .filter(|d| *d <= 232)
-                .ok_or(format!("ROS_DOMAIN_ID `{v}`: expected 0..=232"))?,
-        };
+        let domain_id = crate::args::domain_from_env(&env)?;
         let localhost = match env("ROS_AUTOMATIC_DISCOVERY_RANGE").as_deref().map(str::trim) {
             None | Some("") | Some("LOCALHOST") => true,
             Some("SUBNET") | Some("SYSTEM_DEFAULT") => false,

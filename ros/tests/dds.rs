@@ -33,27 +33,19 @@ fn python() -> String {
     std::env::var("EDDY_PYTHON").unwrap_or_else(|_| "python3".into())
 }
 
-/// The namespace prefix that works here, or why none does (after deciding to fail or skip).
+/// The namespace prefix that works here, or None (after failing in CI or skipping loudly).
 fn namespace() -> Option<Vec<&'static str>> {
-    let ci = std::env::var("CI").is_ok_and(|v| v == "true");
-    let mut why = String::new();
-    for prefix in [vec!["unshare", "-n"], vec!["unshare", "--net", "--map-root-user"]] {
-        let probe = Command::new(prefix[0]).args(&prefix[1..]).args(["ip", "link", "set", "lo", "up"]).output();
-        match probe {
-            Ok(o) if o.status.success() => return Some(prefix),
-            Ok(o) => why.push_str(&format!("`{}`: {}; ", prefix.join(" "), String::from_utf8_lossy(&o.stderr).trim())),
-            Err(e) => why.push_str(&format!("`{}`: {e}; ", prefix.join(" "))),
+    match eddy_ros::netns::namespace_prefix() {
+        Ok(prefix) => Some(prefix),
+        Err(why) => {
+            let msg = format!("eddy-ros DDS test: {why}");
+            if std::env::var("CI").is_ok_and(|v| v == "true") {
+                panic!("{msg}");
+            }
+            eprintln!("\n!!!!!!!! SKIPPED (CI is not set): {msg}\n");
+            None
         }
     }
-    let msg = format!(
-        "eddy-ros DDS test: cannot create a network namespace ({why}); the test must not send DDS traffic off \
-         this machine, so it needs `unshare -n` (root) or unprivileged user namespaces, and `ip` (iproute2)"
-    );
-    if ci {
-        panic!("{msg}");
-    }
-    eprintln!("\n!!!!!!!! SKIPPED (CI is not set): {msg}\n");
-    None
 }
 
 fn cyclonedds_available() -> bool {
@@ -87,7 +79,7 @@ fn run_peer(tag: &str, scenario: &Value, node_args: &[String]) -> Option<Value> 
     node.extend_from_slice(node_args);
     let cyclone = "<CycloneDDS><Domain><General><Interfaces><NetworkInterface name=\"lo\" multicast=\"true\"/>\
                    </Interfaces></General></Domain></CycloneDDS>";
-    let script = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$@\"";
+    let script = eddy_ros::netns::NETNS_SETUP;
     let t = std::time::Instant::now();
     let status = Command::new(prefix[0])
         .args(&prefix[1..])

@@ -29,30 +29,25 @@ fn reexec_in_namespace(name: &str) -> bool {
         return false;
     }
     let ci = std::env::var("CI").is_ok_and(|v| v == "true");
-    let script = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$@\"";
-    let mut why = String::new();
-    for prefix in [vec!["unshare", "-n"], vec!["unshare", "--net", "--map-root-user"]] {
-        let probe = Command::new(prefix[0]).args(&prefix[1..]).args(["ip", "link", "set", "lo", "up"]).output();
-        match probe {
-            Ok(o) if o.status.success() => {
-                let out = Command::new(prefix[0])
-                    .args(&prefix[1..])
-                    .args(["sh", "-c", script, "sh"])
-                    .arg(std::env::current_exe().unwrap())
-                    .args(["--exact", name, "--nocapture", "--test-threads", "1"])
-                    .env(INSIDE, "1")
-                    .output()
-                    .unwrap();
-                let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-                eprintln!("{text}");
-                assert!(out.status.success() && text.contains("1 passed"), "{name} failed in the namespace");
-                return true;
-            }
-            Ok(o) => why.push_str(&format!("`{}`: {}; ", prefix.join(" "), String::from_utf8_lossy(&o.stderr).trim())),
-            Err(e) => why.push_str(&format!("`{}`: {e}; ", prefix.join(" "))),
+    let script = eddy_ros::netns::NETNS_SETUP;
+    let why_none = match eddy_ros::netns::namespace_prefix() {
+        Ok(prefix) => {
+            let out = Command::new(prefix[0])
+                .args(&prefix[1..])
+                .args(["sh", "-c", script, "sh"])
+                .arg(std::env::current_exe().unwrap())
+                .args(["--exact", name, "--nocapture", "--test-threads", "1"])
+                .env(INSIDE, "1")
+                .output()
+                .unwrap();
+            let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+            eprintln!("{text}");
+            assert!(out.status.success() && text.contains("1 passed"), "{name} failed in the namespace");
+            return true;
         }
-    }
-    let msg = format!("eddy-ros sim test: cannot create a network namespace ({why}); it needs `unshare -n` and `ip`");
+        Err(why) => why,
+    };
+    let msg = format!("eddy-ros sim test: {why_none}");
     if ci {
         panic!("{msg}");
     }

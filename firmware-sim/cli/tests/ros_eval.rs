@@ -33,20 +33,7 @@ fn skip_or_fail(msg: String) {
 
 /// The namespace prefix that works here, or None (after failing in CI or warning).
 fn namespace() -> Option<Vec<&'static str>> {
-    let mut why = String::new();
-    for prefix in [vec!["unshare", "-n"], vec!["unshare", "--net", "--map-root-user"]] {
-        let probe = Command::new(prefix[0]).args(&prefix[1..]).args(["ip", "link", "set", "lo", "up"]).output();
-        match probe {
-            Ok(o) if o.status.success() => return Some(prefix),
-            Ok(o) => why.push_str(&format!("`{}`: {}; ", prefix.join(" "), String::from_utf8_lossy(&o.stderr).trim())),
-            Err(e) => why.push_str(&format!("`{}`: {e}; ", prefix.join(" "))),
-        }
-    }
-    skip_or_fail(format!(
-        "eddy-sim ros: test: cannot create a network namespace ({why}); the test must not send DDS traffic off this \
-         machine, so it needs `unshare -n` (root) or unprivileged user namespaces, and `ip` (iproute2)"
-    ));
-    None
+    eddy_ros::netns::namespace_prefix().map_err(|why| skip_or_fail(format!("eddy-sim ros: test: {why}"))).ok()
 }
 
 fn node_program() -> Option<PathBuf> {
@@ -84,7 +71,7 @@ fn sim_in_namespace(
     args: &[&std::ffi::OsStr],
     env: &[(&str, &str)],
 ) -> std::process::Output {
-    let script = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$@\"";
+    let script = eddy_ros::netns::NETNS_SETUP;
     Command::new(prefix[0])
         .args(&prefix[1..])
         .args(["sh", "-c", script, "sh", EXE])
@@ -187,7 +174,7 @@ fn the_node_ends_when_eddy_sim_is_killed() {
     let Some(prefix) = namespace() else { return };
     let dir = tmp("ros-eval", "killed");
     let scenarios = subset(&dir, "tc1", 150);
-    let script = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec \"$@\"";
+    let script = eddy_ros::netns::NETNS_SETUP;
     let mut sim = Command::new(prefix[0])
         .args(&prefix[1..])
         .args([
