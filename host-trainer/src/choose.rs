@@ -351,18 +351,18 @@ pub fn averaged(dir: &Path, snaps: &[Candidate], k: usize) -> Result<Option<Cand
     }))
 }
 
-/// Ranks the validated snapshots of `dirs` (all of one learner), best first; with
-/// `average = Some(k)`, each run's mean of its last k snapshots competes too.
-pub fn rank(dirs: &[PathBuf], average: Option<usize>, key: Key) -> Result<Vec<Candidate>> {
+/// Ranks the validated snapshots of `dirs` (all of one learner), best first; for each `k` of
+/// `average`, each run's mean of its last k snapshots competes too.
+pub fn rank(dirs: &[PathBuf], average: &[usize], key: Key) -> Result<Vec<Candidate>> {
     let mut all = Vec::new();
     for dir in dirs {
         let snaps = snapshots(dir)?;
-        let mean = match average {
-            Some(k) => averaged(dir, &snaps, k)?,
-            None => None,
-        };
+        let mut means = Vec::new();
+        for &k in average {
+            means.extend(averaged(dir, &snaps, k)?);
+        }
         all.extend(snaps);
-        all.extend(mean);
+        all.extend(means);
     }
     let Some(first) = all.first() else { bail!("no run directories given") };
     if let Some(other) = all.iter().find(|c| c.algo != first.algo) {

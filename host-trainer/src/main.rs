@@ -57,9 +57,10 @@ enum Command {
         /// it, only the ranking is printed.
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Also rank each run's element-wise mean of its last K snapshots (validated here).
-        #[arg(long, value_name = "K")]
-        average: Option<usize>,
+        /// Also rank each run's element-wise mean of its last K snapshots (validated here);
+        /// several K (`--average 5 9`) give one mean each.
+        #[arg(long, value_name = "K", num_args = 1..)]
+        average: Vec<usize>,
         /// Rows of the ranking to print (each run's best is printed as well).
         #[arg(long, default_value_t = 10)]
         top: usize,
@@ -337,7 +338,10 @@ fn run(cli: Cli) -> Result<()> {
                 Some(tie) if tie.is_finite() && (0.0..=1.0).contains(&tie) => choose::Key::SuccessThenEnergy { tie },
                 Some(tie) => bail!("--energy-tie {tie}: give a success-rate tolerance in [0, 1]"),
             };
-            let mut ranked = choose::rank(&dirs, average, key)?;
+            if let Some(k) = average.iter().find(|&&k| k < 2) {
+                bail!("--average {k}: a mean needs at least 2 snapshots");
+            }
+            let mut ranked = choose::rank(&dirs, &average, key)?;
             print!("{}", choose::table(&ranked, top));
             if !confirm.is_empty() {
                 let files = confirm

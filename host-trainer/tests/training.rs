@@ -460,7 +460,18 @@ fn validation_writes_snapshots_survives_resume_and_chooses() {
         assert_eq!(without_seconds(&read_validation_log(&split).unwrap()), without_seconds(&log));
 
         // choose: best first by TC2 success, and the export is the validated file.
-        let ranked = choose::rank(std::slice::from_ref(&whole), Some(2), choose::Key::Success).unwrap();
+        // Two window lengths, two means: the last 2 and the last 3 (all) snapshots.
+        let both = choose::rank(std::slice::from_ref(&whole), &[2, 3], choose::Key::Success).unwrap();
+        assert_eq!(both.len(), 5, "three snapshots and two means");
+        let mut labels: Vec<&str> = both.iter().map(|c| c.label.as_str()).filter(|l| l.starts_with("mean")).collect();
+        labels.sort_unstable();
+        assert_eq!(labels.len(), 2);
+        assert!(
+            labels[0].starts_with("mean of 2 snapshots") && labels[1].starts_with("mean of 3 snapshots"),
+            "{labels:?}"
+        );
+        assert!(whole.join("snapshots/mean-last-3.eddy").exists());
+        let ranked = choose::rank(std::slice::from_ref(&whole), &[2], choose::Key::Success).unwrap();
         assert_eq!(ranked.len(), 4, "three snapshots and one mean");
         let success = |c: &choose::Candidate| c.policy("TC2").unwrap().success_rate;
         assert!(ranked.windows(2).all(|w| success(&w[0]) >= success(&w[1])));
