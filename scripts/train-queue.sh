@@ -5,8 +5,9 @@
 # are left alone and count against JOBS.
 #   scripts/train-queue.sh QUEUE RUNS_DIR [JOBS]
 # QUEUE: one job a line, "NAME TRAIN-ARGS..." (without --out); '#' starts a comment.
-# "NAME --extend-from OTHER STEPS" lengthens a finished run: RUNS_DIR/OTHER is copied to
-# RUNS_DIR/NAME once (OTHER itself is kept) and continued with --resume --extend-to STEPS;
+# "NAME --extend-from OTHER STEPS [ARGS]" lengthens a finished run: RUNS_DIR/OTHER is copied
+# to RUNS_DIR/NAME once (OTHER itself is kept) and continued with --resume --extend-to STEPS
+# ARGS (e.g. --extend-learning-rate 2.5e-5);
 # while OTHER is still running, the queue waits for it (later lines wait too).
 # Logs: RUNS_DIR/NAME/train.log. Binary: RUNS_DIR/bin/eddy-train (copied once, so that a
 # rebuild of the tree cannot change a running job's program).
@@ -51,7 +52,7 @@ grep -v '^\s*#' "$queue" | grep -v '^\s*$' | while read -r name args; do
       nohup "$runs/bin/eddy-train" train --resume "$dir" >> "$dir/train.log" 2>&1 &
     else
       echo "$(date -u +%T) $name: extending to $3 steps"
-      nohup "$runs/bin/eddy-train" train --resume "$dir" --extend-to "$3" >> "$dir/train.log" 2>&1 &
+      nohup "$runs/bin/eddy-train" train --resume "$dir" --extend-to "$3" "${@:4}" >> "$dir/train.log" 2>&1 &
     fi
   elif [ -f "$dir/config.json" ]; then
     mkdir -p "$dir"

@@ -226,6 +226,10 @@ struct TrainArgs {
     /// stage, at the final epsilon). Copy the run directory first to keep the shorter run.
     #[arg(long, value_name = "STEPS")]
     extend_to: Option<u64>,
+    /// With --extend-to: the learning rate of the added steps (an annealed last stage; the
+    /// run's own rate otherwise).
+    #[arg(long, value_name = "RATE", requires = "extend_to")]
+    extend_learning_rate: Option<f64>,
     /// Stop (with a checkpoint) after this many steps; --resume continues.
     #[arg(long)]
     stop_after: Option<u64>,
@@ -268,7 +272,7 @@ fn train(args: TrainArgs) -> Result<()> {
     let mut trainer = if let Some(dir) = &args.resume {
         let mut trainer = Trainer::resume(dir)?;
         if let Some(total) = args.extend_to {
-            trainer.extend_to(total)?;
+            trainer.extend_to(total, args.extend_learning_rate)?;
         }
         if !args.quiet {
             eprintln!("resuming {} at step {} of {}", dir.display(), trainer.step(), trainer.config().total_steps);

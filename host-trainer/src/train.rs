@@ -370,8 +370,10 @@ impl Trainer {
     /// Lengthens a run to `total` steps (more than it was set to run): the run goes on in its
     /// last curriculum stage (stages are chosen by steps done) at the final epsilon (the decay
     /// ends at `eps_fraction` of the old total, which the new total only moves later, and a
-    /// resumed run is past both). `config.json` is rewritten with the new total.
-    pub fn extend_to(&mut self, total: u64) -> Result<()> {
+    /// resumed run is past both). With `learning_rate`, the added steps learn at that rate
+    /// (an annealed last stage; Adam's moments and every other state are kept). `config.json`
+    /// is rewritten with the new total (and rate).
+    pub fn extend_to(&mut self, total: u64, learning_rate: Option<f64>) -> Result<()> {
         let old = self.config.total_steps;
         if total <= old {
             bail!("--extend-to {total}: the run is already set to {old} steps; give more");
@@ -382,6 +384,15 @@ impl Trainer {
                  a run can only be lengthened past its exploration phase",
                 self.step
             );
+        }
+        if let Some(rate) = learning_rate {
+            if !(rate.is_finite() && rate > 0.0) {
+                bail!("--extend-learning-rate {rate}: give a positive, finite learning rate");
+            }
+            self.config.learn.learning_rate = rate;
+            // The learner reads its rate from its configuration: rebuilt from its own state.
+            let state = self.agent.state()?;
+            self.agent = Agent::from_state(&self.config, &state)?;
         }
         self.config.total_steps = total;
         let json = serde_json::to_vec_pretty(&self.config)?;

@@ -595,6 +595,51 @@ fn a_finished_run_can_be_lengthened() {
     let config: serde_json::Value = serde_json::from_slice(&std::fs::read(long.join("config.json")).unwrap()).unwrap();
     assert_eq!(config["total_steps"], 6000);
     assert_ne!(final_weights(&long), final_weights(&base));
+
+    // --extend-learning-rate: the run's own rate rebuilds the learner and changes no bit; a
+    // lower one (an annealed stage) keeps the first 4,000 steps and changes the rest.
+    let copy = |name: &str| {
+        let dir = tmp(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        for entry in std::fs::read_dir(&base).unwrap() {
+            let path = entry.unwrap().path();
+            std::fs::copy(&path, dir.join(path.file_name().unwrap())).unwrap();
+        }
+        dir
+    };
+    let own_rate = config["learn"]["learning_rate"].as_f64().unwrap().to_string();
+    let same = copy("extend-same-rate");
+    let args = ["--resume", same.to_str().unwrap(), "--extend-to", "6000", "--extend-learning-rate", &own_rate];
+    assert!(train_cli(&args, &same).status().unwrap().success());
+    assert_eq!(final_weights(&same), final_weights(&long));
+    assert_eq!(eval_log(&same), log);
+    let annealed = copy("extend-annealed");
+    let dir = annealed.to_str().unwrap();
+    for bad in ["0", "-1e-4", "NaN", "inf"] {
+        let flag = format!("--extend-learning-rate={bad}");
+        let out = train_cli(&["--resume", dir, "--extend-to", "6000", &flag], &annealed).output().unwrap();
+        assert!(!out.status.success(), "--extend-learning-rate {bad} was taken");
+        assert!(String::from_utf8_lossy(&out.stderr).contains("learning rate"), "{bad}");
+    }
+    let out = train_cli(&["--resume", dir, "--extend-learning-rate", "1e-5"], &annealed).output().unwrap();
+    assert!(!out.status.success(), "--extend-learning-rate without --extend-to was taken");
+    assert!(
+        train_cli(&["--resume", dir, "--extend-to", "6000", "--extend-learning-rate", "2.5e-5"], &annealed)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let annealed_log = eval_log(&annealed);
+    assert_eq!(annealed_log[..4], base_log[..]);
+    assert_ne!(annealed_log[4..], log[4..]);
+    assert_ne!(final_weights(&annealed), final_weights(&long));
+    let config: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(annealed.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["learn"]["learning_rate"], 2.5e-5);
+    assert_eq!(config["total_steps"], 6000);
+    for d in [same, annealed] {
+        std::fs::remove_dir_all(d).ok();
+    }
     // Without --resume the flag is refused.
     let out = train_cli(&["--algo", "iqn", "--extend-to", "6000"], &tmp("extend-none")).output().unwrap();
     assert!(!out.status.success());
