@@ -211,6 +211,23 @@ impl TrainEnv {
 
     /// Rebuilds an episode in progress by regenerating its scenario and replaying its actions.
     pub fn restore(seed: u64, curriculum: Curriculum, shaping: Shaping, cursor: EpisodeCursor) -> Result<Self> {
+        Self::rebuild(seed, curriculum, shaping, cursor, true)
+    }
+
+    /// The same episode under `shaping` from its start (a run lengthened with another energy
+    /// penalty): the steps so far are replayed, and the return becomes the new shaping's, so
+    /// that a later checkpoint restores with the new shaping.
+    pub fn reshaped(&self, shaping: Shaping) -> Result<Self> {
+        Self::rebuild(self.seed, self.curriculum, shaping, self.cursor.clone(), false)
+    }
+
+    fn rebuild(
+        seed: u64,
+        curriculum: Curriculum,
+        shaping: Shaping,
+        mut cursor: EpisodeCursor,
+        check: bool,
+    ) -> Result<Self> {
         shaping.check()?;
         if curriculum.is_multi() {
             bail!("curriculum {curriculum:?} is a multi-vessel one: it trains the multi-iqn or multi-dqn learner");
@@ -232,13 +249,14 @@ impl TrainEnv {
                 bail!("checkpointed episode {} ended during its replay: the simulator changed", cursor.episode);
             }
         }
-        if episode_return.to_bits() != cursor.episode_return.to_bits() {
+        if check && episode_return.to_bits() != cursor.episode_return.to_bits() {
             bail!(
                 "replaying episode {} gave return {episode_return}, the checkpoint says {}: the simulator changed",
                 cursor.episode,
                 cursor.episode_return
             );
         }
+        cursor.episode_return = episode_return;
         Ok(TrainEnv { world, seed, curriculum, shaping, cursor, obs })
     }
 

@@ -230,6 +230,10 @@ struct TrainArgs {
     /// run's own rate otherwise).
     #[arg(long, value_name = "RATE", requires = "extend_to")]
     extend_learning_rate: Option<f64>,
+    /// With --extend-to: the energy penalty of the added steps' rewards (0: the paper's
+    /// reward; the run's own penalty otherwise).
+    #[arg(long, value_name = "W", requires = "extend_to")]
+    extend_energy_penalty: Option<f64>,
     /// Stop (with a checkpoint) after this many steps; --resume continues.
     #[arg(long)]
     stop_after: Option<u64>,
@@ -272,7 +276,7 @@ fn train(args: TrainArgs) -> Result<()> {
     let mut trainer = if let Some(dir) = &args.resume {
         let mut trainer = Trainer::resume(dir)?;
         if let Some(total) = args.extend_to {
-            trainer.extend_to(total, args.extend_learning_rate)?;
+            trainer.extend_to(total, args.extend_learning_rate, args.extend_energy_penalty)?;
         }
         if !args.quiet {
             eprintln!("resuming {} at step {} of {}", dir.display(), trainer.step(), trainer.config().total_steps);

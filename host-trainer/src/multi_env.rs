@@ -134,6 +134,17 @@ impl MultiTrainEnv {
 
     /// Rebuilds an episode in progress by regenerating its scenario and replaying its actions.
     pub fn restore(seed: u64, curriculum: Curriculum, shaping: Shaping, cursor: MultiCursor) -> Result<Self> {
+        Self::rebuild(seed, curriculum, shaping, cursor, true)
+    }
+
+    /// The same episode under `shaping` from its start (a run lengthened with another energy
+    /// penalty): the steps so far are replayed, and the reward sum becomes the new shaping's,
+    /// so that a later checkpoint restores with the new shaping.
+    pub fn reshaped(&self, shaping: Shaping) -> Result<Self> {
+        Self::rebuild(self.seed, self.curriculum, shaping, self.cursor.clone(), false)
+    }
+
+    fn rebuild(seed: u64, curriculum: Curriculum, shaping: Shaping, cursor: MultiCursor, check: bool) -> Result<Self> {
         if shaping.boundary != crate::env::Boundary::Open {
             bail!("the multi-vessel training world has no boundary (the authors' env has none)");
         }
@@ -173,7 +184,7 @@ impl MultiTrainEnv {
                 );
             }
         }
-        if env.cursor.reward_sum.to_bits() != cursor.reward_sum.to_bits() {
+        if check && env.cursor.reward_sum.to_bits() != cursor.reward_sum.to_bits() {
             bail!(
                 "replaying multi-vessel episode {} gave reward sum {}, the checkpoint says {}: the simulator changed",
                 cursor.episode,

@@ -371,9 +371,12 @@ impl Trainer {
     /// last curriculum stage (stages are chosen by steps done) at the final epsilon (the decay
     /// ends at `eps_fraction` of the old total, which the new total only moves later, and a
     /// resumed run is past both). With `learning_rate`, the added steps learn at that rate
-    /// (an annealed last stage; Adam's moments and every other state are kept). `config.json`
-    /// is rewritten with the new total (and rate).
-    pub fn extend_to(&mut self, total: u64, learning_rate: Option<f64>) -> Result<()> {
+    /// (an annealed last stage; Adam's moments and every other state are kept); with
+    /// `energy_penalty`, their rewards carry that penalty (the replay buffer keeps the rewards
+    /// it holds; the episode under way is replayed from its cursor and its running return
+    /// becomes the new shaping's, so that a later resume rebuilds it with the new shaping). `config.json` is rewritten with the new total (and rate,
+    /// penalty).
+    pub fn extend_to(&mut self, total: u64, learning_rate: Option<f64>, energy_penalty: Option<f64>) -> Result<()> {
         let old = self.config.total_steps;
         if total <= old {
             bail!("--extend-to {total}: the run is already set to {old} steps; give more");
@@ -393,6 +396,19 @@ impl Trainer {
             // The learner reads its rate from its configuration: rebuilt from its own state.
             let state = self.agent.state()?;
             self.agent = Agent::from_state(&self.config, &state)?;
+        }
+        if let Some(penalty) = energy_penalty {
+            if !(penalty.is_finite() && penalty >= 0.0) {
+                bail!("--extend-energy-penalty {penalty}: give a finite, non-negative energy penalty");
+            }
+            let mut config = self.config.clone();
+            config.energy_penalty = (penalty != 0.0).then_some(penalty);
+            config.validate()?;
+            self.env = match &self.env {
+                Env::Single(env) => Env::Single(Box::new(env.reshaped(config.shaping())?)),
+                Env::Multi(env) => Env::Multi(Box::new(env.reshaped(config.shaping())?)),
+            };
+            self.config = config;
         }
         self.config.total_steps = total;
         let json = serde_json::to_vec_pretty(&self.config)?;

@@ -182,3 +182,68 @@ fn updates_on_one_batch_lower_its_loss() {
     }
     assert!(last < 0.5 * first, "DQN loss {first} -> {last}");
 }
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let path = entry.unwrap().path();
+        let dest = to.join(path.file_name().unwrap());
+        if path.is_dir() {
+            copy_dir(&path, &dest);
+        } else {
+            std::fs::copy(&path, dest).unwrap();
+        }
+    }
+}
+
+/// A finished multi-vessel run lengthened at another learning rate and energy penalty (the
+/// episode under way at the change is replayed under the new penalty) and stopped mid-episode
+/// in the added steps resumes to the uninterrupted lengthened run, bit for bit; its first
+/// steps' records are the finished run's.
+#[test]
+fn a_multi_vessel_run_lengthened_with_a_new_rate_and_penalty_resumes_exactly() {
+    let root = tmp("extend");
+    let file = multi_file(&root, 78, 2);
+    let base = root.join("base");
+    let config = tiny(Algo::MultiIqn, &file);
+    assert!(config.energy_penalty.is_none());
+    Trainer::start(&base, config).unwrap().run(&RunOptions { stop_after: None, quiet: true }).unwrap();
+    let lengthen = |name: &str| {
+        let dir = root.join(name);
+        copy_dir(&base, &dir);
+        let mut t = Trainer::resume(&dir).unwrap();
+        t.extend_to(5_000, Some(2.5e-5), Some(0.5)).unwrap();
+        assert_eq!(t.config().learn.learning_rate, 2.5e-5);
+        assert_eq!(t.config().energy_penalty, Some(0.5));
+        (dir, t)
+    };
+    let (whole, mut t) = lengthen("whole");
+    t.run(&RunOptions { stop_after: None, quiet: true }).unwrap();
+    let (split, mut t) = lengthen("split");
+    // 4,300 is not a checkpoint step: the stop writes one mid-episode, under the new penalty.
+    t.run(&RunOptions { stop_after: Some(4_300), quiet: true }).unwrap();
+    let mut resumed = Trainer::resume(&split).unwrap();
+    assert_eq!(resumed.step(), 4_300);
+    assert_eq!(resumed.config().energy_penalty, Some(0.5));
+    resumed.run(&RunOptions { stop_after: None, quiet: true }).unwrap();
+    assert_eq!(records(&split), records(&whole));
+    let (eval, validation) = records(&whole);
+    let (base_eval, base_validation) = records(&base);
+    assert_eq!(eval[..base_eval.len()], base_eval[..]);
+    assert_eq!(validation[..base_validation.len()], base_validation[..]);
+    assert!(validation.len() > base_validation.len());
+    let final_of = |dir: &Path| {
+        let out = dir.join("final-export.eddy");
+        export_checkpoint(dir, &out).unwrap();
+        std::fs::read(out).unwrap()
+    };
+    assert_eq!(final_of(&whole), final_of(&split));
+    // A plain lengthening differs: the rate and the penalty took effect.
+    let plain = root.join("plain");
+    copy_dir(&base, &plain);
+    let mut t = Trainer::resume(&plain).unwrap();
+    t.extend_to(5_000, None, None).unwrap();
+    t.run(&RunOptions { stop_after: None, quiet: true }).unwrap();
+    assert_ne!(final_of(&plain), final_of(&whole));
+    std::fs::remove_dir_all(&root).ok();
+}

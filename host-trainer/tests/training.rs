@@ -637,7 +637,35 @@ fn a_finished_run_can_be_lengthened() {
         serde_json::from_slice(&std::fs::read(annealed.join("config.json")).unwrap()).unwrap();
     assert_eq!(config["learn"]["learning_rate"], 2.5e-5);
     assert_eq!(config["total_steps"], 6000);
-    for d in [same, annealed] {
+    // --extend-energy-penalty: the run's own (none: 0) rebuilds the episode under way from its
+    // cursor and changes no bit; another one changes the added steps only.
+    assert!(config["energy_penalty"].is_null());
+    let unpenalised = copy("extend-same-penalty");
+    let args = ["--resume", unpenalised.to_str().unwrap(), "--extend-to", "6000", "--extend-energy-penalty", "0"];
+    assert!(train_cli(&args, &unpenalised).status().unwrap().success());
+    assert_eq!(final_weights(&unpenalised), final_weights(&long));
+    assert_eq!(eval_log(&unpenalised), log);
+    let penalised = copy("extend-penalised");
+    let dir = penalised.to_str().unwrap();
+    for bad in ["-0.25", "NaN", "inf", "1e9"] {
+        let flag = format!("--extend-energy-penalty={bad}");
+        let out = train_cli(&["--resume", dir, "--extend-to", "6000", &flag], &penalised).output().unwrap();
+        assert!(!out.status.success(), "--extend-energy-penalty {bad} was taken");
+        assert!(String::from_utf8_lossy(&out.stderr).contains("energy penalty"), "{bad}");
+    }
+    assert!(
+        train_cli(&["--resume", dir, "--extend-to", "6000", "--extend-energy-penalty", "0.5"], &penalised)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let penalised_log = eval_log(&penalised);
+    assert_eq!(penalised_log[..4], base_log[..]);
+    assert_ne!(penalised_log[4..], log[4..]);
+    let config: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(penalised.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["energy_penalty"], 0.5);
+    for d in [same, annealed, unpenalised, penalised] {
         std::fs::remove_dir_all(d).ok();
     }
     // Without --resume the flag is refused.
