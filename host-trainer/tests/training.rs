@@ -607,66 +607,57 @@ fn a_finished_run_can_be_lengthened() {
         }
         dir
     };
-    let own_rate = config["learn"]["learning_rate"].as_f64().unwrap().to_string();
-    let same = copy("extend-same-rate");
-    let args = ["--resume", same.to_str().unwrap(), "--extend-to", "6000", "--extend-learning-rate", &own_rate];
-    assert!(train_cli(&args, &same).status().unwrap().success());
-    assert_eq!(final_weights(&same), final_weights(&long));
-    assert_eq!(eval_log(&same), log);
-    let annealed = copy("extend-annealed");
-    let dir = annealed.to_str().unwrap();
-    for bad in ["0", "-1e-4", "NaN", "inf"] {
-        let flag = format!("--extend-learning-rate={bad}");
-        let out = train_cli(&["--resume", dir, "--extend-to", "6000", &flag], &annealed).output().unwrap();
-        assert!(!out.status.success(), "--extend-learning-rate {bad} was taken");
-        assert!(String::from_utf8_lossy(&out.stderr).contains("learning rate"), "{bad}");
-    }
-    let out = train_cli(&["--resume", dir, "--extend-learning-rate", "1e-5"], &annealed).output().unwrap();
-    assert!(!out.status.success(), "--extend-learning-rate without --extend-to was taken");
-    assert!(
-        train_cli(&["--resume", dir, "--extend-to", "6000", "--extend-learning-rate", "2.5e-5"], &annealed)
-            .status()
-            .unwrap()
-            .success()
-    );
-    let annealed_log = eval_log(&annealed);
-    assert_eq!(annealed_log[..4], base_log[..]);
-    assert_ne!(annealed_log[4..], log[4..]);
-    assert_ne!(final_weights(&annealed), final_weights(&long));
-    let config: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(annealed.join("config.json")).unwrap()).unwrap();
-    assert_eq!(config["learn"]["learning_rate"], 2.5e-5);
-    assert_eq!(config["total_steps"], 6000);
-    // --extend-energy-penalty: the run's own (none: 0) rebuilds the episode under way from its
-    // cursor and changes no bit; another one changes the added steps only.
+    // The options of a lengthening: the run's own value (its rate; no penalty, 0) rebuilds the
+    // learner or the episode under way and changes no bit; bad values, or the option without
+    // --extend-to, are refused with a message naming it; another value (an annealed rate, a
+    // penalty) keeps the first 4,000 steps, changes the rest, and config.json records it.
     assert!(config["energy_penalty"].is_null());
-    let unpenalised = copy("extend-same-penalty");
-    let args = ["--resume", unpenalised.to_str().unwrap(), "--extend-to", "6000", "--extend-energy-penalty", "0"];
-    assert!(train_cli(&args, &unpenalised).status().unwrap().success());
-    assert_eq!(final_weights(&unpenalised), final_weights(&long));
-    assert_eq!(eval_log(&unpenalised), log);
-    let penalised = copy("extend-penalised");
-    let dir = penalised.to_str().unwrap();
-    for bad in ["-0.25", "NaN", "inf", "1e9"] {
-        let flag = format!("--extend-energy-penalty={bad}");
-        let out = train_cli(&["--resume", dir, "--extend-to", "6000", &flag], &penalised).output().unwrap();
-        assert!(!out.status.success(), "--extend-energy-penalty {bad} was taken");
-        assert!(String::from_utf8_lossy(&out.stderr).contains("energy penalty"), "{bad}");
-    }
-    assert!(
-        train_cli(&["--resume", dir, "--extend-to", "6000", "--extend-energy-penalty", "0.5"], &penalised)
-            .status()
-            .unwrap()
-            .success()
-    );
-    let penalised_log = eval_log(&penalised);
-    assert_eq!(penalised_log[..4], base_log[..]);
-    assert_ne!(penalised_log[4..], log[4..]);
-    let config: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(penalised.join("config.json")).unwrap()).unwrap();
-    assert_eq!(config["energy_penalty"], 0.5);
-    for d in [same, annealed, unpenalised, penalised] {
-        std::fs::remove_dir_all(d).ok();
+    let own_rate = config["learn"]["learning_rate"].as_f64().unwrap().to_string();
+    // (option, the run's own value, bad values, the word of their refusal, another value, where
+    // config.json records it)
+    type Lengthening<'a> = (&'a str, &'a str, &'a [&'a str], &'a str, f64, &'a str);
+    let options: [Lengthening; 2] = [
+        (
+            "--extend-learning-rate",
+            &own_rate,
+            &["0", "-1e-4", "NaN", "inf"],
+            "learning rate",
+            2.5e-5,
+            "/learn/learning_rate",
+        ),
+        ("--extend-energy-penalty", "0", &["-0.25", "NaN", "inf", "1e9"], "energy penalty", 0.5, "/energy_penalty"),
+    ];
+    for (flag, own, bad, word, other, pointer) in options {
+        let same = copy(&format!("extend-same{flag}"));
+        let args = ["--resume", same.to_str().unwrap(), "--extend-to", "6000", flag, own];
+        assert!(train_cli(&args, &same).status().unwrap().success(), "{flag} {own}");
+        assert_eq!(final_weights(&same), final_weights(&long), "{flag} {own}");
+        assert_eq!(eval_log(&same), log, "{flag} {own}");
+        let changed = copy(&format!("extend-other{flag}"));
+        let dir = changed.to_str().unwrap();
+        for bad in bad {
+            let flag = format!("{flag}={bad}");
+            let out = train_cli(&["--resume", dir, "--extend-to", "6000", &flag], &changed).output().unwrap();
+            assert!(!out.status.success(), "{flag} was taken");
+            assert!(String::from_utf8_lossy(&out.stderr).contains(word), "{flag}");
+        }
+        let out = train_cli(&["--resume", dir, flag, "1e-5"], &changed).output().unwrap();
+        assert!(!out.status.success(), "{flag} without --extend-to was taken");
+        let value = other.to_string();
+        assert!(
+            train_cli(&["--resume", dir, "--extend-to", "6000", flag, &value], &changed).status().unwrap().success()
+        );
+        let changed_log = eval_log(&changed);
+        assert_eq!(changed_log[..4], base_log[..], "{flag}");
+        assert_ne!(changed_log[4..], log[4..], "{flag}");
+        assert_ne!(final_weights(&changed), final_weights(&long), "{flag}");
+        let config: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(changed.join("config.json")).unwrap()).unwrap();
+        assert_eq!(config.pointer(pointer).and_then(serde_json::Value::as_f64), Some(other), "{flag}");
+        assert_eq!(config["total_steps"], 6000);
+        for d in [same, changed] {
+            std::fs::remove_dir_all(d).ok();
+        }
     }
     // Without --resume the flag is refused.
     let out = train_cli(&["--algo", "iqn", "--extend-to", "6000"], &tmp("extend-none")).output().unwrap();
