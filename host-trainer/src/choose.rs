@@ -89,25 +89,32 @@ impl Candidate {
         Some(set.adaptive.as_ref().unwrap_or(&set.greedy))
     }
 
-    /// The shipped policy's results on the confirmation set of `case`.
+    /// The shipped policy's results on the first confirmation set of `case` (the ranking pools every one).
     pub fn confirmed(&self, case: &str) -> Option<&EvalSummary> {
         let set = self.confirm.iter().find(|s| s.test_case.as_deref() == Some(case))?;
         Some(set.adaptive.as_ref().unwrap_or(&set.greedy))
     }
 
-    /// (successes, out of bounds, episodes) of `case`, over both stages.
+    /// The shipped policy's results on every set of `case` in `sets` (several files of one
+    /// case, e.g. the multi-vessel confirmation files of seeds 202 and 505, count each).
+    fn summaries<'a>(sets: &'a [ValidationSet], case: &'a str) -> impl Iterator<Item = &'a EvalSummary> + 'a {
+        sets.iter()
+            .filter(move |s| s.test_case.as_deref() == Some(case))
+            .map(|s| s.adaptive.as_ref().unwrap_or(&s.greedy))
+    }
+
+    /// (successes, out of bounds, episodes) of `case` over `summaries`; `None` without one.
+    fn tally<'a>(summaries: impl Iterator<Item = &'a EvalSummary>) -> Option<(f64, f64, f64)> {
+        summaries.fold(None, |acc, p| {
+            let (s, o, n) = acc.unwrap_or((0.0, 0.0, 0.0));
+            let m = p.episodes as f64;
+            Some((s + p.success_rate * m, o + p.out_of_bounds_rate * m, n + m))
+        })
+    }
+
+    /// (successes, out of bounds, episodes) of `case`, over both stages and every file of it.
     fn pooled(&self, case: &str) -> Option<(f64, f64, f64)> {
-        let first = self.policy(case)?;
-        let mut n = first.episodes as f64;
-        let mut success = first.success_rate * n;
-        let mut oob = first.out_of_bounds_rate * n;
-        if let Some(c) = self.confirmed(case) {
-            let m = c.episodes as f64;
-            success += c.success_rate * m;
-            oob += c.out_of_bounds_rate * m;
-            n += m;
-        }
-        Some((success, oob, n))
+        Self::tally(Self::summaries(&self.sets, case).chain(Self::summaries(&self.confirm, case)))
     }
 
     /// Success rate of `case` over both stages' episodes (the first stage's alone when the
@@ -126,9 +133,8 @@ impl Candidate {
 
     /// Energy per successful episode of `case`, over both stages (weighted by successes).
     fn pooled_energy(&self, case: &str) -> Option<f64> {
-        let stages = [self.policy(case), self.confirmed(case)];
         let (mut energy, mut wins) = (0.0, 0.0);
-        for p in stages.into_iter().flatten() {
+        for p in Self::summaries(&self.sets, case).chain(Self::summaries(&self.confirm, case)) {
             let w = p.success_rate * p.episodes as f64;
             if let Some(e) = p.energy_mean {
                 energy += e * w;
@@ -514,7 +520,7 @@ pub fn confirm_table(ranked: &[Candidate]) -> String {
         "Second stage (--confirm): the first stage's best, validated again on independent files; \
          ranked by success pooled over both stages (+- one standard error).\n\n{header}\n{rule}\n"
     );
-    let rate = |p: Option<&EvalSummary>| p.map_or("-".to_owned(), |p| format!("{:.3}", p.success_rate));
+    let rate = |t: Option<(f64, f64, f64)>| t.map_or("-".to_owned(), |(s, _, n)| format!("{:.3}", s / n));
     let pooled = |c: &Candidate, case: &str| match c.pooled(case) {
         Some((s, _, n)) => {
             let p = s / n;
@@ -525,7 +531,11 @@ pub fn confirm_table(ranked: &[Candidate]) -> String {
     for (i, c) in ranked.iter().take_while(|c| !c.confirm.is_empty()).enumerate() {
         out.push_str(&format!("| {} | {} | {} |", i + 1, c.run, c.label));
         for case in cases {
-            out.push_str(&format!(" {} | {} | {} |", rate(c.policy(case)), rate(c.confirmed(case)), pooled(c, case)));
+            let (first, second) = (
+                Candidate::tally(Candidate::summaries(&c.sets, case)),
+                Candidate::tally(Candidate::summaries(&c.confirm, case)),
+            );
+            out.push_str(&format!(" {} | {} | {} |", rate(first), rate(second), pooled(c, case)));
         }
         let energies: Vec<String> =
             cases.iter().map(|case| c.pooled_energy(case).map_or("-".to_owned(), |e| format!("{e:.2}"))).collect();
@@ -674,6 +684,38 @@ mod tests {
         let mut v = vec![candidate("x", (0.99, 1.0), (0.99, 1.0), None), c];
         sort(&mut v, Key::SuccessThenEnergy { tie: 1.0 });
         assert_eq!(runs(&v), ["a", "x"]);
+    }
+
+    #[test]
+    fn several_files_of_one_case_are_pooled_episode_by_episode() {
+        // The multi-vessel second stage: two files of case `multi`, 100 and 500 episodes.
+        let mut c = multi("a", (0.80, 90.0));
+        c.sets[0].greedy.episodes = 100;
+        c.sets[0].adaptive.as_mut().unwrap().episodes = 100;
+        let mut small = c.sets[0].clone();
+        small.file = PathBuf::from("seed202.json");
+        for p in [&mut small.greedy, small.adaptive.as_mut().unwrap()] {
+            p.success_rate = 0.60;
+            p.energy_mean = Some(60.0);
+        }
+        let mut large = small.clone();
+        large.file = PathBuf::from("seed505.json");
+        for p in [&mut large.greedy, large.adaptive.as_mut().unwrap()] {
+            p.episodes = 500;
+            p.success_rate = 0.90;
+            p.energy_mean = Some(30.0);
+        }
+        c.confirm = vec![small, large];
+        // 80 + 60 + 450 successes of 700 episodes.
+        let (s, _, n) = c.pooled("multi").unwrap();
+        assert_eq!((s, n), (590.0, 700.0));
+        assert!((c.pooled_success("multi").unwrap() - 590.0 / 700.0).abs() < 1e-12);
+        // Energy per success: (80 * 90 + 60 * 60 + 450 * 30) / 590.
+        let energy = (80.0 * 90.0 + 60.0 * 60.0 + 450.0 * 30.0) / 590.0;
+        assert!((c.pooled_energy("multi").unwrap() - energy).abs() < 1e-9);
+        // The table's confirm column pools the two files: 510 / 600.
+        let t = confirm_table(std::slice::from_ref(&c));
+        assert!(t.contains("| 0.800 | 0.850 | 0.843 +- 0.014 |"), "{t}");
     }
 
     /// A multi-vessel candidate: one validation set, case `multi`.
