@@ -374,8 +374,9 @@ impl Trainer {
     /// (an annealed last stage; Adam's moments and every other state are kept); with
     /// `energy_penalty`, their rewards carry that penalty (the replay buffer keeps the rewards
     /// it holds; the episode under way is replayed from its cursor and its running return
-    /// becomes the new shaping's, so that a later resume rebuilds it with the new shaping). `config.json` is rewritten with the new total (and rate,
-    /// penalty).
+    /// becomes the new shaping's, so that a later resume rebuilds it with the new shaping).
+    /// Every option is checked before anything changes. `config.json` is rewritten with the
+    /// new total (and rate, penalty).
     pub fn extend_to(&mut self, total: u64, learning_rate: Option<f64>, energy_penalty: Option<f64>) -> Result<()> {
         let old = self.config.total_steps;
         if total <= old {
@@ -388,28 +389,32 @@ impl Trainer {
                 self.step
             );
         }
+        let mut config = self.config.clone();
         if let Some(rate) = learning_rate {
             if !(rate.is_finite() && rate > 0.0) {
                 bail!("--extend-learning-rate {rate}: give a positive, finite learning rate");
             }
-            self.config.learn.learning_rate = rate;
-            // The learner reads its rate from its configuration: rebuilt from its own state.
-            let state = self.agent.state()?;
-            self.agent = Agent::from_state(&self.config, &state)?;
+            config.learn.learning_rate = rate;
         }
         if let Some(penalty) = energy_penalty {
             if !(penalty.is_finite() && penalty >= 0.0) {
                 bail!("--extend-energy-penalty {penalty}: give a finite, non-negative energy penalty");
             }
-            let mut config = self.config.clone();
             config.energy_penalty = (penalty != 0.0).then_some(penalty);
-            config.validate()?;
+        }
+        config.validate()?;
+        if learning_rate.is_some() {
+            // The learner reads its rate from its configuration: rebuilt from its own state.
+            let state = self.agent.state()?;
+            self.agent = Agent::from_state(&config, &state)?;
+        }
+        if energy_penalty.is_some() {
             self.env = match &self.env {
                 Env::Single(env) => Env::Single(Box::new(env.reshaped(config.shaping())?)),
                 Env::Multi(env) => Env::Multi(Box::new(env.reshaped(config.shaping())?)),
             };
-            self.config = config;
         }
+        self.config = config;
         self.config.total_steps = total;
         let json = serde_json::to_vec_pretty(&self.config)?;
         checkpoint::write_atomic(&config_path(&self.dir), |out| Ok(out.write_all(&json)?))?;
