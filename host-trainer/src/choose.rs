@@ -85,19 +85,20 @@ impl Candidate {
 
     /// The shipped policy's results on the validation set of `case` (`TC1`, `TC2`, `multi`).
     pub fn policy(&self, case: &str) -> Option<&EvalSummary> {
-        let set = self.sets.iter().find(|s| s.test_case.as_deref() == Some(case))?;
-        Some(set.adaptive.as_ref().unwrap_or(&set.greedy))
+        Self::summaries(&self.sets, case).next()
     }
 
     /// The shipped policy's results on the first confirmation set of `case` (the ranking pools every one).
     pub fn confirmed(&self, case: &str) -> Option<&EvalSummary> {
-        let set = self.confirm.iter().find(|s| s.test_case.as_deref() == Some(case))?;
-        Some(set.adaptive.as_ref().unwrap_or(&set.greedy))
+        Self::summaries(&self.confirm, case).next()
     }
 
     /// The shipped policy's results on every set of `case` in `sets` (several files of one
     /// case, e.g. the multi-vessel confirmation files of seeds 202 and 505, count each).
-    fn summaries<'a>(sets: &'a [ValidationSet], case: &'a str) -> impl Iterator<Item = &'a EvalSummary> + 'a {
+    fn summaries<'a, 'c>(
+        sets: &'a [ValidationSet],
+        case: &'c str,
+    ) -> impl Iterator<Item = &'a EvalSummary> + use<'a, 'c> {
         sets.iter()
             .filter(move |s| s.test_case.as_deref() == Some(case))
             .map(|s| s.adaptive.as_ref().unwrap_or(&s.greedy))
@@ -112,9 +113,14 @@ impl Candidate {
         })
     }
 
+    /// The shipped policy's results on every file of `case`, both stages.
+    fn both_stages<'a, 'c>(&'a self, case: &'c str) -> impl Iterator<Item = &'a EvalSummary> + use<'a, 'c> {
+        Self::summaries(&self.sets, case).chain(Self::summaries(&self.confirm, case))
+    }
+
     /// (successes, out of bounds, episodes) of `case`, over both stages and every file of it.
     fn pooled(&self, case: &str) -> Option<(f64, f64, f64)> {
-        Self::tally(Self::summaries(&self.sets, case).chain(Self::summaries(&self.confirm, case)))
+        Self::tally(self.both_stages(case))
     }
 
     /// Success rate of `case` over both stages' episodes (the first stage's alone when the
@@ -134,7 +140,7 @@ impl Candidate {
     /// Energy per successful episode of `case`, over both stages (weighted by successes).
     fn pooled_energy(&self, case: &str) -> Option<f64> {
         let (mut energy, mut wins) = (0.0, 0.0);
-        for p in Self::summaries(&self.sets, case).chain(Self::summaries(&self.confirm, case)) {
+        for p in self.both_stages(case) {
             let w = p.success_rate * p.episodes as f64;
             if let Some(e) = p.energy_mean {
                 energy += e * w;
@@ -360,6 +366,9 @@ pub fn averaged(dir: &Path, snaps: &[Candidate], k: usize) -> Result<Option<Cand
 /// Ranks the validated snapshots of `dirs` (all of one learner), best first; for each `k` of
 /// `average`, each run's mean of its last k snapshots competes too.
 pub fn rank(dirs: &[PathBuf], average: &[usize], key: Key) -> Result<Vec<Candidate>> {
+    if let Some(k) = average.iter().find(|&&k| k < 2) {
+        bail!("--average {k}: a mean needs at least 2 snapshots");
+    }
     let mut all = Vec::new();
     for dir in dirs {
         let snaps = snapshots(dir)?;

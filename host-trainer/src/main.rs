@@ -346,9 +346,6 @@ fn run(cli: Cli) -> Result<()> {
                 Some(tie) if tie.is_finite() && (0.0..=1.0).contains(&tie) => choose::Key::SuccessThenEnergy { tie },
                 Some(tie) => bail!("--energy-tie {tie}: give a success-rate tolerance in [0, 1]"),
             };
-            if let Some(k) = average.iter().find(|&&k| k < 2) {
-                bail!("--average {k}: a mean needs at least 2 snapshots");
-            }
             let mut ranked = choose::rank(&dirs, &average, key)?;
             print!("{}", choose::table(&ranked, top));
             if !confirm.is_empty() {

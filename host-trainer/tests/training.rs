@@ -471,6 +471,8 @@ fn validation_writes_snapshots_survives_resume_and_chooses() {
             "{labels:?}"
         );
         assert!(whole.join("snapshots/mean-last-3.eddy").exists());
+        let refused = choose::rank(std::slice::from_ref(&whole), &[2, 1], choose::Key::Success).err().unwrap();
+        assert!(refused.to_string().contains("--average 1"), "{refused}");
         let ranked = choose::rank(std::slice::from_ref(&whole), &[2], choose::Key::Success).unwrap();
         assert_eq!(ranked.len(), 4, "three snapshots and one mean");
         let success = |c: &choose::Candidate| c.policy("TC2").unwrap().success_rate;
