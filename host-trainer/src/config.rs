@@ -119,6 +119,11 @@ pub struct TrainConfig {
     /// Validation during the run (scenarios drawn like the test, never the test's).
     #[serde(default)]
     pub validation: Option<Validation>,
+    /// Multi-vessel runs (beyond the authors' trainer): episodes reset at or after this step
+    /// take the authors' five evaluation schedules in turn instead of the curriculum's stage
+    /// ([`crate::multi_env::EpisodeSource`]). `None` is the authors' curriculum throughout.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub schedule_mix_from: Option<u64>,
 }
 
 /// The default seed of the generated training-evaluation set ([`EvalSet::Generated`]).
@@ -251,6 +256,7 @@ impl TrainConfig {
             boundary_penalty: None,
             energy_penalty: None,
             validation: None,
+            schedule_mix_from: None,
         }
     }
 
@@ -283,7 +289,13 @@ impl TrainConfig {
             boundary_penalty: None,
             energy_penalty: None,
             validation: None,
+            schedule_mix_from: None,
         }
+    }
+
+    /// Where a multi-vessel run's episodes take their counts from.
+    pub fn episode_source(&self) -> crate::multi_env::EpisodeSource {
+        crate::multi_env::EpisodeSource { curriculum: self.curriculum, mix_from: self.schedule_mix_from }
     }
 
     /// The training reward's shaping ([`Shaping::PAPER`] unless a variant is on).
@@ -337,6 +349,9 @@ impl TrainConfig {
                 self.algo,
                 self.curriculum
             );
+        }
+        if !self.algo.is_multi() && self.schedule_mix_from.is_some() {
+            bail!("the schedule mix is a multi-vessel option: {:?} trains one vessel", self.algo);
         }
         if self.algo.is_multi() && self.boundary_penalty.is_some() {
             bail!("the multi-vessel training world has no boundary (the authors' env has none)");

@@ -11,7 +11,7 @@ use eddy_trainer::env::Curriculum;
 use eddy_trainer::export::{encode, export_checkpoint, write_weight_file};
 use eddy_trainer::import::{import_dqn, import_iqn};
 use eddy_trainer::learner::{GradientPath, TargetRule};
-use eddy_trainer::train::{RunOptions, Trainer};
+use eddy_trainer::train::{Extension, RunOptions, Trainer};
 use eddy_trainer::{choose, curves, sweep, sweep_cluster};
 
 #[derive(Parser)]
@@ -234,6 +234,15 @@ struct TrainArgs {
     /// reward; the run's own penalty otherwise).
     #[arg(long, value_name = "W", requires = "extend_to")]
     extend_energy_penalty: Option<f64>,
+    /// With --extend-to, multi-vessel runs: from now on, episodes take the authors' five
+    /// evaluation schedules (3/4/4 .. 7/8/8 vessels/cores/obstacles) in turn instead of the
+    /// curriculum's last stage (7/8/10 alone).
+    #[arg(long, requires = "extend_to")]
+    extend_mix_schedules: bool,
+    /// Multi-vessel runs: episodes reset at or after this step take the authors' five
+    /// evaluation schedules in turn instead of the curriculum's stage.
+    #[arg(long, value_name = "STEP", conflicts_with = "resume")]
+    mix_schedules_from: Option<u64>,
     /// Stop (with a checkpoint) after this many steps; --resume continues.
     #[arg(long)]
     stop_after: Option<u64>,
@@ -276,7 +285,12 @@ fn train(args: TrainArgs) -> Result<()> {
     let mut trainer = if let Some(dir) = &args.resume {
         let mut trainer = Trainer::resume(dir)?;
         if let Some(total) = args.extend_to {
-            trainer.extend_to(total, args.extend_learning_rate, args.extend_energy_penalty)?;
+            let extension = Extension {
+                learning_rate: args.extend_learning_rate,
+                energy_penalty: args.extend_energy_penalty,
+                mix_schedules: args.extend_mix_schedules,
+            };
+            trainer.extend_to(total, &extension)?;
         }
         if !args.quiet {
             eprintln!("resuming {} at step {} of {}", dir.display(), trainer.step(), trainer.config().total_steps);
@@ -303,6 +317,7 @@ fn train(args: TrainArgs) -> Result<()> {
         let mut config = TrainConfig::spec(algo, args.seed, args.steps, eval_set);
         config.boundary_penalty = args.boundary_penalty;
         config.energy_penalty = args.energy_penalty;
+        config.schedule_mix_from = args.mix_schedules_from;
         if !args.validate.is_empty() {
             let files = args.validate.iter().map(|f| absolute(f, "validation scenarios")).collect::<Result<_>>()?;
             config.validation = Some(Validation { files, every: args.validate_every, from: args.validate_from });

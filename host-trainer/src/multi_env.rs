@@ -70,6 +70,40 @@ pub fn multi_counts(curriculum: Curriculum, total_steps: u64) -> Result<MultiCou
     }
 }
 
+/// Where a multi-vessel run's episodes take their counts from: its curriculum, and, from
+/// step `mix_from` on (eddy's variant, beyond the authors' trainer), the authors' five
+/// evaluation schedules in turn ([`MultiCounts::evaluation_schedules`]: episode `e` takes
+/// schedule `e mod 5`) instead. The authors' curriculum ends on 7 vessels, 8 cores and 10
+/// obstacles alone, so their network last saw 3 vessels in its first million steps, without
+/// obstacles; the mix trains on the worlds the protocol tests, in equal parts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EpisodeSource {
+    /// The curriculum (episodes reset before `mix_from`, or all of them).
+    pub curriculum: Curriculum,
+    /// Episodes reset at or after this step take the evaluation schedules in turn.
+    pub mix_from: Option<u64>,
+}
+
+impl From<Curriculum> for EpisodeSource {
+    fn from(curriculum: Curriculum) -> Self {
+        EpisodeSource { curriculum, mix_from: None }
+    }
+}
+
+impl EpisodeSource {
+    /// The counts of episode `episode`, reset after `total_steps` training steps.
+    pub fn counts(&self, total_steps: u64, episode: u64) -> Result<MultiCounts> {
+        let mut counts = multi_counts(self.curriculum, total_steps)?;
+        if self.mix_from.is_some_and(|from| total_steps >= from) {
+            let schedules = MultiCounts::evaluation_schedules();
+            if let Some(&c) = schedules.get((episode % schedules.len() as u64) as usize) {
+                counts = c;
+            }
+        }
+        Ok(counts)
+    }
+}
+
 /// Marks a deactivated vessel in [`MultiCursor::actions`].
 const NO_ACTION: u8 = u8::MAX;
 
@@ -109,7 +143,7 @@ pub struct MultiTransition {
 pub struct MultiTrainEnv {
     world: MultiWorld,
     seed: u64,
-    curriculum: Curriculum,
+    source: EpisodeSource,
     shaping: Shaping,
     cursor: MultiCursor,
     /// Each vessel's current observation; `None` once deactivated.
@@ -128,27 +162,43 @@ fn action_of(index: usize) -> Action {
 
 impl MultiTrainEnv {
     /// Episode 0 of the stream seeded with `seed`.
-    pub fn new(seed: u64, curriculum: Curriculum, shaping: Shaping) -> Result<Self> {
-        Self::restore(seed, curriculum, shaping, MultiCursor::default())
+    pub fn new(seed: u64, source: impl Into<EpisodeSource>, shaping: Shaping) -> Result<Self> {
+        Self::restore(seed, source, shaping, MultiCursor::default())
     }
 
     /// Rebuilds an episode in progress by regenerating its scenario and replaying its actions.
-    pub fn restore(seed: u64, curriculum: Curriculum, shaping: Shaping, cursor: MultiCursor) -> Result<Self> {
-        Self::rebuild(seed, curriculum, shaping, cursor, true)
+    pub fn restore(seed: u64, source: impl Into<EpisodeSource>, shaping: Shaping, cursor: MultiCursor) -> Result<Self> {
+        Self::rebuild(seed, source.into(), shaping, cursor, true)
     }
 
     /// The same episode under `shaping` from its start (a run lengthened with another energy
     /// penalty): the steps so far are replayed, and the reward sum becomes the new shaping's,
     /// so that a later checkpoint restores with the new shaping.
     pub fn reshaped(&self, shaping: Shaping) -> Result<Self> {
-        Self::rebuild(self.seed, self.curriculum, shaping, self.cursor.clone(), false)
+        self.remade(self.source, shaping)
     }
 
-    fn rebuild(seed: u64, curriculum: Curriculum, shaping: Shaping, cursor: MultiCursor, check: bool) -> Result<Self> {
+    /// The same cursor under another episode source and shaping (a run lengthened with other
+    /// worlds): the episode is regenerated from `source` (the same one, unless it was reset
+    /// at or after the new `mix_from`) and its steps so far replayed, so that a later resume
+    /// rebuilds exactly what runs now.
+    pub fn remade(&self, source: EpisodeSource, shaping: Shaping) -> Result<Self> {
+        let mut cursor = self.cursor.clone();
+        if source.counts(cursor.reset_at_step, cursor.episode)?
+            != self.source.counts(cursor.reset_at_step, cursor.episode)?
+        {
+            // Another world: it starts from its beginning.
+            cursor.actions.clear();
+            cursor.vessels = 0;
+        }
+        Self::rebuild(self.seed, source, shaping, cursor, false)
+    }
+
+    fn rebuild(seed: u64, source: EpisodeSource, shaping: Shaping, cursor: MultiCursor, check: bool) -> Result<Self> {
         if shaping.boundary != crate::env::Boundary::Open {
             bail!("the multi-vessel training world has no boundary (the authors' env has none)");
         }
-        let counts = multi_counts(curriculum, cursor.reset_at_step)?;
+        let counts = source.counts(cursor.reset_at_step, cursor.episode)?;
         let scenario = generate_multi_episode(&counts, seed, cursor.episode);
         let mut world = MultiWorld::from_scenario(&scenario, Mode::Compat)
             .with_context(|| format!("generated multi-vessel training episode {} is invalid", cursor.episode))?;
@@ -157,7 +207,7 @@ impl MultiTrainEnv {
         let mut env = MultiTrainEnv {
             world,
             seed,
-            curriculum,
+            source,
             shaping,
             cursor: MultiCursor { actions: Vec::new(), reward_sum: 0.0, vessels: 0, ..cursor.clone() },
             obs,
@@ -244,7 +294,7 @@ impl MultiTrainEnv {
     pub fn reset_next(&mut self, total_steps: u64) -> Result<()> {
         let cursor =
             MultiCursor { episode: self.cursor.episode + 1, reset_at_step: total_steps, ..MultiCursor::default() };
-        *self = Self::restore(self.seed, self.curriculum, self.shaping, cursor)?;
+        *self = Self::restore(self.seed, self.source, self.shaping, cursor)?;
         Ok(())
     }
 }
@@ -325,6 +375,46 @@ mod tests {
         assert_eq!((c(1_000_000).cooperative, c(1_000_000).min_start_goal_dis), (5, 35.0));
         assert_eq!(c(5_999_999).obstacles, 10);
         assert!(multi_counts(Curriculum::Paper, 0).is_err());
+    }
+
+    #[test]
+    fn the_mix_takes_the_evaluation_schedules_in_turn_from_its_step() {
+        let schedules = MultiCounts::evaluation_schedules();
+        let paper = EpisodeSource::from(Curriculum::MultiPaper);
+        let mixed = EpisodeSource { mix_from: Some(7_000_000), ..paper };
+        for episode in 0..12 {
+            // Before the mix, the curriculum's stage whatever the episode.
+            assert_eq!(mixed.counts(6_999_999, episode).unwrap(), paper.counts(6_999_999, episode).unwrap());
+            assert_eq!(mixed.counts(7_000_000, episode).unwrap(), schedules[episode as usize % schedules.len()]);
+        }
+        let late: Vec<usize> = (40..45).map(|e| mixed.counts(9_000_000, e).unwrap().cooperative).collect();
+        assert_eq!(late, [3, 4, 5, 6, 7].to_vec());
+        // A single-vessel curriculum is refused with or without the mix.
+        assert!(EpisodeSource { curriculum: Curriculum::Paper, mix_from: Some(0) }.counts(1, 0).is_err());
+    }
+
+    #[test]
+    fn a_remade_episode_is_the_same_world_unless_the_mix_reaches_it() {
+        let paper = EpisodeSource::from(Curriculum::MultiPaper);
+        let mut env = MultiTrainEnv::new(5, paper, Shaping::PAPER).unwrap();
+        drive(&mut env, 40);
+        let reset = env.cursor().reset_at_step;
+        // A mix from a later step keeps the episode under way, steps and all.
+        let later = env.remade(EpisodeSource { mix_from: Some(reset + 1), ..paper }, Shaping::PAPER).unwrap();
+        assert_eq!(later.cursor(), env.cursor());
+        assert_eq!(later.observations(), env.observations());
+        // A mix from its reset step makes it the schedule's world, from its start, and a
+        // restore from that cursor rebuilds the same.
+        let source = EpisodeSource { mix_from: Some(reset), ..paper };
+        let now = env.remade(source, Shaping::PAPER).unwrap();
+        assert_ne!(source.counts(reset, 0).unwrap(), paper.counts(reset, 0).unwrap());
+        let fresh = MultiCursor { episode: env.cursor().episode, reset_at_step: reset, ..MultiCursor::default() };
+        let start = MultiTrainEnv::restore(5, source, Shaping::PAPER, fresh).unwrap();
+        assert_eq!(now.observations(), start.observations());
+        assert_ne!(now.observations(), env.observations());
+        assert!(now.cursor().actions.is_empty());
+        let again = MultiTrainEnv::restore(5, source, Shaping::PAPER, now.cursor().clone()).unwrap();
+        assert_eq!(again.observations(), now.observations());
     }
 
     /// Steps `env` with a fixed action pattern until its episode ends or `limit` steps.

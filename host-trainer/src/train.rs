@@ -245,7 +245,7 @@ fn eval_scenarios(config: &TrainConfig) -> Result<Scenarios> {
 /// A fresh training world for `config`.
 fn new_env(config: &TrainConfig) -> Result<Env> {
     Ok(if config.algo.is_multi() {
-        Env::Multi(Box::new(MultiTrainEnv::new(config.seed, config.curriculum, config.shaping())?))
+        Env::Multi(Box::new(MultiTrainEnv::new(config.seed, config.episode_source(), config.shaping())?))
     } else {
         Env::Single(Box::new(TrainEnv::with_shaping(config.seed, config.curriculum, config.shaping())?))
     })
@@ -255,6 +255,19 @@ fn new_env(config: &TrainConfig) -> Result<Env> {
 fn new_replay(config: &TrainConfig) -> ReplayBuffer {
     let width = if config.algo.is_multi() { eddy_core::multi::N_MULTI_OBS } else { eddy_core::N_OBS };
     ReplayBuffer::with_width(config.buffer_size, width)
+}
+
+/// What changes when a run is lengthened ([`Trainer::extend_to`]); the default changes
+/// nothing but the length.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Extension {
+    /// The added steps' learning rate (`--extend-learning-rate`).
+    pub learning_rate: Option<f64>,
+    /// The added steps' energy penalty (`--extend-energy-penalty`; 0 is the paper's reward).
+    pub energy_penalty: Option<f64>,
+    /// From now on, multi-vessel episodes take the evaluation schedules in turn
+    /// (`--extend-mix-schedules`, [`crate::multi_env::EpisodeSource`]).
+    pub mix_schedules: bool,
 }
 
 impl Trainer {
@@ -323,7 +336,12 @@ impl Trainer {
                 .multi_cursor
                 .clone()
                 .with_context(|| format!("{}: a multi-vessel run without its episode cursor", ckpt.display()))?;
-            Env::Multi(Box::new(MultiTrainEnv::restore(config.seed, config.curriculum, config.shaping(), cursor)?))
+            Env::Multi(Box::new(MultiTrainEnv::restore(
+                config.seed,
+                config.episode_source(),
+                config.shaping(),
+                cursor,
+            )?))
         } else {
             Env::Single(Box::new(TrainEnv::restore(
                 config.seed,
@@ -370,14 +388,15 @@ impl Trainer {
     /// Lengthens a run to `total` steps (more than it was set to run): the run goes on in its
     /// last curriculum stage (stages are chosen by steps done) at the final epsilon (the decay
     /// ends at `eps_fraction` of the old total, which the new total only moves later, and a
-    /// resumed run is past both). With `learning_rate`, the added steps learn at that rate
-    /// (an annealed last stage; Adam's moments and every other state are kept); with
-    /// `energy_penalty`, their rewards carry that penalty (the replay buffer keeps the rewards
-    /// it holds; the episode under way is replayed from its cursor and its running return
-    /// becomes the new shaping's, so that a later resume rebuilds it with the new shaping).
-    /// Every option is checked before anything changes. `config.json` is rewritten with the
-    /// new total (and rate, penalty).
-    pub fn extend_to(&mut self, total: u64, learning_rate: Option<f64>, energy_penalty: Option<f64>) -> Result<()> {
+    /// resumed run is past both). [`Extension`] says what else changes for the added steps:
+    /// their learning rate (an annealed last stage; Adam's moments and every other state are
+    /// kept), their rewards' energy penalty (the replay buffer keeps the rewards it holds), and
+    /// the multi-vessel schedule mix from now on. The episode under way is rebuilt from its
+    /// cursor under the new rewards and worlds (it stays the same world unless it was reset at
+    /// this very step), so that a later resume rebuilds exactly what runs now. Every option
+    /// is checked before anything changes. `config.json` is rewritten with the new total
+    /// (and rate, penalty, mix).
+    pub fn extend_to(&mut self, total: u64, extension: &Extension) -> Result<()> {
         let old = self.config.total_steps;
         if total <= old {
             bail!("--extend-to {total}: the run is already set to {old} steps; give more");
@@ -390,28 +409,37 @@ impl Trainer {
             );
         }
         let mut config = self.config.clone();
-        if let Some(rate) = learning_rate {
+        if let Some(rate) = extension.learning_rate {
             if !(rate.is_finite() && rate > 0.0) {
                 bail!("--extend-learning-rate {rate}: give a positive, finite learning rate");
             }
             config.learn.learning_rate = rate;
         }
-        if let Some(penalty) = energy_penalty {
+        if let Some(penalty) = extension.energy_penalty {
             if !(penalty.is_finite() && penalty >= 0.0) {
                 bail!("--extend-energy-penalty {penalty}: give a finite, non-negative energy penalty");
             }
             config.energy_penalty = (penalty != 0.0).then_some(penalty);
         }
+        if extension.mix_schedules {
+            if !config.algo.is_multi() {
+                bail!("--extend-mix-schedules: the schedule mix is a multi-vessel option; this run trains one vessel");
+            }
+            if let Some(from) = config.schedule_mix_from {
+                bail!("--extend-mix-schedules: the run already mixes the schedules from step {from}");
+            }
+            config.schedule_mix_from = Some(self.step);
+        }
         config.validate()?;
-        if learning_rate.is_some() {
+        if extension.learning_rate.is_some() {
             // The learner reads its rate from its configuration: rebuilt from its own state.
             let state = self.agent.state()?;
             self.agent = Agent::from_state(&config, &state)?;
         }
-        if energy_penalty.is_some() {
+        if extension.energy_penalty.is_some() || extension.mix_schedules {
             self.env = match &self.env {
                 Env::Single(env) => Env::Single(Box::new(env.reshaped(config.shaping())?)),
-                Env::Multi(env) => Env::Multi(Box::new(env.reshaped(config.shaping())?)),
+                Env::Multi(env) => Env::Multi(Box::new(env.remade(config.episode_source(), config.shaping())?)),
             };
         }
         self.config = config;

@@ -12,7 +12,7 @@ use eddy_trainer::choose;
 use eddy_trainer::config::{Algo, EvalSet, TrainConfig, Validation, read_validation_log};
 use eddy_trainer::env::Curriculum;
 use eddy_trainer::export::export_checkpoint;
-use eddy_trainer::train::{RunOptions, Trainer};
+use eddy_trainer::train::{Extension, RunOptions, Trainer};
 
 fn tmp(name: &str) -> PathBuf {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("multi-training-{name}-{}", std::process::id()));
@@ -196,12 +196,12 @@ fn copy_dir(from: &Path, to: &Path) {
     }
 }
 
-/// A finished multi-vessel run lengthened at another learning rate and energy penalty (the
-/// episode under way at the change is replayed under the new penalty) and stopped mid-episode
-/// in the added steps resumes to the uninterrupted lengthened run, bit for bit; its first
-/// steps' records are the finished run's.
+/// A finished multi-vessel run lengthened at another learning rate and energy penalty, with
+/// the evaluation schedules mixed from then on (the episode under way at the change is
+/// replayed under the new penalty), and stopped mid-episode in the added steps resumes to the
+/// uninterrupted lengthened run, bit for bit; its first steps' records are the finished run's.
 #[test]
-fn a_multi_vessel_run_lengthened_with_a_new_rate_and_penalty_resumes_exactly() {
+fn a_multi_vessel_run_lengthened_with_a_new_rate_penalty_and_mix_resumes_exactly() {
     let root = tmp("extend");
     let file = multi_file(&root, 78, 2);
     let base = root.join("base");
@@ -212,9 +212,16 @@ fn a_multi_vessel_run_lengthened_with_a_new_rate_and_penalty_resumes_exactly() {
         let dir = root.join(name);
         copy_dir(&base, &dir);
         let mut t = Trainer::resume(&dir).unwrap();
-        t.extend_to(5_000, Some(2.5e-5), Some(0.5)).unwrap();
+        let done = t.step();
+        let extension = Extension { learning_rate: Some(2.5e-5), energy_penalty: Some(0.5), mix_schedules: true };
+        t.extend_to(5_000, &extension).unwrap();
         assert_eq!(t.config().learn.learning_rate, 2.5e-5);
         assert_eq!(t.config().energy_penalty, Some(0.5));
+        assert_eq!(t.config().schedule_mix_from, Some(done));
+        // A second mix is refused, naming the option, and changes nothing.
+        let err = t.extend_to(6_000, &extension).unwrap_err().to_string();
+        assert!(err.contains("--extend-mix-schedules"), "{err}");
+        assert_eq!(t.config().total_steps, 5_000);
         (dir, t)
     };
     let (whole, mut t) = lengthen("whole");
@@ -225,6 +232,7 @@ fn a_multi_vessel_run_lengthened_with_a_new_rate_and_penalty_resumes_exactly() {
     let mut resumed = Trainer::resume(&split).unwrap();
     assert_eq!(resumed.step(), 4_300);
     assert_eq!(resumed.config().energy_penalty, Some(0.5));
+    assert!(resumed.config().schedule_mix_from.is_some());
     resumed.run(&RunOptions { stop_after: None, quiet: true }).unwrap();
     assert_eq!(records(&split), records(&whole));
     let (eval, validation) = records(&whole);
@@ -238,11 +246,11 @@ fn a_multi_vessel_run_lengthened_with_a_new_rate_and_penalty_resumes_exactly() {
         std::fs::read(out).unwrap()
     };
     assert_eq!(final_of(&whole), final_of(&split));
-    // A plain lengthening differs: the rate and the penalty took effect.
+    // A plain lengthening differs: the rate, the penalty and the mix took effect.
     let plain = root.join("plain");
     copy_dir(&base, &plain);
     let mut t = Trainer::resume(&plain).unwrap();
-    t.extend_to(5_000, None, None).unwrap();
+    t.extend_to(5_000, &Extension::default()).unwrap();
     t.run(&RunOptions { stop_after: None, quiet: true }).unwrap();
     assert_ne!(final_of(&plain), final_of(&whole));
     std::fs::remove_dir_all(&root).ok();

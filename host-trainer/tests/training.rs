@@ -661,6 +661,14 @@ fn a_finished_run_can_be_lengthened() {
             std::fs::remove_dir_all(d).ok();
         }
     }
+    // The schedule mix is a multi-vessel option: refused for this run, naming it, before
+    // anything changes.
+    let out = train_cli(&["--resume", dir, "--extend-to", "7000", "--extend-mix-schedules"], &long).output().unwrap();
+    assert!(!out.status.success(), "--extend-mix-schedules was taken by a single-vessel run");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--extend-mix-schedules"));
+    assert_eq!(eval_log(&long), log);
+    let config: serde_json::Value = serde_json::from_slice(&std::fs::read(long.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["total_steps"], 6000);
     // Without --resume the flag is refused.
     let out = train_cli(&["--algo", "iqn", "--extend-to", "6000"], &tmp("extend-none")).output().unwrap();
     assert!(!out.status.success());
