@@ -669,6 +669,13 @@ fn a_finished_run_can_be_lengthened() {
     assert_eq!(eval_log(&long), log);
     let config: serde_json::Value = serde_json::from_slice(&std::fs::read(long.join("config.json")).unwrap()).unwrap();
     assert_eq!(config["total_steps"], 6000);
+    // So is a new single-vessel run that asks for it, before it writes anything.
+    let fresh = tmp("mix-single");
+    let args: Vec<&str> = short.iter().copied().chain(["--mix-schedules-from", "0"]).collect();
+    let out = train_cli(&args, &fresh).output().unwrap();
+    assert!(!out.status.success(), "--mix-schedules-from was taken by a single-vessel run");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("multi-vessel option"));
+    assert!(!fresh.join("config.json").exists());
     // Without --resume the flag is refused.
     let out = train_cli(&["--algo", "iqn", "--extend-to", "6000"], &tmp("extend-none")).output().unwrap();
     assert!(!out.status.success());
