@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Success per schedule (vessel count) pooled over several `eddy-sim eval --json` files of
-multi-vessel scenarios: for each planner, successes / episodes at each vessel count (an
-episode succeeds when every vessel reaches its goal) and over all, as a Markdown table.
+multi-vessel scenarios: for each planner, successes / episodes at each vessel count (the
+episode's `success`: every vessel reached its goal) and over all, as a Markdown table.
 
     scripts/per-schedule.py EVAL.json [EVAL.json ...]
 
@@ -27,12 +27,17 @@ def main() -> int:
             print(f"error: {path}: not an eddy-sim eval --json output ({e})", file=sys.stderr)
             return 1
         for i, e in enumerate(episodes):
-            vessels = e.get("vessels")
-            if not vessels:
-                print(f"error: {path}: episode {i} has no vessels[] (a single-vessel run?)", file=sys.stderr)
+            # eddy-sim's own verdict (`success`: every vessel at its goal), not re-derived here.
+            try:
+                planner, vessels, success = e["planner"], e["vessels"], e["success"]
+            except (KeyError, TypeError):
+                print(f"error: {path}: episode {i} lacks planner, vessels[] or success", file=sys.stderr)
                 return 1
-            cell = table[e["planner"]][len(vessels)]
-            cell[0] += all(v["outcome"] == "goal" for v in vessels)
+            if not vessels:
+                print(f"error: {path}: episode {i} has no vessels (a single-vessel run?)", file=sys.stderr)
+                return 1
+            cell = table[planner][len(vessels)]
+            cell[0] += bool(success)
             cell[1] += 1
     counts = sorted({n for t in table.values() for n in t})
     print("| planner | " + " | ".join(f"{n} vessels" for n in counts) + " | pooled |")
